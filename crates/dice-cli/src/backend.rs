@@ -1,0 +1,30 @@
+//! The compute backend: which Burn CPU backend runs the network, and how many threads.
+
+use anyhow::{Result, bail};
+use burn::tensor::Device;
+
+/// A CPU backend compiled into this binary.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// burn-flex, Burn 0.22's gemm-based CPU backend (the faster: about 11x in training here).
+    Flex,
+    /// burn-ndarray, the design card's backend (deprecated by Burn since 0.22).
+    Ndarray,
+}
+
+/// Sets the thread count (0: one per core) and returns the device.
+pub fn device(backend: Backend, threads: usize) -> Result<Device> {
+    if threads > 0 {
+        // Both CPU backends run on rayon's global pool; it can be set only once.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    }
+    match backend {
+        #[cfg(feature = "flex")]
+        Backend::Flex => Ok(Device::flex()),
+        #[cfg(feature = "ndarray")]
+        #[allow(deprecated)]
+        Backend::Ndarray => Ok(Device::ndarray()),
+        #[allow(unreachable_patterns)]
+        other => bail!("this dice was built without the {other:?} backend (cargo feature `{}`)", format!("{other:?}").to_lowercase()),
+    }
+}

@@ -1,0 +1,173 @@
+//! The command line (DESIGN.md's, made concrete). Flags override the config file.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::backend::Backend;
+
+/// Learn a sensor's noise model from its raw data (DICE, Liu et al., ICRA 2018).
+#[derive(Parser, Debug)]
+#[command(name = "dice", version, about, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+    #[command(flatten)]
+    pub compute: Compute,
+}
+
+/// Where the network runs.
+#[derive(Args, Debug, Clone)]
+pub struct Compute {
+    /// CPU backend for the network.
+    #[arg(long, global = true, value_enum, default_value = "flex")]
+    pub backend: Backend,
+    /// Worker threads (0: one per core).
+    #[arg(long, global = true, default_value_t = 0)]
+    pub threads: usize,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Generate a simulated data set.
+    #[command(subcommand)]
+    Simulate(Simulate),
+    /// Train a model on a labelled data set or TUM sequence.
+    Train(Train),
+    /// Continue training a model on new data, into a new run directory.
+    FineTune(FineTune),
+    /// Score a model and baselines on a data set.
+    Eval(Eval),
+    /// Write predicted covariances (CSV) for frames or data sets.
+    Predict(Predict),
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Simulate {
+    /// The light sensor of the paper's Sec. IV.
+    Light(SimulateLight),
+}
+
+#[derive(Args, Debug)]
+pub struct SimulateLight {
+    /// Output directory (labels.csv, frames/, map.png).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of samples.
+    #[arg(long, default_value_t = 1000)]
+    pub n: usize,
+    /// Seed of positions and errors.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Seed of the map; keep it the same for training and test sets.
+    #[arg(long, default_value_t = 7)]
+    pub map_seed: u64,
+    /// Side of the square map, in cells of 1 cm.
+    #[arg(long, default_value_t = 512)]
+    pub map_size: usize,
+}
+
+/// Options for reading a data set.
+#[derive(Args, Debug, Clone)]
+pub struct DataOptions {
+    /// For TUM sequences: full 6-DoF errors instead of planar (x, y, yaw).
+    #[arg(long)]
+    pub full_motion: bool,
+    /// For TUM sequences: largest timestamp difference for an association, seconds.
+    #[arg(long, default_value_t = 0.02)]
+    pub max_time_difference: f64,
+    /// For TUM sequences: the estimated trajectory (default: estimate.txt, or the one estimate*.txt).
+    #[arg(long)]
+    pub estimate: Option<PathBuf>,
+}
+
+/// Training flags shared by `train` and `fine-tune`.
+#[derive(Args, Debug, Clone)]
+pub struct TrainFlags {
+    /// Training data set (overrides the config's `data`).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Epochs (overrides the config).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Seed (overrides the config).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Mini-batch size (overrides the config).
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Learning rate (overrides the config).
+    #[arg(long)]
+    pub learning_rate: Option<f64>,
+    #[command(flatten)]
+    pub data_options: DataOptions,
+}
+
+#[derive(Args, Debug)]
+pub struct Train {
+    /// JSON training config (see configs/).
+    #[arg(long, required_unless_present = "resume")]
+    pub config: Option<PathBuf>,
+    /// Run directory to create.
+    #[arg(long, default_value = "runs/latest", conflicts_with = "resume")]
+    pub out: PathBuf,
+    /// Continue the interrupted run in this directory from its last checkpoint.
+    #[arg(long, conflicts_with = "config")]
+    pub resume: Option<PathBuf>,
+    #[command(flatten)]
+    pub flags: TrainFlags,
+}
+
+#[derive(Args, Debug)]
+pub struct FineTune {
+    /// The run directory whose weights to start from (left untouched).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// JSON training config (its `network` is ignored: the model's is kept).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// The new run directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub flags: TrainFlags,
+}
+
+#[derive(Args, Debug)]
+pub struct Eval {
+    /// Run directory of the trained model.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Data set to score on.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Baselines, comma-separated: constant, oracle, file:PATH.
+    #[arg(long, value_delimiter = ',')]
+    pub baseline: Vec<String>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Frames per network batch.
+    #[arg(long, default_value_t = 256)]
+    pub batch_size: usize,
+    #[command(flatten)]
+    pub data_options: DataOptions,
+}
+
+#[derive(Args, Debug)]
+pub struct Predict {
+    /// Run directory of the trained model.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Data sets (labels.csv or rgb.txt), folders (every image under them) or image files.
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    /// Write the CSV to this file (atomically) instead of stdout.
+    #[arg(long, short)]
+    pub output: Option<PathBuf>,
+    /// Frames per network batch.
+    #[arg(long, default_value_t = 256)]
+    pub batch_size: usize,
+    #[command(flatten)]
+    pub data_options: DataOptions,
+}

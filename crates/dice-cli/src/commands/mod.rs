@@ -1,0 +1,84 @@
+//! One module per subcommand, and what they share: reading data sets and
+//! predicting a data set's covariances in bounded memory.
+
+mod eval;
+mod predict;
+mod simulate;
+mod train;
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use dice_data::tum::{MotionError, TumOptions};
+use dice_data::Dataset;
+use dice_model::TrainedModel;
+use nalgebra::DMatrix;
+
+use crate::cli::{Cli, Command, DataOptions, Simulate};
+
+/// Frames decoded and predicted at a time: bounds memory on any data set size.
+const PREDICT_CHUNK: usize = 4096;
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Simulate(Simulate::Light(args)) => simulate::light(args),
+        Command::Train(args) => train::train(args, &cli.compute),
+        Command::FineTune(args) => train::fine_tune(args, &cli.compute),
+        Command::Eval(args) => eval::eval(args, &cli.compute),
+        Command::Predict(args) => predict::predict(args, &cli.compute),
+    }
+}
+
+/// How TUM sequences are read, from the flags.
+fn tum_options(o: &DataOptions) -> TumOptions {
+    TumOptions {
+        max_difference: o.max_time_difference,
+        motion: if o.full_motion { MotionError::Full } else { MotionError::Planar },
+        estimate: o.estimate.clone(),
+    }
+}
+
+/// Reads a labelled data set or TUM sequence.
+fn read_dataset(path: &Path, o: &DataOptions) -> Result<Dataset> {
+    Ok(dice_data::dataset::read_dataset(path, &tum_options(o))?)
+}
+
+/// Fails unless the data's error dimension is the model's.
+fn check_dimension(model: &TrainedModel, data: &Dataset, model_dir: &Path) -> Result<()> {
+    if data.p != model.meta.p {
+        bail!(
+            "{} has {}-dimensional errors but the model in {} predicts {}x{} covariances",
+            data.source.display(),
+            data.p,
+            model_dir.display(),
+            model.meta.p,
+            model.meta.p
+        );
+    }
+    Ok(())
+}
+
+/// The model's covariances for every frame of `data`, decoded and predicted
+/// [`PREDICT_CHUNK`] frames at a time; `each` is called after every chunk with
+/// the chunk's first index and covariances.
+fn predict_dataset(
+    model: &TrainedModel,
+    data: &Dataset,
+    batch: usize,
+    mut each: impl FnMut(usize, Vec<DMatrix<f64>>) -> Result<()>,
+) -> Result<()> {
+    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
+    for start in (0..data.len()).step_by(PREDICT_CHUNK) {
+        let idx: Vec<usize> = (start..(start + PREDICT_CHUNK).min(data.len())).collect();
+        let images = dice_data::frames::load_frames(&data.subset(&idx), h, w)?;
+        let covs = model.predict_covariances(&images, batch).context("predicting covariances")?;
+        each(start, covs)?;
+    }
+    Ok(())
+}
+
+/// The key that matches a sample's frame to a covariance CSV row: its path as written.
+fn frame_key(data: &Dataset, i: usize) -> String {
+    data.samples[i].frame.to_string_lossy().into_owned()
+}

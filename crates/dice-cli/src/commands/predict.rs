@@ -1,0 +1,82 @@
+//! `dice predict`: the covariance CSV for data sets, image folders or image files,
+//! streamed in chunks (constant memory whatever the number of frames).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use dice_data::dataset::image_folder;
+use dice_data::{Dataset, Sample};
+use dice_eval::covcsv::CovarianceWriter;
+use dice_model::TrainedModel;
+use dice_train::RunDir;
+
+use crate::backend;
+use crate::cli::{Compute, Predict};
+use crate::progress;
+
+/// The frames one PATH argument names: a data set, every image under a folder, or one image.
+fn frames_of(path: &Path, args: &Predict) -> Result<Dataset> {
+    if path.is_dir() && (path.join("labels.csv").exists() || path.join("rgb.txt").exists()) {
+        super::read_dataset(path, &args.data_options)
+    } else if path.is_dir() {
+        Ok(image_folder(path)?)
+    } else if path.is_file() {
+        let sample = Sample { frame: path.to_path_buf(), error: Vec::new(), timestamp: None, true_cov: None, line: 0 };
+        Ok(Dataset { root: PathBuf::new(), source: path.to_path_buf(), p: 0, samples: vec![sample] })
+    } else {
+        anyhow::bail!("{}: no such file or directory", path.display())
+    }
+}
+
+pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
+    let device = backend::device(compute.backend, compute.threads)?;
+    let run = RunDir::open(&args.model)?;
+    let model = TrainedModel::load(&run.path, &device)?;
+    let sets = args.paths.iter().map(|p| frames_of(p, &args)).collect::<Result<Vec<_>>>()?;
+    let total: usize = sets.iter().map(Dataset::len).sum();
+    let write_all = |out: &mut dyn Write| -> Result<()> {
+        let mut csv = CovarianceWriter::new(out, model.meta.p)?;
+        let pb = progress::bar(total as u64, "predicting");
+        for set in &sets {
+            predict_into(&model, set, args.batch_size, &mut csv, &pb)?;
+        }
+        pb.finish_and_clear();
+        csv.finish()?;
+        Ok(())
+    };
+    match &args.output {
+        Some(path) => {
+            let mut failure = None;
+            dice_data::atomic::write_atomic_with(path, |tmp| {
+                let mut file = std::io::BufWriter::new(std::fs::File::create(tmp)?);
+                if let Err(e) = write_all(&mut file) {
+                    failure = Some(e);
+                    return Err(std::io::Error::other("prediction failed"));
+                }
+                file.into_inner().map_err(|e| e.into_error())?.sync_all()
+            })
+            .map_err(|e| failure.take().unwrap_or_else(|| anyhow::Error::new(e)))
+            .with_context(|| format!("writing {}", path.display()))?;
+            eprintln!("wrote {total} covariances to {}", path.display());
+        }
+        None => write_all(&mut std::io::stdout().lock())?,
+    }
+    Ok(())
+}
+
+fn predict_into(
+    model: &TrainedModel,
+    set: &Dataset,
+    batch: usize,
+    csv: &mut CovarianceWriter<&mut dyn Write>,
+    pb: &indicatif::ProgressBar,
+) -> Result<()> {
+    super::predict_dataset(model, set, batch, |start, covs| {
+        for (k, r) in covs.iter().enumerate() {
+            csv.write(&super::frame_key(set, start + k), r)?;
+        }
+        pb.inc(covs.len() as u64);
+        Ok(())
+    })
+}

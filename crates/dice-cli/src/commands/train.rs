@@ -1,0 +1,263 @@
+//! `dice train` (also `--resume`) and `dice fine-tune`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::tensor::Device;
+use dice_data::Dataset;
+use dice_data::batcher::TensorBatcher;
+use dice_data::split::train_validation_split;
+use dice_eval::baseline::ConstantBaseline;
+use dice_model::covariance::cov_to_alpha;
+use dice_model::trained::{load_weights, weights_path};
+use dice_model::{DiceNet, ModelMeta, TrainedModel};
+use dice_train::fit::FitData;
+use dice_train::run::TrainState;
+use dice_train::{Event, RunDir, TrainConfig};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::backend;
+use crate::cli::{Compute, DataOptions, FineTune, Train, TrainFlags};
+use crate::progress;
+
+/// What a run keeps besides the training config (`run.json`), so `--resume`
+/// rebuilds exactly the same data.
+#[derive(Serialize, Deserialize)]
+struct RunInfo {
+    full_motion: bool,
+    max_time_difference: f64,
+    estimate: Option<PathBuf>,
+    fine_tuned_from: Option<PathBuf>,
+}
+
+impl RunInfo {
+    fn data_options(&self) -> DataOptions {
+        DataOptions {
+            full_motion: self.full_motion,
+            max_time_difference: self.max_time_difference,
+            estimate: self.estimate.clone(),
+        }
+    }
+}
+
+/// Reads the config and applies the command-line overrides.
+fn load_config(path: &Path, flags: &TrainFlags) -> Result<TrainConfig> {
+    let mut cfg = TrainConfig::load(path)?;
+    if let Some(d) = &flags.data {
+        cfg.data = Some(d.clone());
+    }
+    let Some(data) = &cfg.data else {
+        bail!("no training data: give --data DIR or set `data` in {}", path.display());
+    };
+    cfg.data = Some(std::path::absolute(data).with_context(|| format!("resolving {}", data.display()))?);
+    if let Some(v) = flags.epochs {
+        cfg.epochs = v;
+    }
+    if let Some(v) = flags.seed {
+        cfg.seed = v;
+    }
+    if let Some(v) = flags.batch_size {
+        cfg.batch_size = v;
+    }
+    if let Some(v) = flags.learning_rate {
+        cfg.optimizer.set_learning_rate(v);
+    }
+    cfg.validate().map_err(|m| anyhow::anyhow!("{}: {m}", path.display()))?;
+    Ok(cfg)
+}
+
+/// s_k = sqrt(mean e_k²) over the training errors.
+fn error_scale(data: &Dataset, train: &[usize]) -> Vec<f64> {
+    (0..data.p)
+        .map(|k| (train.iter().map(|&i| data.samples[i].error[k].powi(2)).sum::<f64>() / train.len() as f64).sqrt())
+        .collect()
+}
+
+/// The split, decoded frames and scaled errors of a run, on `device`.
+fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device) -> Result<(FitData, ConstantBaseline)> {
+    let (train_idx, valid_idx) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed);
+    let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
+        .with_context(|| format!("fitting the constant covariance to {}", data.source.display()))?;
+    let (h, w) = (meta.network.input_height, meta.network.input_width);
+    let spinner = progress::bar(data.len() as u64, "decoding");
+    let images = dice_data::frames::load_frames(data, h, w)?;
+    spinner.finish_and_clear();
+    let frame = h * w;
+    let scale = &meta.error_scale;
+    let batcher = |idx: &[usize]| {
+        let mut im = Vec::with_capacity(idx.len() * frame);
+        let mut er = Vec::with_capacity(idx.len() * data.p);
+        for &i in idx {
+            im.extend_from_slice(&images[i * frame..(i + 1) * frame]);
+            er.extend(data.samples[i].error.iter().zip(scale).map(|(e, s)| (e / s) as f32));
+        }
+        TensorBatcher::new(im, h, w, er, data.p, device)
+    };
+    let valid_true_cov = (data.has_true_cov() && !valid_idx.is_empty()).then(|| {
+        let s_inv = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(data.p, scale.iter().map(|s| 1.0 / s)));
+        valid_idx.iter().map(|&i| &s_inv * data.samples[i].true_cov.as_ref().unwrap() * &s_inv).collect()
+    });
+    let nll_offset = 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>();
+    let fit = FitData {
+        train: batcher(&train_idx),
+        valid: (!valid_idx.is_empty()).then(|| batcher(&valid_idx)),
+        valid_true_cov,
+        nll_offset,
+    };
+    Ok((fit, constant))
+}
+
+/// Trains into `run` from `state`, drawing progress, and prints the outcome.
+fn fit_and_report(
+    net: DiceNet,
+    optim: burn::optim::ModuleOptimizer,
+    state: TrainState,
+    data: &FitData,
+    cfg: &TrainConfig,
+    run: &RunDir,
+    device: &Device,
+) -> Result<()> {
+    let mut bar: Option<indicatif::ProgressBar> = None;
+    let mut running = (0.0, 0usize);
+    let mut on = |event: Event| match event {
+        Event::EpochStart { epoch, epochs, batches } => {
+            let pb = progress::bar(batches as u64, &format!("epoch {epoch}/{epochs}"));
+            running = (0.0, 0);
+            bar = Some(pb);
+        }
+        Event::Batch { loss } => {
+            running = (running.0 + loss, running.1 + 1);
+            if let Some(pb) = &bar {
+                pb.set_message(format!("loss {:.4}", running.0 / running.1 as f64));
+                pb.inc(1);
+            }
+        }
+        Event::EpochEnd(row) => {
+            if let Some(pb) = bar.take() {
+                pb.finish_and_clear();
+            }
+            let opt = |v: Option<f64>| v.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
+            eprintln!(
+                "epoch {:>4}  train NLL {:.4}  val NLL {}  val KLD {}  {:.1} s",
+                row.epoch,
+                row.train_nll,
+                opt(row.val_nll),
+                opt(row.val_kld),
+                row.seconds
+            );
+        }
+    };
+    let state = dice_train::fit(net, optim, state, data, cfg, run, &device.clone().autodiff(), &mut on)?;
+    match state.best {
+        Some((nll, epoch)) => println!(
+            "trained {} epochs; best epoch {epoch} (validation NLL {nll:.4}); model in {}",
+            state.epochs_done,
+            run.path.display()
+        ),
+        None => println!("no epoch was run; {} holds no model", run.path.display()),
+    }
+    Ok(())
+}
+
+/// Creates the run directory, writes its files and trains `net` from scratch or from weights.
+fn start_run(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    meta: ModelMeta,
+    out: &Path,
+    info: RunInfo,
+    init_from: Option<&Path>,
+    device: &Device,
+) -> Result<()> {
+    let (fit, constant) = prepare(cfg, data, &meta, device)?;
+    let ad = device.clone().autodiff();
+    ad.seed(cfg.seed);
+    let net = DiceNet::new(&meta.network, meta.p, &ad);
+    let net = match init_from {
+        Some(old) => load_weights(net, &weights_path(old))?,
+        None => {
+            // Start at the training set's constant covariance, in scaled units: C_s = S⁻¹ C S⁻¹.
+            let c = constant.matrix();
+            let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (meta.error_scale[i] * meta.error_scale[j]));
+            let alpha: Vec<f32> = cov_to_alpha(&cs).expect("the constant covariance is positive definite").iter().map(|&v| v as f32).collect();
+            net.with_constant_output(&alpha)
+        }
+    };
+    let run = RunDir::create(out)?;
+    run.write_json("config.json", cfg)?;
+    run.write_json("run.json", &info)?;
+    run.write_json("model.json", &meta)?;
+    run.write_json("constant.json", &constant)?;
+    eprintln!(
+        "training on {} samples ({} for validation) from {}",
+        fit.train.len() + fit.valid.as_ref().map_or(0, |v| v.len()),
+        fit.valid.as_ref().map_or(0, |v| v.len()),
+        data.source.display()
+    );
+    fit_and_report(net, cfg.optimizer.build(), TrainState::default(), &fit, cfg, &run, device)
+}
+
+pub fn train(args: Train, compute: &Compute) -> Result<()> {
+    let device = backend::device(compute.backend, compute.threads)?;
+    if let Some(dir) = &args.resume {
+        return resume(dir, &args.flags, &device);
+    }
+    let config = args.config.as_deref().expect("clap requires --config without --resume");
+    let cfg = load_config(config, &args.flags)?;
+    let data = super::read_dataset(cfg.data.as_deref().unwrap(), &args.flags.data_options)?;
+    let (train_idx, _) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed);
+    let meta = ModelMeta::new(cfg.network.clone(), error_scale(&data, &train_idx))
+        .with_context(|| format!("training on {}", data.source.display()))?;
+    let o = &args.flags.data_options;
+    let info = RunInfo { full_motion: o.full_motion, max_time_difference: o.max_time_difference, estimate: o.estimate.clone(), fine_tuned_from: None };
+    start_run(&cfg, &data, meta, &args.out, info, None, &device)
+}
+
+pub fn fine_tune(args: FineTune, compute: &Compute) -> Result<()> {
+    let device = backend::device(compute.backend, compute.threads)?;
+    let old = RunDir::open(&args.model)?;
+    // The pre-trained model fixes the architecture and the error scaling.
+    let pretrained = TrainedModel::load(&old.path, &device)?;
+    let mut cfg = load_config(&args.config, &args.flags)?;
+    cfg.network = pretrained.meta.network.clone();
+    let data = super::read_dataset(cfg.data.as_deref().unwrap(), &args.flags.data_options)?;
+    super::check_dimension(&pretrained, &data, &old.path)?;
+    let o = &args.flags.data_options;
+    let info = RunInfo {
+        full_motion: o.full_motion,
+        max_time_difference: o.max_time_difference,
+        estimate: o.estimate.clone(),
+        fine_tuned_from: Some(std::path::absolute(&old.path)?),
+    };
+    if std::path::absolute(&args.out)? == std::path::absolute(&old.path)? {
+        bail!("--out must differ from --model: fine-tuning leaves the pre-trained run untouched");
+    }
+    start_run(&cfg, &data, pretrained.meta.clone(), &args.out, info, Some(&old.path), &device)
+}
+
+fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
+    let run = RunDir { path: dir.to_path_buf() };
+    if !run.file("checkpoint.json").exists() {
+        bail!("{}: no checkpoint.json: not a run directory, or no epoch finished before it stopped", dir.display());
+    }
+    let mut cfg: TrainConfig = run.read_json("config.json")?;
+    if let Some(e) = flags.epochs {
+        cfg.epochs = e;
+    }
+    let info: RunInfo = run.read_json("run.json")?;
+    let meta: ModelMeta = run.read_json("model.json")?;
+    let data = super::read_dataset(cfg.data.as_deref().context("config.json names no data")?, &info.data_options())?;
+    if data.p != meta.p {
+        bail!("{} now has {}-dimensional errors; the run was trained on {}", data.source.display(), data.p, meta.p);
+    }
+    let (fit, _) = prepare(&cfg, &data, &meta, device)?;
+    let ad = device.clone().autodiff();
+    let net = DiceNet::new(&meta.network, meta.p, &ad);
+    let (net, optim, state) = run.load_checkpoint(net, cfg.optimizer.build())?;
+    if flags.epochs.is_some() {
+        run.write_json("config.json", &cfg)?;
+    }
+    eprintln!("resuming {} after epoch {}", dir.display(), state.epochs_done);
+    fit_and_report(net, optim, state, &fit, &cfg, &run, device)
+}

@@ -1,0 +1,86 @@
+//! The whole pipeline through the binary: train, resume, eval, predict and fine-tune,
+//! with `predict` checked to give exactly the covariances `eval` scores.
+
+mod common;
+use common::*;
+
+#[test]
+fn train_eval_predict_fine_tune_on_fixtures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let train = fixtures().join("light-train");
+    let test = fixtures().join("light-test");
+    let run = tmp.path().join("run");
+    let cfg = tiny_config(tmp.path(), 2);
+    ok(&["train", "--config", s(&cfg), "--data", s(&train), "--out", s(&run)]);
+    for f in ["config.json", "model.json", "model.bpk", "constant.json", "metrics.csv", "checkpoint.json"] {
+        assert!(run.join(f).exists(), "{f} missing");
+    }
+    // A second training into the same directory is refused and leaves it intact.
+    let before = std::fs::read(run.join("model.bpk")).unwrap();
+    let err = fails(&["train", "--config", s(&cfg), "--data", s(&train), "--out", s(&run)]);
+    assert!(err.contains("already holds a run"), "{err}");
+    assert_eq!(std::fs::read(run.join("model.bpk")).unwrap(), before);
+
+    // Resume to 4 epochs: every epoch once in metrics.csv.
+    ok(&["train", "--resume", s(&run), "--epochs", "4"]);
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let epochs: Vec<&str> = metrics.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(epochs, ["1", "2", "3", "4"], "{metrics}");
+    assert!(metrics.lines().nth(1).unwrap().split(',').nth(3).unwrap().parse::<f64>().is_ok(), "val_kld column");
+
+    // eval --json and predict agree exactly.
+    let json = ok(&["eval", "--model", s(&run), "--data", s(&test), "--baseline", "constant,oracle", "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let methods = report["methods"].as_array().unwrap();
+    assert_eq!(methods.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(), ["dice", "constant", "oracle"]);
+    let dice_ll = methods[0]["ll"].as_f64().unwrap();
+    let oracle_ll = methods[2]["ll"].as_f64().unwrap();
+    assert!(oracle_ll > methods[1]["ll"].as_f64().unwrap(), "the oracle beats the constant");
+    assert!(methods[2]["kld"].as_f64().unwrap().abs() < 1e-12);
+
+    let covs = tmp.path().join("covs.csv");
+    ok(&["predict", "--model", s(&run), s(&test), "-o", s(&covs)]);
+    let file_baseline = format!("file:{}", s(&covs));
+    let json = ok(&["eval", "--model", s(&run), "--data", s(&test), "--baseline", &file_baseline, "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let from_file = report["methods"][1]["ll"].as_f64().unwrap();
+    assert!((from_file - dice_ll).abs() < 1e-9 * dice_ll.abs().max(1.0), "predict {from_file} vs eval {dice_ll}");
+    // stdout gives the same CSV as -o.
+    assert_eq!(ok(&["predict", "--model", s(&run), s(&test)]), std::fs::read_to_string(&covs).unwrap());
+
+    // The table names every method.
+    let table = ok(&["eval", "--model", s(&run), "--data", s(&test), "--baseline", "constant"]);
+    assert!(table.starts_with("method") && table.contains("\ndice ") && table.contains("\nconstant "), "{table}");
+
+    // Fine-tune into a new directory; the old one is untouched.
+    let tuned = tmp.path().join("tuned");
+    let old_model = std::fs::read(run.join("model.bpk")).unwrap();
+    ok(&["fine-tune", "--model", s(&run), "--config", s(&cfg), "--data", s(&test), "--out", s(&tuned), "--epochs", "1"]);
+    assert_eq!(std::fs::read(run.join("model.bpk")).unwrap(), old_model);
+    assert!(tuned.join("model.bpk").exists());
+    let err = fails(&["fine-tune", "--model", s(&run), "--config", s(&cfg), "--data", s(&test), "--out", s(&run)]);
+    assert!(err.contains("--out must differ") || err.contains("already holds a run"), "{err}");
+}
+
+#[test]
+fn predict_reads_folders_and_files_sorted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let cfg = tiny_config(tmp.path(), 1);
+    ok(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-test")), "--out", s(&run)]);
+    let frames = fixtures().join("light-test/frames");
+    let csv = ok(&["predict", "--model", s(&run), s(&frames)]);
+    let names: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    let mut sorted = names.clone();
+    sorted.sort();
+    assert_eq!(names, sorted);
+    assert_eq!(csv.lines().next().unwrap(), "frame,cov_0_0,cov_0_1,cov_1_1");
+    let one = frames.join("000003.png");
+    let single = ok(&["predict", "--model", s(&run), s(&one)]);
+    let row = csv.lines().find(|l| l.starts_with("000003.png,")).unwrap();
+    let values = |line: &str| -> Vec<f64> { line.split(',').skip(1).map(|v| v.parse().unwrap()).collect() };
+    // Alone or in a batch of 200, the same frame gets the same covariance (to float rounding).
+    for (a, b) in values(single.lines().nth(1).unwrap()).iter().zip(values(row)) {
+        assert!((a - b).abs() <= 1e-5 * b.abs(), "{a} vs {b}");
+    }
+}

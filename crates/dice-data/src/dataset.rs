@@ -1,0 +1,287 @@
+//! Labelled datasets: a directory with `labels.csv` and the frames it names
+//! (the file contract of DESIGN.md).
+//!
+//! `labels.csv` has a header row; `frame` (a path relative to the directory)
+//! and `e0` … `e{p-1}` are required, `timestamp` and the true covariance's
+//! upper triangle `cov_i_j` (i ≤ j) are optional, other columns are ignored.
+
+use std::collections::HashMap;
+use std::path::{Component, Path, PathBuf};
+
+use dice_model::covariance::{cov_column_names, from_upper_triangle};
+use nalgebra::DMatrix;
+
+use crate::DataError;
+
+/// One labelled raw measurement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    /// The frame's path relative to the dataset directory.
+    pub frame: PathBuf,
+    /// The error e = z − z* (p components).
+    pub error: Vec<f64>,
+    /// Seconds, where given.
+    pub timestamp: Option<f64>,
+    /// The true covariance of the error, where known (simulation).
+    pub true_cov: Option<DMatrix<f64>>,
+    /// The line of the file this sample came from (for error messages); 0 for none.
+    pub line: u64,
+}
+
+/// A set of labelled samples whose frames live under `root`.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    /// The directory the frame paths are relative to.
+    pub root: PathBuf,
+    /// The file the samples were read from (`labels.csv`, or a TUM `rgb.txt`).
+    pub source: PathBuf,
+    /// Dimension of the errors.
+    pub p: usize,
+    /// The samples, in file order.
+    pub samples: Vec<Sample>,
+}
+
+impl Dataset {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// Whether every sample has a true covariance.
+    pub fn has_true_cov(&self) -> bool {
+        !self.samples.is_empty() && self.samples.iter().all(|s| s.true_cov.is_some())
+    }
+
+    /// The frame's full path.
+    pub fn frame_path(&self, i: usize) -> PathBuf {
+        self.root.join(&self.samples[i].frame)
+    }
+
+    /// The samples at `indices`, as a dataset of their own.
+    pub fn subset(&self, indices: &[usize]) -> Dataset {
+        Dataset {
+            root: self.root.clone(),
+            source: self.source.clone(),
+            p: self.p,
+            samples: indices.iter().map(|&i| self.samples[i].clone()).collect(),
+        }
+    }
+
+    /// The errors as a row-major `[n, p]` matrix.
+    pub fn errors(&self) -> Vec<f64> {
+        self.samples.iter().flat_map(|s| s.error.iter().copied()).collect()
+    }
+}
+
+/// Every image file (png, jpg, jpeg) under `dir`, sorted by relative path, as a
+/// dataset without errors (p = 0), for prediction.
+pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
+    fn walk(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), DataError> {
+        for entry in std::fs::read_dir(dir).map_err(|e| DataError::Io(dir.to_path_buf(), e))? {
+            let path = entry.map_err(|e| DataError::Io(dir.to_path_buf(), e))?.path();
+            if path.is_dir() {
+                walk(root, &path, out)?;
+            } else if path
+                .extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+            {
+                out.push(path.strip_prefix(root).expect("under root").to_path_buf());
+            }
+        }
+        Ok(())
+    }
+    let mut frames = Vec::new();
+    walk(dir, dir, &mut frames)?;
+    frames.sort();
+    if frames.is_empty() {
+        return Err(DataError::File(dir.to_path_buf(), "no png or jpeg images in this folder".into()));
+    }
+    let samples = frames
+        .into_iter()
+        .map(|frame| Sample { frame, error: Vec::new(), timestamp: None, true_cov: None, line: 0 })
+        .collect();
+    Ok(Dataset { root: dir.to_path_buf(), source: dir.to_path_buf(), p: 0, samples })
+}
+
+/// Checks that `frame` stays inside the dataset directory: relative, without `..`.
+pub fn check_relative_path(frame: &str) -> Result<PathBuf, String> {
+    if frame.is_empty() {
+        return Err("the frame path is empty".into());
+    }
+    let path = PathBuf::from(frame);
+    for c in path.components() {
+        match c {
+            Component::Normal(_) | Component::CurDir => {}
+            Component::ParentDir => {
+                return Err(format!("frame path `{frame}` leaves the dataset directory (it contains `..`)"));
+            }
+            Component::RootDir | Component::Prefix(_) => {
+                return Err(format!(
+                    "frame path `{frame}` is absolute; it must be relative to the dataset directory"
+                ));
+            }
+        }
+    }
+    Ok(path)
+}
+
+/// Parses a finite number, or says what was found.
+pub(crate) fn parse_finite(text: &str, what: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{what}: expected a finite number, found `{v}`")),
+        Err(_) => Err(format!("{what}: expected a number, found `{}`", text.trim())),
+    }
+}
+
+/// Reads `DIR/labels.csv` (or, if `path` is a file, that file with its directory as the root).
+pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
+    let (root, labels) = if path.is_dir() {
+        (path.to_path_buf(), path.join("labels.csv"))
+    } else {
+        (path.parent().map(Path::to_path_buf).unwrap_or_default(), path.to_path_buf())
+    };
+    let file = std::fs::File::open(&labels).map_err(|e| DataError::Io(labels.clone(), e))?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(false).from_reader(file);
+    let file_err = |m: String| DataError::File(labels.clone(), m);
+    let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
+    let col: HashMap<&str, usize> = headers.iter().enumerate().map(|(i, h)| (h, i)).collect();
+    let frame_col = *col.get("frame").ok_or_else(|| file_err("no `frame` column in the header row".into()))?;
+    let mut e_cols = Vec::new();
+    while let Some(&c) = col.get(format!("e{}", e_cols.len()).as_str()) {
+        e_cols.push(c);
+    }
+    let p = e_cols.len();
+    if p == 0 {
+        return Err(file_err("no `e0` column in the header row (errors are columns e0, e1, …)".into()));
+    }
+    if p > 6 {
+        return Err(file_err(format!("{p} error columns e0…e{}; dice handles at most 6", p - 1)));
+    }
+    if col.contains_key(format!("e{}", p + 1).as_str()) {
+        return Err(file_err(format!("column `e{}` is missing between e0 and e{}", p, p + 1)));
+    }
+    let cov_names = cov_column_names(p);
+    let cov_cols: Vec<Option<usize>> = cov_names.iter().map(|n| col.get(n.as_str()).copied()).collect();
+    let cov_cols = if cov_cols.iter().all(Option::is_none) {
+        None
+    } else if let Some(k) = cov_cols.iter().position(Option::is_none) {
+        return Err(file_err(format!(
+            "column `{}` is missing: give all of {} or none",
+            cov_names[k],
+            cov_names.join(", ")
+        )));
+    } else {
+        Some(cov_cols.into_iter().map(Option::unwrap).collect::<Vec<_>>())
+    };
+    let ts_col = col.get("timestamp").copied();
+
+    let mut samples = Vec::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| {
+            let line = e.position().map(|p| p.line()).unwrap_or(0);
+            DataError::Line { path: labels.clone(), line, message: format!("not a valid CSV row: {e}") }
+        })?;
+        let line = record.position().map(|p| p.line()).unwrap_or(0);
+        let line_err = |message: String| DataError::Line { path: labels.clone(), line, message };
+        let frame = check_relative_path(&record[frame_col]).map_err(line_err)?;
+        let error = e_cols
+            .iter()
+            .enumerate()
+            .map(|(k, &c)| parse_finite(&record[c], &format!("column `e{k}`")))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(line_err)?;
+        let timestamp = match ts_col {
+            Some(c) if !record[c].is_empty() => Some(parse_finite(&record[c], "column `timestamp`").map_err(line_err)?),
+            _ => None,
+        };
+        let true_cov = match &cov_cols {
+            None => None,
+            Some(cols) => {
+                let upper = cols
+                    .iter()
+                    .zip(&cov_names)
+                    .map(|(&c, name)| parse_finite(&record[c], &format!("column `{name}`")))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(line_err)?;
+                let r = from_upper_triangle(&upper, p);
+                if r.clone().cholesky().is_none() {
+                    return Err(line_err("the true covariance (cov_i_j columns) is not positive definite".into()));
+                }
+                Some(r)
+            }
+        };
+        samples.push(Sample { frame, error, timestamp, true_cov, line });
+    }
+    if samples.is_empty() {
+        return Err(file_err("no data rows after the header".into()));
+    }
+    Ok(Dataset { root, source: labels, p, samples })
+}
+
+/// Reads a dataset directory: a labelled dataset when it has `labels.csv`, else a
+/// TUM-style sequence (`rgb.txt`) with planar errors.
+pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset, DataError> {
+    if path.is_dir() && !path.join("labels.csv").exists() && path.join("rgb.txt").exists() {
+        crate::tum::read_sequence(path, tum)
+    } else if path.is_dir() || path.is_file() {
+        read_labelled(path)
+    } else {
+        Err(DataError::Io(
+            path.to_path_buf(),
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such dataset directory"),
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, text: &str) -> PathBuf {
+        std::fs::write(dir.join("labels.csv"), text).unwrap();
+        dir.to_path_buf()
+    }
+
+    #[test]
+    fn reads_errors_covariances_and_ignores_other_columns() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = write(
+            dir.path(),
+            "frame,note,e1,e0,cov_0_0,cov_0_1,cov_1_1,timestamp\na/1.png,x,0.5,-1,2,0.1,1,3.5\n",
+        );
+        let ds = read_labelled(&d).unwrap();
+        assert_eq!(ds.p, 2);
+        assert_eq!(ds.samples[0].error, vec![-1.0, 0.5]);
+        assert_eq!(ds.samples[0].timestamp, Some(3.5));
+        assert_eq!(ds.samples[0].true_cov.as_ref().unwrap()[(1, 0)], 0.1);
+        assert_eq!(ds.samples[0].line, 2);
+    }
+
+    #[test]
+    fn bad_rows_name_the_line_and_column() {
+        let dir = tempfile::tempdir().unwrap();
+        for (text, needle) in [
+            ("frame,e0\na.png,1\nb.png,abc\n", "line 3: column `e0`: expected a number, found `abc`"),
+            ("frame,e0\na.png,inf\n", "line 2: column `e0`: expected a finite number"),
+            ("frame,e1\na.png,1\n", "no `e0` column"),
+            ("frame,e0\n../x.png,1\n", "line 2: frame path `../x.png` leaves the dataset directory"),
+            ("frame,e0\n/etc/x.png,1\n", "is absolute"),
+            ("frame,e0,e2\na.png,1,2\n", "column `e1` is missing"),
+            ("frame,e0,cov_0_0\na.png,1,-1\n", "not positive definite"),
+            ("frame,e0\n", "no data rows"),
+            ("frame,e0,e1,cov_0_0\na.png,1,1,1\n", "column `cov_0_1` is missing"),
+        ] {
+            write(dir.path(), text);
+            let msg = read_labelled(dir.path()).unwrap_err().to_string();
+            assert!(msg.contains(needle), "{text:?}: {msg}");
+            assert!(msg.contains("labels.csv"), "{msg}");
+        }
+    }
+}

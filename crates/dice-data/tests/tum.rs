@@ -1,0 +1,149 @@
+//! TUM association and relative-motion errors against hand-computed cases and
+//! against the real TUM slice in `shared/data/tum-fr1-xyz-37`.
+
+use std::path::PathBuf;
+
+use dice_data::tum::{MotionError, TumOptions, associate, read_frame_list, read_sequence, read_trajectory, relative_motion_error};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+fn slice() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tum-fr1-xyz-37")
+}
+
+fn planar(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::new(x, y, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+}
+
+#[test]
+fn association_is_strict_closest_first_and_one_to_one() {
+    // 0.98 is exactly 0.02 away from 1.0: not within the (strict) limit.
+    assert_eq!(associate(&[0.0, 1.0, 2.0], &[0.01, 0.98, 1.015, 3.0], 0.02), vec![(0, 0), (1, 2)]);
+    // Both a's want b0; the closer one (a1, 0.004 away) gets it.
+    assert_eq!(associate(&[0.0, 0.01], &[0.006], 0.02), vec![(1, 0)]);
+    // Unsorted input works the same.
+    assert_eq!(associate(&[2.0, 1.0], &[1.001, 2.002], 0.02), vec![(0, 1), (1, 0)]);
+}
+
+#[test]
+fn planar_error_by_hand() {
+    // Estimated motion: 1 m forward, yaw 0.1; true motion: (0.9, 0.05), yaw 0.08.
+    // The error is (0.1, −0.05, 0.02), whatever the previous pose is.
+    for prev in [planar(0.0, 0.0, 0.0), planar(5.0, -3.0, std::f64::consts::FRAC_PI_2)] {
+        let est = prev * planar(1.0, 0.0, 0.1);
+        let gt = prev * planar(0.9, 0.05, 0.08);
+        let e = relative_motion_error(&prev, &est, &prev, &gt, MotionError::Planar);
+        for (got, want) in e.iter().zip([0.1, -0.05, 0.02]) {
+            assert!((got - want).abs() < 1e-12, "{e:?}");
+        }
+    }
+    // Yaw errors wrap: 3.1 − (−3.1) is −0.0832, not 6.2.
+    let id = planar(0.0, 0.0, 0.0);
+    let e = relative_motion_error(&id, &planar(0.0, 0.0, 3.1), &id, &planar(0.0, 0.0, -3.1), MotionError::Planar);
+    assert!((e[2] - (6.2 - std::f64::consts::TAU)).abs() < 1e-12, "{e:?}");
+}
+
+#[test]
+fn full_error_by_hand() {
+    let id = Isometry3::identity();
+    let est = Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), UnitQuaternion::from_scaled_axis(Vector3::new(0.03, 0.0, 0.0)));
+    let gt = Isometry3::from_parts(Translation3::new(0.1, 0.25, 0.3), UnitQuaternion::identity());
+    let e = relative_motion_error(&id, &est, &id, &gt, MotionError::Full);
+    for (got, want) in e.iter().zip([0.0, -0.05, 0.0, 0.03, 0.0, 0.0]) {
+        assert!((got - want).abs() < 1e-12, "{e:?}");
+    }
+}
+
+/// Rotation matrix of a unit quaternion (x, y, z, w), written out by hand.
+fn rot(q: [f64; 4]) -> [[f64; 3]; 3] {
+    let [x, y, z, w] = q;
+    [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+}
+
+/// Relative planar motion (Δx, Δy, Δψ) from pose a to pose b, each `[tx ty tz qx qy qz qw]`.
+fn rel_planar(a: &[f64], b: &[f64]) -> [f64; 3] {
+    let norm = |v: &[f64]| {
+        let n = (v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]).sqrt();
+        [v[3] / n, v[4] / n, v[5] / n, v[6] / n]
+    };
+    let (ra, rb) = (rot(norm(a)), rot(norm(b)));
+    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    // Raᵀ d and Raᵀ Rb.
+    let t: Vec<f64> = (0..3).map(|i| (0..3).map(|k| ra[k][i] * d[k]).sum()).collect();
+    let m = |i: usize, j: usize| (0..3).map(|k| ra[k][i] * rb[k][j]).sum::<f64>();
+    [t[0], t[1], m(1, 0).atan2(m(0, 0))]
+}
+
+fn numbers(line: &str) -> Vec<f64> {
+    line.split_whitespace().map(|f| f.parse().unwrap()).collect()
+}
+
+#[test]
+fn real_slice_associates_and_its_errors_match_an_independent_computation() {
+    let dir = slice();
+    let frames = read_frame_list(&dir.join("rgb.txt")).unwrap();
+    assert_eq!(frames.len(), 37);
+    let data = read_sequence(&dir, &TumOptions::default()).unwrap();
+    assert_eq!(data.p, 3);
+
+    // Brute-force association, as associate.py: all pairs under 0.02 s, closest first.
+    let load = |name: &str| -> Vec<Vec<f64>> {
+        std::fs::read_to_string(dir.join(name)).unwrap().lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()).map(numbers).collect()
+    };
+    let (gt, est) = (load("groundtruth.txt"), load("estimate-rgbdslam.txt"));
+    let brute = |other: &[Vec<f64>]| -> Vec<Option<usize>> {
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (i, f) in frames.iter().enumerate() {
+            for (j, o) in other.iter().enumerate() {
+                let d = (f.1 - o[0]).abs();
+                if d < 0.02 {
+                    pairs.push((d, i, j));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let mut out = vec![None; frames.len()];
+        let mut used = vec![false; other.len()];
+        for (_, i, j) in pairs {
+            if out[i].is_none() && !used[j] {
+                out[i] = Some(j);
+                used[j] = true;
+            }
+        }
+        out
+    };
+    let (ag, ae) = (brute(&gt), brute(&est));
+    let matched: Vec<usize> = (0..frames.len()).filter(|&i| ag[i].is_some() && ae[i].is_some()).collect();
+    assert!(matched.len() >= 30, "only {} frames associate", matched.len());
+    assert_eq!(data.len(), matched.len() - 1);
+
+    for (s, w) in data.samples.iter().zip(matched.windows(2)) {
+        let (i0, i1) = (w[0], w[1]);
+        assert_eq!(s.frame, frames[i1].2);
+        let re = rel_planar(&est[ae[i0].unwrap()][1..], &est[ae[i1].unwrap()][1..]);
+        let rg = rel_planar(&gt[ag[i0].unwrap()][1..], &gt[ag[i1].unwrap()][1..]);
+        let want = [re[0] - rg[0], re[1] - rg[1], re[2] - rg[2]];
+        for (got, want) in s.error.iter().zip(want) {
+            assert!((got - want).abs() < 1e-9, "frame {}: {:?} vs {want}", s.frame.display(), s.error);
+        }
+        // A good SLAM system on fr1/xyz: frame-to-frame errors of centimetres and a few degrees at most.
+        assert!(s.error[0].abs() < 0.05 && s.error[1].abs() < 0.05 && s.error[2].abs() < 0.1, "{:?}", s.error);
+    }
+    let full = read_sequence(&dir, &TumOptions { motion: MotionError::Full, ..Default::default() }).unwrap();
+    assert_eq!(full.p, 6);
+    assert_eq!(full.len(), data.len());
+}
+
+#[test]
+fn malformed_trajectory_lines_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("groundtruth.txt");
+    std::fs::write(&path, "# c\n1.0 0 0 0 0 0 0 1\n2.0 0 0 0 0 0 1\n").unwrap();
+    let msg = read_trajectory(&path).unwrap_err().to_string();
+    assert!(msg.contains("groundtruth.txt: line 3: expected 8 fields"), "{msg}");
+    std::fs::write(&path, "1.0 0 0 x 0 0 0 1\n").unwrap();
+    assert!(read_trajectory(&path).unwrap_err().to_string().contains("line 1: tz: expected a number"));
+}

@@ -1,0 +1,120 @@
+//! The methods a model is compared with.
+//!
+//! - `constant`: the one covariance C = (1/N) Σ e eᵀ of the training errors
+//!   (zero mean, as the sensor is assumed unbiased; Sec. V-E), fitted at training
+//!   time and kept in the run directory;
+//! - `oracle`: the labels' true covariance (simulation only), the upper bound;
+//! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use dice_model::covariance::{from_upper_triangle, upper_triangle};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::EvalError;
+
+/// A baseline named on the command line.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Method {
+    /// The training set's constant covariance.
+    Constant,
+    /// The true covariance of the labels.
+    Oracle,
+    /// Covariances read from a CSV file.
+    File(PathBuf),
+}
+
+impl Method {
+    /// Parses `constant`, `oracle` or `file:PATH`.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        match text.trim() {
+            "constant" => Ok(Method::Constant),
+            "oracle" => Ok(Method::Oracle),
+            "cello" => Err("the CELLO baseline is not implemented yet; use constant, oracle or file:PATH".into()),
+            t => match t.strip_prefix("file:") {
+                Some(p) if !p.is_empty() => Ok(Method::File(PathBuf::from(p))),
+                _ => Err(format!("unknown baseline `{t}`: expected constant, oracle or file:PATH")),
+            },
+        }
+    }
+
+    /// The name shown in tables.
+    pub fn label(&self) -> String {
+        match self {
+            Method::Constant => "constant".into(),
+            Method::Oracle => "oracle".into(),
+            Method::File(p) => format!("file:{}", p.display()),
+        }
+    }
+}
+
+/// The constant covariance of the training errors, as stored in `constant.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstantBaseline {
+    /// Dimension of the errors.
+    pub p: usize,
+    /// Number of training errors it was fitted on.
+    pub n: usize,
+    /// Upper triangle of C, row-major (`cov_i_j` order).
+    pub cov: Vec<f64>,
+}
+
+impl ConstantBaseline {
+    /// C = (1/N) Σ e eᵀ over `errors` (each of length p).
+    pub fn fit(errors: &[Vec<f64>]) -> Result<Self, EvalError> {
+        let p = errors.first().map(Vec::len).ok_or_else(|| EvalError::Invalid("no training errors".into()))?;
+        let mut c = DMatrix::<f64>::zeros(p, p);
+        for e in errors {
+            let v = nalgebra::DVector::from_row_slice(e);
+            c += &v * v.transpose();
+        }
+        c /= errors.len() as f64;
+        if c.clone().cholesky().is_none() {
+            return Err(EvalError::Invalid(
+                "the training errors' covariance is singular (a component is always zero, or two are proportional)".into(),
+            ));
+        }
+        Ok(Self { p, n: errors.len(), cov: upper_triangle(&c) })
+    }
+
+    /// The matrix C.
+    pub fn matrix(&self) -> DMatrix<f64> {
+        from_upper_triangle(&self.cov, self.p)
+    }
+}
+
+/// Looks up the covariance of each of `frames` in a covariance CSV read into `map`.
+pub fn match_frames(path: &Path, map: &HashMap<String, DMatrix<f64>>, frames: &[String]) -> Result<Vec<DMatrix<f64>>, EvalError> {
+    frames
+        .iter()
+        .map(|f| {
+            map.get(f).cloned().ok_or_else(|| {
+                EvalError::File(path.to_path_buf(), format!("no row for frame `{f}` of the dataset"))
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constant_is_the_zero_mean_second_moment() {
+        let errors = vec![vec![1.0, 2.0], vec![-1.0, 0.0], vec![3.0, -2.0]];
+        let c = ConstantBaseline::fit(&errors).unwrap().matrix();
+        // Σ e eᵀ / 3 by hand: xx = (1+1+9)/3, xy = (2+0−6)/3, yy = (4+0+4)/3.
+        let want = DMatrix::from_row_slice(2, 2, &[11.0 / 3.0, -4.0 / 3.0, -4.0 / 3.0, 8.0 / 3.0]);
+        assert!((c - want).abs().max() < 1e-12);
+    }
+
+    #[test]
+    fn parses_methods() {
+        assert_eq!(Method::parse("file:a/b.csv").unwrap(), Method::File("a/b.csv".into()));
+        assert!(Method::parse("magic").is_err());
+        assert!(Method::parse("cello").unwrap_err().contains("not implemented"));
+    }
+}

@@ -1,0 +1,122 @@
+//! The covariance CSV of DESIGN.md: `frame,cov_0_0,cov_0_1,…,cov_{p-1}_{p-1}`
+//! (the upper triangle, row-major), one row per frame.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::Path;
+
+use dice_model::covariance::{cov_column_names, dim_from_n_params, from_upper_triangle, upper_triangle};
+use nalgebra::DMatrix;
+
+use crate::EvalError;
+
+/// Writes a covariance CSV row by row (streaming): the header on creation,
+/// values in full `f64` precision.
+pub struct CovarianceWriter<W: Write> {
+    w: csv::Writer<W>,
+    p: usize,
+}
+
+impl<W: Write> CovarianceWriter<W> {
+    /// Starts the file with its header for p×p covariances.
+    pub fn new(out: W, p: usize) -> csv::Result<Self> {
+        let mut w = csv::Writer::from_writer(out);
+        let mut header = vec!["frame".to_string()];
+        header.extend(cov_column_names(p));
+        w.write_record(&header)?;
+        Ok(Self { w, p })
+    }
+
+    /// Writes one frame's covariance.
+    pub fn write(&mut self, frame: &str, r: &DMatrix<f64>) -> csv::Result<()> {
+        assert_eq!(r.nrows(), self.p);
+        let mut rec = vec![frame.to_string()];
+        rec.extend(upper_triangle(r).iter().map(|v| format!("{v:e}")));
+        self.w.write_record(&rec)
+    }
+
+    /// Flushes what is buffered.
+    pub fn finish(mut self) -> csv::Result<()> {
+        self.w.flush()?;
+        Ok(())
+    }
+}
+
+/// Reads a covariance CSV into frame → covariance, checking every matrix is
+/// positive definite. p is taken from the header.
+pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f64>>), EvalError> {
+    let file = std::fs::File::open(path).map_err(|e| EvalError::Io(path.to_path_buf(), e))?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
+    let file_err = |m: String| EvalError::File(path.to_path_buf(), m);
+    let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
+    if headers.get(0) != Some("frame") {
+        return Err(file_err("the first column must be `frame`".into()));
+    }
+    let q = headers.len() - 1;
+    let p = dim_from_n_params(q).filter(|&p| p <= 6).ok_or_else(|| {
+        file_err(format!("{q} covariance columns; expected p(p+1)/2 for some p from 1 to 6"))
+    })?;
+    let want = cov_column_names(p);
+    for (k, name) in want.iter().enumerate() {
+        if &headers[k + 1] != name {
+            return Err(file_err(format!("column {} is `{}`, expected `{name}`", k + 2, &headers[k + 1])));
+        }
+    }
+    let mut out = HashMap::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| EvalError::Line {
+            path: path.to_path_buf(),
+            line: e.position().map(|p| p.line()).unwrap_or(0),
+            message: format!("not a valid CSV row: {e}"),
+        })?;
+        let line = record.position().map(|p| p.line()).unwrap_or(0);
+        let line_err = |message: String| EvalError::Line { path: path.to_path_buf(), line, message };
+        let mut upper = Vec::with_capacity(q);
+        for (k, name) in want.iter().enumerate() {
+            let text = &record[k + 1];
+            match text.parse::<f64>() {
+                Ok(v) if v.is_finite() => upper.push(v),
+                _ => return Err(line_err(format!("column `{name}`: expected a finite number, found `{text}`"))),
+            }
+        }
+        let r = from_upper_triangle(&upper, p);
+        if r.clone().cholesky().is_none() {
+            return Err(line_err("the covariance is not positive definite".into()));
+        }
+        if out.insert(record[0].to_string(), r).is_some() {
+            return Err(line_err(format!("frame `{}` appears twice", &record[0])));
+        }
+    }
+    Ok((p, out))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn write_then_read_is_exact() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.csv");
+        let r = DMatrix::from_row_slice(2, 2, &[0.1234567890123, -0.01, -0.01, 3e-7 + 0.01]);
+        let mut buf = Vec::new();
+        let mut w = CovarianceWriter::new(&mut buf, 2).unwrap();
+        w.write("a/b.png", &r).unwrap();
+        w.finish().unwrap();
+        std::fs::write(&path, &buf).unwrap();
+        let (p, map) = read_covariances(&path).unwrap();
+        assert_eq!(p, 2);
+        assert_eq!(map["a/b.png"], r);
+    }
+
+    #[test]
+    fn bad_rows_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.csv");
+        std::fs::write(&path, "frame,cov_0_0\na,1\nb,-2\n").unwrap();
+        let msg = read_covariances(&path).unwrap_err().to_string();
+        assert!(msg.contains("line 3") && msg.contains("not positive definite"), "{msg}");
+        std::fs::write(&path, "frame,cov_0_0,cov_0_1\n").unwrap();
+        assert!(read_covariances(&path).unwrap_err().to_string().contains("p(p+1)/2"));
+    }
+}

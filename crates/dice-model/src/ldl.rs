@@ -1,0 +1,38 @@
+//! The LDL head and the Gaussian negative log-likelihood of Eq. 13 on Burn tensors.
+//!
+//! The network outputs α = [l, d] per sample (Eq. 10, layout as in
+//! [`crate::covariance`]). With R = L D(exp d) Lᵀ (Eq. 11) and u = L⁻¹e by
+//! forward substitution, u_k = e_k − Σ_{j<k} L_kj u_j, the per-sample loss is
+//! ½(Σ_k d_k + Σ_k u_k² exp(−d_k)) = ½(log|R| + eᵀR⁻¹e) (Eq. 12–13): no matrix
+//! is formed or inverted, and the loss is differentiable everywhere in α.
+
+use burn::tensor::Tensor;
+
+use crate::covariance::{lower_index, n_lower, n_params};
+
+/// ½(log|R| + eᵀR⁻¹e) per sample, shape `[batch]`, for α `[batch, q]` and e `[batch, p]`.
+pub fn ldl_nll(alpha: Tensor<2>, e: Tensor<2>) -> Tensor<1> {
+    let [batch, p] = e.dims();
+    assert_eq!(alpha.dims()[1], n_params(p), "alpha must have p(p+1)/2 columns");
+    let nl = n_lower(p);
+    let d = alpha.clone().narrow(1, nl, p);
+    // Forward substitution u = L⁻¹ e, one column at a time (p ≤ 6, so p² small ops).
+    let mut u: Vec<Tensor<2>> = Vec::with_capacity(p);
+    for k in 0..p {
+        let mut v = e.clone().narrow(1, k, 1);
+        for (j, uj) in u.iter().enumerate() {
+            let l_kj = alpha.clone().narrow(1, lower_index(k, j), 1);
+            v = v - l_kj * uj.clone();
+        }
+        u.push(v);
+    }
+    let u = Tensor::cat(u, 1);
+    let quad = (u.clone() * u * d.clone().neg().exp()).sum_dim(1);
+    let log_det = d.sum_dim(1);
+    ((log_det + quad) * 0.5).reshape([batch])
+}
+
+/// The loss of Eq. 13 as a mean over the batch (a scalar tensor of shape `[1]`).
+pub fn ldl_nll_loss(alpha: Tensor<2>, e: Tensor<2>) -> Tensor<1> {
+    ldl_nll(alpha, e).mean()
+}

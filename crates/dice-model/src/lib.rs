@@ -1,0 +1,34 @@
+//! `dice-model` owns the learned part of DICE (Liu et al., ICRA 2018): the
+//! convolutional network g_h of Eq. 10, the LDL head and Gaussian negative
+//! log-likelihood of Eq. 11–13 on any Burn device, the covariance maths in
+//! `f64` (LDL conversions both ways, the KL divergence of Eq. 5, error
+//! scaling), and a trained model's files (`model.json`, `model.bpk`).
+//!
+//! Nothing here prints or exits; errors are [`ModelError`].
+
+pub mod covariance;
+pub mod ldl;
+pub mod network;
+pub mod trained;
+
+pub use network::{DiceNet, NetworkConfig};
+pub use trained::{ModelMeta, TrainedModel};
+
+use std::path::PathBuf;
+
+/// What can go wrong building, loading or running a model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// An invalid architecture or metadata.
+    #[error("invalid model configuration: {0}")]
+    Config(String),
+    /// A model file could not be read or written.
+    #[error("{}: {}", .0.display(), .1)]
+    Io(PathBuf, #[source] std::io::Error),
+    /// A model file was read but is not a valid model.
+    #[error("{}: not a valid dice model file: {}", .0.display(), .1)]
+    Corrupt(PathBuf, String),
+    /// The network produced something no covariance can be built from.
+    #[error("prediction failed: {0}")]
+    Prediction(String),
+}

@@ -1,0 +1,168 @@
+//! The covariance network g_h of Eq. 10: a convolutional feature extractor f_k
+//! followed by a fully connected layer and a linear output of q = p(p+1)/2
+//! free parameters α = [l, d].
+//!
+//! The default is the network of Sec. V-C: a 48×64 greyscale input, two blocks
+//! of a 5×5 convolution with 32 kernels, leaky ReLU and 2×2 max-pooling, one
+//! fully connected layer of 256 units with leaky ReLU, dropout 0.5, and the
+//! linear output. `conv_channels: []` gives the reduced network of Sec. IV-B
+//! (no convolution), `hidden: 0` drops the fully connected layer.
+
+use burn::module::{Module, Param};
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{
+    Dropout, DropoutConfig, LeakyRelu, LeakyReluConfig, Linear, LinearConfig,
+    PaddingConfig2d,
+};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::covariance::n_params;
+
+/// The architecture, as stored in a run directory's `model.json` and in the
+/// `network` block of a training config. Every field has the paper's default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// Input image height in pixels (the paper: 48).
+    pub input_height: usize,
+    /// Input image width in pixels (the paper: 64).
+    pub input_width: usize,
+    /// Output channels of each convolution block; its length is the number of
+    /// blocks (the paper: `[32, 32]`; `[]` is the reduced network of Sec. IV-B).
+    pub conv_channels: Vec<usize>,
+    /// Side of the square convolution kernels, odd (the paper: 5).
+    pub kernel_size: usize,
+    /// Units of the fully connected layer; 0 for none (the paper: 256).
+    pub hidden: usize,
+    /// Dropout rate before the output layer (the paper: 0.5).
+    pub dropout: f64,
+    /// Negative slope of the leaky ReLU (Maas et al., the paper's ref. [9]: 0.01).
+    pub leaky_slope: f64,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            input_height: 48,
+            input_width: 64,
+            conv_channels: vec![32, 32],
+            kernel_size: 5,
+            hidden: 256,
+            dropout: 0.5,
+            leaky_slope: 0.01,
+        }
+    }
+}
+
+impl NetworkConfig {
+    /// Checks the architecture can be built, with a message naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.input_height == 0 || self.input_width == 0 {
+            return Err("input_height and input_width must be positive".into());
+        }
+        if self.kernel_size % 2 == 0 {
+            return Err(format!("kernel_size must be odd, got {}", self.kernel_size));
+        }
+        if self.conv_channels.contains(&0) {
+            return Err("conv_channels entries must be positive".into());
+        }
+        let (h, w) = self.feature_map_size();
+        if h == 0 || w == 0 {
+            return Err(format!(
+                "{} pooling blocks reduce a {}x{} input to nothing",
+                self.conv_channels.len(),
+                self.input_height,
+                self.input_width
+            ));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(format!("dropout must be in [0, 1), got {}", self.dropout));
+        }
+        Ok(())
+    }
+
+    /// Height and width after every 2×2 pooling (each halves, rounding down).
+    pub fn feature_map_size(&self) -> (usize, usize) {
+        let n = self.conv_channels.len() as u32;
+        (self.input_height >> n, self.input_width >> n)
+    }
+
+    /// Length r of the vectorised features f_k(ξ) (Eq. 4).
+    pub fn n_features(&self) -> usize {
+        let (h, w) = self.feature_map_size();
+        h * w * self.conv_channels.last().copied().unwrap_or(1)
+    }
+}
+
+/// The network g_h(ξ) = W f_k(ξ) + b of Eq. 10.
+#[derive(Module, Debug)]
+pub struct DiceNet {
+    convs: Vec<Conv2d>,
+    pool: MaxPool2d,
+    activation: LeakyRelu,
+    hidden: Option<Linear>,
+    dropout: Dropout,
+    output: Linear,
+}
+
+impl DiceNet {
+    /// A freshly initialised network for p-dimensional errors.
+    pub fn new(config: &NetworkConfig, p: usize, device: &Device) -> Self {
+        let pad = config.kernel_size / 2;
+        let mut convs = Vec::new();
+        let mut in_ch = 1;
+        for &out_ch in &config.conv_channels {
+            convs.push(
+                Conv2dConfig::new([in_ch, out_ch], [config.kernel_size, config.kernel_size])
+                    .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+                    .init(device),
+            );
+            in_ch = out_ch;
+        }
+        let features = config.n_features();
+        let (hidden, out_in) = if config.hidden > 0 {
+            (Some(LinearConfig::new(features, config.hidden).init(device)), config.hidden)
+        } else {
+            (None, features)
+        };
+        Self {
+            convs,
+            pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
+            activation: LeakyReluConfig::new().with_negative_slope(config.leaky_slope).init(),
+            hidden,
+            dropout: DropoutConfig::new(config.dropout).init(),
+            output: LinearConfig::new(out_in, n_params(p)).init(device),
+        }
+    }
+
+    /// Sets the output layer to W = 0, b = `alpha`, so that the network predicts the
+    /// covariance whose free parameters are `alpha` for every input (used to start
+    /// from the training set's constant covariance).
+    pub fn with_constant_output(mut self, alpha: &[f32]) -> Self {
+        let weight = self.output.weight.val();
+        let device = weight.device();
+        let dims = weight.dims();
+        assert_eq!(dims[1], alpha.len(), "alpha length must equal the output width");
+        self.output.weight = Param::from_tensor(Tensor::zeros(dims, &device));
+        self.output.bias = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(alpha.to_vec(), [alpha.len()]),
+            &device,
+        )));
+        self
+    }
+
+    /// α = g_h(ξ) for images `[batch, 1, height, width]`, returns `[batch, q]`.
+    pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
+        let mut x = images;
+        for conv in &self.convs {
+            x = self.pool.forward(self.activation.forward(conv.forward(x)));
+        }
+        let mut x: Tensor<2> = x.flatten(1, 3);
+        if let Some(hidden) = &self.hidden {
+            x = self.activation.forward(hidden.forward(x));
+        }
+        self.output.forward(self.dropout.forward(x))
+    }
+}

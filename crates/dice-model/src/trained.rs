@@ -1,0 +1,162 @@
+//! A trained covariance model: the network together with what is needed to
+//! turn its output into covariances in the data's units (the error scaling),
+//! saved as `model.json` (this metadata) beside `model.bpk` (Burn's weights).
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::covariance::{alpha_to_cov, n_params, unscale_alpha};
+use crate::network::{DiceNet, NetworkConfig};
+use crate::ModelError;
+
+/// Version of the `model.json` format; a file with another version is refused.
+pub const MODEL_FORMAT_VERSION: u32 = 1;
+
+/// Largest |d_k| (scaled units) accepted from the network at prediction time: the
+/// exponential stays finite and R stays positive definite in `f64`.
+pub const LOG_VARIANCE_LIMIT: f64 = 60.0;
+
+/// What `model.json` holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelMeta {
+    /// [`MODEL_FORMAT_VERSION`] at the time of writing.
+    pub format_version: u32,
+    /// The network's architecture.
+    pub network: NetworkConfig,
+    /// Dimension p of the errors.
+    pub p: usize,
+    /// Per-component scale s_k of the errors (their root mean square over the
+    /// training set): the network works on e_k / s_k.
+    pub error_scale: Vec<f64>,
+}
+
+impl ModelMeta {
+    /// Metadata for a new model, checking the scale is usable.
+    pub fn new(network: NetworkConfig, error_scale: Vec<f64>) -> Result<Self, ModelError> {
+        network.validate().map_err(ModelError::Config)?;
+        if error_scale.is_empty() || error_scale.len() > 6 {
+            return Err(ModelError::Config(format!(
+                "p must be between 1 and 6, got {}",
+                error_scale.len()
+            )));
+        }
+        if let Some(k) = error_scale.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(ModelError::Config(format!(
+                "error component e{k} has scale {} (all its training errors are zero or not finite)",
+                error_scale[k]
+            )));
+        }
+        Ok(Self { format_version: MODEL_FORMAT_VERSION, p: error_scale.len(), network, error_scale })
+    }
+}
+
+/// A network and its metadata, ready to predict.
+#[derive(Debug)]
+pub struct TrainedModel {
+    /// The network (in validation mode for prediction).
+    pub net: DiceNet,
+    /// Its metadata.
+    pub meta: ModelMeta,
+}
+
+/// File names inside a model directory.
+pub fn meta_path(dir: &Path) -> PathBuf {
+    dir.join("model.json")
+}
+/// File names inside a model directory.
+pub fn weights_path(dir: &Path) -> PathBuf {
+    dir.join("model.bpk")
+}
+
+impl TrainedModel {
+    /// Loads `model.json` and `model.bpk` from `dir` onto `device`.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self, ModelError> {
+        let mp = meta_path(dir);
+        let text = std::fs::read_to_string(&mp).map_err(|e| ModelError::Io(mp.clone(), e))?;
+        let meta: ModelMeta = serde_json::from_str(&text)
+            .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
+        if meta.format_version != MODEL_FORMAT_VERSION {
+            return Err(ModelError::Corrupt(
+                mp,
+                format!(
+                    "format version {} (this dice reads version {MODEL_FORMAT_VERSION})",
+                    meta.format_version
+                ),
+            ));
+        }
+        let meta = ModelMeta::new(meta.network, meta.error_scale)
+            .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
+        let net = load_weights(DiceNet::new(&meta.network, meta.p, device), &weights_path(dir))?;
+        Ok(Self { net: net.valid(), meta })
+    }
+
+    /// Free parameters α, in the data's units, for `n` images stored row-major
+    /// as `[n, height, width]` in `images`, evaluated `batch` at a time.
+    pub fn predict_alpha(&self, images: &[f32], batch: usize) -> Result<Vec<Vec<f64>>, ModelError> {
+        let (h, w) = (self.meta.network.input_height, self.meta.network.input_width);
+        let frame = h * w;
+        assert_eq!(images.len() % frame, 0, "images must be whole {h}x{w} frames");
+        let device = self.net_device();
+        let q = n_params(self.meta.p);
+        let nl = q - self.meta.p;
+        let mut out = Vec::with_capacity(images.len() / frame);
+        for chunk in images.chunks(frame * batch.max(1)) {
+            let n = chunk.len() / frame;
+            let x = Tensor::<4>::from_data(TensorData::new(chunk.to_vec(), [n, 1, h, w]), &device);
+            let alpha = self.net.forward(x).into_data();
+            let alpha = alpha.try_to_vec::<f32>().expect("network output is f32");
+            for row in alpha.chunks(q) {
+                let row: Vec<f64> = row.iter().map(|&v| v as f64).collect();
+                if let Some(k) = row.iter().position(|v| !v.is_finite())
+                    .or_else(|| row[nl..].iter().position(|v| v.abs() > LOG_VARIANCE_LIMIT).map(|k| k + nl))
+                {
+                    return Err(ModelError::Prediction(format!(
+                        "the network's output {k} for image {} is {} \
+                         (outside what a covariance can be built from)",
+                        out.len(),
+                        row[k]
+                    )));
+                }
+                out.push(unscale_alpha(&row, &self.meta.error_scale));
+            }
+        }
+        Ok(out)
+    }
+
+    /// Covariances R = L D Lᵀ in the data's units for `images` (see [`Self::predict_alpha`]).
+    pub fn predict_covariances(&self, images: &[f32], batch: usize) -> Result<Vec<DMatrix<f64>>, ModelError> {
+        Ok(self
+            .predict_alpha(images, batch)?
+            .iter()
+            .map(|a| alpha_to_cov(a, self.meta.p))
+            .collect())
+    }
+
+    fn net_device(&self) -> Device {
+        self.net.devices().into_iter().next().expect("the network has parameters")
+    }
+}
+
+/// Loads Burn weights from `path` into `net`, refusing a file that does not fit it.
+pub fn load_weights(net: DiceNet, path: &Path) -> Result<DiceNet, ModelError> {
+    if !path.exists() {
+        return Err(ModelError::Io(
+            path.to_path_buf(),
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        ));
+    }
+    net.try_load_file(path).map_err(|e| ModelError::Corrupt(path.to_path_buf(), format!("{e:?}")))
+}
+
+/// Saves the network's weights to `path` (a `.bpk` path). Burn's burnpack writer
+/// writes a scratch file and renames it into place, so the write is atomic.
+pub fn save_weights(net: &DiceNet, path: &Path) -> Result<(), ModelError> {
+    net.clone()
+        .save_file(path)
+        .map_err(|e| ModelError::Io(path.to_path_buf(), std::io::Error::other(format!("{e:?}"))))
+}

@@ -1,0 +1,129 @@
+//! The Burn LDL loss (Eq. 13) against a dense computation with an explicit
+//! determinant and inverse, its gradient against finite differences, and the
+//! network's covariances positive definite for extreme inputs.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use dice_model::covariance::{alpha_to_cov, n_params};
+use dice_model::{DiceNet, ModelMeta, NetworkConfig, TrainedModel};
+use nalgebra::{DMatrix, DVector};
+
+/// ½(ln det R + eᵀ R⁻¹ e) with R built densely and inverted.
+fn dense_half_nll(alpha: &[f64], e: &[f64]) -> f64 {
+    let p = e.len();
+    let r = alpha_to_cov(alpha, p);
+    let ev = DVector::from_row_slice(e);
+    let inv = r.clone().try_inverse().expect("invertible");
+    0.5 * (r.determinant().ln() + (ev.transpose() * inv * &ev)[(0, 0)])
+}
+
+fn pseudo_random(n: usize, seed: u64, spread: f64) -> Vec<f64> {
+    let mut s = seed.wrapping_add(0x9E3779B97F4A7C15);
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) * spread
+        })
+        .collect()
+}
+
+fn to_tensor(v: &[f64], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    let f: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+    Tensor::from_data(TensorData::new(f, [rows, cols]), device)
+}
+
+#[test]
+fn ldl_nll_matches_dense_formula_for_p_1_to_6() {
+    let device = Device::flex();
+    for p in 1..=6 {
+        let q = n_params(p);
+        let batch = 7;
+        let alpha = pseudo_random(batch * q, p as u64, 1.0);
+        let e = pseudo_random(batch * p, 100 + p as u64, 2.0);
+        let got = dice_model::ldl::ldl_nll(to_tensor(&alpha, batch, q, &device), to_tensor(&e, batch, p, &device))
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        for b in 0..batch {
+            let want = dense_half_nll(&alpha[b * q..(b + 1) * q], &e[b * p..(b + 1) * p]);
+            assert!(
+                (got[b] as f64 - want).abs() < 1e-3 * want.abs().max(1.0),
+                "p = {p}, sample {b}: burn {} vs dense {want}",
+                got[b]
+            );
+        }
+    }
+}
+
+#[test]
+fn ldl_nll_gradient_matches_finite_differences() {
+    let device = Device::flex().autodiff();
+    for p in 1..=6 {
+        let q = n_params(p);
+        let alpha = pseudo_random(q, 7 + p as u64, 0.8);
+        let e = pseudo_random(p, 70 + p as u64, 1.5);
+        let a = to_tensor(&alpha, 1, q, &device).require_grad();
+        let loss = dice_model::ldl::ldl_nll_loss(a.clone(), to_tensor(&e, 1, p, &device));
+        let grads = loss.backward();
+        let g = a.grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        let h = 1e-5;
+        for k in 0..q {
+            let (mut up, mut down) = (alpha.clone(), alpha.clone());
+            up[k] += h;
+            down[k] -= h;
+            let fd = (dense_half_nll(&up, &e) - dense_half_nll(&down, &e)) / (2.0 * h);
+            assert!(
+                (g[k] as f64 - fd).abs() < 2e-3 * fd.abs().max(1.0),
+                "p = {p}, dα_{k}: autodiff {} vs finite difference {fd}",
+                g[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn predicted_covariances_are_positive_definite_for_extreme_inputs() {
+    let device = Device::flex();
+    let network = NetworkConfig {
+        input_height: 12,
+        input_width: 16,
+        conv_channels: vec![4],
+        hidden: 8,
+        ..NetworkConfig::default()
+    };
+    let p = 3;
+    let meta = ModelMeta::new(network.clone(), vec![1e-3, 1.0, 50.0]).unwrap();
+    let model = TrainedModel { net: DiceNet::new(&network, p, &device), meta };
+    let frame = 12 * 16;
+    let mut images = Vec::new();
+    for level in [0.0_f32, 1.0, 10.0, -10.0] {
+        images.extend(std::iter::repeat_n(level, frame));
+    }
+    images.extend(pseudo_random(frame, 5, 20.0).iter().map(|&v| v as f32));
+    let covs = model.predict_covariances(&images, 2).unwrap();
+    assert_eq!(covs.len(), 5);
+    for (i, r) in covs.iter().enumerate() {
+        let sym: DMatrix<f64> = (r + r.transpose()) * 0.5;
+        assert!((r - &sym).abs().max() <= 1e-12 * r.abs().max(), "input {i}: not symmetric");
+        assert!(r.clone().cholesky().is_some(), "input {i}: not positive definite: {r}");
+        let eig = r.clone().symmetric_eigen().eigenvalues;
+        assert!(eig.iter().all(|&v| v > 0.0), "input {i}: eigenvalues {eig}");
+    }
+}
+
+#[test]
+fn constant_output_predicts_the_given_covariance() {
+    let device = Device::flex();
+    let network = NetworkConfig { input_height: 8, input_width: 8, conv_channels: vec![], hidden: 4, ..Default::default() };
+    let target = DMatrix::from_row_slice(2, 2, &[2.0, 0.6, 0.6, 0.5]);
+    let alpha = dice_model::covariance::cov_to_alpha(&target).unwrap();
+    let alpha32: Vec<f32> = alpha.iter().map(|&v| v as f32).collect();
+    let net = DiceNet::new(&network, 2, &device).with_constant_output(&alpha32);
+    let meta = ModelMeta::new(network, vec![1.0, 1.0]).unwrap();
+    let model = TrainedModel { net, meta };
+    let images: Vec<f32> = pseudo_random(3 * 64, 9, 1.0).iter().map(|&v| v as f32).collect();
+    for r in model.predict_covariances(&images, 8).unwrap() {
+        assert!((&r - &target).abs().max() < 1e-5, "{r}");
+    }
+}

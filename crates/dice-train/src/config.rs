@@ -1,0 +1,190 @@
+//! The training config, a JSON file (`configs/paper.json` holds the paper's
+//! hyper-parameters, Sec. V-C). Every field has a default; unknown fields are
+//! refused so a misspelt option is not silently ignored. Flags on the command
+//! line override the file.
+
+use std::path::{Path, PathBuf};
+
+use dice_model::NetworkConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::TrainError;
+
+/// The optimiser and its parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum OptimizerConfig {
+    /// Stochastic gradient descent, with (Nesterov) momentum as in the paper.
+    Sgd {
+        /// Step size (the paper: 1e-4).
+        learning_rate: f64,
+        /// Momentum (the paper: 0.9); 0 for none.
+        #[serde(default = "default_momentum")]
+        momentum: f64,
+        /// Nesterov momentum (the paper: true).
+        #[serde(default = "default_true")]
+        nesterov: bool,
+        /// L2 weight decay.
+        #[serde(default)]
+        weight_decay: f64,
+    },
+    /// Adam (Kingma and Ba).
+    Adam {
+        /// Step size.
+        learning_rate: f64,
+        /// First-moment decay.
+        #[serde(default = "default_beta1")]
+        beta1: f64,
+        /// Second-moment decay.
+        #[serde(default = "default_beta2")]
+        beta2: f64,
+        /// Denominator guard.
+        #[serde(default = "default_epsilon")]
+        epsilon: f64,
+        /// L2 weight decay.
+        #[serde(default)]
+        weight_decay: f64,
+    },
+}
+
+fn default_momentum() -> f64 {
+    0.9
+}
+fn default_true() -> bool {
+    true
+}
+fn default_beta1() -> f64 {
+    0.9
+}
+fn default_beta2() -> f64 {
+    0.999
+}
+fn default_epsilon() -> f64 {
+    1e-8
+}
+
+impl Default for OptimizerConfig {
+    fn default() -> Self {
+        OptimizerConfig::Sgd { learning_rate: 1e-4, momentum: 0.9, nesterov: true, weight_decay: 0.0 }
+    }
+}
+
+impl OptimizerConfig {
+    /// The step size.
+    pub fn learning_rate(&self) -> f64 {
+        match self {
+            OptimizerConfig::Sgd { learning_rate, .. } | OptimizerConfig::Adam { learning_rate, .. } => *learning_rate,
+        }
+    }
+
+    /// Overrides the step size.
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        match self {
+            OptimizerConfig::Sgd { learning_rate, .. } | OptimizerConfig::Adam { learning_rate, .. } => *learning_rate = lr,
+        }
+    }
+
+    /// A fresh Burn optimiser.
+    pub fn build(&self) -> burn::optim::ModuleOptimizer {
+        use burn::optim::decay::WeightDecayConfig;
+        use burn::optim::momentum::MomentumConfig;
+        let decay = |w: f64| (w > 0.0).then(|| WeightDecayConfig::new(w as f32));
+        match *self {
+            OptimizerConfig::Sgd { momentum, nesterov, weight_decay, .. } => burn::optim::SgdConfig::new()
+                // Burn's dampening defaults to 0.1; the paper's (PyTorch's) Nesterov SGD has none.
+                .with_momentum((momentum > 0.0).then_some(MomentumConfig { momentum, dampening: 0.0, nesterov }))
+                .with_weight_decay(decay(weight_decay))
+                .init(),
+            OptimizerConfig::Adam { beta1, beta2, epsilon, weight_decay, .. } => burn::optim::AdamConfig::new()
+                .with_beta_1(beta1 as f32)
+                .with_beta_2(beta2 as f32)
+                .with_epsilon(epsilon as f32)
+                .with_weight_decay(decay(weight_decay))
+                .init(),
+        }
+    }
+}
+
+/// Everything `dice train` needs besides the data.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The training dataset (overridden by `--data`), relative to the working directory.
+    pub data: Option<PathBuf>,
+    /// The architecture.
+    pub network: NetworkConfig,
+    /// The optimiser.
+    pub optimizer: OptimizerConfig,
+    /// Mini-batch size (the paper: 500).
+    pub batch_size: usize,
+    /// Number of passes over the training set.
+    pub epochs: usize,
+    /// Stop when the validation NLL has not improved for this many epochs; `null` never stops early.
+    pub patience: Option<usize>,
+    /// Fraction of the data held back for validation (early stopping and the best model).
+    pub validation_fraction: f64,
+    /// Seed of the split, the initial weights, the batch order and dropout.
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            data: None,
+            network: NetworkConfig::default(),
+            optimizer: OptimizerConfig::default(),
+            batch_size: 500,
+            epochs: 100,
+            patience: None,
+            validation_fraction: 0.1,
+            seed: 0,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads and checks a config file.
+    pub fn load(path: &Path) -> Result<Self, TrainError> {
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::Io(path.to_path_buf(), e))?;
+        let cfg: Self = serde_json::from_str(&text).map_err(|e| TrainError::Invalid(path.to_path_buf(), e.to_string()))?;
+        cfg.validate().map_err(|m| TrainError::Invalid(path.to_path_buf(), m))?;
+        Ok(cfg)
+    }
+
+    /// Checks the values make sense, naming the field that does not.
+    pub fn validate(&self) -> Result<(), String> {
+        self.network.validate().map_err(|m| format!("network: {m}"))?;
+        if self.batch_size == 0 {
+            return Err("batch_size must be at least 1".into());
+        }
+        if !(0.0..1.0).contains(&self.validation_fraction) {
+            return Err(format!("validation_fraction must be in [0, 1), got {}", self.validation_fraction));
+        }
+        let lr = self.optimizer.learning_rate();
+        if !(lr > 0.0 && lr.is_finite()) {
+            return Err(format!("optimizer.learning_rate must be positive, got {lr}"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers() {
+        let cfg: TrainConfig = serde_json::from_str("{}").unwrap();
+        assert_eq!(cfg.batch_size, 500);
+        assert_eq!(cfg.network.conv_channels, vec![32, 32]);
+        assert_eq!(cfg.optimizer, OptimizerConfig::Sgd { learning_rate: 1e-4, momentum: 0.9, nesterov: true, weight_decay: 0.0 });
+    }
+
+    #[test]
+    fn unknown_fields_are_refused() {
+        assert!(serde_json::from_str::<TrainConfig>(r#"{"epoch": 3}"#).is_err());
+        assert!(serde_json::from_str::<TrainConfig>(r#"{"network": {"hiden": 3}}"#).is_err());
+        let adam: TrainConfig = serde_json::from_str(r#"{"optimizer": {"kind": "adam", "learning_rate": 0.001}}"#).unwrap();
+        assert!(matches!(adam.optimizer, OptimizerConfig::Adam { beta2, .. } if beta2 == 0.999));
+    }
+}

@@ -1,0 +1,170 @@
+//! The training loop: mini-batch descent on the loss of Eq. 13, the mean over
+//! the batch of ½(Σd + eᵀR⁻¹e), in the scaled error units of
+//! [`dice_model::ModelMeta::error_scale`].
+//!
+//! Each epoch shuffles the training split with a seed derived from the run's
+//! seed and the epoch, and seeds dropout the same way, so an interrupted run
+//! resumed from its checkpoint repeats the uninterrupted one. After each epoch
+//! the validation split is scored (NLL, and KLD where true covariances exist),
+//! the best model is kept, metrics.csv and the checkpoint are rewritten, and
+//! training stops early once the validation NLL has not improved for
+//! `patience` epochs.
+
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::Device;
+use dice_data::batcher::TensorBatcher;
+use dice_data::split::epoch_order;
+use dice_model::DiceNet;
+use dice_model::covariance::{alpha_to_cov, kl_divergence};
+use dice_model::ldl::{ldl_nll, ldl_nll_loss};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::run::{RunDir, TrainState};
+use crate::{TrainConfig, TrainError};
+
+/// One row of `metrics.csv`. NLLs are per sample, in nats, in the data's units
+/// with the ½p ln 2π constant included (so −NLL is the LL that `dice eval` reports).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRow {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Mean training loss over the epoch's batches (dropout active).
+    pub train_nll: f64,
+    /// Validation NLL (no dropout), where there is a validation split.
+    pub val_nll: Option<f64>,
+    /// Validation KL divergence to the true covariance (Eq. 5), where known.
+    pub val_kld: Option<f64>,
+    /// Wall-clock seconds of the epoch.
+    pub seconds: f64,
+}
+
+/// Progress reported to the caller.
+pub enum Event<'a> {
+    /// An epoch begins.
+    EpochStart {
+        /// 1-based epoch.
+        epoch: usize,
+        /// Last epoch.
+        epochs: usize,
+        /// Batches in it.
+        batches: usize,
+    },
+    /// A batch is done.
+    Batch {
+        /// Its loss (Eq. 13, scaled units).
+        loss: f64,
+    },
+    /// An epoch is done and saved.
+    EpochEnd(&'a MetricsRow),
+}
+
+/// The prepared data of a run.
+pub struct FitData {
+    /// The training split.
+    pub train: TensorBatcher,
+    /// The validation split, if any.
+    pub valid: Option<TensorBatcher>,
+    /// True covariances of the validation split in scaled units, if known.
+    pub valid_true_cov: Option<Vec<DMatrix<f64>>>,
+    /// ½p ln 2π + Σ ln s_k: added to the scaled loss gives the NLL in data units.
+    pub nll_offset: f64,
+}
+
+/// Scores `net` (switched to validation mode) on `set`: mean scaled loss and mean KLD.
+pub fn validate(net: &DiceNet, set: &TensorBatcher, true_cov: Option<&[DMatrix<f64>]>, batch: usize) -> (f64, Option<f64>) {
+    let net = net.valid();
+    let mut total = 0.0;
+    let mut alphas: Vec<f32> = Vec::new();
+    for b in set.batches_in_order(batch) {
+        let alpha = net.forward(b.images);
+        if true_cov.is_some() {
+            alphas.extend(alpha.clone().into_data().try_to_vec::<f32>().expect("f32"));
+        }
+        let nll = ldl_nll(alpha, b.errors).sum().into_scalar::<f32>() as f64;
+        total += nll;
+    }
+    let kld = true_cov.map(|t| {
+        let p = t[0].nrows();
+        let q = alphas.len() / t.len();
+        let sum: f64 = alphas
+            .chunks(q)
+            .zip(t)
+            .map(|(a, rt)| {
+                let a: Vec<f64> = a.iter().map(|&v| v as f64).collect();
+                kl_divergence(&alpha_to_cov(&a, p), rt).unwrap_or(f64::INFINITY)
+            })
+            .sum();
+        sum / t.len() as f64
+    });
+    (total / set.len() as f64, kld)
+}
+
+/// Trains `net` (on the autodiff `device`) from `state` to `cfg.epochs`, saving as it goes.
+#[allow(clippy::too_many_arguments)]
+pub fn fit(
+    mut net: DiceNet,
+    mut optim: ModuleOptimizer,
+    mut state: TrainState,
+    data: &FitData,
+    cfg: &TrainConfig,
+    run: &RunDir,
+    device: &Device,
+    on: &mut dyn FnMut(Event),
+) -> Result<TrainState, TrainError> {
+    let n = data.train.len();
+    let bs = cfg.batch_size.min(n).max(1);
+    let batches = n.div_ceil(bs);
+    let lr = cfg.optimizer.learning_rate();
+    for epoch in state.epochs_done + 1..=cfg.epochs {
+        if let Some(p) = cfg.patience
+            && let Some((_, best_epoch)) = state.best
+            && state.epochs_done >= best_epoch + p
+        {
+            break;
+        }
+        let started = Instant::now();
+        on(Event::EpochStart { epoch, epochs: cfg.epochs, batches });
+        device.seed(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
+        let order = epoch_order(n, cfg.seed, epoch);
+        let mut loss_sum = 0.0;
+        for (b, idx) in order.chunks(bs).enumerate() {
+            let batch = data.train.batch(idx);
+            let loss = ldl_nll_loss(net.forward(batch.images), batch.errors);
+            let value = loss.clone().into_scalar::<f32>() as f64;
+            if !value.is_finite() {
+                return Err(TrainError::NonFinite { epoch, batch: b + 1, loss: value });
+            }
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            net = optim.step(lr, net, grads);
+            loss_sum += value * idx.len() as f64;
+            on(Event::Batch { loss: value });
+        }
+        let train_nll = loss_sum / n as f64 + data.nll_offset;
+        let (val_nll, val_kld) = match &data.valid {
+            Some(v) => {
+                let (nll, kld) = validate(&net, v, data.valid_true_cov.as_deref(), bs.max(256));
+                (Some(nll + data.nll_offset), kld)
+            }
+            None => (None, None),
+        };
+        let score = val_nll.unwrap_or(train_nll);
+        if !score.is_finite() {
+            return Err(TrainError::NonFinite { epoch, batch: batches, loss: score });
+        }
+        if state.best.is_none_or(|(best, _)| score < best) {
+            state.best = Some((score, epoch));
+            run.save_best(&net)?;
+        }
+        let row = MetricsRow { epoch, train_nll, val_nll, val_kld, seconds: started.elapsed().as_secs_f64() };
+        state.rows.push(row.clone());
+        state.epochs_done = epoch;
+        run.write_metrics(&state.rows)?;
+        run.save_checkpoint(&net, &optim, &mut state)?;
+        on(Event::EpochEnd(&row));
+    }
+    Ok(state)
+}

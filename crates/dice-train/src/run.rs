@@ -1,0 +1,157 @@
+//! The run directory: everything a trained model needs later, so that `eval`
+//! and `predict` take nothing but the directory.
+//!
+//! ```text
+//! RUN/config.json        the effective training config (flags applied, data path absolute)
+//! RUN/model.json         the model's metadata (architecture, p, error scaling)
+//! RUN/model.bpk          the weights of the best epoch (lowest validation NLL)
+//! RUN/constant.json      the constant-covariance baseline fitted on the training split
+//! RUN/metrics.csv        one row per epoch: epoch,train_nll,val_nll,val_kld,seconds
+//! RUN/checkpoint.json    the state after the last complete epoch, naming its files:
+//! RUN/checkpoint-NNNNNN/ weights.bpk and optimizer.bpk of that epoch
+//! ```
+//! Every file is written atomically (a temporary file renamed into place), and a
+//! checkpoint's files are complete before `checkpoint.json` points at them.
+
+use std::path::{Path, PathBuf};
+
+use burn::optim::ModuleOptimizer;
+use dice_data::atomic::write_atomic;
+use dice_model::trained::{load_weights, meta_path, save_weights, weights_path};
+use dice_model::DiceNet;
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+
+use crate::fit::MetricsRow;
+use crate::TrainError;
+
+/// Where training stands after a complete epoch (`checkpoint.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Epochs completed.
+    pub epochs_done: usize,
+    /// Lowest validation NLL so far and its epoch (1-based).
+    pub best: Option<(f64, usize)>,
+    /// The metrics of every completed epoch.
+    pub rows: Vec<MetricsRow>,
+    /// The checkpoint directory holding this epoch's weights and optimiser state.
+    pub checkpoint_dir: Option<String>,
+}
+
+/// A run directory.
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    /// Its path.
+    pub path: PathBuf,
+}
+
+impl RunDir {
+    /// Creates a new run directory; refuses one that already holds a model or a checkpoint.
+    pub fn create(path: &Path) -> Result<Self, TrainError> {
+        let run = Self { path: path.to_path_buf() };
+        for existing in [meta_path(path), run.file("checkpoint.json")] {
+            if existing.exists() {
+                return Err(TrainError::Invalid(
+                    path.to_path_buf(),
+                    format!(
+                        "already holds a run ({} exists); choose another --out, or continue it with --resume",
+                        existing.display()
+                    ),
+                ));
+            }
+        }
+        std::fs::create_dir_all(path).map_err(|e| TrainError::Io(path.to_path_buf(), e))?;
+        Ok(run)
+    }
+
+    /// Opens an existing run directory that holds a trained model.
+    pub fn open(path: &Path) -> Result<Self, TrainError> {
+        if !path.is_dir() {
+            return Err(TrainError::Invalid(path.to_path_buf(), "no such run directory".into()));
+        }
+        let meta = meta_path(path);
+        if !meta.exists() {
+            return Err(TrainError::Invalid(
+                path.to_path_buf(),
+                "not a run directory (no model.json); give the --out of a `dice train`".into(),
+            ));
+        }
+        Ok(Self { path: path.to_path_buf() })
+    }
+
+    /// A file in the run directory.
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.path.join(name)
+    }
+
+    /// Writes `value` as pretty JSON to `name`, atomically.
+    pub fn write_json<T: Serialize>(&self, name: &str, value: &T) -> Result<(), TrainError> {
+        let path = self.file(name);
+        let mut text = serde_json::to_string_pretty(value).expect("serialisable");
+        text.push('\n');
+        write_atomic(&path, text.as_bytes()).map_err(|e| TrainError::Io(path, e))
+    }
+
+    /// Reads JSON from `name`.
+    pub fn read_json<T: DeserializeOwned>(&self, name: &str) -> Result<T, TrainError> {
+        let path = self.file(name);
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::Io(path.clone(), e))?;
+        serde_json::from_str(&text).map_err(|e| TrainError::Invalid(path, format!("not valid: {e}")))
+    }
+
+    /// Saves the best model's weights.
+    pub fn save_best(&self, net: &DiceNet) -> Result<(), TrainError> {
+        Ok(save_weights(net, &weights_path(&self.path))?)
+    }
+
+    /// Rewrites `metrics.csv` from `rows`.
+    pub fn write_metrics(&self, rows: &[MetricsRow]) -> Result<(), TrainError> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(["epoch", "train_nll", "val_nll", "val_kld", "seconds"]).expect("in memory");
+        let opt = |v: Option<f64>| v.map(|v| format!("{v:.6}")).unwrap_or_default();
+        for r in rows {
+            w.write_record([
+                r.epoch.to_string(),
+                format!("{:.6}", r.train_nll),
+                opt(r.val_nll),
+                opt(r.val_kld),
+                format!("{:.3}", r.seconds),
+            ])
+            .expect("in memory");
+        }
+        let path = self.file("metrics.csv");
+        let bytes = w.into_inner().expect("in memory");
+        write_atomic(&path, &bytes).map_err(|e| TrainError::Io(path, e))
+    }
+
+    /// Saves a checkpoint: the weights and optimiser state into a fresh
+    /// `checkpoint-NNNNNN/`, then `checkpoint.json` pointing at it, then removes the
+    /// previous checkpoint directory.
+    pub fn save_checkpoint(&self, net: &DiceNet, optim: &ModuleOptimizer, state: &mut TrainState) -> Result<(), TrainError> {
+        let name = format!("checkpoint-{:06}", state.epochs_done);
+        let dir = self.file(&name);
+        std::fs::create_dir_all(&dir).map_err(|e| TrainError::Io(dir.clone(), e))?;
+        save_weights(net, &dir.join("weights.bpk"))?;
+        let opt_path = dir.join("optimizer.bpk");
+        optim
+            .save(&opt_path)
+            .map_err(|e| TrainError::Io(opt_path.clone(), std::io::Error::other(format!("{e:?}"))))?;
+        let previous = state.checkpoint_dir.replace(name.clone());
+        self.write_json("checkpoint.json", state)?;
+        if let Some(prev) = previous.filter(|p| *p != name) {
+            let _ = std::fs::remove_dir_all(self.file(&prev));
+        }
+        Ok(())
+    }
+
+    /// Loads the last checkpoint into `net` and `optim`.
+    pub fn load_checkpoint(&self, net: DiceNet, optim: ModuleOptimizer) -> Result<(DiceNet, ModuleOptimizer, TrainState), TrainError> {
+        let state: TrainState = self.read_json("checkpoint.json")?;
+        let dir = self.file(state.checkpoint_dir.as_deref().unwrap_or_default());
+        let net = load_weights(net, &dir.join("weights.bpk"))?;
+        let opt_path = dir.join("optimizer.bpk");
+        let optim = optim
+            .load(&opt_path)
+            .map_err(|e| TrainError::Invalid(opt_path.clone(), format!("cannot load the optimiser state: {e:?}")))?;
+        Ok((net, optim, state))
+    }
+}

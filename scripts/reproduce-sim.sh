@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# The paper's simulation experiment (Sec. IV) at the scale of the core issue:
+# 4000 training and 1000 test samples of the light sensor (different seeds, one
+# map), training with configs/light.json, and the comparison with the constant
+# and oracle covariances. Writes results/sim-light.md (the table, the training
+# time, and how much of the constant-to-oracle LL gap dice closes).
+# Usage: scripts/reproduce-sim.sh [WORKDIR]   (default: runs/sim)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+work=${1:-runs/sim}
+cargo build --release -q -p dice-cli
+dice=target/release/dice
+rm -rf "$work"
+mkdir -p "$work" results
+"$dice" simulate light --out "$work/train" --n 4000 --seed 11
+"$dice" simulate light --out "$work/test" --n 1000 --seed 12
+start=$(date +%s.%N)
+"$dice" train --config configs/light.json --data "$work/train" --out "$work/run"
+end=$(date +%s.%N)
+"$dice" eval --model "$work/run" --data "$work/test" --baseline constant,oracle | tee "$work/table.txt"
+"$dice" eval --model "$work/run" --data "$work/test" --baseline constant,oracle --json > "$work/eval.json"
+python3 - "$work" "$start" "$end" <<'PY'
+import csv, json, sys
+work, start, end = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+m = {r["method"]: r for r in json.load(open(f"{work}/eval.json"))["methods"]}
+d, c, o = m["dice"], m["constant"], m["oracle"]
+gap = (d["ll"] - c["ll"]) / (o["ll"] - c["ll"])
+rows = list(csv.DictReader(open(f"{work}/run/metrics.csv")))
+kld = [float(r["val_kld"]) for r in rows]
+lines = [
+    "# Simulated light sensor (Sec. IV): 4000 training, 1000 test samples",
+    "",
+    "Produced by `scripts/reproduce-sim.sh` on this machine.",
+    "",
+    "```",
+    open(f"{work}/table.txt").read().rstrip(),
+    "```",
+    "",
+    f"- training time (configs/light.json, {len(rows)} epochs): {end - start:.0f} s",
+    f"- dice's mean KLD / constant's: {d['kld'] / c['kld']:.3f}",
+    f"- share of the constant-to-oracle LL gap closed by dice: {100 * gap:.1f} %",
+    f"- validation KLD over the epochs: first {kld[0]:.4f}, lowest {min(kld):.4f}, last {kld[-1]:.4f}",
+]
+open("results/sim-light.md", "w").write("\n".join(lines) + "\n")
+print("\n".join(lines[7:]))
+PY

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Splices generated output into README.md between its markers, so that no number
+# in the README is typed by hand:
+#   <!-- demo-table -->   … <!-- /demo-table -->    from demo/table.txt (scripts/demo.sh)
+#   <!-- sim-results -->  … <!-- /sim-results -->   from results/sim-light.md (scripts/reproduce-sim.sh)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python3 - <<'PY'
+import re, pathlib
+readme = pathlib.Path("README.md")
+text = readme.read_text()
+def splice(text, tag, body):
+    pattern = re.compile(rf"(<!-- {tag} -->\n).*?(<!-- /{tag} -->)", re.S)
+    if not pattern.search(text):
+        raise SystemExit(f"README.md has no <!-- {tag} --> markers")
+    return pattern.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(2), text)
+demo = pathlib.Path("demo/table.txt")
+if demo.exists():
+    text = splice(text, "demo-table", "```\n" + demo.read_text().rstrip() + "\n```")
+sim = pathlib.Path("results/sim-light.md")
+if sim.exists():
+    body = "\n".join(sim.read_text().splitlines()[2:])
+    text = splice(text, "sim-results", body)
+readme.write_text(text)
+PY
