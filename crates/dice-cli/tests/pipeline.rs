@@ -84,3 +84,44 @@ fn predict_reads_folders_and_files_sorted() {
         assert!((a - b).abs() <= 1e-5 * b.abs(), "{a} vs {b}");
     }
 }
+
+fn metrics_without_time(run: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(run.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
+}
+
+#[test]
+fn resumed_run_repeats_the_uninterrupted_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = fixtures().join("light-test");
+    let cfg = tiny_config(tmp.path(), 4);
+    let (straight, resumed) = (tmp.path().join("straight"), tmp.path().join("resumed"));
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&straight)]);
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&resumed), "--epochs", "2"]);
+    ok(&["train", "--resume", s(&resumed), "--epochs", "4"]);
+    assert_eq!(metrics_without_time(&straight), metrics_without_time(&resumed));
+    let predict = |run: &std::path::Path| ok(&["predict", "--model", s(run), s(&data)]);
+    assert_eq!(predict(&straight), predict(&resumed), "same weights after resuming");
+}
+
+#[test]
+fn diverging_training_stops_and_keeps_the_last_good_epoch() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = fixtures().join("light-test");
+    let cfg = tiny_config(tmp.path(), 2);
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&run)]);
+    let best = std::fs::read(run.join("model.bpk")).unwrap();
+    let checkpoint = std::fs::read_to_string(run.join("checkpoint.json")).unwrap();
+    let err = fails(&["train", "--resume", s(&run), "--epochs", "4", "--learning-rate", "1e12"]);
+    assert!(err.contains("not finite") && err.contains("at epoch 3, batch"), "{err}");
+    assert_eq!(std::fs::read(run.join("model.bpk")).unwrap(), best);
+    assert_eq!(std::fs::read_to_string(run.join("checkpoint.json")).unwrap(), checkpoint);
+    assert_eq!(metrics_without_time(&run).len(), 3, "header and the two good epochs");
+    // The run goes on from its last good epoch with a sane step.
+    ok(&["train", "--resume", s(&run), "--epochs", "3", "--learning-rate", "0.001"]);
+    assert_eq!(metrics_without_time(&run).len(), 4);
+}

@@ -45,10 +45,11 @@ pub struct RunDir {
 }
 
 impl RunDir {
-    /// Creates a new run directory; refuses one that already holds a model or a checkpoint.
+    /// Creates a new run directory; refuses one that already holds trained weights or a
+    /// checkpoint (a run that failed before its first epoch can be started again).
     pub fn create(path: &Path) -> Result<Self, TrainError> {
         let run = Self { path: path.to_path_buf() };
-        for existing in [meta_path(path), run.file("checkpoint.json")] {
+        for existing in [weights_path(path), run.file("checkpoint.json")] {
             if existing.exists() {
                 return Err(TrainError::Invalid(
                     path.to_path_buf(),

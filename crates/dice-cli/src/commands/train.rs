@@ -242,8 +242,15 @@ fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
         bail!("{}: no checkpoint.json: not a run directory, or no epoch finished before it stopped", dir.display());
     }
     let mut cfg: TrainConfig = run.read_json("config.json")?;
+    // Only what does not change the data or the batches may differ from the original run.
+    if flags.data.is_some() || flags.seed.is_some() || flags.batch_size.is_some() {
+        bail!("--resume continues a run as it was configured: only --epochs and --learning-rate may be given");
+    }
     if let Some(e) = flags.epochs {
         cfg.epochs = e;
+    }
+    if let Some(lr) = flags.learning_rate {
+        cfg.optimizer.set_learning_rate(lr);
     }
     let info: RunInfo = run.read_json("run.json")?;
     let meta: ModelMeta = run.read_json("model.json")?;
@@ -255,7 +262,7 @@ fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
     let ad = device.clone().autodiff();
     let net = DiceNet::new(&meta.network, meta.p, &ad);
     let (net, optim, state) = run.load_checkpoint(net, cfg.optimizer.build())?;
-    if flags.epochs.is_some() {
+    if flags.epochs.is_some() || flags.learning_rate.is_some() {
         run.write_json("config.json", &cfg)?;
     }
     eprintln!("resuming {} after epoch {}", dir.display(), state.epochs_done);
