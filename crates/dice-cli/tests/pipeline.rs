@@ -125,3 +125,23 @@ fn diverging_training_stops_and_keeps_the_last_good_epoch() {
     ok(&["train", "--resume", s(&run), "--epochs", "3", "--learning-rate", "0.001"]);
     assert_eq!(metrics_without_time(&run).len(), 4);
 }
+
+#[test]
+fn tum_sequence_trains_evaluates_and_predicts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tum-fr1-xyz-37");
+    let cfg = tiny_config(tmp.path(), 1);
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&cfg), "--data", s(&seq), "--out", s(&run)]);
+    let json = ok(&["eval", "--model", s(&run), "--data", s(&seq), "--baseline", "constant", "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(report["p"], 3);
+    assert!(report["methods"][0]["kld"].is_null(), "no true covariance in a TUM sequence");
+    let n = report["methods"][0]["n"].as_u64().unwrap();
+    let csv = ok(&["predict", "--model", s(&run), s(&seq)]);
+    assert_eq!(csv.lines().count() as u64, n + 1);
+    assert!(csv.lines().nth(1).unwrap().starts_with("rgb/"), "{csv}");
+    // Full 6-DoF errors do not fit a planar model.
+    let err = fails(&["eval", "--model", s(&run), "--data", s(&seq), "--full-motion"]);
+    assert!(err.contains("6-dimensional errors"), "{err}");
+}

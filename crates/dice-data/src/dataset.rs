@@ -71,11 +71,6 @@ impl Dataset {
             samples: indices.iter().map(|&i| self.samples[i].clone()).collect(),
         }
     }
-
-    /// The errors as a row-major `[n, p]` matrix.
-    pub fn errors(&self) -> Vec<f64> {
-        self.samples.iter().flat_map(|s| s.error.iter().copied()).collect()
-    }
 }
 
 /// Every image file (png, jpg, jpeg) under `dir`, sorted by relative path, as a

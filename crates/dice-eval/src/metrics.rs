@@ -6,7 +6,7 @@
 //! - coverage: the fraction of samples with e_iᵀR_i⁻¹e_i below the χ²_p quantile
 //!   at 0.68, 0.95 and 0.99 (equal to those levels for a calibrated model).
 
-use dice_model::covariance::{kl_divergence, log_likelihood, mahalanobis_sq};
+use dice_model::covariance::{kl_divergence, log_likelihood_and_mahalanobis};
 use nalgebra::DMatrix;
 use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
@@ -47,8 +47,8 @@ pub fn score(errors: &[Vec<f64>], covs: &[DMatrix<f64>], true_covs: Option<&[DMa
     let not_pd = |i: usize| EvalError::Invalid(format!("covariance {i} is not positive definite"));
     let (mut ll, mut nees, mut inside) = (0.0, 0.0, [0usize; 3]);
     for (i, (e, r)) in errors.iter().zip(covs).enumerate() {
-        ll += log_likelihood(e, r).ok_or_else(|| not_pd(i))?;
-        let m = mahalanobis_sq(e, r).ok_or_else(|| not_pd(i))?;
+        let (l, m) = log_likelihood_and_mahalanobis(e, r).ok_or_else(|| not_pd(i))?;
+        ll += l;
         nees += m;
         for (c, t) in inside.iter_mut().zip(thresholds) {
             *c += usize::from(m <= t);

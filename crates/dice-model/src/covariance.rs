@@ -166,34 +166,30 @@ pub fn cov_column_names(p: usize) -> Vec<String> {
     names
 }
 
+/// The Cholesky factor of R and ln|R| = 2 Σ ln L_kk. `None` if R is not positive definite.
+fn cholesky_log_det(r: &DMatrix<f64>) -> Option<(nalgebra::Cholesky<f64, nalgebra::Dyn>, f64)> {
+    let ch = r.clone().cholesky()?;
+    let log_det = 2.0 * ch.l_dirty().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+    Some((ch, log_det))
+}
+
 /// KL(N(0, R̂) ‖ N(0, R*)) = ½(tr(R*⁻¹R̂) − p + ln|R*| − ln|R̂|), the direction of Eq. 5.
 /// `None` when either matrix is not positive definite.
 pub fn kl_divergence(r_hat: &DMatrix<f64>, r_true: &DMatrix<f64>) -> Option<f64> {
-    let p = r_hat.nrows() as f64;
-    let ch_true = r_true.clone().cholesky()?;
-    let ch_hat = r_hat.clone().cholesky()?;
-    let log_det = |c: &nalgebra::Cholesky<f64, nalgebra::Dyn>| {
-        2.0 * c.l_dirty().diagonal().iter().map(|v| v.ln()).sum::<f64>()
-    };
+    let (ch_true, log_det_true) = cholesky_log_det(r_true)?;
+    let (_, log_det_hat) = cholesky_log_det(r_hat)?;
     let trace = ch_true.solve(r_hat).trace();
-    Some(0.5 * (trace - p + log_det(&ch_true) - log_det(&ch_hat)))
+    Some(0.5 * (trace - r_hat.nrows() as f64 + log_det_true - log_det_hat))
 }
 
-/// ln N(e; 0, R) = −½(p ln 2π + ln|R| + eᵀR⁻¹e), in nats. `None` if R is not positive definite.
-pub fn log_likelihood(e: &[f64], r: &DMatrix<f64>) -> Option<f64> {
-    let p = e.len();
-    let ch = r.clone().cholesky()?;
-    let log_det = 2.0 * ch.l_dirty().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+/// ln N(e; 0, R) = −½(p ln 2π + ln|R| + eᵀR⁻¹e) in nats, and eᵀR⁻¹e, from one
+/// Cholesky factorisation. `None` if R is not positive definite.
+pub fn log_likelihood_and_mahalanobis(e: &[f64], r: &DMatrix<f64>) -> Option<(f64, f64)> {
+    let (ch, log_det) = cholesky_log_det(r)?;
     let ev = nalgebra::DVector::from_row_slice(e);
     let maha = ev.dot(&ch.solve(&ev));
-    Some(-0.5 * (p as f64 * (2.0 * std::f64::consts::PI).ln() + log_det + maha))
-}
-
-/// eᵀR⁻¹e by a Cholesky solve. `None` if R is not positive definite.
-pub fn mahalanobis_sq(e: &[f64], r: &DMatrix<f64>) -> Option<f64> {
-    let ch = r.clone().cholesky()?;
-    let ev = nalgebra::DVector::from_row_slice(e);
-    Some(ev.dot(&ch.solve(&ev)))
+    let ll = -0.5 * (e.len() as f64 * (2.0 * std::f64::consts::PI).ln() + log_det + maha);
+    Some((ll, maha))
 }
 
 #[cfg(test)]
@@ -286,7 +282,8 @@ mod tests {
         let r = spd(4, 9);
         assert!(kl_divergence(&r, &r).unwrap().abs() < 1e-10);
         // Standard normal in 2-D at e = (1, 1): −ln 2π − 1.
-        let ll = log_likelihood(&[1.0, 1.0], &DMatrix::identity(2, 2)).unwrap();
+        let (ll, maha) = log_likelihood_and_mahalanobis(&[1.0, 1.0], &DMatrix::identity(2, 2)).unwrap();
         assert!((ll - (-(2.0 * std::f64::consts::PI).ln() - 1.0)).abs() < 1e-12);
+        assert!((maha - 2.0).abs() < 1e-12);
     }
 }

@@ -64,11 +64,11 @@ pub struct TrainedModel {
     pub meta: ModelMeta,
 }
 
-/// File names inside a model directory.
+/// The metadata file of a model directory.
 pub fn meta_path(dir: &Path) -> PathBuf {
     dir.join("model.json")
 }
-/// File names inside a model directory.
+/// The weights file of a model directory.
 pub fn weights_path(dir: &Path) -> PathBuf {
     dir.join("model.bpk")
 }

@@ -18,7 +18,7 @@
 
 use std::path::Path;
 
-use nalgebra::{DMatrix, Matrix2, Vector2};
+use nalgebra::{Matrix2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -176,11 +176,6 @@ pub fn simulate_light(cfg: &LightConfig, out: &Path) -> Result<LightSummary, Sim
     let bytes = csv.into_inner().map_err(|e| SimError::Invalid(e.to_string()))?;
     dice_data::atomic::write_atomic(&labels, &bytes).map_err(io(&labels))?;
     Ok(LightSummary { n: cfg.n, mean_trace: trace_sum / cfg.n as f64 })
-}
-
-/// The true covariance as a dynamic matrix (for callers working in `DMatrix`).
-pub fn to_dmatrix(m: &Matrix2<f64>) -> DMatrix<f64> {
-    DMatrix::from_row_slice(2, 2, m.as_slice())
 }
 
 #[cfg(test)]

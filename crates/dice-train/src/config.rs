@@ -187,4 +187,16 @@ mod tests {
         let adam: TrainConfig = serde_json::from_str(r#"{"optimizer": {"kind": "adam", "learning_rate": 0.001}}"#).unwrap();
         assert!(matches!(adam.optimizer, OptimizerConfig::Adam { beta2, .. } if beta2 == 0.999));
     }
+
+    #[test]
+    fn bundled_configs_load() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let paper = TrainConfig::load(&dir.join("paper.json")).unwrap();
+        // Sec. V-C: 48x64 input, two 5x5x32 conv blocks, FC 256, dropout 0.5,
+        // SGD with Nesterov momentum 0.9, learning rate 1e-4, mini-batch 500, 6000 epochs.
+        assert_eq!(paper.network, NetworkConfig::default());
+        assert_eq!(paper.optimizer, OptimizerConfig::default());
+        assert_eq!((paper.batch_size, paper.epochs), (500, 6000));
+        TrainConfig::load(&dir.join("light.json")).unwrap();
+    }
 }
