@@ -2,13 +2,14 @@
 # The paper's simulation experiment (Sec. IV) at the scale of the core issue:
 # 4000 training and 1000 test samples of the light sensor (different seeds, one
 # map), training with configs/light.json, and the comparison with the constant
-# and oracle covariances. Writes results/sim-light.md (the table, the training
-# time, and how much of the constant-to-oracle LL gap dice closes).
+# CELLO and oracle covariances. Writes results/sim-light.md (the table, the
+# training time, how much of the constant-to-oracle LL gap dice closes) and the
+# figures in results/sim-light-figures/.
 # Usage: scripts/reproduce-sim.sh [WORKDIR]   (default: runs/sim)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${1:-runs/sim}
-cargo build --release -q -p dice-cli
+cargo build --release -q --workspace --all-targets  # the same build as the tests
 dice=target/release/dice
 rm -rf "$work"
 mkdir -p "$work" results
@@ -17,15 +18,20 @@ mkdir -p "$work" results
 start=$(date +%s.%N)
 "$dice" train --config configs/light.json --data "$work/train" --out "$work/run"
 end=$(date +%s.%N)
-"$dice" eval --model "$work/run" --data "$work/test" --baseline constant,oracle | tee "$work/table.txt"
-"$dice" eval --model "$work/run" --data "$work/test" --baseline constant,oracle --json > "$work/eval.json"
+"$dice" eval --model "$work/run" --data "$work/test" --baseline constant,cello,oracle --fit-scale \
+    --plots "$work/plots" | tee "$work/table.txt"
+"$dice" eval --model "$work/run" --data "$work/test" --baseline constant,cello,oracle --json > "$work/eval.json"
+"$dice" plot-training "$work/run" --out "$work/plots/training.png"
+mkdir -p results/sim-light-figures
+cp "$work"/plots/*.png results/sim-light-figures/
 python3 - "$work" "$start" "$end" <<'PY'
 import csv, json, sys
 work, start, end = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 m = {r["method"]: r for r in json.load(open(f"{work}/eval.json"))["methods"]}
-d, c, o = m["dice"], m["constant"], m["oracle"]
+d, c, o, ce = m["dice"], m["constant"], m["oracle"], m["cello"]
 gap = (d["ll"] - c["ll"]) / (o["ll"] - c["ll"])
 rows = list(csv.DictReader(open(f"{work}/run/metrics.csv")))
+cello = json.load(open(f"{work}/run/cello.json"))
 kld = [float(r["val_kld"]) for r in rows]
 lines = [
     "# Simulated light sensor (Sec. IV): 4000 training, 1000 test samples",
@@ -39,6 +45,10 @@ lines = [
     f"- training time (configs/light.json, {len(rows)} epochs): {end - start:.0f} s",
     f"- dice's mean KLD / constant's: {d['kld'] / c['kld']:.3f}",
     f"- share of the constant-to-oracle LL gap closed by dice: {100 * gap:.1f} %",
+    f"- CELLO's LL {ce['ll']:.4f}: between the constant ({c['ll']:.4f}) and the oracle ({o['ll']:.4f}): "
+    f"{c['ll'] < ce['ll'] < o['ll']}; dice above CELLO by {d['ll'] - ce['ll']:.4f} nats",
+    f"- CELLO's hyper-parameters, chosen on the validation split: k = {cello['k']}, "
+    f"h = {cello['bandwidth']}, w0 = {cello['prior_weight']}",
     f"- validation KLD over the epochs: first {kld[0]:.4f}, lowest {min(kld):.4f}, last {kld[-1]:.4f}",
 ]
 open("results/sim-light.md", "w").write("\n".join(lines) + "\n")

@@ -3,6 +3,7 @@
 # in the README is typed by hand:
 #   <!-- demo-table -->   … <!-- /demo-table -->    from demo/table.txt (scripts/demo.sh)
 #   <!-- sim-results -->  … <!-- /sim-results -->   from results/sim-light.md (scripts/reproduce-sim.sh)
+#   <!-- bench-cello -->  … <!-- /bench-cello -->   from results/bench-cello.txt (scripts/bench-cello.sh)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 - <<'PY'
@@ -21,5 +22,8 @@ sim = pathlib.Path("results/sim-light.md")
 if sim.exists():
     body = "\n".join(sim.read_text().splitlines()[2:])
     text = splice(text, "sim-results", body)
+bench = pathlib.Path("results/bench-cello.txt")
+if bench.exists():
+    text = splice(text, "bench-cello", "```\n" + bench.read_text().rstrip() + "\n```")
 readme.write_text(text)
 PY

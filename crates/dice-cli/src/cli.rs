@@ -40,6 +40,17 @@ pub enum Command {
     Eval(Eval),
     /// Write predicted covariances (CSV) for frames or data sets.
     Predict(Predict),
+    /// Draw a run's training curves (NLL and KLD per epoch) as a PNG.
+    PlotTraining(PlotTraining),
+}
+
+#[derive(Args, Debug)]
+pub struct PlotTraining {
+    /// The run directory.
+    pub run: PathBuf,
+    /// The PNG to write (default: RUN/training.png).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -141,12 +152,20 @@ pub struct Eval {
     /// Data set to score on.
     #[arg(long)]
     pub data: PathBuf,
-    /// Baselines, comma-separated: constant, oracle, file:PATH.
+    /// Baselines, comma-separated: constant, cello, oracle, file:PATH.
     #[arg(long, value_delimiter = ',')]
     pub baseline: Vec<String>,
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Also report each method's LL after scaling its covariances by the one factor
+    /// that maximises the LL on the run's validation split (fitted at training time).
+    #[arg(long)]
+    pub fit_scale: bool,
+    /// Write figures (PNG) into this directory: trace against squared error, NEES
+    /// histograms, and covariance ellipses for p = 2.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
     /// Frames per network batch.
     #[arg(long, default_value_t = 256)]
     pub batch_size: usize,

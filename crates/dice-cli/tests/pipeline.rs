@@ -145,3 +145,34 @@ fn tum_sequence_trains_evaluates_and_predicts() {
     let err = fails(&["eval", "--model", s(&run), "--data", s(&seq), "--full-motion"]);
     assert!(err.contains("6-dimensional errors"), "{err}");
 }
+
+#[test]
+fn cello_scale_fit_and_figures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let cfg = tiny_config(tmp.path(), 2);
+    let out = ok(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-train")), "--out", s(&run)]);
+    assert!(out.contains("CELLO: k = "), "the chosen hyper-parameters are printed: {out}");
+    let cello: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("cello.json")).unwrap()).unwrap();
+    assert!(cello["k"].as_u64().unwrap() >= 8 && cello["search"].as_array().unwrap().len() > 10);
+    let plots = tmp.path().join("plots");
+    let json = ok(&[
+        "eval", "--model", s(&run), "--data", s(&fixtures().join("light-test")),
+        "--baseline", "constant,cello,oracle", "--fit-scale", "--plots", s(&plots), "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let methods = report["methods"].as_array().unwrap();
+    assert_eq!(methods.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(), ["dice", "constant", "cello", "oracle"]);
+    for m in methods {
+        let (scale, ll, scaled) = (m["scale"].as_f64().unwrap(), m["ll"].as_f64().unwrap(), m["ll_scaled"].as_f64().unwrap());
+        assert!(scale > 0.0 && scaled.is_finite() && ll.is_finite(), "{m}");
+    }
+    for f in ["trace.png", "nees-dice.png", "nees-cello.png", "nees-constant.png", "nees-oracle.png", "ellipses.png"] {
+        let img = image::open(plots.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(img.width() >= 800, "{f}");
+    }
+    let table = ok(&["eval", "--model", s(&run), "--data", s(&fixtures().join("light-test")), "--baseline", "cello", "--fit-scale"]);
+    assert!(table.lines().next().unwrap().contains("LL@scale") && table.contains("\ncello "), "{table}");
+    ok(&["plot-training", s(&run)]);
+    assert!(image::open(run.join("training.png")).is_ok());
+}

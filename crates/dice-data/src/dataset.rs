@@ -3,7 +3,8 @@
 //!
 //! `labels.csv` has a header row; `frame` (a path relative to the directory)
 //! and `e0` … `e{p-1}` are required, `timestamp` and the true covariance's
-//! upper triangle `cov_i_j` (i ≤ j) are optional, other columns are ignored.
+//! upper triangle `cov_i_j` (i ≤ j) are optional, and so are `x` and `y` (a
+//! position, used only to place figures); other columns are ignored.
 
 use std::collections::HashMap;
 use std::path::{Component, Path, PathBuf};
@@ -24,6 +25,8 @@ pub struct Sample {
     pub timestamp: Option<f64>,
     /// The true covariance of the error, where known (simulation).
     pub true_cov: Option<DMatrix<f64>>,
+    /// Where the sample was taken, from optional `x` and `y` columns (for figures only).
+    pub position: Option<(f64, f64)>,
     /// The line of the file this sample came from (for error messages); 0 for none.
     pub line: u64,
 }
@@ -99,7 +102,7 @@ pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
     }
     let samples = frames
         .into_iter()
-        .map(|frame| Sample { frame, error: Vec::new(), timestamp: None, true_cov: None, line: 0 })
+        .map(|frame| Sample { frame, error: Vec::new(), timestamp: None, true_cov: None, position: None, line: 0 })
         .collect();
     Ok(Dataset { root: dir.to_path_buf(), source: dir.to_path_buf(), p: 0, samples })
 }
@@ -176,6 +179,7 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
         Some(cov_cols.into_iter().map(Option::unwrap).collect::<Vec<_>>())
     };
     let ts_col = col.get("timestamp").copied();
+    let xy_cols = col.get("x").copied().zip(col.get("y").copied());
 
     let mut samples = Vec::new();
     for record in reader.records() {
@@ -212,7 +216,8 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
                 Some(r)
             }
         };
-        samples.push(Sample { frame, error, timestamp, true_cov, line });
+        let position = xy_cols.and_then(|(x, y)| Some((record[x].parse().ok()?, record[y].parse().ok()?)));
+        samples.push(Sample { frame, error, timestamp, true_cov, position, line });
     }
     if samples.is_empty() {
         return Err(file_err("no data rows after the header".into()));

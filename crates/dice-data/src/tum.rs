@@ -232,6 +232,7 @@ pub fn read_sequence(dir: &Path, options: &TumOptions) -> Result<Dataset, DataEr
                 error: relative_motion_error(&est[e0].pose, &est[e1].pose, &gt[g0].pose, &gt[g1].pose, options.motion),
                 timestamp: Some(frames[i].1),
                 true_cov: None,
+                position: Some((gt[g1].pose.translation.x, gt[g1].pose.translation.y)),
                 line: frames[i].0,
             }
         })

@@ -3,6 +3,8 @@
 //! - `constant`: the one covariance C = (1/N) Σ e eᵀ of the training errors
 //!   (zero mean, as the sensor is assumed unbiased; Sec. V-E), fitted at training
 //!   time and kept in the run directory;
+//! - `cello`: CELLO's kernel estimate over the training errors ([`crate::cello`]),
+//!   fitted at training time and kept in the run directory;
 //! - `oracle`: the labels' true covariance (simulation only), the upper bound;
 //! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
 
@@ -20,6 +22,8 @@ use crate::EvalError;
 pub enum Method {
     /// The training set's constant covariance.
     Constant,
+    /// CELLO, fitted on the training split.
+    Cello,
     /// The true covariance of the labels.
     Oracle,
     /// Covariances read from a CSV file.
@@ -27,15 +31,15 @@ pub enum Method {
 }
 
 impl Method {
-    /// Parses `constant`, `oracle` or `file:PATH`.
+    /// Parses `constant`, `cello`, `oracle` or `file:PATH`.
     pub fn parse(text: &str) -> Result<Self, String> {
         match text.trim() {
             "constant" => Ok(Method::Constant),
             "oracle" => Ok(Method::Oracle),
-            "cello" => Err("the CELLO baseline is not implemented yet; use constant, oracle or file:PATH".into()),
+            "cello" => Ok(Method::Cello),
             t => match t.strip_prefix("file:") {
                 Some(p) if !p.is_empty() => Ok(Method::File(PathBuf::from(p))),
-                _ => Err(format!("unknown baseline `{t}`: expected constant, oracle or file:PATH")),
+                _ => Err(format!("unknown baseline `{t}`: expected constant, cello, oracle or file:PATH")),
             },
         }
     }
@@ -44,6 +48,7 @@ impl Method {
     pub fn label(&self) -> String {
         match self {
             Method::Constant => "constant".into(),
+            Method::Cello => "cello".into(),
             Method::Oracle => "oracle".into(),
             Method::File(p) => format!("file:{}", p.display()),
         }
@@ -86,6 +91,16 @@ impl ConstantBaseline {
     }
 }
 
+/// The scalar c that maximises the mean log-likelihood of `errors` under the
+/// covariances c·R_i: d/dc Σ −½(p ln c + m_i / c) = 0 gives c = (1/Np) Σ m_i,
+/// m_i = e_iᵀR_i⁻¹e_i (the NEES over p). Fitted on held-out training data, it
+/// separates a method's learned shape from its learned scale (`eval --fit-scale`).
+pub fn fit_scale(errors: &[Vec<f64>], covs: &[DMatrix<f64>]) -> Result<f64, EvalError> {
+    let p = errors.first().map_or(1, Vec::len) as f64;
+    let nees = crate::metrics::score(errors, covs, None)?.nees;
+    Ok(nees / p)
+}
+
 /// Looks up the covariance of each of `frames` in a covariance CSV read into `map`.
 pub fn match_frames(path: &Path, map: &HashMap<String, DMatrix<f64>>, frames: &[String]) -> Result<Vec<DMatrix<f64>>, EvalError> {
     frames
@@ -112,9 +127,21 @@ mod tests {
     }
 
     #[test]
+    fn fitted_scale_maximises_the_likelihood() {
+        let errors = vec![vec![1.0, 0.5], vec![-0.3, 2.0], vec![0.7, -1.1]];
+        let covs = vec![DMatrix::from_row_slice(2, 2, &[0.5, 0.1, 0.1, 0.8]); 3];
+        let c = fit_scale(&errors, &covs).unwrap();
+        let ll = |c: f64| {
+            let scaled: Vec<DMatrix<f64>> = covs.iter().map(|r| r * c).collect();
+            crate::metrics::score(&errors, &scaled, None).unwrap().ll
+        };
+        assert!(ll(c) > ll(c * 1.01) && ll(c) > ll(c * 0.99), "c = {c} is not the maximum");
+    }
+
+    #[test]
     fn parses_methods() {
         assert_eq!(Method::parse("file:a/b.csv").unwrap(), Method::File("a/b.csv".into()));
         assert!(Method::parse("magic").is_err());
-        assert!(Method::parse("cello").unwrap_err().contains("not implemented"));
+        assert_eq!(Method::parse("cello").unwrap(), Method::Cello);
     }
 }

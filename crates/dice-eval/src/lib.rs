@@ -2,11 +2,11 @@
 //! with: the metrics of DESIGN.md (mean log-likelihood, KL divergence of Eq. 5,
 //! NEES and χ² coverage), the baselines (the constant covariance fitted on the
 //! training errors, the `oracle` true covariance, a covariance CSV such as a
-//! sensor's own Cramér–Rao bound), and the covariance CSV format itself.
-//!
-//! CELLO (Vega-Brown et al., ICRA 2013) will be another [`baseline::Method`].
+//! sensor's own Cramér–Rao bound), CELLO (Vega-Brown et al., ICRA 2013, in
+//! [`cello`]), the scale fit, and the covariance CSV format itself.
 
 pub mod baseline;
+pub mod cello;
 pub mod covcsv;
 pub mod metrics;
 

@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use dice_eval::baseline::{ConstantBaseline, Method, match_frames};
+use dice_eval::cello::Cello;
 use dice_eval::covcsv::read_covariances;
 use dice_eval::metrics::{Scores, score};
 use dice_model::TrainedModel;
@@ -10,6 +11,7 @@ use nalgebra::DMatrix;
 use serde::Serialize;
 
 use crate::backend;
+use super::plots;
 use crate::cli::{Compute, Eval};
 
 #[derive(Serialize)]
@@ -17,6 +19,11 @@ struct Row {
     method: String,
     #[serde(flatten)]
     scores: Scores,
+    /// With `--fit-scale`: the factor fitted at training time, and the LL under c·R.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    scale: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ll_scaled: Option<f64>,
 }
 
 #[derive(Serialize)]
@@ -44,18 +51,31 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let errors: Vec<Vec<f64>> = data.samples.iter().map(|s| s.error.clone()).collect();
     let frames: Vec<String> = (0..data.len()).map(|i| super::frame_key(&data, i)).collect();
 
-    let mut dice = Vec::with_capacity(data.len());
-    super::predict_dataset(&model, &data, args.batch_size, |_, covs| {
-        dice.extend(covs);
+    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
+    let cello = if methods.contains(&Method::Cello) {
+        let mut c: Cello = run.read_json("cello.json")?;
+        c.build_tree()?;
+        Some(c)
+    } else {
+        None
+    };
+    let (mut dice, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new());
+    super::for_each_chunk(&data, h, w, |_, images| {
+        dice.extend(super::predict(&model, &images, args.batch_size)?);
+        if let Some(c) = &cello {
+            cello_covs.extend(super::frame_features(&images, h, w).iter().map(|f| c.predict(f)));
+        }
         Ok(())
     })?;
-    let mut rows = vec![Row { method: "dice".into(), scores: score(&errors, &dice, truth.as_deref())? }];
+    let calibration: Option<super::Calibration> = if args.fit_scale { Some(run.read_json("calibration.json")?) } else { None };
+    let mut all: Vec<(String, Vec<DMatrix<f64>>)> = vec![("dice".into(), dice)];
     for m in &methods {
         let covs = match m {
             Method::Constant => {
                 let c: ConstantBaseline = run.read_json("constant.json")?;
                 vec![c.matrix(); data.len()]
             }
+            Method::Cello => std::mem::take(&mut cello_covs),
             Method::Oracle => match &truth {
                 Some(t) => t.clone(),
                 None => bail!("the oracle baseline needs the true covariance (cov_i_j columns) in {}", data.source.display()),
@@ -68,32 +88,56 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
                 match_frames(path, &map, &frames)?
             }
         };
-        let scores = score(&errors, &covs, truth.as_deref()).with_context(|| format!("scoring {}", m.label()))?;
-        rows.push(Row { method: m.label(), scores });
+        all.push((m.label(), covs));
+    }
+    let mut rows = Vec::new();
+    for (method, covs) in &all {
+        let scores = score(&errors, covs, truth.as_deref()).with_context(|| format!("scoring {method}"))?;
+        let scale = calibration.as_ref().and_then(|c| c.scales.get(method).copied());
+        let ll_scaled = match scale {
+            Some(c) => Some(score(&errors, &covs.iter().map(|r| r * c).collect::<Vec<_>>(), None)?.ll),
+            None => None,
+        };
+        rows.push(Row { method: method.clone(), scores, scale, ll_scaled });
+    }
+    if let Some(dir) = &args.plots {
+        plots::draw(dir, &data, &all, truth.as_deref())?;
     }
     if args.json {
         let report = Report { model: run.path.display().to_string(), data: data.source.display().to_string(), p: data.p, methods: rows };
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", table(&rows));
+        print!("{}", table(&rows, args.fit_scale));
+        if let Some(c) = &calibration {
+            println!("(scale: the factor c maximising the LL of c·R on the run's {} split, {} samples; LL@scale: the LL above under c·R)", c.split, c.n);
+        }
     }
     Ok(())
 }
 
 /// The comparison table: one row per method.
-fn table(rows: &[Row]) -> String {
+fn table(rows: &[Row], with_scale: bool) -> String {
     let width = rows.iter().map(|r| r.method.len()).max().unwrap_or(6).max(6);
     let mut out = format!(
-        "{:<width$} {:>10} {:>10} {:>9} {:>7} {:>7} {:>7} {:>7}\n",
+        "{:<width$} {:>10} {:>10} {:>9} {:>7} {:>7} {:>7} {:>7}",
         "method", "LL", "KLD", "NEES", "cov68", "cov95", "cov99", "n"
     );
+    if with_scale {
+        out += &format!(" {:>9} {:>10}", "scale", "LL@scale");
+    }
+    out.push('\n');
     for r in rows {
         let s = &r.scores;
         let kld = s.kld.map(|k| format!("{k:.4}")).unwrap_or_else(|| "-".into());
         out += &format!(
-            "{:<width$} {:>10.4} {:>10} {:>9.3} {:>7.3} {:>7.3} {:>7.3} {:>7}\n",
+            "{:<width$} {:>10.4} {:>10} {:>9.3} {:>7.3} {:>7.3} {:>7.3} {:>7}",
             r.method, s.ll, kld, s.nees, s.coverage[0], s.coverage[1], s.coverage[2], s.n
         );
+        if with_scale {
+            let opt = |v: Option<f64>, prec: usize| v.map(|v| format!("{v:.prec$}")).unwrap_or_else(|| "-".into());
+            out += &format!(" {:>9} {:>10}", opt(r.scale, 3), opt(r.ll_scaled, 4));
+        }
+        out.push('\n');
     }
     out
 }

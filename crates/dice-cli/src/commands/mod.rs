@@ -2,15 +2,20 @@
 //! predicting a data set's covariances in bounded memory.
 
 mod eval;
+mod plots;
 mod predict;
 mod simulate;
 mod train;
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use dice_data::tum::{MotionError, TumOptions};
 use dice_data::Dataset;
+use dice_eval::cello::{N_FEATURES, features};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use dice_model::TrainedModel;
 use nalgebra::DMatrix;
 
@@ -27,6 +32,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::FineTune(args) => train::fine_tune(args, &cli.compute),
         Command::Eval(args) => eval::eval(args, &cli.compute),
         Command::Predict(args) => predict::predict(args, &cli.compute),
+        Command::PlotTraining(args) => plots::plot_training(args),
     }
 }
 
@@ -59,23 +65,35 @@ fn check_dimension(model: &TrainedModel, data: &Dataset, model_dir: &Path) -> Re
     Ok(())
 }
 
-/// The model's covariances for every frame of `data`, decoded and predicted
-/// [`PREDICT_CHUNK`] frames at a time; `each` is called after every chunk with
-/// the chunk's first index and covariances.
-fn predict_dataset(
-    model: &TrainedModel,
-    data: &Dataset,
-    batch: usize,
-    mut each: impl FnMut(usize, Vec<DMatrix<f64>>) -> Result<()>,
-) -> Result<()> {
-    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
+/// Decodes the frames of `data` at `h × w`, [`PREDICT_CHUNK`] at a time, and hands
+/// each chunk's first index and images to `each`: memory stays bounded on any data set.
+fn for_each_chunk(data: &Dataset, h: usize, w: usize, mut each: impl FnMut(usize, Vec<f32>) -> Result<()>) -> Result<()> {
     for start in (0..data.len()).step_by(PREDICT_CHUNK) {
         let idx: Vec<usize> = (start..(start + PREDICT_CHUNK).min(data.len())).collect();
-        let images = dice_data::frames::load_frames(&data.subset(&idx), h, w)?;
-        let covs = model.predict_covariances(&images, batch).context("predicting covariances")?;
-        each(start, covs)?;
+        each(start, dice_data::frames::load_frames(&data.subset(&idx), h, w)?)?;
     }
     Ok(())
+}
+
+/// The model's covariances for `images`, with context on failure.
+fn predict(model: &TrainedModel, images: &[f32], batch: usize) -> Result<Vec<DMatrix<f64>>> {
+    model.predict_covariances(images, batch).context("predicting covariances")
+}
+
+/// CELLO's features of each `h × w` frame in `images`, in parallel.
+fn frame_features(images: &[f32], h: usize, w: usize) -> Vec<[f64; N_FEATURES]> {
+    images.par_chunks(h * w).map(|im| features(im, h, w)).collect()
+}
+
+/// The scale factors fitted at training time (`calibration.json`, for `eval --fit-scale`).
+#[derive(Serialize, Deserialize)]
+struct Calibration {
+    /// The split they were fitted on (`validation`, or `training` when there is none).
+    split: String,
+    /// Its size.
+    n: usize,
+    /// Method name → the scalar c maximising that split's LL under c·R.
+    scales: BTreeMap<String, f64>,
 }
 
 /// The key that matches a sample's frame to a covariance CSV row: its path as written.

@@ -22,7 +22,7 @@ fn frames_of(path: &Path, args: &Predict) -> Result<Dataset> {
     } else if path.is_dir() {
         Ok(image_folder(path)?)
     } else if path.is_file() {
-        let sample = Sample { frame: path.to_path_buf(), error: Vec::new(), timestamp: None, true_cov: None, line: 0 };
+        let sample = Sample { frame: path.to_path_buf(), error: Vec::new(), timestamp: None, true_cov: None, position: None, line: 0 };
         Ok(Dataset { root: PathBuf::new(), source: path.to_path_buf(), p: 0, samples: vec![sample] })
     } else {
         anyhow::bail!("{}: no such file or directory", path.display())
@@ -72,7 +72,9 @@ fn predict_into(
     csv: &mut CovarianceWriter<&mut dyn Write>,
     pb: &indicatif::ProgressBar,
 ) -> Result<()> {
-    super::predict_dataset(model, set, batch, |start, covs| {
+    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
+    super::for_each_chunk(set, h, w, |start, images| {
+        let covs = super::predict(model, &images, batch)?;
         for (k, r) in covs.iter().enumerate() {
             csv.write(&super::frame_key(set, start + k), r)?;
         }

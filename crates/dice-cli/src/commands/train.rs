@@ -7,7 +7,10 @@ use burn::tensor::Device;
 use dice_data::Dataset;
 use dice_data::batcher::TensorBatcher;
 use dice_data::split::train_validation_split;
-use dice_eval::baseline::ConstantBaseline;
+use std::collections::BTreeMap;
+
+use dice_eval::baseline::{ConstantBaseline, fit_scale};
+use dice_eval::cello::Cello;
 use dice_model::covariance::cov_to_alpha;
 use dice_model::trained::{load_weights, weights_path};
 use dice_model::{DiceNet, ModelMeta, TrainedModel};
@@ -74,8 +77,30 @@ fn error_scale(data: &Dataset, train: &[usize]) -> Vec<f64> {
         .collect()
 }
 
+/// The samples the baselines are fitted or tuned on, decoded at the network's input size.
+struct Split {
+    images: Vec<f32>,
+    errors: Vec<Vec<f64>>,
+    truth: Option<Vec<DMatrix<f64>>>,
+}
+
+/// Everything a run needs from its data.
+struct Prepared {
+    /// The tensors the network trains on.
+    fit: FitData,
+    /// The constant covariance of the training split.
+    constant: ConstantBaseline,
+    /// The training split (CELLO's neighbours).
+    train: Split,
+    /// The validation split (CELLO's search and the scale fit), or the training
+    /// split again when there is no validation split.
+    holdout: Split,
+    /// Which split `holdout` is.
+    holdout_name: &'static str,
+}
+
 /// The split, decoded frames and scaled errors of a run, on `device`.
-fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device) -> Result<(FitData, ConstantBaseline)> {
+fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device) -> Result<Prepared> {
     let (train_idx, valid_idx) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed);
     let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
         .with_context(|| format!("fitting the constant covariance to {}", data.source.display()))?;
@@ -84,28 +109,72 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device)
     let images = dice_data::frames::load_frames(data, h, w)?;
     spinner.finish_and_clear();
     let frame = h * w;
+    let split = |idx: &[usize]| Split {
+        images: idx.iter().flat_map(|&i| images[i * frame..(i + 1) * frame].iter().copied()).collect(),
+        errors: idx.iter().map(|&i| data.samples[i].error.clone()).collect(),
+        truth: data.has_true_cov().then(|| idx.iter().map(|&i| data.samples[i].true_cov.clone().unwrap()).collect()),
+    };
+    let (train, valid) = (split(&train_idx), split(&valid_idx));
     let scale = &meta.error_scale;
-    let batcher = |idx: &[usize]| {
-        let mut im = Vec::with_capacity(idx.len() * frame);
-        let mut er = Vec::with_capacity(idx.len() * data.p);
-        for &i in idx {
-            im.extend_from_slice(&images[i * frame..(i + 1) * frame]);
-            er.extend(data.samples[i].error.iter().zip(scale).map(|(e, s)| (e / s) as f32));
-        }
-        TensorBatcher::new(im, h, w, er, data.p, device)
+    let s_inv = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(data.p, scale.iter().map(|s| 1.0 / s)));
+    let batcher = |s: &Split| {
+        let errors = s.errors.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
+        TensorBatcher::new(s.images.clone(), h, w, errors, data.p, device)
     };
-    let valid_true_cov = (data.has_true_cov() && !valid_idx.is_empty()).then(|| {
-        let s_inv = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(data.p, scale.iter().map(|s| 1.0 / s)));
-        valid_idx.iter().map(|&i| &s_inv * data.samples[i].true_cov.as_ref().unwrap() * &s_inv).collect()
-    });
-    let nll_offset = 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>();
+    let has_valid = !valid_idx.is_empty();
     let fit = FitData {
-        train: batcher(&train_idx),
-        valid: (!valid_idx.is_empty()).then(|| batcher(&valid_idx)),
-        valid_true_cov,
-        nll_offset,
+        train: batcher(&train),
+        valid: has_valid.then(|| batcher(&valid)),
+        valid_true_cov: valid.truth.as_ref().filter(|_| has_valid).map(|t| t.iter().map(|r| &s_inv * r * &s_inv).collect()),
+        nll_offset: 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>(),
     };
-    Ok((fit, constant))
+    let (holdout, holdout_name) = if has_valid {
+        (valid, "validation")
+    } else {
+        (Split { images: train.images.clone(), errors: train.errors.clone(), truth: train.truth.clone() }, "training")
+    };
+    Ok(Prepared { fit, constant, train, holdout, holdout_name })
+}
+
+/// Fits CELLO on the training split, choosing k, h and w₀ on the holdout split.
+fn fit_cello(prep: &Prepared, meta: &ModelMeta) -> Result<Cello> {
+    let (h, w) = (meta.network.input_height, meta.network.input_width);
+    let cello = Cello::fit(
+        &super::frame_features(&prep.train.images, h, w),
+        &prep.train.errors,
+        &super::frame_features(&prep.holdout.images, h, w),
+        &prep.holdout.errors,
+        &prep.constant.matrix(),
+    )?;
+    println!(
+        "CELLO: k = {}, h = {}, w0 = {} ({} LL {:.4})",
+        cello.k,
+        cello.bandwidth,
+        cello.prior_weight,
+        prep.holdout_name,
+        cello.validation_ll().unwrap_or(f64::NAN)
+    );
+    Ok(cello)
+}
+
+/// The scale factor of every method on the holdout split (`calibration.json`).
+fn calibrate(run: &RunDir, prep: &Prepared, device: &Device) -> Result<()> {
+    let model = TrainedModel::load(&run.path, device)?;
+    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
+    let errors = &prep.holdout.errors;
+    let mut scales = BTreeMap::new();
+    scales.insert("dice".to_string(), fit_scale(errors, &super::predict(&model, &prep.holdout.images, 256)?)?);
+    scales.insert("constant".to_string(), fit_scale(errors, &vec![prep.constant.matrix(); errors.len()])?);
+    let mut cello: Cello = run.read_json("cello.json")?;
+    cello.build_tree()?;
+    let covs: Vec<DMatrix<f64>> = super::frame_features(&prep.holdout.images, h, w).iter().map(|f| cello.predict(f)).collect();
+    scales.insert("cello".to_string(), fit_scale(errors, &covs)?);
+    if let Some(t) = &prep.holdout.truth {
+        scales.insert("oracle".to_string(), fit_scale(errors, t)?);
+    }
+    let calibration = super::Calibration { split: prep.holdout_name.to_string(), n: errors.len(), scales };
+    run.write_json("calibration.json", &calibration)?;
+    Ok(())
 }
 
 /// Trains into `run` from `state`, drawing progress, and prints the outcome.
@@ -113,7 +182,7 @@ fn fit_and_report(
     net: DiceNet,
     optim: burn::optim::ModuleOptimizer,
     state: TrainState,
-    data: &FitData,
+    prep: &Prepared,
     cfg: &TrainConfig,
     run: &RunDir,
     device: &Device,
@@ -148,13 +217,16 @@ fn fit_and_report(
             );
         }
     };
-    let state = dice_train::fit(net, optim, state, data, cfg, run, &device.clone().autodiff(), &mut on)?;
+    let state = dice_train::fit(net, optim, state, &prep.fit, cfg, run, &device.clone().autodiff(), &mut on)?;
     match state.best {
-        Some((nll, epoch)) => println!(
-            "trained {} epochs; best epoch {epoch} (validation NLL {nll:.4}); model in {}",
-            state.epochs_done,
-            run.path.display()
-        ),
+        Some((nll, epoch)) => {
+            calibrate(run, prep, device)?;
+            println!(
+                "trained {} epochs; best epoch {epoch} (validation NLL {nll:.4}); model in {}",
+                state.epochs_done,
+                run.path.display()
+            )
+        }
         None => println!("no epoch was run; {} holds no model", run.path.display()),
     }
     Ok(())
@@ -170,7 +242,7 @@ fn start_run(
     init_from: Option<&Path>,
     device: &Device,
 ) -> Result<()> {
-    let (fit, constant) = prepare(cfg, data, &meta, device)?;
+    let prep = prepare(cfg, data, &meta, device)?;
     let ad = device.clone().autodiff();
     ad.seed(cfg.seed);
     let net = DiceNet::new(&meta.network, meta.p, &ad);
@@ -178,7 +250,7 @@ fn start_run(
         Some(old) => load_weights(net, &weights_path(old))?,
         None => {
             // Start at the training set's constant covariance, in scaled units: C_s = S⁻¹ C S⁻¹.
-            let c = constant.matrix();
+            let c = prep.constant.matrix();
             let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (meta.error_scale[i] * meta.error_scale[j]));
             let alpha: Vec<f32> = cov_to_alpha(&cs).expect("the constant covariance is positive definite").iter().map(|&v| v as f32).collect();
             net.with_constant_output(&alpha)
@@ -188,14 +260,15 @@ fn start_run(
     run.write_json("config.json", cfg)?;
     run.write_json("run.json", &info)?;
     run.write_json("model.json", &meta)?;
-    run.write_json("constant.json", &constant)?;
+    run.write_json("constant.json", &prep.constant)?;
+    run.write_json("cello.json", &fit_cello(&prep, &meta)?)?;
+    let n_valid = prep.fit.valid.as_ref().map_or(0, |v| v.len());
     eprintln!(
-        "training on {} samples ({} for validation) from {}",
-        fit.train.len() + fit.valid.as_ref().map_or(0, |v| v.len()),
-        fit.valid.as_ref().map_or(0, |v| v.len()),
+        "training on {} samples ({n_valid} for validation) from {}",
+        prep.fit.train.len() + n_valid,
         data.source.display()
     );
-    fit_and_report(net, cfg.optimizer.build(), TrainState::default(), &fit, cfg, &run, device)
+    fit_and_report(net, cfg.optimizer.build(), TrainState::default(), &prep, cfg, &run, device)
 }
 
 pub fn train(args: Train, compute: &Compute) -> Result<()> {
@@ -258,7 +331,7 @@ fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
     if data.p != meta.p {
         bail!("{} now has {}-dimensional errors; the run was trained on {}", data.source.display(), data.p, meta.p);
     }
-    let (fit, _) = prepare(&cfg, &data, &meta, device)?;
+    let prep = prepare(&cfg, &data, &meta, device)?;
     let ad = device.clone().autodiff();
     let net = DiceNet::new(&meta.network, meta.p, &ad);
     let (net, optim, state) = run.load_checkpoint(net, cfg.optimizer.build())?;
@@ -266,5 +339,5 @@ fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
         run.write_json("config.json", &cfg)?;
     }
     eprintln!("resuming {} after epoch {}", dir.display(), state.epochs_done);
-    fit_and_report(net, optim, state, &fit, &cfg, &run, device)
+    fit_and_report(net, optim, state, &prep, &cfg, &run, device)
 }

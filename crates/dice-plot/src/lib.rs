@@ -1,0 +1,328 @@
+//! `dice-plot` owns the figures: PNGs drawn with plotters and a bundled font
+//! (DejaVu Sans, Bitstream Vera licence, `assets/`), so they render the same on
+//! a machine without fonts installed.
+//!
+//! - [`trace_vs_error`]: predicted tr(R) against ‖e‖² per sample, in order (the paper's Fig. 5/6);
+//! - [`nees_histogram`]: the histogram of eᵀR⁻¹e against the χ²_p density it should follow;
+//! - [`ellipses`]: 1-σ covariance ellipses at sample positions, p = 2 (Fig. 1/3/4);
+//! - [`training_curves`]: NLL and KLD per epoch from `metrics.csv` (Fig. 3).
+
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use nalgebra::DMatrix;
+use plotters::prelude::*;
+use statrs::distribution::{ChiSquared, Continuous};
+
+/// What can go wrong drawing.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: cannot draw the figure: {message}", .path.display())]
+pub struct PlotError {
+    /// The figure's file.
+    pub path: PathBuf,
+    /// Why.
+    pub message: String,
+}
+
+const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+const SIZE: (u32, u32) = (1000, 600);
+/// One colour per series, in order (dice, then the baselines).
+const PALETTE: [RGBColor; 6] = [RED, BLUE, RGBColor(0, 150, 0), MAGENTA, RGBColor(230, 140, 0), CYAN];
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        assert!(plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok(), "the bundled font is valid");
+    });
+}
+
+fn err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+    move |message| PlotError { path: path.to_path_buf(), message }
+}
+
+/// Runs `draw` on a fresh PNG at `path` and saves it.
+fn png(path: &Path, draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>) -> Result<(), PlotError> {
+    register_font();
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path)(e.to_string()))?;
+    draw(&root).map_err(err(path))?;
+    root.present().map_err(|e| err(path)(e.to_string()))
+}
+
+fn range_of(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}
+
+/// Predicted trace of each method and the squared error norm, per sample in data order,
+/// on a log scale.
+pub fn trace_vs_error(path: &Path, methods: &[(String, Vec<f64>)], err_sq: &[f64]) -> Result<(), PlotError> {
+    png(path, |root| {
+        let floor = 1e-300;
+        let all = methods.iter().flat_map(|m| m.1.iter().copied()).chain(err_sq.iter().copied()).filter(|v| *v > floor);
+        let (lo, hi) = range_of(all);
+        let (lo, hi) = (lo.max(hi * 1e-8), hi * 2.0);
+        let mut chart = ChartBuilder::on(root)
+            .caption("Predicted covariance trace and squared error per sample", ("sans-serif", 26))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(80)
+            .build_cartesian_2d(0..err_sq.len(), (lo..hi).log_scale())
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("sample (data order)")
+            .y_desc("tr(R) and |e|² (data units²)")
+            .label_style(("sans-serif", 16))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(err_sq.iter().enumerate().map(|(i, &v)| Circle::new((i, v.max(lo)), 2, BLACK.mix(0.5).filled())))
+            .map_err(|e| e.to_string())?
+            .label("|e|²")
+            .legend(|(x, y)| Circle::new((x + 10, y), 3, BLACK.filled()));
+        for (k, (name, trace)) in methods.iter().enumerate() {
+            let colour = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(trace.iter().enumerate().map(|(i, &v)| (i, v.max(lo))), colour.stroke_width(2)))
+                .map_err(|e| e.to_string())?
+                .label(format!("tr(R), {name}"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .draw()
+            .map_err(|e| e.to_string())
+    })
+}
+
+/// The density histogram of a method's NEES values eᵀR⁻¹e against the χ²_p density.
+pub fn nees_histogram(path: &Path, method: &str, nees: &[f64], p: usize) -> Result<(), PlotError> {
+    let chi2 = ChiSquared::new(p as f64).map_err(|e| err(path)(e.to_string()))?;
+    png(path, |root| {
+        // Up to the 99.5 % point of χ²_p, or the data's 99th percentile if larger.
+        let mut sorted: Vec<f64> = nees.iter().copied().filter(|v| v.is_finite()).collect();
+        sorted.sort_by(f64::total_cmp);
+        let q99 = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0);
+        let top = (statrs::distribution::ContinuousCDF::inverse_cdf(&chi2, 0.995)).max(q99);
+        let bins = 40;
+        let width = top / bins as f64;
+        let mut counts = vec![0usize; bins];
+        for &v in &sorted {
+            if v < top {
+                counts[(v / width) as usize] += 1;
+            }
+        }
+        let density: Vec<f64> = counts.iter().map(|&c| c as f64 / (sorted.len().max(1) as f64 * width)).collect();
+        let curve: Vec<(f64, f64)> = (1..=400).map(|i| {
+            let x = top * i as f64 / 400.0;
+            (x, chi2.pdf(x))
+        }).collect();
+        let ymax = density.iter().copied().chain(curve.iter().map(|c| c.1).filter(|v| v.is_finite())).fold(0.0, f64::max) * 1.1;
+        let mut chart = ChartBuilder::on(root)
+            .caption(format!("NEES of {method} against the chi-squared density, p = {p}"), ("sans-serif", 26))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..top, 0.0..ymax.max(1e-9))
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("eᵀR⁻¹e")
+            .y_desc("density")
+            .label_style(("sans-serif", 16))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(density.iter().enumerate().map(|(b, &d)| {
+                Rectangle::new([(b as f64 * width, 0.0), ((b + 1) as f64 * width, d)], BLUE.mix(0.4).filled())
+            }))
+            .map_err(|e| e.to_string())?
+            .label(format!("{method} ({} samples)", sorted.len()))
+            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], BLUE.mix(0.4).filled()));
+        chart
+            .draw_series(LineSeries::new(curve.into_iter().filter(|c| c.1.is_finite() && c.1 <= ymax), RED.stroke_width(3)))
+            .map_err(|e| e.to_string())?
+            .label(format!("chi-squared density, {p} degrees of freedom"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(3)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .draw()
+            .map_err(|e| e.to_string())
+    })
+}
+
+/// Points of the 1-σ ellipse {x : xᵀR⁻¹x = 1} of a 2×2 covariance, scaled by `scale`, around `c`.
+pub fn ellipse_points(r: &DMatrix<f64>, c: (f64, f64), scale: f64) -> Vec<(f64, f64)> {
+    let eig = r.clone().symmetric_eigen();
+    let (v, l) = (eig.eigenvectors, eig.eigenvalues);
+    (0..=72)
+        .map(|i| {
+            let t = std::f64::consts::TAU * i as f64 / 72.0;
+            let (a, b) = (l[0].max(0.0).sqrt() * t.cos(), l[1].max(0.0).sqrt() * t.sin());
+            (c.0 + scale * (v[(0, 0)] * a + v[(0, 1)] * b), c.1 + scale * (v[(1, 0)] * a + v[(1, 1)] * b))
+        })
+        .collect()
+}
+
+/// One sample for [`ellipses`]: where it is, and each method's covariance there.
+pub struct EllipseSample {
+    /// Position (data units, e.g. metres).
+    pub center: (f64, f64),
+    /// (method, covariance), drawn in palette order.
+    pub covs: Vec<(String, DMatrix<f64>)>,
+}
+
+/// 1-σ ellipses of 2×2 covariances at sample positions, enlarged by `scale` for
+/// visibility (as the paper's figures do).
+pub fn ellipses(path: &Path, samples: &[EllipseSample], scale: f64) -> Result<(), PlotError> {
+    png(path, |root| {
+        let pts: Vec<Vec<(String, Vec<(f64, f64)>)>> = samples
+            .iter()
+            .map(|s| s.covs.iter().map(|(n, r)| (n.clone(), ellipse_points(r, s.center, scale))).collect())
+            .collect();
+        let (x0, x1) = range_of(pts.iter().flatten().flat_map(|e| e.1.iter().map(|p| p.0)));
+        let (y0, y1) = range_of(pts.iter().flatten().flat_map(|e| e.1.iter().map(|p| p.1)));
+        let pad = 0.05 * (x1 - x0).max(y1 - y0).max(1e-12);
+        let mut chart = ChartBuilder::on(root)
+            .caption(format!("1-sigma covariance ellipses, enlarged {scale}x"), ("sans-serif", 26))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("x (data units)")
+            .y_desc("y (data units)")
+            .label_style(("sans-serif", 16))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let names: Vec<String> = samples.first().map(|s| s.covs.iter().map(|c| c.0.clone()).collect()).unwrap_or_default();
+        for (k, name) in names.iter().enumerate() {
+            let colour = PALETTE[k % PALETTE.len()];
+            let series: Vec<Vec<(f64, f64)>> = pts.iter().filter_map(|s| s.get(k).map(|e| e.1.clone())).collect();
+            chart
+                .draw_series(series.into_iter().map(|p| PathElement::new(p, colour.stroke_width(2))))
+                .map_err(|e| e.to_string())?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        chart
+            .draw_series(samples.iter().map(|s| Circle::new(s.center, 3, BLACK.filled())))
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .draw()
+            .map_err(|e| e.to_string())
+    })
+}
+
+/// One epoch of a training curve.
+pub struct EpochPoint {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Training NLL.
+    pub train_nll: f64,
+    /// Validation NLL.
+    pub val_nll: Option<f64>,
+    /// Validation KLD.
+    pub val_kld: Option<f64>,
+}
+
+/// NLL (training and validation) per epoch, and validation KLD where known, side by side.
+pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError> {
+    png(path, |root| {
+        let has_kld = rows.iter().any(|r| r.val_kld.is_some());
+        let panels = if has_kld { root.split_evenly((1, 2)) } else { vec![root.clone()] };
+        let last = rows.last().map_or(1, |r| r.epoch);
+        let (lo, hi) = range_of(rows.iter().flat_map(|r| std::iter::once(r.train_nll).chain(r.val_nll)));
+        let pad = 0.05 * (hi - lo).max(1e-9);
+        let mut chart = ChartBuilder::on(&panels[0])
+            .caption("Negative log-likelihood per epoch", ("sans-serif", 22))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(1..last.max(2), (lo - pad)..(hi + pad))
+            .map_err(|e| e.to_string())?;
+        chart.configure_mesh().x_desc("epoch").y_desc("NLL (nats per sample)").label_style(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(rows.iter().map(|r| (r.epoch, r.train_nll)), BLUE.stroke_width(2)))
+            .map_err(|e| e.to_string())?
+            .label("training")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(rows.iter().filter_map(|r| Some((r.epoch, r.val_nll?))), RED.stroke_width(2)))
+            .map_err(|e| e.to_string())?
+            .label("validation")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
+        if has_kld {
+            let (_, khi) = range_of(rows.iter().filter_map(|r| r.val_kld));
+            let mut chart = ChartBuilder::on(&panels[1])
+                .caption("Validation KL divergence per epoch", ("sans-serif", 22))
+                .margin(15)
+                .x_label_area_size(45)
+                .y_label_area_size(70)
+                .build_cartesian_2d(1..last.max(2), 0.0..khi * 1.05)
+                .map_err(|e| e.to_string())?;
+            chart.configure_mesh().x_desc("epoch").y_desc("KLD (nats)").label_style(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(rows.iter().filter_map(|r| Some((r.epoch, r.val_kld?))), RGBColor(0, 150, 0).stroke_width(2)))
+                .map_err(|e| e.to_string())?
+                .label("validation KLD")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(0, 150, 0).stroke_width(2)));
+            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ellipse_of_a_diagonal_covariance_has_its_standard_deviations_as_axes() {
+        let r = DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 1.0]);
+        let pts = ellipse_points(&r, (1.0, 2.0), 1.0);
+        let max_dx = pts.iter().map(|p| (p.0 - 1.0).abs()).fold(0.0, f64::max);
+        let max_dy = pts.iter().map(|p| (p.1 - 2.0).abs()).fold(0.0, f64::max);
+        assert!((max_dx - 2.0).abs() < 1e-9 && (max_dy - 1.0).abs() < 1e-9, "{max_dx} {max_dy}");
+        // Every point satisfies xᵀR⁻¹x = 1.
+        for p in pts {
+            let (x, y) = (p.0 - 1.0, p.1 - 2.0);
+            assert!((x * x / 4.0 + y * y - 1.0).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn figures_are_pngs_of_the_right_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let r = DMatrix::from_row_slice(2, 2, &[1.0, 0.3, 0.3, 0.5]);
+        let trace = dir.path().join("t.png");
+        trace_vs_error(&trace, &[("dice".into(), vec![1.0, 2.0, 0.5]), ("constant".into(), vec![1.0; 3])], &[0.5, 3.0, 0.1]).unwrap();
+        let nees = dir.path().join("n.png");
+        nees_histogram(&nees, "dice", &[0.5, 1.0, 2.0, 3.5, 0.2], 2).unwrap();
+        let ell = dir.path().join("e.png");
+        ellipses(&ell, &[EllipseSample { center: (0.0, 0.0), covs: vec![("dice".into(), r.clone()), ("true".into(), r)] }], 2.0).unwrap();
+        let curves = dir.path().join("c.png");
+        let rows: Vec<EpochPoint> = (1..5).map(|e| EpochPoint { epoch: e, train_nll: -(e as f64), val_nll: Some(-(e as f64) + 0.1), val_kld: Some(1.0 / e as f64) }).collect();
+        training_curves(&curves, &rows).unwrap();
+        for p in [trace, nees, ell, curves] {
+            let img = image::open(&p).unwrap();
+            assert_eq!((img.width(), img.height()), SIZE);
+            // Not blank: text and lines put dark pixels on the white page.
+            let dark = img.to_luma8().pixels().filter(|px| px.0[0] < 100).count();
+            assert!(dark > 1000, "{}: {dark} dark pixels", p.display());
+        }
+    }
+}
