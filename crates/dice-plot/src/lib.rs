@@ -49,6 +49,24 @@ fn png(path: &Path, draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coor
     root.present().map_err(|e| err(path)(e.to_string()))
 }
 
+/// A chart with the figures' common caption, margins and label areas.
+fn chart_on<'a, 'b, DB: DrawingBackend>(area: &'a DrawingArea<DB, plotters::coord::Shift>, caption: &str, size: u32) -> ChartBuilder<'a, 'b, DB> {
+    let mut b = ChartBuilder::on(area);
+    b.caption(caption, ("sans-serif", size)).margin(15).x_label_area_size(45).y_label_area_size(75);
+    b
+}
+
+/// The legend box, the same on every figure.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(chart: &mut ChartContext<'a, DB, CT>) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 fn range_of(values: impl Iterator<Item = f64>) -> (f64, f64) {
     values.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)))
 }
@@ -61,17 +79,14 @@ pub fn trace_vs_error(path: &Path, methods: &[(String, Vec<f64>)], err_sq: &[f64
         let all = methods.iter().flat_map(|m| m.1.iter().copied()).chain(err_sq.iter().copied()).filter(|v| *v > floor);
         let (lo, hi) = range_of(all);
         let (lo, hi) = (lo.max(hi * 1e-8), hi * 2.0);
-        let mut chart = ChartBuilder::on(root)
-            .caption("Predicted covariance trace and squared error per sample", ("sans-serif", 26))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
+        let mut chart = chart_on(root, "Predicted covariance trace and squared error per sample", 26)
             .build_cartesian_2d(0..err_sq.len(), (lo..hi).log_scale())
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
             .x_desc("sample (data order)")
             .y_desc("tr(R) and |e|² (data units²)")
+            .y_label_formatter(&|v| format!("{v:.0e}"))
             .label_style(("sans-serif", 16))
             .draw()
             .map_err(|e| e.to_string())?;
@@ -88,13 +103,7 @@ pub fn trace_vs_error(path: &Path, methods: &[(String, Vec<f64>)], err_sq: &[f64
                 .label(format!("tr(R), {name}"))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 16))
-            .draw()
-            .map_err(|e| e.to_string())
+        draw_legend(&mut chart)
     })
 }
 
@@ -121,11 +130,7 @@ pub fn nees_histogram(path: &Path, method: &str, nees: &[f64], p: usize) -> Resu
             (x, chi2.pdf(x))
         }).collect();
         let ymax = density.iter().copied().chain(curve.iter().map(|c| c.1).filter(|v| v.is_finite())).fold(0.0, f64::max) * 1.1;
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("NEES of {method} against the chi-squared density, p = {p}"), ("sans-serif", 26))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
+        let mut chart = chart_on(root, &format!("NEES of {method} against the chi-squared density, p = {p}"), 26)
             .build_cartesian_2d(0.0..top, 0.0..ymax.max(1e-9))
             .map_err(|e| e.to_string())?;
         chart
@@ -147,13 +152,7 @@ pub fn nees_histogram(path: &Path, method: &str, nees: &[f64], p: usize) -> Resu
             .map_err(|e| e.to_string())?
             .label(format!("chi-squared density, {p} degrees of freedom"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(3)));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 16))
-            .draw()
-            .map_err(|e| e.to_string())
+        draw_legend(&mut chart)
     })
 }
 
@@ -189,11 +188,7 @@ pub fn ellipses(path: &Path, samples: &[EllipseSample], scale: f64) -> Result<()
         let (x0, x1) = range_of(pts.iter().flatten().flat_map(|e| e.1.iter().map(|p| p.0)));
         let (y0, y1) = range_of(pts.iter().flatten().flat_map(|e| e.1.iter().map(|p| p.1)));
         let pad = 0.05 * (x1 - x0).max(y1 - y0).max(1e-12);
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("1-sigma covariance ellipses, enlarged {scale}x"), ("sans-serif", 26))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
+        let mut chart = chart_on(root, &format!("1-sigma covariance ellipses, enlarged {scale}x"), 26)
             .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
             .map_err(|e| e.to_string())?;
         chart
@@ -216,13 +211,7 @@ pub fn ellipses(path: &Path, samples: &[EllipseSample], scale: f64) -> Result<()
         chart
             .draw_series(samples.iter().map(|s| Circle::new(s.center, 3, BLACK.filled())))
             .map_err(|e| e.to_string())?;
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 16))
-            .draw()
-            .map_err(|e| e.to_string())
+        draw_legend(&mut chart)
     })
 }
 
@@ -246,11 +235,7 @@ pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError
         let last = rows.last().map_or(1, |r| r.epoch);
         let (lo, hi) = range_of(rows.iter().flat_map(|r| std::iter::once(r.train_nll).chain(r.val_nll)));
         let pad = 0.05 * (hi - lo).max(1e-9);
-        let mut chart = ChartBuilder::on(&panels[0])
-            .caption("Negative log-likelihood per epoch", ("sans-serif", 22))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
+        let mut chart = chart_on(&panels[0], "Negative log-likelihood per epoch", 22)
             .build_cartesian_2d(1..last.max(2), (lo - pad)..(hi + pad))
             .map_err(|e| e.to_string())?;
         chart.configure_mesh().x_desc("epoch").y_desc("NLL (nats per sample)").label_style(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
@@ -264,14 +249,10 @@ pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError
             .map_err(|e| e.to_string())?
             .label("validation")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
+        draw_legend(&mut chart)?;
         if has_kld {
             let (_, khi) = range_of(rows.iter().filter_map(|r| r.val_kld));
-            let mut chart = ChartBuilder::on(&panels[1])
-                .caption("Validation KL divergence per epoch", ("sans-serif", 22))
-                .margin(15)
-                .x_label_area_size(45)
-                .y_label_area_size(70)
+            let mut chart = chart_on(&panels[1], "Validation KL divergence per epoch", 22)
                 .build_cartesian_2d(1..last.max(2), 0.0..khi * 1.05)
                 .map_err(|e| e.to_string())?;
             chart.configure_mesh().x_desc("epoch").y_desc("KLD (nats)").label_style(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
@@ -280,7 +261,7 @@ pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError
                 .map_err(|e| e.to_string())?
                 .label("validation KLD")
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(0, 150, 0).stroke_width(2)));
-            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
+            draw_legend(&mut chart)?;
         }
         Ok(())
     })
