@@ -2,7 +2,6 @@
 
 use anyhow::{Context, Result, bail};
 use dice_eval::baseline::{ConstantBaseline, Method, match_frames};
-use dice_eval::cello::Cello;
 use dice_eval::covcsv::read_covariances;
 use dice_eval::metrics::{Scores, score};
 use dice_model::TrainedModel;
@@ -52,13 +51,7 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let frames: Vec<String> = (0..data.len()).map(|i| super::frame_key(&data, i)).collect();
 
     let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
-    let cello = if methods.contains(&Method::Cello) {
-        let mut c: Cello = run.read_json("cello.json")?;
-        c.build_tree()?;
-        Some(c)
-    } else {
-        None
-    };
+    let cello = if methods.contains(&Method::Cello) { Some(super::load_cello(&run)?) } else { None };
     let (mut dice, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new());
     super::for_each_chunk(&data, h, w, |_, images| {
         dice.extend(super::predict(&model, &images, args.batch_size)?);

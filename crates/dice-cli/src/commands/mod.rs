@@ -13,7 +13,8 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use dice_data::tum::{MotionError, TumOptions};
 use dice_data::Dataset;
-use dice_eval::cello::{N_FEATURES, features};
+use dice_eval::cello::{Cello, N_FEATURES, features};
+use dice_train::RunDir;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use dice_model::TrainedModel;
@@ -83,6 +84,13 @@ fn predict(model: &TrainedModel, images: &[f32], batch: usize) -> Result<Vec<DMa
 /// CELLO's features of each `h × w` frame in `images`, in parallel.
 fn frame_features(images: &[f32], h: usize, w: usize) -> Vec<[f64; N_FEATURES]> {
     images.par_chunks(h * w).map(|im| features(im, h, w)).collect()
+}
+
+/// The run's CELLO model (`cello.json`), ready to query.
+fn load_cello(run: &RunDir) -> Result<Cello> {
+    let mut cello: Cello = run.read_json("cello.json")?;
+    cello.build_tree()?;
+    Ok(cello)
 }
 
 /// The scale factors fitted at training time (`calibration.json`, for `eval --fit-scale`).

@@ -165,8 +165,7 @@ fn calibrate(run: &RunDir, prep: &Prepared, device: &Device) -> Result<()> {
     let mut scales = BTreeMap::new();
     scales.insert("dice".to_string(), fit_scale(errors, &super::predict(&model, &prep.holdout.images, 256)?)?);
     scales.insert("constant".to_string(), fit_scale(errors, &vec![prep.constant.matrix(); errors.len()])?);
-    let mut cello: Cello = run.read_json("cello.json")?;
-    cello.build_tree()?;
+    let cello = super::load_cello(run)?;
     let covs: Vec<DMatrix<f64>> = super::frame_features(&prep.holdout.images, h, w).iter().map(|f| cello.predict(f)).collect();
     scales.insert("cello".to_string(), fit_scale(errors, &covs)?);
     if let Some(t) = &prep.holdout.truth {
