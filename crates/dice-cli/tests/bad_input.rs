@@ -89,26 +89,57 @@ fn missing_or_corrupt_run_directories_are_refused() {
     let copy = |name: &str| {
         let dir = tmp.path().join(name);
         std::fs::create_dir_all(&dir).unwrap();
-        for f in ["model.json", "model.bpk", "constant.json"] {
-            std::fs::copy(run.join(f), dir.join(f)).unwrap();
+        for f in std::fs::read_dir(&run).unwrap() {
+            let f = f.unwrap();
+            if f.file_type().unwrap().is_file() {
+                std::fs::copy(f.path(), dir.join(f.file_name())).unwrap();
+            }
         }
         dir
     };
-    let broken_meta = copy("broken-meta");
-    std::fs::write(broken_meta.join("model.json"), "{ not json").unwrap();
-    let err = fails(&["eval", "--model", s(&broken_meta), "--data", s(&test)]);
-    assert!(err.contains("model.json") && err.contains("not a valid dice model file"), "{err}");
-
-    let truncated = copy("truncated-weights");
-    let bytes = std::fs::read(truncated.join("model.bpk")).unwrap();
-    std::fs::write(truncated.join("model.bpk"), &bytes[..bytes.len() / 2]).unwrap();
-    let err = fails(&["eval", "--model", s(&truncated), "--data", s(&test)]);
-    assert!(err.contains("model.bpk"), "{err}");
-
-    let missing = copy("missing-weights");
-    std::fs::remove_file(missing.join("model.bpk")).unwrap();
-    let err = fails(&["predict", "--model", s(&missing), s(&test)]);
-    assert!(err.contains("model.bpk"), "{err}");
+    let cases: &[(&str, &dyn Fn(&Path), &[&str])] = &[
+        ("broken-meta", &|d| std::fs::write(d.join("model.json"), "{ not json").unwrap(), &["model.json", "manifest.json records"]),
+        (
+            "truncated-weights",
+            &|d| {
+                let bytes = std::fs::read(d.join("model.bpk")).unwrap();
+                std::fs::write(d.join("model.bpk"), &bytes[..bytes.len() / 2]).unwrap();
+            },
+            &["model.bpk", "truncated"],
+        ),
+        (
+            "bit-flipped-weights",
+            &|d| {
+                let mut bytes = std::fs::read(d.join("model.bpk")).unwrap();
+                let at = bytes.len() - 7;
+                bytes[at] ^= 0x10;
+                std::fs::write(d.join("model.bpk"), &bytes).unwrap();
+            },
+            &["model.bpk", "checksum mismatch"],
+        ),
+        ("missing-weights", &|d| std::fs::remove_file(d.join("model.bpk")).unwrap(), &["model.bpk", "missing"]),
+        ("no-manifest", &|d| std::fs::remove_file(d.join("manifest.json")).unwrap(), &["no manifest.json"]),
+        (
+            "future-version",
+            &|d| {
+                let text = std::fs::read_to_string(d.join("manifest.json")).unwrap();
+                std::fs::write(d.join("manifest.json"), text.replace("\"format_version\": 1", "\"format_version\": 99")).unwrap();
+            },
+            &["manifest.json", "format version 99"],
+        ),
+    ];
+    for (name, damage, needles) in cases {
+        let dir = copy(name);
+        damage(&dir);
+        for cmd in [&["eval", "--model", s(&dir), "--data", s(&test)][..], &["predict", "--model", s(&dir), s(&test)][..]] {
+            let err = fails(cmd);
+            for n in *needles {
+                assert!(err.contains(n), "{name}: `{n}` not in {err}");
+            }
+        }
+    }
+    // The undamaged copy still works.
+    ok(&["eval", "--model", s(&copy("intact")), "--data", s(&test)]);
 }
 
 #[test]

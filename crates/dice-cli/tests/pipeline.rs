@@ -176,3 +176,53 @@ fn cello_scale_fit_and_figures() {
     ok(&["plot-training", s(&run)]);
     assert!(image::open(run.join("training.png")).is_ok());
 }
+
+#[test]
+fn killed_training_resumes_to_the_same_result_and_holds_a_lock_meanwhile() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = fixtures().join("light-train");
+    // Long enough that it cannot finish between two polls of the loop below.
+    let cfg = tiny_config(tmp.path(), 30);
+    let (straight, killed) = (tmp.path().join("straight"), tmp.path().join("killed"));
+    let mut lock_refused = false;
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&straight)]);
+    for wait_for_epochs in [1, 3] {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dice"))
+            .args(if wait_for_epochs == 1 {
+                vec!["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&killed)]
+            } else {
+                vec!["train", "--resume", s(&killed)]
+            })
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        // Wait until the training holds its lock and has finished enough epochs, then SIGKILL it.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+        let done = |run: &std::path::Path| {
+            std::fs::read_to_string(run.join("checkpoint.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .and_then(|v| v["epochs_done"].as_u64())
+                .unwrap_or(0)
+        };
+        while done(&killed) < wait_for_epochs && std::time::Instant::now() < deadline {
+            if !lock_refused && killed.join("lock").exists() && killed.join("checkpoint.json").exists() {
+                let err = fails(&["train", "--resume", s(&killed)]);
+                assert!(err.contains("another dice") && err.contains("is training into this directory"), "{err}");
+                lock_refused = true;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        assert!(killed.join("lock").exists(), "a killed process leaves its lock behind");
+    }
+    assert!(lock_refused, "a second training was tried while the first held the lock");
+    // The stale lock is taken over, and the resumed run ends where the straight one did.
+    ok(&["train", "--resume", s(&killed)]);
+    assert!(!killed.join("lock").exists());
+    assert_eq!(metrics_without_time(&straight), metrics_without_time(&killed));
+    let predict = |run: &std::path::Path| ok(&["predict", "--model", s(run), s(&fixtures().join("light-test"))]);
+    assert_eq!(predict(&straight), predict(&killed));
+}

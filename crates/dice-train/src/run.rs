@@ -12,6 +12,13 @@
 //! ```
 //! Every file is written atomically (a temporary file renamed into place), and a
 //! checkpoint's files are complete before `checkpoint.json` points at them.
+//!
+//! Integrity: `manifest.json` records the SHA-256 and size of every file above
+//! except `metrics.csv` and the checkpoint (whose files are recorded in
+//! `checkpoint.json`), and [`RunDir::open`] refuses a run whose files do not
+//! match it: a truncated or bit-flipped model is never loaded. A training holds
+//! `RUN/lock` (its process id) so that a second training into the same
+//! directory is refused; a lock left by a killed process is taken over.
 
 use std::path::{Path, PathBuf};
 
@@ -20,6 +27,8 @@ use dice_data::atomic::write_atomic;
 use dice_model::trained::{load_weights, meta_path, save_weights, weights_path};
 use dice_model::DiceNet;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
 
 use crate::fit::MetricsRow;
 use crate::TrainError;
@@ -35,6 +44,40 @@ pub struct TrainState {
     pub rows: Vec<MetricsRow>,
     /// The checkpoint directory holding this epoch's weights and optimiser state.
     pub checkpoint_dir: Option<String>,
+    /// SHA-256 of the checkpoint's files, by name.
+    #[serde(default)]
+    pub checkpoint_sha256: BTreeMap<String, String>,
+}
+
+/// Version of `manifest.json`.
+pub const MANIFEST_VERSION: u32 = 1;
+
+/// What `manifest.json` holds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// [`MANIFEST_VERSION`].
+    pub format_version: u32,
+    /// File name → (SHA-256, bytes).
+    pub files: BTreeMap<String, (String, u64)>,
+}
+
+/// The SHA-256 (hex) and size of a file.
+pub fn file_digest(path: &Path) -> Result<(String, u64), TrainError> {
+    let bytes = std::fs::read(path).map_err(|e| TrainError::Io(path.to_path_buf(), e))?;
+    Ok((format!("{:x}", Sha256::digest(&bytes)), bytes.len() as u64))
+}
+
+/// Holds a run directory's lock while alive.
+#[derive(Debug)]
+pub struct RunLock {
+    path: PathBuf,
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
 }
 
 /// A run directory.
@@ -76,7 +119,77 @@ impl RunDir {
                 "not a run directory (no model.json); give the --out of a `dice train`".into(),
             ));
         }
-        Ok(Self { path: path.to_path_buf() })
+        let run = Self { path: path.to_path_buf() };
+        run.verify()?;
+        Ok(run)
+    }
+
+    /// Checks every file recorded in `manifest.json` against its checksum and size.
+    pub fn verify(&self) -> Result<(), TrainError> {
+        let manifest = self.manifest()?;
+        if manifest.format_version != MANIFEST_VERSION {
+            return Err(TrainError::Invalid(
+                self.file("manifest.json"),
+                format!("format version {} (this dice reads version {MANIFEST_VERSION})", manifest.format_version),
+            ));
+        }
+        for (name, (sha, bytes)) in &manifest.files {
+            let path = self.file(name);
+            if !path.exists() {
+                return Err(TrainError::Invalid(path, "missing (manifest.json records it)".into()));
+            }
+            let (got_sha, got_bytes) = file_digest(&path)?;
+            if got_bytes != *bytes {
+                return Err(TrainError::Invalid(path, format!("{got_bytes} bytes, manifest.json records {bytes}: the file is truncated or was replaced")));
+            }
+            if got_sha != *sha {
+                return Err(TrainError::Invalid(path, "checksum mismatch with manifest.json: the file is corrupt or was changed after training".into()));
+            }
+        }
+        Ok(())
+    }
+
+    fn manifest(&self) -> Result<Manifest, TrainError> {
+        let path = self.file("manifest.json");
+        if !path.exists() {
+            return Err(TrainError::Invalid(self.path.clone(), "no manifest.json: the run is incomplete or was made by another tool".into()));
+        }
+        self.read_json("manifest.json")
+    }
+
+    /// Records `name`'s current checksum in `manifest.json`.
+    fn record(&self, name: &str) -> Result<(), TrainError> {
+        let mut manifest = if self.file("manifest.json").exists() { self.manifest()? } else { Manifest { format_version: MANIFEST_VERSION, ..Default::default() } };
+        manifest.files.insert(name.to_string(), file_digest(&self.file(name))?);
+        self.write_json_unrecorded("manifest.json", &manifest)
+    }
+
+    /// Takes the run's lock, refusing while another live process holds it.
+    pub fn lock(&self) -> Result<RunLock, TrainError> {
+        let path = self.file("lock");
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    use std::io::Write;
+                    write!(f, "{}", std::process::id()).map_err(|e| TrainError::Io(path.clone(), e))?;
+                    return Ok(RunLock { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let holder = std::fs::read_to_string(&path).unwrap_or_default();
+                    let alive = holder.trim().parse::<u32>().is_ok_and(|pid| Path::new(&format!("/proc/{pid}")).exists());
+                    if alive {
+                        return Err(TrainError::Invalid(
+                            self.path.clone(),
+                            format!("another dice (process {}) is training into this directory", holder.trim()),
+                        ));
+                    }
+                    // Left by a process that no longer runs: take it over.
+                    let _ = std::fs::remove_file(&path);
+                }
+                Err(e) => return Err(TrainError::Io(path, e)),
+            }
+        }
+        Err(TrainError::Invalid(path, "cannot take the lock".into()))
     }
 
     /// A file in the run directory.
@@ -84,8 +197,16 @@ impl RunDir {
         self.path.join(name)
     }
 
-    /// Writes `value` as pretty JSON to `name`, atomically.
+    /// Writes `value` as pretty JSON to `name`, atomically, and records it in the manifest.
     pub fn write_json<T: Serialize>(&self, name: &str, value: &T) -> Result<(), TrainError> {
+        self.write_json_unrecorded(name, value)?;
+        if name != "checkpoint.json" {
+            self.record(name)?;
+        }
+        Ok(())
+    }
+
+    fn write_json_unrecorded<T: Serialize>(&self, name: &str, value: &T) -> Result<(), TrainError> {
         let path = self.file(name);
         let mut text = serde_json::to_string_pretty(value).expect("serialisable");
         text.push('\n');
@@ -101,7 +222,8 @@ impl RunDir {
 
     /// Saves the best model's weights.
     pub fn save_best(&self, net: &DiceNet) -> Result<(), TrainError> {
-        Ok(save_weights(net, &weights_path(&self.path))?)
+        save_weights(net, &weights_path(&self.path))?;
+        self.record("model.bpk")
     }
 
     /// Rewrites `metrics.csv` from `rows`.
@@ -136,6 +258,10 @@ impl RunDir {
         optim
             .save(&opt_path)
             .map_err(|e| TrainError::Io(opt_path.clone(), std::io::Error::other(format!("{e:?}"))))?;
+        state.checkpoint_sha256 = ["weights.bpk", "optimizer.bpk"]
+            .iter()
+            .map(|f| Ok((f.to_string(), file_digest(&dir.join(f))?.0)))
+            .collect::<Result<_, TrainError>>()?;
         let previous = state.checkpoint_dir.replace(name.clone());
         self.write_json("checkpoint.json", state)?;
         if let Some(prev) = previous.filter(|p| *p != name) {
@@ -148,6 +274,11 @@ impl RunDir {
     pub fn load_checkpoint(&self, net: DiceNet, optim: ModuleOptimizer) -> Result<(DiceNet, ModuleOptimizer, TrainState), TrainError> {
         let state: TrainState = self.read_json("checkpoint.json")?;
         let dir = self.file(state.checkpoint_dir.as_deref().unwrap_or_default());
+        for (f, sha) in &state.checkpoint_sha256 {
+            if file_digest(&dir.join(f))?.0 != *sha {
+                return Err(TrainError::Invalid(dir.join(f), "checksum mismatch with checkpoint.json: the checkpoint is corrupt".into()));
+            }
+        }
         let net = load_weights(net, &dir.join("weights.bpk"))?;
         let opt_path = dir.join("optimizer.bpk");
         let optim = optim

@@ -256,6 +256,7 @@ fn start_run(
         }
     };
     let run = RunDir::create(out)?;
+    let _lock = run.lock()?;
     run.write_json("config.json", cfg)?;
     run.write_json("run.json", &info)?;
     run.write_json("model.json", &meta)?;
@@ -313,6 +314,7 @@ fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
     if !run.file("checkpoint.json").exists() {
         bail!("{}: no checkpoint.json: not a run directory, or no epoch finished before it stopped", dir.display());
     }
+    let _lock = run.lock()?;
     let mut cfg: TrainConfig = run.read_json("config.json")?;
     // Only what does not change the data or the batches may differ from the original run.
     if flags.data.is_some() || flags.seed.is_some() || flags.batch_size.is_some() {
