@@ -119,4 +119,14 @@ mod tests {
         std::fs::write(&path, "frame,cov_0_0,cov_0_1\n").unwrap();
         assert!(read_covariances(&path).unwrap_err().to_string().contains("p(p+1)/2"));
     }
+
+    proptest::proptest! {
+        #[test]
+        fn reader_never_panics(lines in proptest::collection::vec("[-0-9.eE,a-z_/\"]{0,50}", 0..10)) {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("c.csv");
+            std::fs::write(&path, lines.join("\n")).unwrap();
+            let _ = read_covariances(&path);
+        }
+    }
 }
