@@ -40,6 +40,10 @@ pub struct NetworkConfig {
     pub dropout: f64,
     /// Negative slope of the leaky ReLU (Maas et al., the paper's ref. [9]: 0.01).
     pub leaky_slope: f64,
+    /// Floor and ceiling `[lo, hi]` on the predicted log-variances d (in the scaled
+    /// error units, where the training set's variance is 1, so d = 0 is "typical"):
+    /// d is clamped to them in training and prediction alike. `null`: no limits (the paper).
+    pub log_variance_range: Option<[f64; 2]>,
 }
 
 impl Default for NetworkConfig {
@@ -52,6 +56,7 @@ impl Default for NetworkConfig {
             hidden: 256,
             dropout: 0.5,
             leaky_slope: 0.01,
+            log_variance_range: None,
         }
     }
 }
@@ -76,6 +81,11 @@ impl NetworkConfig {
                 self.input_height,
                 self.input_width
             ));
+        }
+        if let Some([lo, hi]) = self.log_variance_range
+            && !(lo < hi)
+        {
+            return Err(format!("log_variance_range must be [lo, hi] with lo < hi, got [{lo}, {hi}]"));
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return Err(format!("dropout must be in [0, 1), got {}", self.dropout));
@@ -105,6 +115,10 @@ pub struct DiceNet {
     hidden: Option<Linear>,
     dropout: Dropout,
     output: Linear,
+    /// Error dimension p, and the limits on d (±∞ for none).
+    p: usize,
+    d_min: f64,
+    d_max: f64,
 }
 
 impl DiceNet {
@@ -134,6 +148,9 @@ impl DiceNet {
             hidden,
             dropout: DropoutConfig::new(config.dropout).init(),
             output: LinearConfig::new(out_in, n_params(p)).init(device),
+            p,
+            d_min: config.log_variance_range.map_or(f64::NEG_INFINITY, |r| r[0]),
+            d_max: config.log_variance_range.map_or(f64::INFINITY, |r| r[1]),
         }
     }
 
@@ -163,6 +180,18 @@ impl DiceNet {
         if let Some(hidden) = &self.hidden {
             x = self.activation.forward(hidden.forward(x));
         }
-        self.output.forward(self.dropout.forward(x))
+        let alpha = self.output.forward(self.dropout.forward(x));
+        if self.d_min.is_finite() || self.d_max.is_finite() {
+            let [batch, q] = alpha.dims();
+            let nl = q - self.p;
+            let d = alpha.clone().narrow(1, nl, self.p).clamp(self.d_min.max(-1e30), self.d_max.min(1e30));
+            if nl == 0 {
+                return d;
+            }
+            let l = alpha.narrow(1, 0, nl);
+            debug_assert_eq!(l.dims()[0], batch);
+            return Tensor::cat(vec![l, d], 1);
+        }
+        alpha
     }
 }

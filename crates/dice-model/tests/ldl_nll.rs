@@ -127,3 +127,27 @@ fn constant_output_predicts_the_given_covariance() {
         assert!((&r - &target).abs().max() < 1e-5, "{r}");
     }
 }
+
+#[test]
+fn log_variance_limits_bound_the_prediction() {
+    let device = Device::flex();
+    let network = NetworkConfig {
+        input_height: 8,
+        input_width: 8,
+        conv_channels: vec![],
+        hidden: 8,
+        log_variance_range: Some([-1.0, 0.5]),
+        ..Default::default()
+    };
+    let scale = vec![0.1, 3.0];
+    let meta = ModelMeta::new(network.clone(), scale.clone()).unwrap();
+    let model = TrainedModel { net: DiceNet::new(&network, 2, &device), meta };
+    let images: Vec<f32> = pseudo_random(4 * 64, 3, 1e4).iter().map(|&v| v as f32).collect();
+    for a in model.predict_alpha(&images, 4).unwrap() {
+        // In data units d_k is shifted by 2 ln s_k (R = S R_s S).
+        for k in 0..2 {
+            let d = a[1 + k] - 2.0 * scale[k].ln();
+            assert!((-1.0 - 1e-6..=0.5 + 1e-6).contains(&d), "d_{k} = {d}");
+        }
+    }
+}

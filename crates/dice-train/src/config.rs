@@ -84,22 +84,26 @@ impl OptimizerConfig {
         }
     }
 
-    /// A fresh Burn optimiser.
-    pub fn build(&self) -> burn::optim::ModuleOptimizer {
+    /// A fresh Burn optimiser; `clip_norm` clips each parameter tensor's gradient to that L2 norm.
+    pub fn build(&self, clip_norm: Option<f64>) -> burn::optim::ModuleOptimizer {
+        use burn::grad_clipping::GradientClippingConfig;
         use burn::optim::decay::WeightDecayConfig;
         use burn::optim::momentum::MomentumConfig;
         let decay = |w: f64| (w > 0.0).then(|| WeightDecayConfig::new(w as f32));
+        let clip = clip_norm.map(|c| GradientClippingConfig::Norm(c as f32));
         match *self {
             OptimizerConfig::Sgd { momentum, nesterov, weight_decay, .. } => burn::optim::SgdConfig::new()
                 // Burn's dampening defaults to 0.1; the paper's (PyTorch's) Nesterov SGD has none.
                 .with_momentum((momentum > 0.0).then_some(MomentumConfig { momentum, dampening: 0.0, nesterov }))
                 .with_weight_decay(decay(weight_decay))
+                .with_gradient_clipping(clip)
                 .init(),
             OptimizerConfig::Adam { beta1, beta2, epsilon, weight_decay, .. } => burn::optim::AdamConfig::new()
                 .with_beta_1(beta1 as f32)
                 .with_beta_2(beta2 as f32)
                 .with_epsilon(epsilon as f32)
                 .with_weight_decay(decay(weight_decay))
+                .with_grad_clipping(clip)
                 .init(),
         }
     }
@@ -125,6 +129,8 @@ pub struct TrainConfig {
     pub validation_fraction: f64,
     /// Seed of the split, the initial weights, the batch order and dropout.
     pub seed: u64,
+    /// Clip each parameter tensor's gradient to this L2 norm; `null`: no clipping (the paper).
+    pub gradient_clip_norm: Option<f64>,
 }
 
 impl Default for TrainConfig {
@@ -138,6 +144,7 @@ impl Default for TrainConfig {
             patience: None,
             validation_fraction: 0.1,
             seed: 0,
+            gradient_clip_norm: None,
         }
     }
 }
@@ -159,6 +166,11 @@ impl TrainConfig {
         }
         if !(0.0..1.0).contains(&self.validation_fraction) {
             return Err(format!("validation_fraction must be in [0, 1), got {}", self.validation_fraction));
+        }
+        if let Some(c) = self.gradient_clip_norm
+            && !(c > 0.0 && c.is_finite())
+        {
+            return Err(format!("gradient_clip_norm must be positive, got {c}"));
         }
         let lr = self.optimizer.learning_rate();
         if !(lr > 0.0 && lr.is_finite()) {

@@ -268,7 +268,7 @@ fn start_run(
         prep.fit.train.len() + n_valid,
         data.source.display()
     );
-    fit_and_report(net, cfg.optimizer.build(), TrainState::default(), &prep, cfg, &run, device)
+    fit_and_report(net, cfg.optimizer.build(cfg.gradient_clip_norm), TrainState::default(), &prep, cfg, &run, device)
 }
 
 pub fn train(args: Train, compute: &Compute) -> Result<()> {
@@ -335,7 +335,7 @@ fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
     let prep = prepare(&cfg, &data, &meta, device)?;
     let ad = device.clone().autodiff();
     let net = DiceNet::new(&meta.network, meta.p, &ad);
-    let (net, optim, state) = run.load_checkpoint(net, cfg.optimizer.build())?;
+    let (net, optim, state) = run.load_checkpoint(net, cfg.optimizer.build(cfg.gradient_clip_norm))?;
     if flags.epochs.is_some() || flags.learning_rate.is_some() {
         run.write_json("config.json", &cfg)?;
     }

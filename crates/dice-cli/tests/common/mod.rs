@@ -38,9 +38,10 @@ pub fn tiny_config(dir: &Path, epochs: usize) -> PathBuf {
     std::fs::write(
         &path,
         format!(
-            r#"{{"network": {{"conv_channels": [4], "hidden": 16, "dropout": 0.1}},
+            r#"{{"network": {{"conv_channels": [4], "hidden": 16, "dropout": 0.1, "log_variance_range": [-20.0, 20.0]}},
                 "optimizer": {{"kind": "adam", "learning_rate": 0.003}},
-                "batch_size": 64, "epochs": {epochs}, "validation_fraction": 0.2, "seed": 3}}"#
+                "batch_size": 64, "epochs": {epochs}, "validation_fraction": 0.2, "seed": 3,
+                "gradient_clip_norm": 100.0}}"#
         ),
     )
     .unwrap();
