@@ -1,6 +1,7 @@
 //! Bad input through the binary: each case exits with status 1 and one message
 //! naming the file (and the row, where there is one), and writes no output file.
-//! Also: a labelled data set written here, not by `dice`, works end to end.
+//! Also: a labelled data set written here, not by `dice`, works end to end;
+//! extreme error magnitudes and constant images train; a full disk loses nothing.
 
 mod common;
 use std::path::Path;
@@ -159,6 +160,148 @@ fn dimension_mismatch_and_failed_predictions_leave_no_output() {
     assert!(!out.exists());
     std::fs::write(&out, "precious").unwrap();
     fails(&["predict", "--model", s(&run), s(&data), "-o", s(&out)]);
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "precious");
+    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp")).count(), 0);
+}
+
+/// Copies the light-test fixture to `dir`, multiplying e0 by `s0` and e1 by `s1` (and
+/// the true covariance to match); with `flat_frames` every frame is one mid-grey image.
+fn rescaled_fixture(dir: &Path, s0: f64, s1: f64, flat_frames: bool) {
+    let src = fixtures().join("light-test");
+    std::fs::create_dir_all(dir.join("frames")).unwrap();
+    let mut reader = csv::Reader::from_path(src.join("labels.csv")).unwrap();
+    let headers = reader.headers().unwrap().clone();
+    let mut writer = csv::Writer::from_path(dir.join("labels.csv")).unwrap();
+    writer.write_record(&headers).unwrap();
+    let factor = |column: &str| match column {
+        "e0" => s0,
+        "e1" => s1,
+        "cov_0_0" => s0 * s0,
+        "cov_0_1" => s0 * s1,
+        "cov_1_1" => s1 * s1,
+        _ => 1.0,
+    };
+    for row in reader.records() {
+        let row = row.unwrap();
+        let frame = &row[0];
+        if flat_frames {
+            image::GrayImage::from_pixel(64, 48, image::Luma([128])).save(dir.join(frame)).unwrap();
+        } else {
+            std::fs::copy(src.join(frame), dir.join(frame)).unwrap();
+        }
+        let fields: Vec<String> = row
+            .iter()
+            .zip(headers.iter())
+            .map(|(v, h)| if factor(h) == 1.0 { v.to_string() } else { format!("{:e}", v.parse::<f64>().unwrap() * factor(h)) })
+            .collect();
+        writer.write_record(&fields).unwrap();
+    }
+    writer.flush().unwrap();
+}
+
+fn method_lls(report: &str) -> Vec<(String, f64)> {
+    let report: serde_json::Value = serde_json::from_str(report).unwrap();
+    report["methods"].as_array().unwrap().iter().map(|m| (m["method"].as_str().unwrap().to_string(), m["ll"].as_f64().unwrap())).collect()
+}
+
+#[test]
+fn errors_of_1e30_and_1e_30_train_as_well_as_unit_errors() {
+    // Scaling e0 by 1e30 and e1 by 1e-30 leaves det(S) = 1, so every method's LL
+    // is unchanged in exact arithmetic (LL' = LL − ln|det S|). Training on the
+    // unscaled errors in f32 would overflow (1e60 > 3.4e38); per-component
+    // error scaling makes the two runs the same to rounding.
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tiny_config(tmp.path(), 2);
+    let (plain, extreme) = (tmp.path().join("plain"), tmp.path().join("extreme"));
+    rescaled_fixture(&plain, 1.0, 1.0, false);
+    rescaled_fixture(&extreme, 1e30, 1e-30, false);
+    let mut lls = Vec::new();
+    for data in [&plain, &extreme] {
+        let run = tmp.path().join(format!("run-{}", data.file_name().unwrap().to_string_lossy()));
+        ok(&["train", "--config", s(&cfg), "--data", s(data), "--out", s(&run)]);
+        lls.push(method_lls(&ok(&["eval", "--model", s(&run), "--data", s(data), "--baseline", "constant,cello,oracle", "--json"])));
+    }
+    assert_eq!(lls[0].len(), 4);
+    for ((method, a), (_, b)) in lls[0].iter().zip(&lls[1]) {
+        assert!(a.is_finite() && (a - b).abs() < 2e-3, "{method}: LL {a} on unit errors, {b} on 1e30/1e-30 errors");
+    }
+}
+
+#[test]
+fn constant_images_train_to_the_constant_covariance() {
+    // With every frame the same the network can only learn one covariance: its
+    // predictions are identical and its LL is the constant baseline's, to within
+    // what two epochs of descent from that starting point can move it.
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("flat");
+    rescaled_fixture(&data, 1.0, 1.0, true);
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 2)), "--data", s(&data), "--out", s(&run)]);
+    let lls = method_lls(&ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", "constant,cello", "--json"]));
+    for (method, ll) in &lls {
+        assert!((ll - lls[1].1).abs() < 0.05, "{method}: LL {ll}, constant {}", lls[1].1);
+    }
+    let csv = ok(&["predict", "--model", s(&run), s(&data)]);
+    let rows: std::collections::BTreeSet<&str> = csv.lines().skip(1).map(|l| l.split_once(',').unwrap().1).collect();
+    assert_eq!(rows.len(), 1, "identical frames, identical covariances");
+}
+
+/// Runs dice under a file-size limit of `kib` KiB: a write past it fails with
+/// EFBIG, as a full disk fails with ENOSPC (SIGXFSZ is ignored so that the write
+/// returns the error instead of killing the process).
+fn dice_with_disk_limit(kib: u64, args: &[&str]) -> String {
+    let out = std::process::Command::new("bash")
+        .arg("-c")
+        .arg(format!("trap '' XFSZ; ulimit -f {kib}; exec \"$0\" \"$@\""))
+        .arg(env!("CARGO_BIN_EXE_dice"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "2")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+    err
+}
+
+fn snapshot(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let path = e.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                files.insert(path.strip_prefix(dir).unwrap().to_string_lossy().into_owned(), std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    files
+}
+
+#[test]
+fn a_full_disk_names_the_file_and_loses_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let test = fixtures().join("light-test");
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&test), "--out", s(&run)]);
+    let before = snapshot(&run);
+
+    // The epoch trains, then its checkpoint (weights of about 200 KB) cannot be written.
+    // (config.json, and the manifest recording it, take the new epoch count first.)
+    let err = dice_with_disk_limit(16, &["train", "--resume", s(&run), "--epochs", "2"]);
+    assert!(err.contains("checkpoint-000002") && err.contains("File too large"), "{err}");
+    let after = snapshot(&run);
+    let changed: std::collections::BTreeSet<&String> = before.keys().chain(after.keys()).filter(|f| before.get(*f) != after.get(*f)).collect();
+    assert_eq!(Vec::from_iter(changed), ["config.json", "manifest.json"], "the run directory is as it was");
+    ok(&["eval", "--model", s(&run), "--data", s(&test)]);
+    ok(&["train", "--resume", s(&run), "--epochs", "2"]);
+
+    // An existing output file is kept when the new one does not fit.
+    let out = tmp.path().join("covs.csv");
+    std::fs::write(&out, "precious").unwrap();
+    let err = dice_with_disk_limit(4, &["predict", "--model", s(&run), s(&test), "-o", s(&out)]);
+    assert!(err.contains("covs.csv") && err.contains("File too large"), "{err}");
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "precious");
     assert_eq!(std::fs::read_dir(tmp.path()).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp")).count(), 0);
 }

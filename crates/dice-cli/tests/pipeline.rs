@@ -207,7 +207,8 @@ fn killed_training_resumes_to_the_same_result_and_holds_a_lock_meanwhile() {
                 .unwrap_or(0)
         };
         while done(&killed) < wait_for_epochs && std::time::Instant::now() < deadline {
-            if !lock_refused && killed.join("lock").exists() && killed.join("checkpoint.json").exists() {
+            let holder = std::fs::read_to_string(killed.join("lock")).unwrap_or_default();
+            if !lock_refused && holder == child.id().to_string() && killed.join("checkpoint.json").exists() {
                 let err = fails(&["train", "--resume", s(&killed)]);
                 assert!(err.contains("another dice") && err.contains("is training into this directory"), "{err}");
                 lock_refused = true;
@@ -225,4 +226,46 @@ fn killed_training_resumes_to_the_same_result_and_holds_a_lock_meanwhile() {
     assert_eq!(metrics_without_time(&straight), metrics_without_time(&killed));
     let predict = |run: &std::path::Path| ok(&["predict", "--model", s(run), s(&fixtures().join("light-test"))]);
     assert_eq!(predict(&straight), predict(&killed));
+}
+
+#[test]
+fn training_killed_at_each_crash_point_resumes_to_the_same_result() {
+    use std::os::unix::process::ExitStatusExt;
+    let tmp = tempfile::tempdir().unwrap();
+    let data = fixtures().join("light-test");
+    let cfg = tiny_config(tmp.path(), 3);
+    let predict = |run: &std::path::Path| ok(&["predict", "--model", s(run), s(&data)]);
+    let straight = tmp.path().join("straight");
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&straight)]);
+    let (metrics, covariances) = (metrics_without_time(&straight), predict(&straight));
+    // 160 training samples in batches of 64: batch 4 is the first of epoch 2. Each
+    // point of a checkpoint write is hit once per epoch (publishing once per better epoch).
+    for point in [
+        "batch#4",
+        "checkpoint:weights#2",
+        "checkpoint:optimizer#2",
+        "checkpoint:best#2",
+        "tmp:checkpoint.json#2",
+        "checkpoint:committed#2",
+        "publish:model.bpk#1",
+        "tmp:metrics.csv#2",
+    ] {
+        let run = tmp.path().join(point.replace([':', '#'], "-"));
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dice"))
+            .args(["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&run)])
+            .env("DICE_CRASH_AT", point)
+            .env("RAYON_NUM_THREADS", "2")
+            .output()
+            .unwrap();
+        assert_eq!(out.status.signal(), Some(9), "{point}: not killed: {}", String::from_utf8_lossy(&out.stderr));
+        ok(&["train", "--resume", s(&run)]);
+        assert_eq!(metrics_without_time(&run), metrics, "{point}: metrics.csv");
+        assert_eq!(predict(&run), covariances, "{point}: the resumed model");
+        let left: Vec<String> = std::fs::read_dir(&run)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with('.') || n.starts_with("checkpoint-") || n == "lock")
+            .collect();
+        assert_eq!(left, ["checkpoint-000003"], "{point}: stale files");
+    }
 }

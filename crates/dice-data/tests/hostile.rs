@@ -1,6 +1,6 @@
 //! Property tests: the readers return an error, never panic, on arbitrary input
 //! (labels.csv, TUM files, frames). `PROPTEST_CASES` sets how many inputs are
-//! tried (default 256 per property; `scripts/fuzz.sh` runs many more).
+//! tried (default 16000 per property, about half a minute in all; `scripts/fuzz.sh` runs many more).
 
 use dice_data::dataset::read_labelled;
 use dice_data::frames::load_frame;
@@ -31,6 +31,9 @@ fn csvish() -> impl Strategy<Value = String> {
 }
 
 proptest! {
+    #![proptest_config(proptest::test_runner::Config::with_cases(
+        std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(16000)
+    ))]
     #[test]
     fn labels_reader_never_panics(text in csvish()) {
         let dir = tempfile::tempdir().unwrap();

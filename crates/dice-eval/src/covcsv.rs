@@ -121,6 +121,9 @@ mod tests {
     }
 
     proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(
+            std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(16000)
+        ))]
         #[test]
         fn reader_never_panics(lines in proptest::collection::vec("[-0-9.eE,a-z_/\"]{0,50}", 0..10)) {
             let dir = tempfile::tempdir().unwrap();

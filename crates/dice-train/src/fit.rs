@@ -15,6 +15,7 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Device;
+use dice_data::atomic::crash_point;
 use dice_data::batcher::TensorBatcher;
 use dice_data::split::epoch_order;
 use dice_model::DiceNet;
@@ -140,6 +141,7 @@ pub fn fit(
             }
             let grads = GradientsParams::from_grads(loss.backward(), &net);
             net = optim.step(lr, net, grads);
+            crash_point("batch");
             loss_sum += value * idx.len() as f64;
             on(Event::Batch { loss: value });
         }
@@ -155,15 +157,15 @@ pub fn fit(
         if !score.is_finite() {
             return Err(TrainError::NonFinite { epoch, batch: batches, loss: score });
         }
-        if state.best.is_none_or(|(best, _)| score < best) {
+        let improved = state.best.is_none_or(|(best, _)| score < best);
+        if improved {
             state.best = Some((score, epoch));
-            run.save_best(&net)?;
         }
         let row = MetricsRow { epoch, train_nll, val_nll, val_kld, seconds: started.elapsed().as_secs_f64() };
         state.rows.push(row.clone());
         state.epochs_done = epoch;
+        run.save_checkpoint(&net, &optim, &mut state, improved)?;
         run.write_metrics(&state.rows)?;
-        run.save_checkpoint(&net, &optim, &mut state)?;
         on(Event::EpochEnd(&row));
     }
     Ok(state)

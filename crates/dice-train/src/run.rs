@@ -8,10 +8,18 @@
 //! RUN/constant.json      the constant-covariance baseline fitted on the training split
 //! RUN/metrics.csv        one row per epoch: epoch,train_nll,val_nll,val_kld,seconds
 //! RUN/checkpoint.json    the state after the last complete epoch, naming its files:
-//! RUN/checkpoint-NNNNNN/ weights.bpk and optimizer.bpk of that epoch
+//! RUN/checkpoint-NNNNNN/ weights.bpk, optimizer.bpk and best.bpk (the best weights so far)
 //! ```
-//! Every file is written atomically (a temporary file renamed into place), and a
-//! checkpoint's files are complete before `checkpoint.json` points at them.
+//! Every file is written atomically (a temporary file renamed into place), a
+//! checkpoint's files are complete before `checkpoint.json` points at them, and
+//! `model.bpk` is published from the committed checkpoint
+//! ([`RunDir::save_checkpoint`] gives the order), so a training killed at any
+//! moment resumes from its last complete epoch.
+//!
+//! Crash points for [`dice_data::atomic::crash_point`] (`DICE_CRASH_AT`):
+//! `batch` (after each optimiser step), `checkpoint:weights`,
+//! `checkpoint:optimizer`, `checkpoint:best`, `tmp:checkpoint.json`,
+//! `checkpoint:committed`, `publish:model.bpk`, `tmp:metrics.csv`.
 //!
 //! Integrity: `manifest.json` records the SHA-256 and size of every file above
 //! except `metrics.csv` and the checkpoint (whose files are recorded in
@@ -23,7 +31,7 @@
 use std::path::{Path, PathBuf};
 
 use burn::optim::ModuleOptimizer;
-use dice_data::atomic::write_atomic;
+use dice_data::atomic::{crash_point, is_temporary, write_atomic, write_atomic_with};
 use dice_model::trained::{load_weights, meta_path, save_weights, weights_path};
 use dice_model::DiceNet;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
@@ -220,12 +228,6 @@ impl RunDir {
         serde_json::from_str(&text).map_err(|e| TrainError::Invalid(path, format!("not valid: {e}")))
     }
 
-    /// Saves the best model's weights.
-    pub fn save_best(&self, net: &DiceNet) -> Result<(), TrainError> {
-        save_weights(net, &weights_path(&self.path))?;
-        self.record("model.bpk")
-    }
-
     /// Rewrites `metrics.csv` from `rows`.
     pub fn write_metrics(&self, rows: &[MetricsRow]) -> Result<(), TrainError> {
         let mut w = csv::Writer::from_writer(Vec::new());
@@ -246,31 +248,120 @@ impl RunDir {
         write_atomic(&path, &bytes).map_err(|e| TrainError::Io(path, e))
     }
 
-    /// Saves a checkpoint: the weights and optimiser state into a fresh
-    /// `checkpoint-NNNNNN/`, then `checkpoint.json` pointing at it, then removes the
-    /// previous checkpoint directory.
-    pub fn save_checkpoint(&self, net: &DiceNet, optim: &ModuleOptimizer, state: &mut TrainState) -> Result<(), TrainError> {
+    /// Saves the checkpoint of the epoch just completed, then publishes its best model.
+    ///
+    /// Order (each step atomic, so a kill between any two leaves a consistent run):
+    /// 1. `checkpoint-NNNNNN/` gets `weights.bpk`, `optimizer.bpk` and `best.bpk` (the
+    ///    best weights so far: `net` if this epoch `improved`, else the previous
+    ///    checkpoint's, hard-linked);
+    /// 2. `checkpoint.json` is renamed into place: the commit point;
+    /// 3. `model.bpk` is made a copy of `best.bpk` and recorded in the manifest
+    ///    ([`RunDir::publish_best`], repeated on resume should a kill interrupt it);
+    /// 4. older checkpoint directories are removed.
+    ///
+    /// `metrics.csv` is rewritten after it (and again on resume).
+    ///
+    /// A failed write (a full disk) removes the half-made directory and leaves the
+    /// previous checkpoint and model as they were.
+    pub fn save_checkpoint(&self, net: &DiceNet, optim: &ModuleOptimizer, state: &mut TrainState, improved: bool) -> Result<(), TrainError> {
         let name = format!("checkpoint-{:06}", state.epochs_done);
         let dir = self.file(&name);
-        std::fs::create_dir_all(&dir).map_err(|e| TrainError::Io(dir.clone(), e))?;
+        let previous_best = state.checkpoint_dir.as_ref().map(|d| self.file(d).join("best.bpk"));
+        let written = self.write_checkpoint_files(&dir, net, optim, improved, previous_best.as_deref());
+        let digests = match written {
+            Ok(d) => d,
+            Err(e) => {
+                let _ = std::fs::remove_dir_all(&dir);
+                return Err(e);
+            }
+        };
+        let mut next = state.clone();
+        next.checkpoint_dir = Some(name);
+        next.checkpoint_sha256 = digests;
+        self.write_json_unrecorded("checkpoint.json", &next)?;
+        *state = next;
+        crash_point("checkpoint:committed");
+        self.publish_best(state)?;
+        self.remove_stale_files(state);
+        Ok(())
+    }
+
+    /// Step 1 of [`RunDir::save_checkpoint`]: the checkpoint's files and their SHA-256.
+    fn write_checkpoint_files(
+        &self,
+        dir: &Path,
+        net: &DiceNet,
+        optim: &ModuleOptimizer,
+        improved: bool,
+        previous_best: Option<&Path>,
+    ) -> Result<BTreeMap<String, String>, TrainError> {
+        std::fs::create_dir_all(dir).map_err(|e| TrainError::Io(dir.to_path_buf(), e))?;
         save_weights(net, &dir.join("weights.bpk"))?;
+        crash_point("checkpoint:weights");
         let opt_path = dir.join("optimizer.bpk");
         optim
             .save(&opt_path)
             .map_err(|e| TrainError::Io(opt_path.clone(), std::io::Error::other(format!("{e:?}"))))?;
-        state.checkpoint_sha256 = ["weights.bpk", "optimizer.bpk"]
+        crash_point("checkpoint:optimizer");
+        let best = dir.join("best.bpk");
+        match previous_best.filter(|_| !improved) {
+            None => save_weights(net, &best)?,
+            Some(prev) => {
+                let _ = std::fs::remove_file(&best);
+                std::fs::hard_link(prev, &best)
+                    .or_else(|_| std::fs::copy(prev, &best).map(drop))
+                    .map_err(|e| TrainError::Io(best.clone(), e))?;
+            }
+        }
+        crash_point("checkpoint:best");
+        ["weights.bpk", "optimizer.bpk", "best.bpk"]
             .iter()
             .map(|f| Ok((f.to_string(), file_digest(&dir.join(f))?.0)))
-            .collect::<Result<_, TrainError>>()?;
-        let previous = state.checkpoint_dir.replace(name.clone());
-        self.write_json("checkpoint.json", state)?;
-        if let Some(prev) = previous.filter(|p| *p != name) {
-            let _ = std::fs::remove_dir_all(self.file(&prev));
+            .collect()
+    }
+
+    /// Makes `model.bpk` the checkpoint's `best.bpk` and records it in the manifest,
+    /// unless both already agree with the checkpoint.
+    fn publish_best(&self, state: &TrainState) -> Result<(), TrainError> {
+        let (Some(dir), Some(sha)) = (&state.checkpoint_dir, state.checkpoint_sha256.get("best.bpk")) else {
+            return Ok(());
+        };
+        let model = weights_path(&self.path);
+        if !model.exists() || file_digest(&model)?.0 != *sha {
+            let best = self.file(dir).join("best.bpk");
+            write_atomic_with(&model, |tmp| std::fs::copy(&best, tmp).and_then(|_| std::fs::File::open(tmp)?.sync_all()))
+                .map_err(|e| TrainError::Io(model.clone(), e))?;
+            crash_point("publish:model.bpk");
+        }
+        let recorded = self.file("manifest.json").exists() && self.manifest()?.files.get("model.bpk").is_some_and(|(s, _)| s == sha);
+        if !recorded {
+            self.record("model.bpk")?;
         }
         Ok(())
     }
 
-    /// Loads the last checkpoint into `net` and `optim`.
+    /// Removes what a killed process may have left: checkpoint directories other
+    /// than `state`'s and temporary files. Only called while holding the lock.
+    fn remove_stale_files(&self, state: &TrainState) {
+        let current = state.checkpoint_dir.as_deref().unwrap_or_default();
+        let mut dirs = vec![self.path.clone()];
+        dirs.extend(state.checkpoint_dir.as_ref().map(|d| self.file(d)));
+        for dir in dirs {
+            let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+            for path in entries.filter_map(|e| e.ok()).map(|e| e.path()) {
+                let name = path.file_name().unwrap_or_default().to_string_lossy().into_owned();
+                if is_temporary(&path) {
+                    let _ = std::fs::remove_file(&path);
+                } else if name.starts_with("checkpoint-") && name != current && path.is_dir() {
+                    let _ = std::fs::remove_dir_all(&path);
+                }
+            }
+        }
+    }
+
+    /// Loads the last checkpoint into `net` and `optim` and repairs what a kill
+    /// after it left unfinished (publishing its best model, rewriting
+    /// `metrics.csv`, removing stale files).
     pub fn load_checkpoint(&self, net: DiceNet, optim: ModuleOptimizer) -> Result<(DiceNet, ModuleOptimizer, TrainState), TrainError> {
         let state: TrainState = self.read_json("checkpoint.json")?;
         let dir = self.file(state.checkpoint_dir.as_deref().unwrap_or_default());
@@ -284,6 +375,9 @@ impl RunDir {
         let optim = optim
             .load(&opt_path)
             .map_err(|e| TrainError::Invalid(opt_path.clone(), format!("cannot load the optimiser state: {e:?}")))?;
+        self.publish_best(&state)?;
+        self.write_metrics(&state.rows)?;
+        self.remove_stale_files(&state);
         Ok((net, optim, state))
     }
 }

@@ -70,10 +70,17 @@ fn load_config(path: &Path, flags: &TrainFlags) -> Result<TrainConfig> {
     Ok(cfg)
 }
 
-/// s_k = sqrt(mean e_k²) over the training errors.
+/// s_k = sqrt(mean e_k²) over the training errors, computed as
+/// m·sqrt(mean (e_k/m)²) with m = max |e_k| so that it neither overflows nor underflows.
 fn error_scale(data: &Dataset, train: &[usize]) -> Vec<f64> {
     (0..data.p)
-        .map(|k| (train.iter().map(|&i| data.samples[i].error[k].powi(2)).sum::<f64>() / train.len() as f64).sqrt())
+        .map(|k| {
+            let m = train.iter().map(|&i| data.samples[i].error[k].abs()).fold(0.0, f64::max);
+            if m == 0.0 {
+                return 0.0;
+            }
+            m * (train.iter().map(|&i| (data.samples[i].error[k] / m).powi(2)).sum::<f64>() / train.len() as f64).sqrt()
+        })
         .collect()
 }
 
