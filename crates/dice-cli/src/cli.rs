@@ -57,6 +57,40 @@ pub struct PlotTraining {
 pub enum Simulate {
     /// The light sensor of the paper's Sec. IV.
     Light(SimulateLight),
+    /// A downward camera over a textured floor and its visual odometry (Sec. V).
+    Vo(SimulateVo),
+}
+
+/// The scenarios of `dice simulate vo` (the paper's test sets, Sec. V-D).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum VoScenario {
+    /// Textured floor, nothing moves.
+    Static,
+    /// Stretches of nearly uniform floor.
+    WhiteWall,
+    /// People cross the view.
+    Dynamic,
+    /// Spinning boxes cross the view, unlike anything in the other scenarios.
+    UnseenDynamic,
+}
+
+#[derive(Args, Debug)]
+pub struct SimulateVo {
+    /// Output directory (labels.csv, frames/, cramer-rao.csv, tum/).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// What happens in view.
+    #[arg(long, value_enum, default_value = "static")]
+    pub scenario: VoScenario,
+    /// Number of measurements (frames − 1).
+    #[arg(long, default_value_t = 600)]
+    pub n: usize,
+    /// Seed of the path, occluders, blank patches and sensor noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Seed of the floor texture; keep it the same for training and test sets.
+    #[arg(long, default_value_t = 7)]
+    pub floor_seed: u64,
 }
 
 #[derive(Args, Debug)]

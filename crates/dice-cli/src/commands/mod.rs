@@ -29,6 +29,7 @@ const PREDICT_CHUNK: usize = 4096;
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(Simulate::Light(args)) => simulate::light(args),
+        Command::Simulate(Simulate::Vo(args)) => simulate::vo(args),
         Command::Train(args) => train::train(args, &cli.compute),
         Command::FineTune(args) => train::fine_tune(args, &cli.compute),
         Command::Eval(args) => eval::eval(args, &cli.compute),
