@@ -269,3 +269,27 @@ fn training_killed_at_each_crash_point_resumes_to_the_same_result() {
         assert_eq!(left, ["checkpoint-000003"], "{point}: stale files");
     }
 }
+
+#[test]
+fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("vo");
+    let out = ok(&["simulate", "vo", "--out", s(&data), "--scenario", "dynamic", "--n", "60", "--seed", "4"]);
+    assert!(out.contains("wrote 60 measurements") && out.contains("RMS error"), "{out}");
+    let err = fails(&["simulate", "vo", "--out", s(&data), "--n", "60"]);
+    assert!(err.contains("labels.csv already exists"), "{err}");
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&data), "--out", s(&run)]);
+    let cramer_rao = format!("file:{}", s(&data.join("cramer-rao.csv")));
+    let json = ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", &format!("constant,{cramer_rao}"), "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let methods = report["methods"].as_array().unwrap();
+    assert_eq!((report["p"].as_u64(), methods.len()), (Some(3), 3));
+    for m in methods {
+        assert!(m["ll"].as_f64().unwrap().is_finite() && m["ll_worst_decile"].as_f64().unwrap() <= m["ll"].as_f64().unwrap(), "{m}");
+    }
+    assert!(methods[1]["spearman"].is_null(), "a constant has no rank correlation");
+    assert!(methods[2]["spearman"].as_f64().unwrap().abs() <= 1.0);
+    // The TUM copy of the sequence is a data set too.
+    ok(&["eval", "--model", s(&run), "--data", s(&data.join("tum")), "--baseline", "constant"]);
+}

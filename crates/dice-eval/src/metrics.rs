@@ -4,7 +4,11 @@
 //! - KLD: mean KL(N(0, R_i) ‖ N(0, R*_i)) (Eq. 5), where true covariances exist;
 //! - NEES: mean e_iᵀR_i⁻¹e_i, p for a calibrated model;
 //! - coverage: the fraction of samples with e_iᵀR_i⁻¹e_i below the χ²_p quantile
-//!   at 0.68, 0.95 and 0.99 (equal to those levels for a calibrated model).
+//!   at 0.68, 0.95 and 0.99 (equal to those levels for a calibrated model);
+//! - worst-decile LL: the mean of the lowest tenth of the per-sample LLs, where
+//!   over-confidence shows;
+//! - Spearman: the rank correlation of tr R_i with ‖e_i‖² (Fig. 6: do larger
+//!   predicted covariances go with larger errors?), undefined for a constant.
 
 use dice_model::covariance::{kl_divergence, log_likelihood_and_mahalanobis};
 use nalgebra::DMatrix;
@@ -27,6 +31,10 @@ pub struct Scores {
     pub nees: f64,
     /// Fraction inside the χ²_p quantile at each of [`COVERAGE_LEVELS`].
     pub coverage: [f64; 3],
+    /// Mean LL of the worst tenth of the samples (at least one).
+    pub ll_worst_decile: f64,
+    /// Spearman's rank correlation of tr R_i with ‖e_i‖²; `None` where either is constant.
+    pub spearman: Option<f64>,
     /// Number of samples.
     pub n: usize,
 }
@@ -45,10 +53,10 @@ pub fn score(errors: &[Vec<f64>], covs: &[DMatrix<f64>], true_covs: Option<&[DMa
     let p = errors[0].len();
     let thresholds = COVERAGE_LEVELS.map(|l| chi2_quantile(p, l));
     let not_pd = |i: usize| EvalError::Invalid(format!("covariance {i} is not positive definite"));
-    let (mut ll, mut nees, mut inside) = (0.0, 0.0, [0usize; 3]);
+    let (mut lls, mut nees, mut inside) = (Vec::with_capacity(n), 0.0, [0usize; 3]);
     for (i, (e, r)) in errors.iter().zip(covs).enumerate() {
         let (l, m) = log_likelihood_and_mahalanobis(e, r).ok_or_else(|| not_pd(i))?;
-        ll += l;
+        lls.push(l);
         nees += m;
         for (c, t) in inside.iter_mut().zip(thresholds) {
             *c += usize::from(m <= t);
@@ -64,13 +72,56 @@ pub fn score(errors: &[Vec<f64>], covs: &[DMatrix<f64>], true_covs: Option<&[DMa
             Some(total / n as f64)
         }
     };
+    let ll = lls.iter().sum::<f64>() / n as f64;
+    lls.sort_by(f64::total_cmp);
+    let worst = n.div_ceil(10);
+    let traces: Vec<f64> = covs.iter().map(|r| r.trace()).collect();
+    let squared: Vec<f64> = errors.iter().map(|e| e.iter().map(|v| v * v).sum()).collect();
     Ok(Scores {
-        ll: ll / n as f64,
+        ll,
         kld,
         nees: nees / n as f64,
         coverage: inside.map(|c| c as f64 / n as f64),
+        ll_worst_decile: lls[..worst].iter().sum::<f64>() / worst as f64,
+        spearman: spearman(&traces, &squared),
         n,
     })
+}
+
+/// Ranks 1..n of `v`, ties given their mean rank.
+fn ranks(v: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..v.len()).collect();
+    order.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+    let mut out = vec![0.0; v.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && v[order[j + 1]] == v[order[i]] {
+            j += 1;
+        }
+        for &k in &order[i..=j] {
+            out[k] = (i + j) as f64 / 2.0 + 1.0;
+        }
+        i = j + 1;
+    }
+    out
+}
+
+/// Spearman's rank correlation: Pearson's correlation of the ranks (ties
+/// averaged); `None` if either variable is constant or there are fewer than two values.
+pub fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
+    if a.len() != b.len() || a.len() < 2 {
+        return None;
+    }
+    let (ra, rb) = (ranks(a), ranks(b));
+    let mean = (a.len() as f64 + 1.0) / 2.0;
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in ra.iter().zip(&rb) {
+        sab += (x - mean) * (y - mean);
+        saa += (x - mean).powi(2);
+        sbb += (y - mean).powi(2);
+    }
+    (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
 }
 
 #[cfg(test)]
@@ -102,6 +153,35 @@ mod tests {
             assert!((c - l).abs() < 0.01, "{c} vs {l}");
         }
         assert!(s.kld.unwrap().abs() < 1e-9);
+    }
+
+    #[test]
+    fn spearman_matches_hand_computed_and_closed_form_values() {
+        // Ties: ranks of b are [1, 2, 3.5, 5, 3.5]; Pearson of the ranks is 8/√95.
+        let r = spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &[5.0, 6.0, 7.0, 8.0, 7.0]).unwrap();
+        assert!((r - 8.0 / 95f64.sqrt()).abs() < 1e-12, "{r}");
+        // Without ties: 1 − 6Σd²/(n(n²−1)).
+        let a = [0.3, -1.2, 4.0, 2.2, 0.9, -0.4, 3.1];
+        let b = [1.0, 0.2, 0.1, 5.0, 2.0, -3.0, 4.0];
+        let (ra, rb) = (ranks(&a), ranks(&b));
+        let d2: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - y).powi(2)).sum();
+        let n = a.len() as f64;
+        assert!((spearman(&a, &b).unwrap() - (1.0 - 6.0 * d2 / (n * (n * n - 1.0)))).abs() < 1e-12);
+        // Invariant under monotone maps; −1 reversed; undefined for a constant.
+        assert!((spearman(&a, &a.map(f64::exp)).unwrap() - 1.0).abs() < 1e-12);
+        assert!((spearman(&a, &a.map(|v| -v)).unwrap() + 1.0).abs() < 1e-12);
+        assert!(spearman(&a, &[2.0; 7]).is_none());
+    }
+
+    #[test]
+    fn worst_decile_is_the_lowest_tenth() {
+        // Unit variance, errors 0..19: the worst 2 are e = 19 and 18.
+        let errors: Vec<Vec<f64>> = (0..20).map(|i| vec![i as f64]).collect();
+        let covs = vec![DMatrix::from_element(1, 1, 1.0); 20];
+        let s = score(&errors, &covs, None).unwrap();
+        let ll = |e: f64| -0.5 * ((2.0 * std::f64::consts::PI).ln() + e * e);
+        assert!((s.ll_worst_decile - 0.5 * (ll(19.0) + ll(18.0))).abs() < 1e-9);
+        assert!(s.spearman.is_none(), "a constant covariance has no rank correlation");
     }
 
     #[test]

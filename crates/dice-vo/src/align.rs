@@ -9,7 +9,9 @@
 //! over the pixels whose warp lands inside the previous frame, by
 //! Levenberg–Marquardt from ξ = 0 (no motion prior) on a pyramid of 2×2 means,
 //! coarse to fine. The Jacobian row of r_p is ∇I_prev(W)·∂W/∂ξ with
-//! ∂W/∂t = s·I (s = 2⁻ˡ at level l) and ∂W/∂θ = R′(θ)(p − c).
+//! ∂W/∂t = s·I (s = 2⁻ˡ at level l) and ∂W/∂θ = R′(θ)(p − c). Each step is
+//! limited to two pixels of its level (a trust region, not a prior on the motion),
+//! so that a flat cost on blank floor cannot fling the estimate to a far minimum.
 //!
 //! The Cramér–Rao covariance at the solution treats the residuals as i.i.d.
 //! Gaussian: Σ = σ̂²(JᵀJ)⁻¹ with σ̂² = E/(n − 3), at full resolution. It is a
@@ -19,6 +21,9 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::GreyImage;
+
+/// The most a single Levenberg–Marquardt step may move a pixel of its level.
+const MAX_STEP_PIXELS: f64 = 2.0;
 
 /// Settings of [`align`].
 #[derive(Clone, Debug)]
@@ -152,12 +157,19 @@ pub fn align(previous: &GreyImage, current: &GreyImage, cfg: &AlignConfig) -> Al
     for (depth, (p, c)) in pyramid.into_iter().enumerate().rev() {
         let level = Level::new(&p, c, 0.5f64.powi(depth as i32));
         let min_n = (cfg.min_overlap * pixels(&level)).max(4.0) as usize;
+        let half_width = level.current.width as f64 / 2.0;
         let mut lambda = 1e-3;
         let mut at = level.normal_equations(&motion);
         for _ in 0..cfg.max_iterations {
             iterations += 1;
             let damped = at.h + Matrix3::from_diagonal(&at.h.diagonal()) * lambda;
-            let Some(step) = damped.lu().solve(&-at.b) else { break };
+            let Some(mut step) = damped.lu().solve(&-at.b) else { break };
+            // A trust region on each step (not on the motion): at most MAX_STEP_PIXELS
+            // of this level's pixels, translation or rotation at the image's half-width.
+            let moved = ((step[0].powi(2) + step[1].powi(2)).sqrt() * level.scale).max(step[2].abs() * half_width);
+            if moved > MAX_STEP_PIXELS {
+                step *= MAX_STEP_PIXELS / moved;
+            }
             let candidate = [motion[0] + step[0], motion[1] + step[1], motion[2] + step[2]];
             let next = level.normal_equations(&candidate);
             let better = next.n >= min_n && next.cost / next.n as f64 <= at.cost / at.n.max(1) as f64;

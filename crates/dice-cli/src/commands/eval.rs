@@ -112,8 +112,8 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
 fn table(rows: &[Row], with_scale: bool) -> String {
     let width = rows.iter().map(|r| r.method.len()).max().unwrap_or(6).max(6);
     let mut out = format!(
-        "{:<width$} {:>10} {:>10} {:>9} {:>7} {:>7} {:>7} {:>7}",
-        "method", "LL", "KLD", "NEES", "cov68", "cov95", "cov99", "n"
+        "{:<width$} {:>10} {:>10} {:>10} {:>9} {:>7} {:>7} {:>7} {:>8} {:>7}",
+        "method", "LL", "LL worst10", "KLD", "NEES", "cov68", "cov95", "cov99", "spearman", "n"
     );
     if with_scale {
         out += &format!(" {:>9} {:>10}", "scale", "LL@scale");
@@ -122,9 +122,10 @@ fn table(rows: &[Row], with_scale: bool) -> String {
     for r in rows {
         let s = &r.scores;
         let kld = s.kld.map(|k| format!("{k:.4}")).unwrap_or_else(|| "-".into());
+        let rho = s.spearman.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into());
         out += &format!(
-            "{:<width$} {:>10.4} {:>10} {:>9.3} {:>7.3} {:>7.3} {:>7.3} {:>7}",
-            r.method, s.ll, kld, s.nees, s.coverage[0], s.coverage[1], s.coverage[2], s.n
+            "{:<width$} {:>10.4} {:>10.4} {:>10} {:>9.3} {:>7.3} {:>7.3} {:>7.3} {:>8} {:>7}",
+            r.method, s.ll, s.ll_worst_decile, kld, s.nees, s.coverage[0], s.coverage[1], s.coverage[2], rho, s.n
         );
         if with_scale {
             let opt = |v: Option<f64>, prec: usize| v.map(|v| format!("{v:.prec$}")).unwrap_or_else(|| "-".into());

@@ -137,7 +137,7 @@ pub fn measure(
         (0..count)
             .map(|j| {
                 let k = (((j as f64 + rng.random_range(0.2..0.8)) / count as f64) * cfg.n as f64) as usize;
-                BlankPatch { centre: (poses[k].x, poses[k].y), radius: rng.random_range(0.45..0.75) }
+                BlankPatch { centre: (poses[k].x, poses[k].y), radius: rng.random_range(0.25..0.45) }
             })
             .collect()
     } else {

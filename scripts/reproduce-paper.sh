@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# The paper's experiment (Sec. V, Table I) on the simulated visual-odometry sensor:
+# training sets of the static, white-wall and dynamic scenarios (one floor), test
+# sets Dynamic, White-wall and Unseen-Dynamic, training with configs/vo.json, and
+# the mean LL of the constant, Cramér–Rao (the alignment's own covariance), CELLO
+# and dice covariances on each test set, with Spearman's correlation of each
+# method's trace with the squared error. Writes results/table1.md.
+# The trajectory experiment (Table II) is not in it yet.
+# Usage: scripts/reproduce-paper.sh [--quick] [WORKDIR]   (default: runs/paper)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+quick=0
+if [[ "${1:-}" == "--quick" ]]; then quick=1; shift; fi
+work=${1:-runs/paper}
+if (( quick )); then n_train=300; n_test=200; epochs=12; out=results/table1-quick.md
+else n_train=1500; n_test=500; epochs=40; out=results/table1.md; fi
+cargo build --release -q --workspace --all-targets  # the same build as the tests
+dice=target/release/dice
+rm -rf "$work"
+mkdir -p "$work/train" results
+start=$(date +%s)
+seed=100
+for s in static white-wall dynamic; do
+    seed=$((seed + 1))
+    "$dice" simulate vo --out "$work/train/$s" --scenario "$s" --n "$n_train" --seed "$seed"
+done
+# One labelled data set of the three, frames named relative to it.
+head -1 "$work/train/static/labels.csv" > "$work/train/labels.csv"
+for s in static white-wall dynamic; do
+    tail -n +2 "$work/train/$s/labels.csv" | sed "s|^frames/|$s/frames/|" >> "$work/train/labels.csv"
+done
+seed=200
+for s in dynamic white-wall unseen-dynamic; do
+    seed=$((seed + 1))
+    "$dice" simulate vo --out "$work/test-$s" --scenario "$s" --n "$n_test" --seed "$seed"
+done
+simulated=$(date +%s)
+"$dice" train --config configs/vo.json --data "$work/train" --out "$work/run" --epochs "$epochs"
+trained=$(date +%s)
+for s in dynamic white-wall unseen-dynamic; do
+    "$dice" eval --model "$work/run" --data "$work/test-$s" \
+        --baseline "constant,file:$work/test-$s/cramer-rao.csv,cello" | tee "$work/eval-$s.txt"
+    "$dice" eval --model "$work/run" --data "$work/test-$s" \
+        --baseline "constant,file:$work/test-$s/cramer-rao.csv,cello" --json > "$work/eval-$s.json"
+done
+python3 - "$work" "$out" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))" <<'PY'
+import json, sys
+work, out, n_train, n_test, t_sim, t_train = sys.argv[1:7]
+sets = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic", "Unseen-Dynamic")]
+names = {"dice": "dice", "constant": "constant", "cello": "CELLO"}
+evals = {s: json.load(open(f"{work}/eval-{s}.json"))["methods"] for s, _ in sets}
+def label(m):
+    return "Cramér–Rao" if m.startswith("file:") else names.get(m, m)
+order = ["constant", "Cramér–Rao", "CELLO", "dice"]
+def table(key, fmt):
+    rows = ["| method | " + " | ".join(t for _, t in sets) + " |", "|---" * (len(sets) + 1) + "|"]
+    for name in order:
+        cells = []
+        for s, _ in sets:
+            m = next(m for m in evals[s] if label(m["method"]) == name)
+            v = m[key]
+            cells.append("-" if v is None else fmt.format(v))
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    return rows
+lines = [
+    "# Table I on the simulated visual-odometry sensor",
+    "",
+    f"Produced by `scripts/reproduce-paper.sh` on this machine: {n_train} measurements each of the",
+    f"static, white-wall and dynamic scenarios to train on, {n_test} per test set; one floor.",
+    f"Simulation took {t_sim} s, training (configs/vo.json) {t_train} s.",
+    "",
+    "Mean log-likelihood of the test errors (nats; higher is better):",
+    "",
+    *table("ll", "{:.2f}"),
+    "",
+    "Mean LL of the worst tenth of the test errors:",
+    "",
+    *table("ll_worst_decile", "{:.2f}"),
+    "",
+    "Spearman's rank correlation of tr R with the squared error (\"-\": a constant):",
+    "",
+    *table("spearman", "{:.3f}"),
+]
+open(out, "w").write("\n".join(lines) + "\n")
+print("\n".join(lines))
+PY
