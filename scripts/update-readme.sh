@@ -4,6 +4,8 @@
 #   <!-- demo-table -->   … <!-- /demo-table -->    from demo/table.txt (scripts/demo.sh)
 #   <!-- sim-results -->  … <!-- /sim-results -->   from results/sim-light.md (scripts/reproduce-sim.sh)
 #   <!-- bench-cello -->  … <!-- /bench-cello -->   from results/bench-cello.txt (scripts/bench-cello.sh)
+#   <!-- table1 -->       … <!-- /table1 -->        from results/table1.md, else table1-quick.md
+#                                                  (scripts/reproduce-paper.sh)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 - <<'PY'
@@ -25,5 +27,8 @@ if sim.exists():
 bench = pathlib.Path("results/bench-cello.txt")
 if bench.exists():
     text = splice(text, "bench-cello", "```\n" + bench.read_text().rstrip() + "\n```")
+table1 = next((p for p in map(pathlib.Path, ["results/table1.md", "results/table1-quick.md"]) if p.exists()), None)
+if table1:
+    text = splice(text, "table1", "\n".join(table1.read_text().splitlines()[2:]))
 readme.write_text(text)
 PY

@@ -208,10 +208,7 @@ impl RunDir {
     /// Writes `value` as pretty JSON to `name`, atomically, and records it in the manifest.
     pub fn write_json<T: Serialize>(&self, name: &str, value: &T) -> Result<(), TrainError> {
         self.write_json_unrecorded(name, value)?;
-        if name != "checkpoint.json" {
-            self.record(name)?;
-        }
-        Ok(())
+        self.record(name)
     }
 
     fn write_json_unrecorded<T: Serialize>(&self, name: &str, value: &T) -> Result<(), TrainError> {

@@ -2,7 +2,9 @@
 //! moves over a textured floor in the plane along a smooth closed loop, and a
 //! real direct alignment ([`dice_vo::align`]) estimates each frame-to-frame
 //! motion. Its error is whatever the alignment gets wrong; nothing here states
-//! a noise model.
+//! a noise model. Besides what is in view, the camera has what a real one has
+//! and the alignment does not model: sensor noise, gain changes, an uncorrected
+//! radial lens distortion and a bouncing height (a changing scale).
 //!
 //! Scenarios (the paper's test sets, Sec. V-D):
 //! - `static`: textured floor, nothing moves;
@@ -76,7 +78,7 @@ impl Default for VoConfig {
             seed: 0,
             floor_seed: 7,
             scenario: Scenario::Static,
-            camera: Camera { width: 320, height: 240, gsd: 0.0025, noise: 0.01 },
+            camera: Camera { width: 320, height: 240, gsd: 0.0025, noise: 0.01, distortion: 0.02, bounce: 0.004 },
             step: 0.02,
             rate: 30.0,
         }
@@ -137,7 +139,7 @@ pub fn measure(
         (0..count)
             .map(|j| {
                 let k = (((j as f64 + rng.random_range(0.2..0.8)) / count as f64) * cfg.n as f64) as usize;
-                BlankPatch { centre: (poses[k].x, poses[k].y), radius: rng.random_range(0.25..0.45) }
+                BlankPatch { centre: (poses[k].x, poses[k].y), radius: rng.random_range(0.4..0.6) }
             })
             .collect()
     } else {

@@ -125,7 +125,7 @@ pub struct BlankPatch {
 }
 
 /// The contrast left inside a blank patch.
-pub const BLANK_CONTRAST: f64 = 0.01;
+pub const BLANK_CONTRAST: f64 = 0.0;
 /// Width of a blank patch's edge, metres.
 const BLANK_EDGE: f64 = 0.15;
 
@@ -319,6 +319,12 @@ pub struct Camera {
     pub gsd: f64,
     /// Deviation of the sensor noise (intensities in [0, 1]).
     pub noise: f64,
+    /// Radial lens distortion the alignment does not model: a pixel at a fraction
+    /// ρ of the half-diagonal sees the floor (1 + k ρ²) times farther out.
+    pub distortion: f64,
+    /// Amplitude of the camera's height oscillation (the robot's bounce), as a
+    /// fraction of its height; it scales the view, which a rigid alignment cannot follow.
+    pub bounce: f64,
 }
 
 /// The scene: floor, blank patches, occluders.
@@ -335,7 +341,8 @@ pub struct Scene {
 
 impl Scene {
     /// Renders frame `k` seen from `pose`: pixel p shows the floor at
-    /// pose ⊕ gsd·(p − c), under any occluder, times a slowly varying gain
+    /// pose ⊕ gsd_k·(1 + kρ²)(p − c) (a bouncing height, a distorting lens), under
+    /// any occluder, times a slowly varying gain
     /// (±4 % and ±2 % sinusoids), plus Gaussian noise, quantised to 8 bits.
     pub fn render(&self, camera: &Camera, pose: &Pose, k: usize) -> (GreyImage, FrameContent) {
         let (w, h) = (camera.width, camera.height);
@@ -345,6 +352,9 @@ impl Scene {
         let gain = 1.0 + 0.04 * (std::f64::consts::TAU * k as f64 / 173.0 + phase).sin() + 0.02 * (std::f64::consts::TAU * k as f64 / 41.0 + 2.0 * phase).sin();
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_mul(0x2545_f491_4f6c_dd1d).wrapping_add(k as u64));
         let normal = Normal::new(0.0, camera.noise).expect("finite noise");
+        let half_diagonal2 = c0 * c0 + c1 * c1;
+        // Height, and so metres per pixel, bounce with two incommensurate periods.
+        let scale = camera.gsd * (1.0 + camera.bounce * (0.7 * (std::f64::consts::TAU * k as f64 / 37.0 + phase).sin() + 0.3 * (std::f64::consts::TAU * k as f64 / 11.0).sin()));
         let (mut occluded, mut blank) = (0usize, 0usize);
         let mut data = Vec::with_capacity(w * h);
         for y in 0..h {
@@ -357,7 +367,9 @@ impl Scene {
                         v as f64
                     }
                     None => {
-                        let (dx, dy) = (camera.gsd * (px - c0), camera.gsd * (py - c1));
+                        let (ox, oy) = (px - c0, py - c1);
+                        let stretch = scale * (1.0 + camera.distortion * (ox * ox + oy * oy) / half_diagonal2);
+                        let (dx, dy) = (stretch * ox, stretch * oy);
                         let (wx, wy) = (pose.x + c * dx - s * dy, pose.y + s * dx + c * dy);
                         let k = contrast(&self.patches, wx, wy);
                         if k < 0.5 {
