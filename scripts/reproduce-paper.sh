@@ -18,11 +18,13 @@ cargo build --release -q --workspace --all-targets  # the same build as the test
 dice=target/release/dice
 rm -rf "$work"
 mkdir -p "$work/train" results
+: > "$work/sensor.txt"
 start=$(date +%s)
 seed=100
 for s in static white-wall dynamic; do
     seed=$((seed + 1))
-    "$dice" simulate vo --out "$work/train/$s" --scenario "$s" --n "$n_train" --seed "$seed"
+    echo "training set $s:" >> "$work/sensor.txt"
+    "$dice" simulate vo --out "$work/train/$s" --scenario "$s" --n "$n_train" --seed "$seed" | tee -a "$work/sensor.txt"
 done
 # One labelled data set of the three, frames named relative to it.
 head -1 "$work/train/static/labels.csv" > "$work/train/labels.csv"
@@ -32,7 +34,8 @@ done
 seed=200
 for s in dynamic white-wall unseen-dynamic; do
     seed=$((seed + 1))
-    "$dice" simulate vo --out "$work/test-$s" --scenario "$s" --n "$n_test" --seed "$seed"
+    echo "test set $s:" >> "$work/sensor.txt"
+    "$dice" simulate vo --out "$work/test-$s" --scenario "$s" --n "$n_test" --seed "$seed" | tee -a "$work/sensor.txt"
 done
 simulated=$(date +%s)
 "$dice" train --config configs/vo.json --data "$work/train" --out "$work/run" --epochs "$epochs"
@@ -68,6 +71,12 @@ lines = [
     f"Produced by `scripts/reproduce-paper.sh` on this machine: {n_train} measurements each of the",
     f"static, white-wall and dynamic scenarios to train on, {n_test} per test set; one floor.",
     f"Simulation took {t_sim} s, training (configs/vo.json) {t_train} s.",
+    "",
+    "The sensor's errors, as `dice simulate vo` reported them (clean: no occluder, under 5 % blank):",
+    "",
+    "```",
+    open(f"{work}/sensor.txt").read().rstrip(),
+    "```",
     "",
     "Mean log-likelihood of the test errors (nats; higher is better):",
     "",

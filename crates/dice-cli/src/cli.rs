@@ -66,7 +66,7 @@ pub enum Simulate {
 pub enum VoScenario {
     /// Textured floor, nothing moves.
     Static,
-    /// Stretches of nearly uniform floor.
+    /// Stretches of blank floor.
     WhiteWall,
     /// People cross the view.
     Dynamic,

@@ -8,7 +8,7 @@
 //!
 //! Scenarios (the paper's test sets, Sec. V-D):
 //! - `static`: textured floor, nothing moves;
-//! - `white-wall`: stretches of nearly uniform floor along the path;
+//! - `white-wall`: stretches of blank floor along the path;
 //! - `dynamic`: people (striped ellipses with a head) cross the view;
 //! - `unseen-dynamic`: spinning checkerboard boxes cross the view faster, an
 //!   appearance and motion no other scenario has.
@@ -44,7 +44,7 @@ use crate::SimError;
 pub enum Scenario {
     /// Textured floor, nothing moves.
     Static,
-    /// Stretches of nearly uniform floor.
+    /// Stretches of blank floor.
     WhiteWall,
     /// People cross the view.
     Dynamic,

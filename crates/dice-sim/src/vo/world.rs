@@ -114,7 +114,7 @@ impl Floor {
     }
 }
 
-/// A stretch of nearly uniform floor: a disc where the texture's contrast falls
+/// A stretch of blank floor: a disc where the texture's contrast falls
 /// to `BLANK_CONTRAST` of its value, with a smooth edge.
 #[derive(Clone, Copy, Debug)]
 pub struct BlankPatch {
