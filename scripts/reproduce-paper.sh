@@ -4,16 +4,18 @@
 # sets Dynamic, White-wall and Unseen-Dynamic, training with configs/vo.json, and
 # the mean LL of the constant, Cramér–Rao (the alignment's own covariance), CELLO
 # and dice covariances on each test set, with Spearman's correlation of each
-# method's trace with the squared error. Writes results/table1.md.
-# The trajectory experiment (Table II) is not in it yet.
+# method's trace with the squared error (results/table1.md); then the loop-closure
+# experiment (Sec. V-F): each test set's odometry closed onto its true end with
+# each method's covariances, scored by the absolute position error
+# (results/table2.md, with the trajectories drawn in results/fig7-SET.png).
 # Usage: scripts/reproduce-paper.sh [--quick] [WORKDIR]   (default: runs/paper)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 quick=0
 if [[ "${1:-}" == "--quick" ]]; then quick=1; shift; fi
 work=${1:-runs/paper}
-if (( quick )); then n_train=300; n_test=200; epochs=12; out=results/table1-quick.md
-else n_train=1500; n_test=500; epochs=40; out=results/table1.md; fi
+if (( quick )); then n_train=300; n_test=200; epochs=12; out=results/table1-quick.md; out2=results/table2-quick.md; figs=$work
+else n_train=1500; n_test=500; epochs=40; out=results/table1.md; out2=results/table2.md; figs=results; fi
 cargo build --release -q --workspace --all-targets  # the same build as the tests
 dice=target/release/dice
 rm -rf "$work"
@@ -45,10 +47,15 @@ for s in dynamic white-wall unseen-dynamic; do
         --baseline "constant,file:$work/test-$s/cramer-rao.csv,cello" | tee "$work/eval-$s.txt"
     "$dice" eval --model "$work/run" --data "$work/test-$s" \
         --baseline "constant,file:$work/test-$s/cramer-rao.csv,cello" --json > "$work/eval-$s.json"
+    "$dice" trajectory --model "$work/run" --data "$work/test-$s/tum" \
+        --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello" \
+        --plot "$figs/fig7-$s.png" --out "$work/trajectories-$s" | tee "$work/trajectory-$s.txt"
+    "$dice" trajectory --model "$work/run" --data "$work/test-$s/tum" \
+        --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello" --json > "$work/trajectory-$s.json"
 done
-python3 - "$work" "$out" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))" <<'PY'
+python3 - "$work" "$out" "$out2" "$figs" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))" <<'PY'
 import json, sys
-work, out, n_train, n_test, t_sim, t_train = sys.argv[1:7]
+work, out, out2, figs, n_train, n_test, t_sim, t_train = sys.argv[1:9]
 sets = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic", "Unseen-Dynamic")]
 names = {"dice": "dice", "constant": "constant", "cello": "CELLO"}
 evals = {s: json.load(open(f"{work}/eval-{s}.json"))["methods"] for s, _ in sets}
@@ -91,5 +98,35 @@ lines = [
     *table("spearman", "{:.3f}"),
 ]
 open(out, "w").write("\n".join(lines) + "\n")
+print("\n".join(lines))
+
+trajs = {s: json.load(open(f"{work}/trajectory-{s}.json"))["methods"] for s, _ in sets}
+def table2(fmt):
+    rows = ["| method | " + " | ".join(t for _, t in sets) + " |", "|---" * (len(sets) + 1) + "|"]
+    for name in ["odometry"] + order:
+        cells = []
+        for s, _ in sets:
+            m = next(m for m in trajs[s] if label(m["method"]) == name)
+            cells.append(fmt(m))
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    return rows
+lines = [
+    "# Table II on the simulated visual-odometry sensor",
+    "",
+    "Produced by `scripts/reproduce-paper.sh` with the model of table 1: each test set's odometry",
+    "closed onto the true motion from its first frame to its last (σ = 1 mm, 1 mrad) with each",
+    "method's covariances (Eq. 17, `dice trajectory`); odometry is the dead-reckoned chain.",
+    "",
+    "Absolute position error, mean ± standard error over the poses (metres; lower is better):",
+    "",
+    *table2(lambda m: f"{m['ape_mean']:.4f} ± {m['ape_standard_error']:.4f}"),
+    "",
+    "Mean absolute yaw error (degrees):",
+    "",
+    *table2(lambda m: f"{m['rotation_mean'] * 57.29577951308232:.3f}"),
+    "",
+    "Trajectories: " + ", ".join(f"[{t}]({figs}/fig7-{s}.png)".replace("results/", "") for s, t in sets) + ".",
+]
+open(out2, "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY

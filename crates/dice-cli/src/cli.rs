@@ -40,6 +40,9 @@ pub enum Command {
     Eval(Eval),
     /// Write predicted covariances (CSV) for frames or data sets.
     Predict(Predict),
+    /// Loop-close a TUM sequence's odometry with each method's covariances (Eq. 17)
+    /// and report the absolute position error (Table II).
+    Trajectory(Trajectory),
     /// Draw a run's training curves (NLL and KLD per epoch) as a PNG.
     PlotTraining(PlotTraining),
 }
@@ -205,6 +208,45 @@ pub struct Eval {
     pub batch_size: usize,
     #[command(flatten)]
     pub data_options: DataOptions,
+}
+
+#[derive(Args, Debug)]
+pub struct Trajectory {
+    /// Run directory of the trained model.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// A TUM sequence (rgb.txt, groundtruth.txt, estimate.txt) whose estimate is the
+    /// chained odometry; `dice simulate vo` writes one in OUT/tum.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Baselines, comma-separated: constant, cello, file:PATH (dice is always included).
+    #[arg(long, value_delimiter = ',')]
+    pub baseline: Vec<String>,
+    /// Standard deviation of the loop closure's position, metres (S = diag(σ², σ², σ_yaw²)).
+    #[arg(long, default_value_t = 0.001)]
+    pub closure_sigma: f64,
+    /// Standard deviation of the loop closure's yaw, radians.
+    #[arg(long, default_value_t = 0.001)]
+    pub closure_sigma_yaw: f64,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Draw the loop-closed trajectories over the ground truth into this PNG (Fig. 7).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Write each loop-closed trajectory, and the dead-reckoned one, as TUM files
+    /// (METHOD.txt) into this directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Frames per network batch.
+    #[arg(long, default_value_t = 256)]
+    pub batch_size: usize,
+    /// Largest timestamp difference for an association, seconds.
+    #[arg(long, default_value_t = 0.02)]
+    pub max_time_difference: f64,
+    /// The estimated trajectory (default: estimate.txt, or the one estimate*.txt).
+    #[arg(long)]
+    pub estimate: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]

@@ -291,5 +291,38 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     assert!(methods[1]["spearman"].is_null(), "a constant has no rank correlation");
     assert!(methods[2]["spearman"].as_f64().unwrap().abs() <= 1.0);
     // The TUM copy of the sequence is a data set too.
-    ok(&["eval", "--model", s(&run), "--data", s(&data.join("tum")), "--baseline", "constant"]);
+    let tum = data.join("tum");
+    ok(&["eval", "--model", s(&run), "--data", s(&tum), "--baseline", "constant"]);
+
+    // The loop-closure experiment on it (Eq. 17).
+    let (plot, poses) = (tmp.path().join("fig7.png"), tmp.path().join("poses"));
+    let tum_cr = format!("constant,file:{}", s(&tum.join("cramer-rao.csv")));
+    let args = ["trajectory", "--model", s(&run), "--data", s(&tum), "--baseline", &tum_cr];
+    let table = ok(&[&args[..], &["--plot", s(&plot), "--out", s(&poses)]].concat());
+    assert!(table.contains("APE mean (m)") && table.contains("odometry"), "{table}");
+    assert_eq!(&std::fs::read(&plot).unwrap()[1..4], b"PNG");
+    let report: serde_json::Value = serde_json::from_str(&ok(&[&args[..], &["--json"]].concat())).unwrap();
+    let rows = report["methods"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|m| m["method"].as_str().unwrap()).collect();
+    assert_eq!(names[..3], ["odometry", "dice", "constant"]);
+    // The odometry row is the estimate file's own position error, computed here from the two files.
+    let read = |f: &str| -> Vec<Vec<f64>> {
+        std::fs::read_to_string(f).unwrap().lines().filter(|l| !l.starts_with('#')).map(|l| l.split(' ').map(|v| v.parse().unwrap()).collect()).collect()
+    };
+    let (truth, estimate) = (read(s(&tum.join("groundtruth.txt"))), read(s(&tum.join("estimate.txt"))));
+    let d: Vec<f64> = truth.iter().zip(&estimate).skip(1).map(|(t, e)| (t[1] - e[1]).hypot(t[2] - e[2])).collect();
+    let want = d.iter().sum::<f64>() / d.len() as f64;
+    assert!((rows[0]["ape_mean"].as_f64().unwrap() - want).abs() < 1e-8, "{} vs {want}", rows[0]["ape_mean"]);
+    assert_eq!(rows[0]["n"].as_u64(), Some(60));
+    // Each loop-closed trajectory, written in TUM format, ends within a few σ of the true end.
+    for name in ["odometry", "dice", "constant", "file-cramer-rao"] {
+        let p = read(s(&poses.join(format!("{name}.txt"))));
+        assert_eq!(p.len(), 61, "{name}");
+        let end = (p[60][1] - truth[60][1]).hypot(p[60][2] - truth[60][2]);
+        if name != "odometry" {
+            assert!(end < 0.005, "{name} ends {end} m from the truth");
+        }
+    }
+    let err = fails(&["trajectory", "--model", s(&run), "--data", s(&data)]);
+    assert!(err.contains("no rgb.txt") && err.contains("OUT/tum"), "{err}");
 }

@@ -204,8 +204,18 @@ fn find_estimate(dir: &Path) -> Result<PathBuf, DataError> {
     }
 }
 
-/// Reads a TUM-style sequence directory into a labelled dataset.
-pub fn read_sequence(dir: &Path, options: &TumOptions) -> Result<Dataset, DataError> {
+/// A sequence's frames associated with both trajectories.
+struct Associated {
+    rgb_path: PathBuf,
+    est_path: PathBuf,
+    frames: Vec<(u64, f64, PathBuf)>,
+    gt: Vec<StampedPose>,
+    est: Vec<StampedPose>,
+    /// (frame, ground-truth pose, estimated pose) indices, in frame order.
+    matched: Vec<(usize, usize, usize)>,
+}
+
+fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, DataError> {
     let rgb_path = dir.join("rgb.txt");
     let frames = read_frame_list(&rgb_path)?;
     let gt = read_trajectory(&dir.join("groundtruth.txt"))?;
@@ -222,22 +232,7 @@ pub fn read_sequence(dir: &Path, options: &TumOptions) -> Result<Dataset, DataEr
     let matched: Vec<(usize, usize, usize)> = (0..frames.len())
         .filter_map(|i| Some((i, *to_gt.get(&i)?, *to_est.get(&i)?)))
         .collect();
-    let samples: Vec<Sample> = matched
-        .windows(2)
-        .map(|w| {
-            let (_, g0, e0) = w[0];
-            let (i, g1, e1) = w[1];
-            Sample {
-                frame: frames[i].2.clone(),
-                error: relative_motion_error(&est[e0].pose, &est[e1].pose, &gt[g0].pose, &gt[g1].pose, options.motion),
-                timestamp: Some(frames[i].1),
-                true_cov: None,
-                position: Some((gt[g1].pose.translation.x, gt[g1].pose.translation.y)),
-                line: frames[i].0,
-            }
-        })
-        .collect();
-    if samples.is_empty() {
+    if matched.len() < 2 {
         return Err(DataError::File(
             rgb_path,
             format!(
@@ -247,9 +242,68 @@ pub fn read_sequence(dir: &Path, options: &TumOptions) -> Result<Dataset, DataEr
             ),
         ));
     }
-    let p = match options.motion {
+    Ok(Associated { rgb_path, est_path, frames, gt, est, matched })
+}
+
+/// Reads a TUM-style sequence directory into a labelled dataset.
+pub fn read_sequence(dir: &Path, options: &TumOptions) -> Result<Dataset, DataError> {
+    Ok(sequence_dataset(dir, &associate_sequence(dir, options)?, options.motion))
+}
+
+fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset {
+    let samples: Vec<Sample> = a
+        .matched
+        .windows(2)
+        .map(|w| {
+            let (_, g0, e0) = w[0];
+            let (i, g1, e1) = w[1];
+            Sample {
+                frame: a.frames[i].2.clone(),
+                error: relative_motion_error(&a.est[e0].pose, &a.est[e1].pose, &a.gt[g0].pose, &a.gt[g1].pose, motion),
+                timestamp: Some(a.frames[i].1),
+                true_cov: None,
+                position: Some((a.gt[g1].pose.translation.x, a.gt[g1].pose.translation.y)),
+                line: a.frames[i].0,
+            }
+        })
+        .collect();
+    let p = match motion {
         MotionError::Planar => 3,
         MotionError::Full => 6,
     };
-    Ok(Dataset { root: dir.to_path_buf(), source: rgb_path, p, samples })
+    Dataset { root: dir.to_path_buf(), source: a.rgb_path.clone(), p, samples }
+}
+
+/// A sequence read for the loop-closure experiment: the planar data set (sample
+/// i is the motion from associated frame i to frame i + 1, labelled with its
+/// frame i + 1) and, for every associated frame, its timestamp and its true and
+/// estimated planar poses (x, y, yaw about z).
+#[derive(Clone, Debug)]
+pub struct PlanarTrack {
+    /// The labelled motions, as [`read_sequence`] reads them with planar errors.
+    pub data: Dataset,
+    /// The estimate file read.
+    pub estimate_path: PathBuf,
+    /// Timestamps of the associated frames, seconds.
+    pub timestamps: Vec<f64>,
+    /// Ground-truth poses of the associated frames.
+    pub truth: Vec<[f64; 3]>,
+    /// Estimated poses of the associated frames.
+    pub estimate: Vec<[f64; 3]>,
+}
+
+/// Reads a TUM-style sequence as a [`PlanarTrack`].
+pub fn read_planar_track(dir: &Path, options: &TumOptions) -> Result<PlanarTrack, DataError> {
+    let a = associate_sequence(dir, options)?;
+    let planar = |p: &Isometry3<f64>| {
+        let m = p.rotation.to_rotation_matrix();
+        [p.translation.x, p.translation.y, m[(1, 0)].atan2(m[(0, 0)])]
+    };
+    Ok(PlanarTrack {
+        data: sequence_dataset(dir, &a, MotionError::Planar),
+        timestamps: a.matched.iter().map(|&(i, _, _)| a.frames[i].1).collect(),
+        truth: a.matched.iter().map(|&(_, g, _)| planar(&a.gt[g].pose)).collect(),
+        estimate: a.matched.iter().map(|&(_, _, e)| planar(&a.est[e].pose)).collect(),
+        estimate_path: a.est_path.clone(),
+    })
 }

@@ -3,12 +3,15 @@
 //! NEES and χ² coverage), the baselines (the constant covariance fitted on the
 //! training errors, the `oracle` true covariance, a covariance CSV such as a
 //! sensor's own Cramér–Rao bound), CELLO (Vega-Brown et al., ICRA 2013, in
-//! [`cello`]), the scale fit, and the covariance CSV format itself.
+//! [`cello`]), the scale fit, the covariance CSV format itself, and the
+//! loop-closure experiment that judges covariances by the trajectory they give
+//! (Eq. 17 and Table II, in [`trajectory`]).
 
 pub mod baseline;
 pub mod cello;
 pub mod covcsv;
 pub mod metrics;
+pub mod trajectory;
 
 use std::path::PathBuf;
 

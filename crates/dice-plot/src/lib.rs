@@ -5,7 +5,8 @@
 //! - [`trace_vs_error`]: predicted tr(R) against ‖e‖² per sample, in order (the paper's Fig. 5/6);
 //! - [`nees_histogram`]: the histogram of eᵀR⁻¹e against the χ²_p density it should follow;
 //! - [`ellipses`]: 1-σ covariance ellipses at sample positions, p = 2 (Fig. 1/3/4);
-//! - [`training_curves`]: NLL and KLD per epoch from `metrics.csv` (Fig. 3).
+//! - [`training_curves`]: NLL and KLD per epoch from `metrics.csv` (Fig. 3);
+//! - [`trajectories`]: loop-closed trajectories over the ground truth (Fig. 7).
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -42,8 +43,16 @@ fn err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
 
 /// Runs `draw` on a fresh PNG at `path` and saves it.
 fn png(path: &Path, draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>) -> Result<(), PlotError> {
+    png_sized(path, SIZE, draw)
+}
+
+fn png_sized(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>,
+) -> Result<(), PlotError> {
     register_font();
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path)(e.to_string()))?;
     draw(&root).map_err(err(path))?;
     root.present().map_err(|e| err(path)(e.to_string()))
@@ -306,4 +315,41 @@ mod tests {
             assert!(dark > 1000, "{}: {dark} dark pixels", p.display());
         }
     }
+}
+
+/// Planar trajectories (x, y in metres) over the ground truth, drawn black, on
+/// equal axes; the series in palette order (Fig. 7).
+pub fn trajectories(path: &Path, title: &str, truth: &[(f64, f64)], series: &[(String, Vec<(f64, f64)>)]) -> Result<(), PlotError> {
+    png_sized(path, (900, 900), |root| {
+        let all = || truth.iter().chain(series.iter().flat_map(|s| s.1.iter()));
+        let (x0, x1) = range_of(all().map(|p| p.0));
+        let (y0, y1) = range_of(all().map(|p| p.1));
+        // Equal scales: both axes span the larger extent, padded.
+        let half = 0.55 * (x1 - x0).max(y1 - y0).max(1e-9);
+        let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+        let mut chart = chart_on(root, title, 24)
+            .build_cartesian_2d((cx - half)..(cx + half), (cy - half)..(cy + half))
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .label_style(("sans-serif", 16))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(truth.iter().copied(), BLACK.stroke_width(3)))
+            .map_err(|e| e.to_string())?
+            .label("ground truth")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
+        for (k, (name, points)) in series.iter().enumerate() {
+            let colour = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(2)))
+                .map_err(|e| e.to_string())?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        draw_legend(&mut chart)
+    })
 }

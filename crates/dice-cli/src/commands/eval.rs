@@ -1,8 +1,6 @@
 //! `dice eval`: the model and the baselines asked for, scored on one data set.
 
-use anyhow::{Context, Result, bail};
-use dice_eval::baseline::{ConstantBaseline, Method, match_frames};
-use dice_eval::covcsv::read_covariances;
+use anyhow::{Context, Result};
 use dice_eval::metrics::{Scores, score};
 use dice_model::TrainedModel;
 use dice_train::RunDir;
@@ -34,12 +32,7 @@ struct Report {
 }
 
 pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
-    let methods = args
-        .baseline
-        .iter()
-        .filter(|b| !b.trim().is_empty())
-        .map(|b| Method::parse(b).map_err(anyhow::Error::msg))
-        .collect::<Result<Vec<_>>>()?;
+    let methods = super::parse_methods(&args.baseline)?;
     let device = backend::device(compute.backend, compute.threads)?;
     let run = RunDir::open(&args.model)?;
     let model = TrainedModel::load(&run.path, &device)?;
@@ -48,41 +41,9 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let truth: Option<Vec<DMatrix<f64>>> =
         data.has_true_cov().then(|| data.samples.iter().map(|s| s.true_cov.clone().unwrap()).collect());
     let errors: Vec<Vec<f64>> = data.samples.iter().map(|s| s.error.clone()).collect();
-    let frames: Vec<String> = (0..data.len()).map(|i| super::frame_key(&data, i)).collect();
 
-    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
-    let cello = if methods.contains(&Method::Cello) { Some(super::load_cello(&run)?) } else { None };
-    let (mut dice, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new());
-    super::for_each_chunk(&data, h, w, |_, images| {
-        dice.extend(super::predict(&model, &images, args.batch_size)?);
-        if let Some(c) = &cello {
-            cello_covs.extend(super::frame_features(&images, h, w).iter().map(|f| c.predict(f)));
-        }
-        Ok(())
-    })?;
+    let all = super::method_covariances(&run, &model, &data, &methods, args.batch_size)?;
     let calibration: Option<super::Calibration> = if args.fit_scale { Some(run.read_json("calibration.json")?) } else { None };
-    let mut all: Vec<(String, Vec<DMatrix<f64>>)> = vec![("dice".into(), dice)];
-    for m in &methods {
-        let covs = match m {
-            Method::Constant => {
-                let c: ConstantBaseline = run.read_json("constant.json")?;
-                vec![c.matrix(); data.len()]
-            }
-            Method::Cello => std::mem::take(&mut cello_covs),
-            Method::Oracle => match &truth {
-                Some(t) => t.clone(),
-                None => bail!("the oracle baseline needs the true covariance (cov_i_j columns) in {}", data.source.display()),
-            },
-            Method::File(path) => {
-                let (p, map) = read_covariances(path)?;
-                if p != data.p {
-                    bail!("{} holds {p}x{p} covariances but the data's errors are {}-dimensional", path.display(), data.p);
-                }
-                match_frames(path, &map, &frames)?
-            }
-        };
-        all.push((m.label(), covs));
-    }
     let mut rows = Vec::new();
     for (method, covs) in &all {
         let scores = score(&errors, covs, truth.as_deref()).with_context(|| format!("scoring {method}"))?;

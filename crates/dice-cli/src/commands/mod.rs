@@ -6,6 +6,7 @@ mod plots;
 mod predict;
 mod simulate;
 mod train;
+mod trajectory;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -13,7 +14,9 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use dice_data::tum::{MotionError, TumOptions};
 use dice_data::Dataset;
+use dice_eval::baseline::{ConstantBaseline, Method, match_frames};
 use dice_eval::cello::{Cello, N_FEATURES, features};
+use dice_eval::covcsv::read_covariances;
 use dice_train::RunDir;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -34,6 +37,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::FineTune(args) => train::fine_tune(args, &cli.compute),
         Command::Eval(args) => eval::eval(args, &cli.compute),
         Command::Predict(args) => predict::predict(args, &cli.compute),
+        Command::Trajectory(args) => trajectory::trajectory(args, &cli.compute),
         Command::PlotTraining(args) => plots::plot_training(args),
     }
 }
@@ -92,6 +96,58 @@ fn load_cello(run: &RunDir) -> Result<Cello> {
     let mut cello: Cello = run.read_json("cello.json")?;
     cello.build_tree()?;
     Ok(cello)
+}
+
+/// The baselines named by `--baseline` (empty names skipped).
+fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
+    names.iter().filter(|b| !b.trim().is_empty()).map(|b| Method::parse(b).map_err(anyhow::Error::msg)).collect()
+}
+
+/// The covariances of every sample of `data` by dice (first, labelled `dice`)
+/// and by each of `methods`, in data order.
+fn method_covariances(
+    run: &RunDir,
+    model: &TrainedModel,
+    data: &Dataset,
+    methods: &[Method],
+    batch_size: usize,
+) -> Result<Vec<(String, Vec<DMatrix<f64>>)>> {
+    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
+    let cello = if methods.contains(&Method::Cello) { Some(load_cello(run)?) } else { None };
+    let (mut dice, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new());
+    for_each_chunk(data, h, w, |_, images| {
+        dice.extend(predict(model, &images, batch_size)?);
+        if let Some(c) = &cello {
+            cello_covs.extend(frame_features(&images, h, w).iter().map(|f| c.predict(f)));
+        }
+        Ok(())
+    })?;
+    let mut all: Vec<(String, Vec<DMatrix<f64>>)> = vec![("dice".into(), dice)];
+    for m in methods {
+        let covs = match m {
+            Method::Constant => {
+                let c: ConstantBaseline = run.read_json("constant.json")?;
+                vec![c.matrix(); data.len()]
+            }
+            Method::Cello => std::mem::take(&mut cello_covs),
+            Method::Oracle => {
+                if !data.has_true_cov() {
+                    bail!("the oracle baseline needs the true covariance (cov_i_j columns) in {}", data.source.display());
+                }
+                data.samples.iter().map(|s| s.true_cov.clone().expect("checked")).collect()
+            }
+            Method::File(path) => {
+                let (p, map) = read_covariances(path)?;
+                if p != data.p {
+                    bail!("{} holds {p}x{p} covariances but the data's errors are {}-dimensional", path.display(), data.p);
+                }
+                let frames: Vec<String> = (0..data.len()).map(|i| frame_key(data, i)).collect();
+                match_frames(path, &map, &frames)?
+            }
+        };
+        all.push((m.label(), covs));
+    }
+    Ok(all)
 }
 
 /// The scale factors fitted at training time (`calibration.json`, for `eval --fit-scale`).

@@ -23,7 +23,8 @@
 //! cramer-rao.csv      the alignment's own covariance σ̂²(JᵀJ)⁻¹ (covariance CSV)
 //! tum/                the same sequence as TUM files: rgb.txt, rgb/ (hard links
 //!                     to frames/), groundtruth.txt, estimate.txt (the measured
-//!                     motions chained from the first true pose)
+//!                     motions chained from the first true pose), and
+//!                     cramer-rao.csv keyed by the rgb/ names
 //! ```
 
 mod world;
@@ -217,8 +218,11 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
     let f = |v: f64| format!("{v:e}");
     let mut csv = csv::Writer::from_writer(Vec::new());
     csv.write_record(["frame", "e0", "e1", "e2", "timestamp", "x", "y", "occluded", "blank"]).expect("in memory");
+    let header = ["frame", "cov_0_0", "cov_0_1", "cov_0_2", "cov_1_1", "cov_1_2", "cov_2_2"];
     let mut cr = csv::Writer::from_writer(Vec::new());
-    cr.write_record(["frame", "cov_0_0", "cov_0_1", "cov_0_2", "cov_1_1", "cov_1_2", "cov_2_2"]).expect("in memory");
+    cr.write_record(header).expect("in memory");
+    let mut cr_tum = csv::Writer::from_writer(Vec::new());
+    cr_tum.write_record(header).expect("in memory");
     for m in &measurements {
         let e = m.error();
         let name = format!("frames/{:06}.png", m.k);
@@ -227,10 +231,13 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
         csv.write_record([name.clone(), f(e[0]), f(e[1]), f(e[2]), f(m.k as f64 / cfg.rate), f(p.x), f(p.y), f(occluded), f(blank)])
             .expect("in memory");
         let c = &m.cramer_rao;
-        cr.write_record([name, f(c[(0, 0)]), f(c[(0, 1)]), f(c[(0, 2)]), f(c[(1, 1)]), f(c[(1, 2)]), f(c[(2, 2)])]).expect("in memory");
+        let upper = [c[(0, 0)], c[(0, 1)], c[(0, 2)], c[(1, 1)], c[(1, 2)], c[(2, 2)]].map(f);
+        cr.write_record(std::iter::once(name).chain(upper.iter().cloned())).expect("in memory");
+        cr_tum.write_record(std::iter::once(format!("rgb/{:06}.png", m.k)).chain(upper)).expect("in memory");
     }
     let write = |path: &Path, bytes: &[u8]| dice_data::atomic::write_atomic(path, bytes).map_err(io(path));
     write(&out.join("cramer-rao.csv"), &cr.into_inner().expect("in memory"))?;
+    write(&out.join("tum/cramer-rao.csv"), &cr_tum.into_inner().expect("in memory"))?;
 
     // TUM files: poses with yaw about z, and the measured motions chained from the first true pose.
     let tum_pose = |t: f64, p: &Pose| {

@@ -140,7 +140,10 @@ pub fn contrast(patches: &[BlankPatch], x: f64, y: f64) -> f64 {
 }
 
 /// A smooth closed path: turns of an ellipse (radius about 2 m, less for a short
-/// path) plus three random harmonics of the whole loop, so that it ends where it started;
+/// path) plus three random harmonics of the whole loop, so that it ends where it
+/// started. Harmonic j has an amplitude under 0.15 r₀/j², so that together they
+/// change the ellipse's velocity by at most 0.28 r₀·2π (it is at least 0.8 r₀·2π)
+/// and its acceleration by at most 0.45 of its own: the path has no cusp;
 /// `n + 1` poses spaced about `step` metres apart with a ±30 % speed variation,
 /// heading along the path with a ±0.15 rad sway.
 pub fn closed_loop(n: usize, step: f64, rng: &mut ChaCha8Rng) -> Vec<Pose> {
@@ -148,9 +151,12 @@ pub fn closed_loop(n: usize, step: f64, rng: &mut ChaCha8Rng) -> Vec<Pose> {
     let length = n as f64 * step;
     let laps = (length / (std::f64::consts::TAU * 2.0)).round().max(1.0);
     let r0 = (length / (0.9 * std::f64::consts::TAU * laps)).clamp(0.25, 2.0);
-    let h = 0.15 * r0;
-    let harmonics: Vec<(f64, f64, f64, f64)> =
-        (1..=3).map(|_| (rng.random_range(0.0..h), rng.random_range(0.0..h), rng.random_range(0.0..6.3), rng.random_range(0.0..6.3))).collect();
+    let harmonics: Vec<(f64, f64, f64, f64)> = (1..=3)
+        .map(|j: i32| {
+            let h = 0.15 * r0 / f64::from(j * j);
+            (rng.random_range(0.0..h), rng.random_range(0.0..h), rng.random_range(0.0..6.3), rng.random_range(0.0..6.3))
+        })
+        .collect();
     let (sway_phase, speed_phase) = (rng.random_range(0.0..6.3), rng.random_range(0.0..6.3));
     let tau = std::f64::consts::TAU;
     let point = |u: f64| {
@@ -399,6 +405,17 @@ mod tests {
         let back = a.compose(&m);
         assert!((back.x - b.x).abs() < 1e-12 && (back.y - b.y).abs() < 1e-12 && wrap_angle(back.theta - b.theta).abs() < 1e-12);
         assert!(m[2].abs() < 0.2, "the turn wraps through ±π: {}", m[2]);
+    }
+
+    #[test]
+    fn the_heading_turns_smoothly_on_every_path() {
+        for n in [300, 500, 1500] {
+            for seed in 0..40 {
+                let poses = closed_loop(n, 0.02, &mut ChaCha8Rng::seed_from_u64(seed));
+                let worst = poses.windows(2).map(|w| wrap_angle(w[1].theta - w[0].theta).abs()).fold(0.0, f64::max);
+                assert!(worst < 0.1, "n {n}, seed {seed}: the heading turns {worst} rad in one step");
+            }
+        }
     }
 
     #[test]
