@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The paper's experiment (Sec. V, Table I) on the simulated visual-odometry sensor:
-# training sets of the static, white-wall and dynamic scenarios (one floor), test
+# training sets of the static, white-wall and dynamic (two) scenarios (one floor), test
 # sets Dynamic, White-wall and Unseen-Dynamic, training with configs/vo.json, and
 # the mean LL of the constant, Cramér–Rao (the alignment's own covariance), CELLO
 # and dice covariances on each test set, with Spearman's correlation of each
@@ -8,30 +8,32 @@
 # experiment (Sec. V-F): each test set's odometry closed onto its true end with
 # each method's covariances, scored by the absolute position error
 # (results/table2.md, with the trajectories drawn in results/fig7-SET.png).
-# Usage: scripts/reproduce-paper.sh [--quick] [WORKDIR]   (default: runs/paper)
+# Usage: scripts/reproduce-paper.sh [--quick] [WORKDIR]   (default: runs/paper, runs/paper-quick)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 quick=0
 if [[ "${1:-}" == "--quick" ]]; then quick=1; shift; fi
-work=${1:-runs/paper}
-if (( quick )); then n_train=300; n_test=200; epochs=12; out=results/table1-quick.md; out2=results/table2-quick.md; figs=$work
-else n_train=1500; n_test=500; epochs=40; out=results/table1.md; out2=results/table2.md; figs=results; fi
+work=${1:-$( ((quick)) && echo runs/paper-quick || echo runs/paper )}
+if (( quick )); then n_train=300; n_test=200; epochs=20; out=results/table1-quick.md; out2=results/table2-quick.md; figs=$work
+else n_train=1500; n_test=500; epochs=60; out=results/table1.md; out2=results/table2.md; figs=results; fi
 cargo build --release -q --workspace --all-targets  # the same build as the tests
 dice=target/release/dice
 rm -rf "$work"
 mkdir -p "$work/train" results
 : > "$work/sensor.txt"
 start=$(date +%s)
-seed=100
-for s in static white-wall dynamic; do
-    seed=$((seed + 1))
-    echo "training set $s:" >> "$work/sensor.txt"
-    "$dice" simulate vo --out "$work/train/$s" --scenario "$s" --n "$n_train" --seed "$seed" | tee -a "$work/sensor.txt"
+# Two dynamic sets (two paths): people are the rarest lesson, a few crossings per set.
+train_sets="static:static:101 white-wall:white-wall:102 dynamic:dynamic:103 dynamic-2:dynamic:104"
+for t in $train_sets; do
+    IFS=: read -r name scenario seed <<< "$t"
+    echo "training set $name:" >> "$work/sensor.txt"
+    "$dice" simulate vo --out "$work/train/$name" --scenario "$scenario" --n "$n_train" --seed "$seed" | tee -a "$work/sensor.txt"
 done
-# One labelled data set of the three, frames named relative to it.
+# One labelled data set of them all, frames named relative to it.
 head -1 "$work/train/static/labels.csv" > "$work/train/labels.csv"
-for s in static white-wall dynamic; do
-    tail -n +2 "$work/train/$s/labels.csv" | sed "s|^frames/|$s/frames/|" >> "$work/train/labels.csv"
+for t in $train_sets; do
+    name=${t%%:*}
+    tail -n +2 "$work/train/$name/labels.csv" | sed "s|^frames/|$name/frames/|" >> "$work/train/labels.csv"
 done
 seed=200
 for s in dynamic white-wall unseen-dynamic; do
@@ -54,7 +56,7 @@ for s in dynamic white-wall unseen-dynamic; do
         --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello" --json > "$work/trajectory-$s.json"
 done
 python3 - "$work" "$out" "$out2" "$figs" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))" <<'PY'
-import json, sys
+import json, os, sys
 work, out, out2, figs, n_train, n_test, t_sim, t_train = sys.argv[1:9]
 sets = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic", "Unseen-Dynamic")]
 names = {"dice": "dice", "constant": "constant", "cello": "CELLO"}
@@ -76,7 +78,7 @@ lines = [
     "# Table I on the simulated visual-odometry sensor",
     "",
     f"Produced by `scripts/reproduce-paper.sh` on this machine: {n_train} measurements each of the",
-    f"static, white-wall and dynamic scenarios to train on, {n_test} per test set; one floor.",
+    f"static, white-wall and two dynamic sets to train on, {n_test} per test set; one floor.",
     f"Simulation took {t_sim} s, training (configs/vo.json) {t_train} s.",
     "",
     "The sensor's errors, as `dice simulate vo` reported them (clean: no occluder, under 5 % blank):",
@@ -125,7 +127,7 @@ lines = [
     "",
     *table2(lambda m: f"{m['rotation_mean'] * 57.29577951308232:.3f}"),
     "",
-    "Trajectories: " + ", ".join(f"[{t}]({figs}/fig7-{s}.png)".replace("results/", "") for s, t in sets) + ".",
+    "Trajectories: " + ", ".join(f"[{t}]({os.path.relpath(f'{figs}/fig7-{s}.png', os.path.dirname(out2))})" for s, t in sets) + ".",
 ]
 open(out2, "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))

@@ -5,6 +5,7 @@
 #   <!-- sim-results -->  … <!-- /sim-results -->   from results/sim-light.md (scripts/reproduce-sim.sh)
 #   <!-- bench-cello -->  … <!-- /bench-cello -->   from results/bench-cello.txt (scripts/bench-cello.sh)
 #   <!-- table1 -->       … <!-- /table1 -->        from results/table1.md, else table1-quick.md
+#   <!-- table2 -->       … <!-- /table2 -->        from results/table2.md, else table2-quick.md
 #                                                  (scripts/reproduce-paper.sh)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,8 +28,9 @@ if sim.exists():
 bench = pathlib.Path("results/bench-cello.txt")
 if bench.exists():
     text = splice(text, "bench-cello", "```\n" + bench.read_text().rstrip() + "\n```")
-table1 = next((p for p in map(pathlib.Path, ["results/table1.md", "results/table1-quick.md"]) if p.exists()), None)
-if table1:
-    text = splice(text, "table1", "\n".join(table1.read_text().splitlines()[2:]))
+for tag in ["table1", "table2"]:
+    table = next((p for p in map(pathlib.Path, [f"results/{tag}.md", f"results/{tag}-quick.md"]) if p.exists()), None)
+    if table:
+        text = splice(text, tag, "\n".join(table.read_text().splitlines()[2:]))
 readme.write_text(text)
 PY

@@ -144,6 +144,23 @@ fn missing_or_corrupt_run_directories_are_refused() {
 }
 
 #[test]
+fn bad_mirror_signs_are_refused_before_a_run_is_made() {
+    let tmp = tempfile::tempdir().unwrap();
+    let train = fixtures().join("light-train");
+    for (mirror, want) in [
+        (r#"{"horizontal": [-1, 1, -1]}"#, "mirror.horizontal has 3 signs but the errors have 2 components"),
+        (r#"{"vertical": [1, 0.5]}"#, "mirror.vertical must hold only 1 and -1"),
+    ] {
+        let cfg = tmp.path().join("mirror.json");
+        std::fs::write(&cfg, format!(r#"{{"network": {{"conv_channels": [4], "hidden": 8}}, "epochs": 1, "mirror": {mirror}}}"#)).unwrap();
+        let run = tmp.path().join("run");
+        let err = fails(&["train", "--config", s(&cfg), "--data", s(&train), "--out", s(&run)]);
+        assert!(err.contains(want), "{err}");
+        assert!(!run.exists(), "a run directory was made");
+    }
+}
+
+#[test]
 fn dimension_mismatch_and_failed_predictions_leave_no_output() {
     let tmp = tempfile::tempdir().unwrap();
     let run = trained_run(tmp.path());

@@ -1,5 +1,9 @@
 //! The deterministic train/validation split: a seeded permutation (ChaCha8, so
-//! the same seed gives the same split on every platform and version).
+//! the same seed gives the same split on every platform and version) of blocks
+//! of consecutive samples. Blocks of one sample give a plain random split; on a
+//! sequence, whose neighbouring frames are near copies of each other, blocks of
+//! tens of frames keep the validation split honest (a frame's neighbours are
+//! not in the training split beside it, except at a block's ends).
 
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -7,10 +11,13 @@ use rand_chacha::ChaCha8Rng;
 
 /// Indices of the training and validation samples, each sorted: a fraction
 /// `validation_fraction` of `n` (rounded, at least one when `n` ≥ 2 and the
-/// fraction is positive) goes to validation.
-pub fn train_validation_split(n: usize, validation_fraction: f64, seed: u64) -> (Vec<usize>, Vec<usize>) {
-    let mut idx: Vec<usize> = (0..n).collect();
-    idx.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+/// fraction is positive) goes to validation, drawn as whole blocks of `block`
+/// consecutive samples in a seeded order (the last block drawn is cut to size).
+pub fn train_validation_split(n: usize, validation_fraction: f64, seed: u64, block: usize) -> (Vec<usize>, Vec<usize>) {
+    let block = block.max(1);
+    let mut blocks: Vec<usize> = (0..n.div_ceil(block)).collect();
+    blocks.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+    let idx: Vec<usize> = blocks.iter().flat_map(|&b| b * block..((b + 1) * block).min(n)).collect();
     let mut n_val = (n as f64 * validation_fraction).round() as usize;
     if validation_fraction > 0.0 && n >= 2 {
         n_val = n_val.clamp(1, n - 1);
@@ -36,13 +43,28 @@ mod tests {
 
     #[test]
     fn split_is_a_deterministic_partition() {
-        let (t, v) = train_validation_split(1000, 0.1, 3);
-        assert_eq!(v.len(), 100);
-        let mut all: Vec<usize> = t.iter().chain(&v).copied().collect();
-        all.sort_unstable();
-        assert_eq!(all, (0..1000).collect::<Vec<_>>());
-        assert_eq!(train_validation_split(1000, 0.1, 3), (t.clone(), v.clone()));
-        assert_ne!(train_validation_split(1000, 0.1, 4).1, v);
+        for block in [1, 7, 50] {
+            let (t, v) = train_validation_split(1000, 0.1, 3, block);
+            assert_eq!(v.len(), 100);
+            let mut all: Vec<usize> = t.iter().chain(&v).copied().collect();
+            all.sort_unstable();
+            assert_eq!(all, (0..1000).collect::<Vec<_>>());
+            assert_eq!(train_validation_split(1000, 0.1, 3, block), (t.clone(), v.clone()));
+            assert_ne!(train_validation_split(1000, 0.1, 4, block).1, v);
+        }
+    }
+
+    #[test]
+    fn blocks_keep_neighbours_together() {
+        // Blocks of 50: the validation split is two whole blocks, so of the 99
+        // neighbouring pairs inside it at most one straddles two blocks' seam.
+        let (_, v) = train_validation_split(1000, 0.1, 5, 50);
+        let runs = 1 + v.windows(2).filter(|w| w[1] != w[0] + 1).count();
+        assert!(runs <= 2, "{runs} runs of consecutive samples");
+        assert!(v.iter().all(|&i| v.contains(&(i - i % 50))), "a block is cut: {v:?}");
+        // Blocks of one sample are a plain random split: many short runs.
+        let (_, v) = train_validation_split(1000, 0.1, 5, 1);
+        assert!(1 + v.windows(2).filter(|w| w[1] != w[0] + 1).count() > 50);
     }
 
     #[test]

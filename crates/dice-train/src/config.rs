@@ -109,6 +109,51 @@ impl OptimizerConfig {
     }
 }
 
+/// The sign of each error component (±1) under a mirror of the image, for the
+/// mirrors that map the sensor onto itself. For the planar visual odometry of
+/// Sec. V, whose errors (Δx, Δy, Δθ) are in the image's axes, mirroring left to
+/// right negates Δx and Δθ: `"horizontal": [-1, 1, -1]`, `"vertical": [1, -1, -1]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MirrorSigns {
+    /// Left–right mirror (the image's columns reversed).
+    #[serde(default)]
+    pub horizontal: Option<Vec<f64>>,
+    /// Top–bottom mirror (the image's rows reversed).
+    #[serde(default)]
+    pub vertical: Option<Vec<f64>>,
+}
+
+impl MirrorSigns {
+    fn lists(&self) -> [(&'static str, Option<&Vec<f64>>); 2] {
+        [("horizontal", self.horizontal.as_ref()), ("vertical", self.vertical.as_ref())]
+    }
+
+    /// Fails unless every sign is ±1.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, signs) in self.lists() {
+            if let Some(s) = signs
+                && s.iter().any(|&v| v != 1.0 && v != -1.0)
+            {
+                return Err(format!("mirror.{name} must hold only 1 and -1, got {s:?}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Fails unless each list has one sign per error component.
+    pub fn check_dimension(&self, p: usize) -> Result<(), String> {
+        for (name, signs) in self.lists() {
+            if let Some(s) = signs
+                && s.len() != p
+            {
+                return Err(format!("mirror.{name} has {} signs but the errors have {p} components", s.len()));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Everything `dice train` needs besides the data.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -127,6 +172,15 @@ pub struct TrainConfig {
     pub patience: Option<usize>,
     /// Fraction of the data held back for validation (early stopping and the best model).
     pub validation_fraction: f64,
+    /// The validation split is drawn in blocks of this many consecutive samples
+    /// (1: a plain random split). On a sequence, use tens of frames: neighbouring
+    /// frames are near copies, and a random split would validate on copies of
+    /// training frames.
+    pub validation_block: usize,
+    /// Mirror augmentation (`null`: none): how each error component changes sign
+    /// when the image is mirrored, for each mirror that leaves the sensor's
+    /// error statistics the same.
+    pub mirror: Option<MirrorSigns>,
     /// Seed of the split, the initial weights, the batch order and dropout.
     pub seed: u64,
     /// Clip each parameter tensor's gradient to this L2 norm; `null`: no clipping (the paper).
@@ -143,6 +197,8 @@ impl Default for TrainConfig {
             epochs: 100,
             patience: None,
             validation_fraction: 0.1,
+            validation_block: 1,
+            mirror: None,
             seed: 0,
             gradient_clip_norm: None,
         }
@@ -166,6 +222,12 @@ impl TrainConfig {
         }
         if !(0.0..1.0).contains(&self.validation_fraction) {
             return Err(format!("validation_fraction must be in [0, 1), got {}", self.validation_fraction));
+        }
+        if self.validation_block == 0 {
+            return Err("validation_block must be at least 1".into());
+        }
+        if let Some(m) = &self.mirror {
+            m.validate()?;
         }
         if let Some(c) = self.gradient_clip_norm
             && !(c > 0.0 && c.is_finite())

@@ -9,6 +9,11 @@
 //! the best model is kept, metrics.csv and the checkpoint are rewritten, and
 //! training stops early once the validation NLL has not improved for
 //! `patience` epochs.
+//!
+//! With `mirror` in the config, each batch is shown mirrored by one of the
+//! allowed mirrors (or none), drawn from the run's seed, the epoch and the
+//! batch: a mirrored image with its error's signs changed is a sample of the
+//! same sensor, four times the appearances for the network to generalise from.
 
 use std::time::Instant;
 
@@ -16,7 +21,8 @@ use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Device;
 use dice_data::atomic::crash_point;
-use dice_data::batcher::TensorBatcher;
+use burn::tensor::{Tensor, TensorData};
+use dice_data::batcher::{Batch, TensorBatcher};
 use dice_data::split::epoch_order;
 use dice_model::DiceNet;
 use dice_model::covariance::{alpha_to_cov, kl_divergence};
@@ -25,6 +31,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::run::{RunDir, TrainState};
+use crate::config::MirrorSigns;
 use crate::{TrainConfig, TrainError};
 
 /// One row of `metrics.csv`. NLLs are per sample, in nats, in the data's units
@@ -104,6 +111,46 @@ pub fn validate(net: &DiceNet, set: &TensorBatcher, true_cov: Option<&[DMatrix<f
     (total / set.len() as f64, kld)
 }
 
+/// A 64-bit hash of the seed, the epoch and the batch (SplitMix64's finaliser).
+fn mix(seed: u64, epoch: usize, batch: usize) -> u64 {
+    let mut z = seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (batch as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The batch under the `draw`-th of the mirrors `m` allows (none, left–right,
+/// top–bottom, both), its errors' signs changed to match.
+fn mirrored(batch: Batch, m: &MirrorSigns, draw: u64) -> (Tensor<4>, Tensor<2>) {
+    let mut choices: Vec<(bool, bool)> = vec![(false, false)];
+    if m.horizontal.is_some() {
+        choices.push((true, false));
+    }
+    if m.vertical.is_some() {
+        choices.push((false, true));
+    }
+    if m.horizontal.is_some() && m.vertical.is_some() {
+        choices.push((true, true));
+    }
+    let (h, v) = choices[(draw % choices.len() as u64) as usize];
+    let (mut images, errors) = (batch.images, batch.errors);
+    let p = errors.dims()[1];
+    let mut signs = vec![1.0f32; p];
+    for (on, axis, s) in [(h, 3, &m.horizontal), (v, 2, &m.vertical)] {
+        if on {
+            images = images.flip([axis]);
+            for (a, b) in signs.iter_mut().zip(s.as_deref().expect("chosen only when given")) {
+                *a *= *b as f32;
+            }
+        }
+    }
+    if signs.iter().all(|&s| s == 1.0) {
+        return (images, errors);
+    }
+    let signs = Tensor::<2>::from_data(TensorData::new(signs, [1, p]), &errors.device());
+    (images, errors * signs)
+}
+
 /// Trains `net` (on the autodiff `device`) from `state` to `cfg.epochs`, saving as it goes.
 #[allow(clippy::too_many_arguments)]
 pub fn fit(
@@ -134,7 +181,11 @@ pub fn fit(
         let mut loss_sum = 0.0;
         for (b, idx) in order.chunks(bs).enumerate() {
             let batch = data.train.batch(idx);
-            let loss = ldl_nll_loss(net.forward(batch.images), batch.errors);
+            let (images, errors) = match &cfg.mirror {
+                Some(m) => mirrored(batch, m, mix(cfg.seed, epoch, b)),
+                None => (batch.images, batch.errors),
+            };
+            let loss = ldl_nll_loss(net.forward(images), errors);
             let value = loss.clone().into_scalar::<f32>() as f64;
             if !value.is_finite() {
                 return Err(TrainError::NonFinite { epoch, batch: b + 1, loss: value });
@@ -169,4 +220,33 @@ pub fn fit(
         on(Event::EpochEnd(&row));
     }
     Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mirrors_reverse_the_image_and_change_the_error_signs() {
+        let device = Device::flex();
+        // One 2×3 image with distinct pixels, and one error (1, 2, 3).
+        let images = Tensor::<4>::from_data(TensorData::new((0..6).map(|v| v as f32).collect::<Vec<_>>(), [1, 1, 2, 3]), &device);
+        let errors = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 3]), &device);
+        let m = MirrorSigns { horizontal: Some(vec![-1.0, 1.0, -1.0]), vertical: Some(vec![1.0, -1.0, -1.0]) };
+        let run = |draw| {
+            let (i, e) = mirrored(Batch { images: images.clone(), errors: errors.clone() }, &m, draw);
+            (i.into_data().try_to_vec::<f32>().unwrap(), e.into_data().try_to_vec::<f32>().unwrap())
+        };
+        assert_eq!(run(0), (vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0], vec![1.0, 2.0, 3.0]));
+        assert_eq!(run(1), (vec![2.0, 1.0, 0.0, 5.0, 4.0, 3.0], vec![-1.0, 2.0, -3.0]));
+        assert_eq!(run(2), (vec![3.0, 4.0, 5.0, 0.0, 1.0, 2.0], vec![1.0, -2.0, -3.0]));
+        assert_eq!(run(3), (vec![5.0, 4.0, 3.0, 2.0, 1.0, 0.0], vec![-1.0, -2.0, 3.0]));
+    }
+
+    #[test]
+    fn mirror_draws_cover_every_choice() {
+        let seen: std::collections::BTreeSet<u64> = (0..64).map(|b| mix(7, 3, b) % 4).collect();
+        assert_eq!(seen.len(), 4);
+        assert_ne!(mix(7, 3, 0), mix(7, 4, 0));
+    }
 }

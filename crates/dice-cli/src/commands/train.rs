@@ -108,7 +108,7 @@ struct Prepared {
 
 /// The split, decoded frames and scaled errors of a run, on `device`.
 fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device) -> Result<Prepared> {
-    let (train_idx, valid_idx) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed);
+    let (train_idx, valid_idx) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed, cfg.validation_block);
     let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
         .with_context(|| format!("fitting the constant covariance to {}", data.source.display()))?;
     let (h, w) = (meta.network.input_height, meta.network.input_width);
@@ -248,6 +248,9 @@ fn start_run(
     init_from: Option<&Path>,
     device: &Device,
 ) -> Result<()> {
+    if let Some(m) = &cfg.mirror {
+        m.check_dimension(data.p).map_err(|e| anyhow::anyhow!("the config's {e} ({})", data.source.display()))?;
+    }
     let prep = prepare(cfg, data, &meta, device)?;
     let ad = device.clone().autodiff();
     ad.seed(cfg.seed);
@@ -286,7 +289,7 @@ pub fn train(args: Train, compute: &Compute) -> Result<()> {
     let config = args.config.as_deref().expect("clap requires --config without --resume");
     let cfg = load_config(config, &args.flags)?;
     let data = super::read_dataset(cfg.data.as_deref().unwrap(), &args.flags.data_options)?;
-    let (train_idx, _) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed);
+    let (train_idx, _) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed, cfg.validation_block);
     let meta = ModelMeta::new(cfg.network.clone(), error_scale(&data, &train_idx))
         .with_context(|| format!("training on {}", data.source.display()))?;
     let o = &args.flags.data_options;
