@@ -6,5 +6,5 @@ cd "$(dirname "$0")/.."
 mkdir -p results
 {
     echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')"
-    cargo bench -q -p dice-eval --bench cello
+    cargo bench -q --workspace --bench cello
 } | tee results/bench-cello.txt

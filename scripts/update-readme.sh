@@ -4,6 +4,7 @@
 #   <!-- demo-table -->   … <!-- /demo-table -->    from demo/table.txt (scripts/demo.sh)
 #   <!-- sim-results -->  … <!-- /sim-results -->   from results/sim-light.md (scripts/reproduce-sim.sh)
 #   <!-- bench-cello -->  … <!-- /bench-cello -->   from results/bench-cello.txt (scripts/bench-cello.sh)
+#   <!-- bench -->        … <!-- /bench -->         from results/bench.txt (scripts/bench.sh)
 #   <!-- table1 -->       … <!-- /table1 -->        from results/table1.md, else table1-quick.md
 #   <!-- table2 -->       … <!-- /table2 -->        from results/table2.md, else table2-quick.md
 #                                                  (scripts/reproduce-paper.sh)
@@ -25,9 +26,10 @@ sim = pathlib.Path("results/sim-light.md")
 if sim.exists():
     body = "\n".join(sim.read_text().splitlines()[2:])
     text = splice(text, "sim-results", body)
-bench = pathlib.Path("results/bench-cello.txt")
-if bench.exists():
-    text = splice(text, "bench-cello", "```\n" + bench.read_text().rstrip() + "\n```")
+for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt")]:
+    bench = pathlib.Path("results") / name
+    if bench.exists():
+        text = splice(text, tag, "```\n" + bench.read_text().rstrip() + "\n```")
 for tag in ["table1", "table2"]:
     table = next((p for p in map(pathlib.Path, [f"results/{tag}.md", f"results/{tag}-quick.md"]) if p.exists()), None)
     if table:

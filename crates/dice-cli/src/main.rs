@@ -10,6 +10,12 @@ mod progress;
 
 use clap::Parser;
 
+/// mimalloc keeps freed memory for reuse. With the system allocator of glibc
+/// every large tensor of a batch is a fresh mmap, and its page faults cost
+/// training about 40 % of its speed here (scripts/bench.sh, issue 5).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
     let args = cli::Cli::parse();
     if let Err(err) = commands::run(args) {
