@@ -149,7 +149,7 @@ pub struct Cello {
 }
 
 /// The grid searched for k, h (standardised units) and w₀.
-pub const K_GRID: [usize; 5] = [8, 16, 32, 64, 128];
+pub const K_GRID: [usize; 7] = [8, 16, 32, 64, 128, 256, 512];
 /// See [`K_GRID`].
 pub const H_GRID: [f64; 6] = [0.1, 0.2, 0.4, 0.8, 1.6, 3.2];
 /// See [`K_GRID`].
@@ -204,7 +204,8 @@ impl Cello {
         let kmax = K_GRID[K_GRID.len() - 1].min(train.len());
         let neighbours: Vec<Vec<(f64, usize)>> = valid.iter().map(|f| cello.neighbours(&cello.standardise(f), kmax)).collect();
         let mut best = (f64::NEG_INFINITY, cello.k, cello.bandwidth, cello.prior_weight);
-        for &k in &K_GRID {
+        // k beyond the training split would repeat its largest value under another name.
+        for &k in K_GRID.iter().filter(|&&k| k <= kmax || k == K_GRID[0]) {
             for &h in &H_GRID {
                 for &w0 in &W0_GRID {
                     let mut ll = 0.0;
