@@ -57,6 +57,16 @@ pub struct StampedPose {
     pub pose: Isometry3<f64>,
 }
 
+/// The header line of a trajectory file.
+pub const TRAJECTORY_HEADER: &str = "# timestamp tx ty tz qx qy qz qw\n";
+
+/// One line of a trajectory file for a planar pose: (x, y) at z = 0 and the yaw
+/// as a rotation about z, q = (0, 0, sin ψ/2, cos ψ/2).
+pub fn planar_pose_line(t: f64, x: f64, y: f64, yaw: f64) -> String {
+    let (s, c) = (yaw / 2.0).sin_cos();
+    format!("{t:.6} {x:.9} {y:.9} 0 0 0 {s:.12} {c:.12}\n")
+}
+
 /// Lines that carry data: not blank, not `#` comments, with their 1-based numbers.
 fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::Io(path.to_path_buf(), e))?;

@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use dice_data::tum::{MotionError, TumOptions, read_planar_track};
+use dice_data::tum::{MotionError, TRAJECTORY_HEADER, TumOptions, planar_pose_line, read_planar_track};
 use dice_eval::trajectory::{LoopClosure, PoseGraph, Pose2, TrajectoryErrors, absolute_errors, dead_reckon, relative, solve};
 use dice_model::TrainedModel;
 use dice_train::RunDir;
@@ -137,10 +137,9 @@ fn table(rows: &[Row]) -> String {
 fn write_tum(dir: &Path, timestamps: &[f64], estimates: &[(String, Vec<Pose2>)]) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     for (method, poses) in estimates {
-        let mut text = String::from("# timestamp tx ty tz qx qy qz qw\n");
-        for (t, p) in timestamps.iter().zip(poses) {
-            let (s, c) = (p[2] / 2.0).sin_cos();
-            text += &format!("{t:.6} {:.9} {:.9} 0 0 0 {s:.12} {c:.12}\n", p[0], p[1]);
+        let mut text = String::from(TRAJECTORY_HEADER);
+        for (&t, p) in timestamps.iter().zip(poses) {
+            text += &planar_pose_line(t, p[0], p[1], p[2]);
         }
         let path = dir.join(format!("{}.txt", file_name(method)));
         dice_data::atomic::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;

@@ -31,6 +31,7 @@ mod world;
 
 use std::path::Path;
 
+use dice_data::tum::{TRAJECTORY_HEADER, planar_pose_line};
 use dice_vo::{AlignConfig, align};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -240,13 +241,10 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
     write(&out.join("tum/cramer-rao.csv"), &cr_tum.into_inner().expect("in memory"))?;
 
     // TUM files: poses with yaw about z, and the measured motions chained from the first true pose.
-    let tum_pose = |t: f64, p: &Pose| {
-        let (s, c) = (p.theta / 2.0).sin_cos();
-        format!("{t:.6} {:.9} {:.9} 0 0 0 {s:.12} {c:.12}\n", p.x, p.y)
-    };
+    let tum_pose = |t: f64, p: &Pose| planar_pose_line(t, p.x, p.y, p.theta);
     let stamp = |k: usize| k as f64 / cfg.rate;
     let mut rgb = String::from("# timestamp filename\n");
-    let mut truth = String::from("# timestamp tx ty tz qx qy qz qw\n");
+    let mut truth = String::from(TRAJECTORY_HEADER);
     let mut estimate = truth.clone();
     let mut chained = poses[0];
     for (k, p) in poses.iter().enumerate() {
