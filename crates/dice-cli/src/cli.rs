@@ -94,6 +94,10 @@ pub struct SimulateVo {
     /// Seed of the floor texture; keep it the same for training and test sets.
     #[arg(long, default_value_t = 7)]
     pub floor_seed: u64,
+    /// Radial lens distortion k the alignment does not model: a pixel at a fraction ρ
+    /// of the half-diagonal sees the floor (1 + k ρ²) times farther out (a bias).
+    #[arg(long, default_value_t = 0.02)]
+    pub lens_distortion: f64,
 }
 
 #[derive(Args, Debug)]
@@ -203,6 +207,15 @@ pub struct Eval {
     /// histograms, and covariance ellipses for p = 2.
     #[arg(long)]
     pub plots: Option<PathBuf>,
+    /// Also apply the familiarity guard: frames unlike the training set (in the
+    /// network's features, calibrated on the validation split) get covariances
+    /// widened toward the constant one; reported as the method `dice+guard`.
+    #[arg(long)]
+    pub guard: bool,
+    /// Also score each class of frames on its own: the classes are the values of
+    /// this column of labels.csv (`dice simulate vo` writes `class`: clean, blank, occluded).
+    #[arg(long, value_name = "COLUMN")]
+    pub group_by: Option<String>,
     /// Frames per network batch.
     #[arg(long, default_value_t = 256)]
     pub batch_size: usize,
@@ -222,6 +235,11 @@ pub struct Trajectory {
     /// Baselines, comma-separated: constant, cello, file:PATH (dice is always included).
     #[arg(long, value_delimiter = ',')]
     pub baseline: Vec<String>,
+    /// Also apply the familiarity guard: frames unlike the training set (in the
+    /// network's features, calibrated on the validation split) get covariances
+    /// widened toward the constant one; reported as the method `dice+guard`.
+    #[arg(long)]
+    pub guard: bool,
     /// Standard deviation of the loop closure's position, metres (S = diag(σ², σ², σ_yaw²)).
     #[arg(long, default_value_t = 0.001)]
     pub closure_sigma: f64,
@@ -260,6 +278,11 @@ pub struct Predict {
     /// Write the CSV to this file (atomically) instead of stdout.
     #[arg(long, short)]
     pub output: Option<PathBuf>,
+    /// Apply the familiarity guard: frames unlike the training set get covariances
+    /// widened toward the constant one, and a `familiarity` column φ is written
+    /// (φ ≥ 1: as the network predicts; fully the fallback at φ ≤ 0.5).
+    #[arg(long)]
+    pub guard: bool,
     /// Frames per network batch.
     #[arg(long, default_value_t = 256)]
     pub batch_size: usize,

@@ -326,3 +326,102 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     let err = fails(&["trajectory", "--model", s(&run), "--data", s(&data)]);
     assert!(err.contains("no rgb.txt") && err.contains("OUT/tum"), "{err}");
 }
+
+/// The familiarity column and covariances of `dice predict --guard` output, by frame.
+fn guarded_rows(csv: &str) -> std::collections::BTreeMap<String, (Vec<f64>, f64)> {
+    assert_eq!(csv.lines().next().unwrap(), "frame,cov_0_0,cov_0_1,cov_1_1,familiarity");
+    csv.lines()
+        .skip(1)
+        .map(|l| {
+            let mut cells = l.split(',');
+            let name = cells.next().unwrap().rsplit('/').next().unwrap().to_string();
+            let v: Vec<f64> = cells.map(|v| v.parse().unwrap()).collect();
+            (name, (v[..3].to_vec(), v[3]))
+        })
+        .collect()
+}
+
+#[test]
+fn guard_flags_noise_and_constant_frames_but_not_training_frames() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let train = fixtures().join("light-train");
+    let cfg = fixtures().join("../configs/light.json");
+    ok(&["train", "--config", s(&cfg), "--epochs", "4", "--data", s(&train), "--out", s(&run)]);
+    let probe = tmp.path().join("probe");
+    std::fs::create_dir(&probe).unwrap();
+    std::fs::copy(train.join("frames/000010.png"), probe.join("a-training.png")).unwrap();
+    let mut state = 12345u64;
+    let noise = image::GrayImage::from_fn(64, 48, |_, _| {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        image::Luma([(state >> 56) as u8])
+    });
+    noise.save(probe.join("b-noise.png")).unwrap();
+    image::GrayImage::from_pixel(64, 48, image::Luma([0])).save(probe.join("c-black.png")).unwrap();
+    image::GrayImage::from_pixel(64, 48, image::Luma([255])).save(probe.join("d-white.png")).unwrap();
+
+    let guarded = guarded_rows(&ok(&["predict", "--model", s(&run), "--guard", s(&probe)]));
+    let plain = ok(&["predict", "--model", s(&run), s(&probe)]);
+    let phi = |name: &str| guarded[name].1;
+    assert!(phi("a-training.png") >= 1.0, "{guarded:?}");
+    for name in ["b-noise.png", "c-black.png", "d-white.png"] {
+        assert!(phi(name) < 1.0, "{name} is not flagged: {guarded:?}");
+    }
+    // The guard keeps a familiar frame's covariance and only ever widens: R_guard − R ⪰ 0.
+    for line in plain.lines().skip(1) {
+        let mut cells = line.split(',');
+        let name = cells.next().unwrap().rsplit('/').next().unwrap();
+        let r: Vec<f64> = cells.map(|v| v.parse().unwrap()).collect();
+        let g = &guarded[name].0;
+        let d = [g[0] - r[0], g[1] - r[1], g[2] - r[2]];
+        let tol = 1e-9 * (r[0] + r[2]);
+        assert!(d[0] >= -tol && d[2] >= -tol && d[0] * d[2] - d[1] * d[1] >= -tol * tol, "{name}: {r:?} → {g:?}");
+        if phi(name) >= 1.0 {
+            assert!(d.iter().all(|v| v.abs() <= 1e-6 * (r[0] + r[2])), "{name}: {r:?} → {g:?}");
+        }
+    }
+    // A run without familiarity.json (as trained before the guard) is refused clearly.
+    std::fs::remove_file(run.join("familiarity.json")).unwrap();
+    let err = fails(&["predict", "--model", s(&run), "--guard", s(&probe)]);
+    assert!(err.contains("familiarity.json"), "{err}");
+}
+
+#[test]
+fn eval_scores_each_class_and_the_guarded_model() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 2)), "--data", s(&fixtures().join("light-train")), "--out", s(&run)]);
+    // The test set with a `class` column: every third frame `b`.
+    let data = tmp.path().join("test");
+    std::fs::create_dir(&data).unwrap();
+    let src = fixtures().join("light-test");
+    let labels = std::fs::read_to_string(src.join("labels.csv")).unwrap();
+    let mut with_class = String::new();
+    for (i, line) in labels.lines().enumerate() {
+        let class = if i == 0 { "class" } else if i % 3 == 0 { "b" } else { "a" };
+        with_class += &format!("{line},{class}\n");
+    }
+    std::fs::write(data.join("labels.csv"), with_class).unwrap();
+    std::fs::create_dir(data.join("frames")).unwrap();
+    for f in std::fs::read_dir(src.join("frames")).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, data.join("frames").join(f.file_name().unwrap())).unwrap();
+    }
+    let report = ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", "constant", "--guard", "--group-by", "class", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&report).unwrap();
+    let methods = v["methods"].as_array().unwrap();
+    let names: Vec<&str> = methods.iter().map(|m| m["method"].as_str().unwrap()).collect();
+    assert_eq!(names, ["dice", "dice+guard", "constant"]);
+    for m in methods {
+        // The classes partition the frames: their n add up and their mean LLs weight to the whole.
+        let (a, b) = (&m["classes"]["a"], &m["classes"]["b"]);
+        let (na, nb) = (a["n"].as_f64().unwrap(), b["n"].as_f64().unwrap());
+        assert_eq!(na + nb, m["n"].as_f64().unwrap());
+        let weighted = (na * a["ll"].as_f64().unwrap() + nb * b["ll"].as_f64().unwrap()) / (na + nb);
+        assert!((weighted - m["ll"].as_f64().unwrap()).abs() < 1e-9, "{m}");
+    }
+    let table = ok(&["eval", "--model", s(&run), "--data", s(&data), "--group-by", "class"]);
+    assert!(table.contains("LL by `class`") && table.contains("a (n="), "{table}");
+    let err = fails(&["eval", "--model", s(&run), "--data", s(&data), "--group-by", "scenario"]);
+    assert!(err.contains("no `scenario` column") && err.contains("labels.csv"), "{err}");
+}

@@ -225,6 +225,35 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     Ok(Dataset { root, source: labels, p, samples })
 }
 
+/// The values of column `name` of a labelled data set's file, one per sample in
+/// the data set's order (for grouping frames into classes).
+pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError> {
+    let path = &data.source;
+    let file_err = |m: String| DataError::File(path.clone(), m);
+    if path.extension().is_none_or(|e| e != "csv") {
+        return Err(file_err(format!("column `{name}` is asked for, but this is not a labels.csv file")));
+    }
+    let file = std::fs::File::open(path).map_err(|e| DataError::Io(path.clone(), e))?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
+    let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
+    let col = headers
+        .iter()
+        .position(|h| h == name)
+        .ok_or_else(|| file_err(format!("no `{name}` column in the header row ({})", headers.iter().collect::<Vec<_>>().join(", "))))?;
+    let mut by_line = HashMap::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| file_err(format!("not a valid CSV file: {e}")))?;
+        by_line.insert(record.position().map_or(0, |p| p.line()), record[col].to_string());
+    }
+    data.samples
+        .iter()
+        .map(|s| match by_line.remove(&s.line) {
+            Some(v) if !v.is_empty() => Ok(v),
+            _ => Err(DataError::Line { path: path.clone(), line: s.line, message: format!("column `{name}` is empty") }),
+        })
+        .collect()
+}
+
 /// Reads a dataset directory: a labelled dataset when it has `labels.csv`, else a
 /// TUM-style sequence (`rgb.txt`) with planar errors.
 pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset, DataError> {
@@ -243,6 +272,19 @@ pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_named_column_is_read_in_sample_order_and_gaps_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        write(dir.path(), "frame,e0,class\na.png,1,clean\nb.png,2,blank\n");
+        let data = read_labelled(dir.path()).unwrap();
+        assert_eq!(read_column(&data, "class").unwrap(), ["clean", "blank"]);
+        assert!(read_column(&data, "kind").unwrap_err().to_string().contains("no `kind` column"));
+        write(dir.path(), "frame,e0,class\na.png,1,clean\nb.png,2,\n");
+        let data = read_labelled(dir.path()).unwrap();
+        let err = read_column(&data, "class").unwrap_err().to_string();
+        assert!(err.contains("line 3") && err.contains("`class` is empty"), "{err}");
+    }
 
     fn write(dir: &Path, text: &str) -> PathBuf {
         std::fs::write(dir.join("labels.csv"), text).unwrap();

@@ -1,5 +1,7 @@
 //! The covariance CSV of DESIGN.md: `frame,cov_0_0,cov_0_1,…,cov_{p-1}_{p-1}`
-//! (the upper triangle, row-major), one row per frame.
+//! (the upper triangle, row-major), one row per frame. Columns after the
+//! covariance (such as `dice predict --guard`'s `familiarity`) are written by
+//! [`CovarianceWriter::with_extra`] and ignored by the reader.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -15,23 +17,31 @@ use crate::EvalError;
 pub struct CovarianceWriter<W: Write> {
     w: csv::Writer<W>,
     p: usize,
+    n_extra: usize,
 }
 
 impl<W: Write> CovarianceWriter<W> {
     /// Starts the file with its header for p×p covariances.
     pub fn new(out: W, p: usize) -> csv::Result<Self> {
+        Self::with_extra(out, p, &[])
+    }
+
+    /// Starts the file with its header for p×p covariances followed by `extra` columns.
+    pub fn with_extra(out: W, p: usize, extra: &[&str]) -> csv::Result<Self> {
         let mut w = csv::Writer::from_writer(out);
         let mut header = vec!["frame".to_string()];
         header.extend(cov_column_names(p));
+        header.extend(extra.iter().map(|e| e.to_string()));
         w.write_record(&header)?;
-        Ok(Self { w, p })
+        Ok(Self { w, p, n_extra: extra.len() })
     }
 
-    /// Writes one frame's covariance.
-    pub fn write(&mut self, frame: &str, r: &DMatrix<f64>) -> csv::Result<()> {
+    /// Writes one frame's covariance and its extra columns' values.
+    pub fn write(&mut self, frame: &str, r: &DMatrix<f64>, extra: &[f64]) -> csv::Result<()> {
         assert_eq!(r.nrows(), self.p);
+        assert_eq!(extra.len(), self.n_extra, "one value per extra column");
         let mut rec = vec![frame.to_string()];
-        rec.extend(upper_triangle(r).iter().map(|v| format!("{v:e}")));
+        rec.extend(upper_triangle(r).iter().chain(extra).map(|v| format!("{v:e}")));
         self.w.write_record(&rec)
     }
 
@@ -52,7 +62,7 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
     if headers.get(0) != Some("frame") {
         return Err(file_err("the first column must be `frame`".into()));
     }
-    let q = headers.len() - 1;
+    let q = headers.iter().skip(1).take_while(|h| h.starts_with("cov_")).count();
     let p = dim_from_n_params(q).filter(|&p| p <= 6).ok_or_else(|| {
         file_err(format!("{q} covariance columns; expected p(p+1)/2 for some p from 1 to 6"))
     })?;
@@ -100,10 +110,11 @@ mod tests {
         let path = dir.path().join("c.csv");
         let r = DMatrix::from_row_slice(2, 2, &[0.1234567890123, -0.01, -0.01, 3e-7 + 0.01]);
         let mut buf = Vec::new();
-        let mut w = CovarianceWriter::new(&mut buf, 2).unwrap();
-        w.write("a/b.png", &r).unwrap();
+        let mut w = CovarianceWriter::with_extra(&mut buf, 2, &["familiarity"]).unwrap();
+        w.write("a/b.png", &r, &[0.5]).unwrap();
         w.finish().unwrap();
         std::fs::write(&path, &buf).unwrap();
+        assert!(String::from_utf8_lossy(&buf).starts_with("frame,cov_0_0,cov_0_1,cov_1_1,familiarity\n"));
         let (p, map) = read_covariances(&path).unwrap();
         assert_eq!(p, 2);
         assert_eq!(map["a/b.png"], r);

@@ -2,17 +2,21 @@
 //! convolutional network g_h of Eq. 10, the LDL head and Gaussian negative
 //! log-likelihood of Eq. 11–13 on any Burn device, the covariance maths in
 //! `f64` (LDL conversions both ways, the KL divergence of Eq. 5, error
-//! scaling), and a trained model's files (`model.json`, `model.bpk`).
+//! scaling), the familiarity guard (distance to the training set in the
+//! network's penultimate features, and the widened covariance where it is far),
+//! and a trained model's files (`model.json`, `model.bpk`).
 //!
 //! Nothing here prints or exits; errors are [`ModelError`].
 
 pub mod covariance;
+pub mod familiarity;
 pub mod ldl;
 pub mod network;
 pub mod trained;
 
 pub use network::{DiceNet, NetworkConfig};
-pub use trained::{ModelMeta, TrainedModel};
+pub use familiarity::Familiarity;
+pub use trained::{ModelMeta, Prediction, TrainedModel};
 
 use std::path::PathBuf;
 

@@ -104,6 +104,17 @@ impl NetworkConfig {
         let (h, w) = self.feature_map_size();
         h * w * self.conv_channels.last().copied().unwrap_or(1)
     }
+
+    /// Length of the penultimate features ([`DiceNet::features`]).
+    pub fn n_penultimate(&self) -> usize {
+        if self.hidden > 0 { self.hidden } else { self.n_features() }
+    }
+
+    /// Lengths of the blocks of the familiarity guard's features, in order: each
+    /// convolution block's channel means, then the penultimate features.
+    pub fn guard_feature_blocks(&self) -> Vec<usize> {
+        self.conv_channels.iter().copied().chain([self.n_penultimate()]).collect()
+    }
 }
 
 /// The network g_h(ξ) = W f_k(ξ) + b of Eq. 10.
@@ -172,15 +183,38 @@ impl DiceNet {
 
     /// α = g_h(ξ) for images `[batch, 1, height, width]`, returns `[batch, q]`.
     pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
+        self.head(self.features(images))
+    }
+
+    /// The penultimate features of `[batch, 1, height, width]` images, `[batch, r']`:
+    /// the fully connected layer's activations (or f_k(ξ) of Eq. 4 without one).
+    pub fn features(&self, images: Tensor<4>) -> Tensor<2> {
+        self.features_and_channel_means(images, false).0
+    }
+
+    /// The penultimate features and, if `channel_means`, each convolution block's
+    /// output averaged over the map, `[batch, channels]` per block: the spaces in
+    /// which the familiarity guard measures distances.
+    pub fn features_and_channel_means(&self, images: Tensor<4>, channel_means: bool) -> (Tensor<2>, Vec<Tensor<2>>) {
         let mut x = images;
+        let mut means = Vec::new();
         for conv in &self.convs {
             x = self.pool.forward(self.activation.forward(conv.forward(x)));
+            if channel_means {
+                means.push(x.clone().mean_dim(3).mean_dim(2).flatten(1, 3));
+            }
         }
-        let mut x: Tensor<2> = x.flatten(1, 3);
-        if let Some(hidden) = &self.hidden {
-            x = self.activation.forward(hidden.forward(x));
-        }
-        let alpha = self.output.forward(self.dropout.forward(x));
+        let x: Tensor<2> = x.flatten(1, 3);
+        let features = match &self.hidden {
+            Some(hidden) => self.activation.forward(hidden.forward(x)),
+            None => x,
+        };
+        (features, means)
+    }
+
+    /// α from penultimate features: dropout, the linear output, and the limits on d.
+    pub fn head(&self, features: Tensor<2>) -> Tensor<2> {
+        let alpha = self.output.forward(self.dropout.forward(features));
         if self.d_min.is_finite() || self.d_max.is_finite() {
             let [batch, q] = alpha.dims();
             let nl = q - self.p;

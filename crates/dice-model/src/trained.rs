@@ -55,6 +55,15 @@ impl ModelMeta {
     }
 }
 
+/// What the network makes of a set of images.
+#[derive(Clone, Debug)]
+pub struct Prediction {
+    /// Free parameters α per image, in the data's units.
+    pub alpha: Vec<Vec<f64>>,
+    /// The familiarity guard's features per image (empty unless asked for).
+    pub features: Vec<Vec<f32>>,
+}
+
 /// A network and its metadata, ready to predict.
 #[derive(Debug)]
 pub struct TrainedModel {
@@ -98,17 +107,34 @@ impl TrainedModel {
     /// Free parameters α, in the data's units, for `n` images stored row-major
     /// as `[n, height, width]` in `images`, evaluated `batch` at a time.
     pub fn predict_alpha(&self, images: &[f32], batch: usize) -> Result<Vec<Vec<f64>>, ModelError> {
+        Ok(self.run(images, batch, false)?.alpha)
+    }
+
+    /// α as [`Self::predict_alpha`], with each image's familiarity features: the
+    /// blocks of [`NetworkConfig::guard_feature_blocks`], concatenated.
+    pub fn predict_with_features(&self, images: &[f32], batch: usize) -> Result<Prediction, ModelError> {
+        self.run(images, batch, true)
+    }
+
+    fn run(&self, images: &[f32], batch: usize, keep_features: bool) -> Result<Prediction, ModelError> {
         let (h, w) = (self.meta.network.input_height, self.meta.network.input_width);
         let frame = h * w;
         assert_eq!(images.len() % frame, 0, "images must be whole {h}x{w} frames");
         let device = self.net_device();
         let q = n_params(self.meta.p);
         let nl = q - self.meta.p;
-        let mut out = Vec::with_capacity(images.len() / frame);
+        let r: usize = self.meta.network.guard_feature_blocks().iter().sum();
+        let mut out = Prediction { alpha: Vec::with_capacity(images.len() / frame), features: Vec::new() };
         for chunk in images.chunks(frame * batch.max(1)) {
             let n = chunk.len() / frame;
             let x = Tensor::<4>::from_data(TensorData::new(chunk.to_vec(), [n, 1, h, w]), &device);
-            let alpha = self.net.forward(x).into_data();
+            let (features, mut means) = self.net.features_and_channel_means(x, keep_features);
+            if keep_features {
+                means.push(features.clone());
+                let f = Tensor::cat(means, 1).into_data().try_to_vec::<f32>().expect("features are f32");
+                out.features.extend(f.chunks(r).map(<[f32]>::to_vec));
+            }
+            let alpha = self.net.head(features).into_data();
             let alpha = alpha.try_to_vec::<f32>().expect("network output is f32");
             for row in alpha.chunks(q) {
                 let row: Vec<f64> = row.iter().map(|&v| v as f64).collect();
@@ -118,11 +144,11 @@ impl TrainedModel {
                     return Err(ModelError::Prediction(format!(
                         "the network's output {k} for image {} is {} \
                          (outside what a covariance can be built from)",
-                        out.len(),
+                        out.alpha.len(),
                         row[k]
                     )));
                 }
-                out.push(unscale_alpha(&row, &self.meta.error_scale));
+                out.alpha.push(unscale_alpha(&row, &self.meta.error_scale));
             }
         }
         Ok(out)

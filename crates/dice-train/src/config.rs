@@ -154,6 +154,26 @@ impl MirrorSigns {
     }
 }
 
+/// How the familiarity guard summarises the training set (`familiarity.json`,
+/// see `dice_model::familiarity`); the guard itself is applied at prediction
+/// time, with `--guard`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GuardConfig {
+    /// k: the novelty d is the mean distance to this many nearest training frames.
+    pub neighbours: usize,
+    /// τ is this quantile of d over the validation split.
+    pub quantile: f64,
+    /// At most this many training frames are kept as references (evenly spread).
+    pub reference_frames: usize,
+}
+
+impl Default for GuardConfig {
+    fn default() -> Self {
+        Self { neighbours: 5, quantile: 0.99, reference_frames: 4096 }
+    }
+}
+
 /// Everything `dice train` needs besides the data.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -185,6 +205,8 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Clip each parameter tensor's gradient to this L2 norm; `null`: no clipping (the paper).
     pub gradient_clip_norm: Option<f64>,
+    /// The familiarity guard's summary of the training set.
+    pub guard: GuardConfig,
 }
 
 impl Default for TrainConfig {
@@ -201,6 +223,7 @@ impl Default for TrainConfig {
             mirror: None,
             seed: 0,
             gradient_clip_norm: None,
+            guard: GuardConfig::default(),
         }
     }
 }
@@ -233,6 +256,13 @@ impl TrainConfig {
             && !(c > 0.0 && c.is_finite())
         {
             return Err(format!("gradient_clip_norm must be positive, got {c}"));
+        }
+        let g = &self.guard;
+        if g.neighbours == 0 || g.reference_frames < g.neighbours {
+            return Err(format!("guard: neighbours must be at least 1 and at most reference_frames, got {} and {}", g.neighbours, g.reference_frames));
+        }
+        if !(g.quantile > 0.0 && g.quantile <= 1.0) {
+            return Err(format!("guard.quantile must be in (0, 1], got {}", g.quantile));
         }
         let lr = self.optimizer.learning_rate();
         if !(lr > 0.0 && lr.is_finite()) {

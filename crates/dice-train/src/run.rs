@@ -6,6 +6,9 @@
 //! RUN/model.json         the model's metadata (architecture, p, error scaling)
 //! RUN/model.bpk          the weights of the best epoch (lowest validation NLL)
 //! RUN/constant.json      the constant-covariance baseline fitted on the training split
+//! RUN/cello.json         the CELLO baseline (training split, tuned on the validation split)
+//! RUN/calibration.json   each method's LL-maximising scale on the validation split
+//! RUN/familiarity.json   the familiarity guard's summary of the training split
 //! RUN/metrics.csv        one row per epoch: epoch,train_nll,val_nll,val_kld,seconds
 //! RUN/checkpoint.json    the state after the last complete epoch, naming its files:
 //! RUN/checkpoint-NNNNNN/ weights.bpk, optimizer.bpk and best.bpk (the best weights so far)

@@ -1,5 +1,7 @@
 //! `dice eval`: the model and the baselines asked for, scored on one data set.
 
+use std::collections::BTreeMap;
+
 use anyhow::{Context, Result};
 use dice_eval::metrics::{Scores, score};
 use dice_model::TrainedModel;
@@ -21,6 +23,9 @@ struct Row {
     scale: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     ll_scaled: Option<f64>,
+    /// With `--group-by`: the scores of each class of frames.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    classes: BTreeMap<String, Scores>,
 }
 
 #[derive(Serialize)]
@@ -41,8 +46,16 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let truth: Option<Vec<DMatrix<f64>>> =
         data.has_true_cov().then(|| data.samples.iter().map(|s| s.true_cov.clone().unwrap()).collect());
     let errors: Vec<Vec<f64>> = data.samples.iter().map(|s| s.error.clone()).collect();
+    // Class name → the indices of its frames.
+    let mut classes: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    if let Some(column) = &args.group_by {
+        for (i, class) in dice_data::dataset::read_column(&data, column)?.into_iter().enumerate() {
+            classes.entry(class).or_default().push(i);
+        }
+    }
 
-    let all = super::method_covariances(&run, &model, &data, &methods, args.batch_size)?;
+    let guard = super::Guard::load_if(args.guard, &run)?;
+    let all = super::method_covariances(&run, &model, &data, &methods, guard.as_ref(), args.batch_size)?;
     let calibration: Option<super::Calibration> = if args.fit_scale { Some(run.read_json("calibration.json")?) } else { None };
     let mut rows = Vec::new();
     for (method, covs) in &all {
@@ -52,7 +65,13 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
             Some(c) => Some(score(&errors, &covs.iter().map(|r| r * c).collect::<Vec<_>>(), None)?.ll),
             None => None,
         };
-        rows.push(Row { method: method.clone(), scores, scale, ll_scaled });
+        let mut by_class = BTreeMap::new();
+        for (class, idx) in &classes {
+            let t = truth.as_ref().map(|t| pick(t, idx));
+            let s = score(&pick(&errors, idx), &pick(covs, idx), t.as_deref()).with_context(|| format!("scoring {method} on class {class}"))?;
+            by_class.insert(class.clone(), s);
+        }
+        rows.push(Row { method: method.clone(), scores, scale, ll_scaled, classes: by_class });
     }
     if let Some(dir) = &args.plots {
         plots::draw(dir, &data, &all, truth.as_deref())?;
@@ -62,11 +81,19 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print!("{}", table(&rows, args.fit_scale));
+        if let Some(column) = &args.group_by {
+            print!("{}", class_table(&rows, column));
+        }
         if let Some(c) = &calibration {
             println!("(scale: the factor c maximising the LL of c·R on the run's {} split, {} samples; LL@scale: the LL above under c·R)", c.split, c.n);
         }
     }
     Ok(())
+}
+
+/// The elements of `v` at `idx`.
+fn pick<T: Clone>(v: &[T], idx: &[usize]) -> Vec<T> {
+    idx.iter().map(|&i| v[i].clone()).collect()
 }
 
 /// The comparison table: one row per method.
@@ -91,6 +118,25 @@ fn table(rows: &[Row], with_scale: bool) -> String {
         if with_scale {
             let opt = |v: Option<f64>, prec: usize| v.map(|v| format!("{v:.prec$}")).unwrap_or_else(|| "-".into());
             out += &format!(" {:>9} {:>10}", opt(r.scale, 3), opt(r.ll_scaled, 4));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Mean LL (and worst-decile LL) per method and class of frames.
+fn class_table(rows: &[Row], column: &str) -> String {
+    let width = rows.iter().map(|r| r.method.len()).max().unwrap_or(6).max(6);
+    let Some(first) = rows.first() else { return String::new() };
+    let mut out = format!("\nLL by `{column}` (mean / worst decile):\n{:<width$}", "method");
+    for (class, s) in &first.classes {
+        out += &format!(" {:>24}", format!("{class} (n={})", s.n));
+    }
+    out.push('\n');
+    for r in rows {
+        out += &format!("{:<width$}", r.method);
+        for s in r.classes.values() {
+            out += &format!(" {:>24}", format!("{:.3} / {:.3}", s.ll, s.ll_worst_decile));
         }
         out.push('\n');
     }

@@ -20,7 +20,9 @@ use dice_eval::covcsv::read_covariances;
 use dice_train::RunDir;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use dice_model::TrainedModel;
+use dice_model::covariance::alpha_to_cov;
+use dice_model::familiarity::guarded_covariance;
+use dice_model::{Familiarity, TrainedModel};
 use nalgebra::DMatrix;
 
 use crate::cli::{Cli, Command, DataOptions, Simulate};
@@ -103,26 +105,73 @@ fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
     names.iter().filter(|b| !b.trim().is_empty()).map(|b| Method::parse(b).map_err(anyhow::Error::msg)).collect()
 }
 
-/// The covariances of every sample of `data` by dice (first, labelled `dice`)
-/// and by each of `methods`, in data order.
+/// A run's familiarity guard and the constant covariance it falls back to.
+struct Guard {
+    familiarity: Familiarity,
+    constant: DMatrix<f64>,
+}
+
+impl Guard {
+    /// Reads `familiarity.json` and `constant.json` from the run.
+    fn load(run: &RunDir) -> Result<Self> {
+        if !run.file("familiarity.json").exists() {
+            bail!("{}: no familiarity.json (the run predates the guard); train it again to use --guard", run.path.display());
+        }
+        let constant: ConstantBaseline = run.read_json("constant.json")?;
+        Ok(Self { familiarity: run.read_json("familiarity.json")?, constant: constant.matrix() })
+    }
+
+    /// The guard of `run` if `wanted`.
+    fn load_if(wanted: bool, run: &RunDir) -> Result<Option<Self>> {
+        wanted.then(|| Self::load(run)).transpose()
+    }
+}
+
+/// dice's covariances of one chunk of images, and with a guard, the guarded
+/// covariances and each frame's familiarity φ.
+struct ChunkPrediction {
+    dice: Vec<DMatrix<f64>>,
+    guarded: Option<(Vec<DMatrix<f64>>, Vec<f64>)>,
+}
+
+fn predict_chunk(model: &TrainedModel, guard: Option<&Guard>, images: &[f32], batch: usize) -> Result<ChunkPrediction> {
+    let Some(guard) = guard else {
+        return Ok(ChunkPrediction { dice: predict(model, images, batch)?, guarded: None });
+    };
+    let prediction = model.predict_with_features(images, batch).context("predicting covariances")?;
+    let dice: Vec<DMatrix<f64>> = prediction.alpha.iter().map(|a| alpha_to_cov(a, model.meta.p)).collect();
+    let phi = guard.familiarity.familiarity(&prediction.features);
+    let guarded = dice.iter().zip(&phi).map(|(r, &f)| guarded_covariance(r, &guard.constant, f)).collect();
+    Ok(ChunkPrediction { dice, guarded: Some((guarded, phi)) })
+}
+
+/// The covariances of every sample of `data` by dice (first, labelled `dice`),
+/// by the guarded dice (`dice+guard`) when `guard` is given, and by each of
+/// `methods`, in data order.
 fn method_covariances(
     run: &RunDir,
     model: &TrainedModel,
     data: &Dataset,
     methods: &[Method],
+    guard: Option<&Guard>,
     batch_size: usize,
 ) -> Result<Vec<(String, Vec<DMatrix<f64>>)>> {
     let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
     let cello = if methods.contains(&Method::Cello) { Some(load_cello(run)?) } else { None };
-    let (mut dice, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new());
+    let (mut dice, mut guarded, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new(), Vec::new());
     for_each_chunk(data, h, w, |_, images| {
-        dice.extend(predict(model, &images, batch_size)?);
+        let chunk = predict_chunk(model, guard, &images, batch_size)?;
+        dice.extend(chunk.dice);
+        guarded.extend(chunk.guarded.into_iter().flat_map(|(g, _)| g));
         if let Some(c) = &cello {
             cello_covs.extend(frame_features(&images, h, w).iter().map(|f| c.predict(f)));
         }
         Ok(())
     })?;
     let mut all: Vec<(String, Vec<DMatrix<f64>>)> = vec![("dice".into(), dice)];
+    if guard.is_some() {
+        all.push(("dice+guard".into(), guarded));
+    }
     for m in methods {
         let covs = match m {
             Method::Constant => {

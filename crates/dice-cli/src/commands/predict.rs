@@ -33,13 +33,15 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     let device = backend::device(compute.backend, compute.threads)?;
     let run = RunDir::open(&args.model)?;
     let model = TrainedModel::load(&run.path, &device)?;
+    let guard = super::Guard::load_if(args.guard, &run)?;
     let sets = args.paths.iter().map(|p| frames_of(p, &args)).collect::<Result<Vec<_>>>()?;
     let total: usize = sets.iter().map(Dataset::len).sum();
     let write_all = |out: &mut dyn Write| -> Result<()> {
-        let mut csv = CovarianceWriter::new(out, model.meta.p)?;
+        let extra: &[&str] = if guard.is_some() { &["familiarity"] } else { &[] };
+        let mut csv = CovarianceWriter::with_extra(out, model.meta.p, extra)?;
         let pb = progress::bar(total as u64, "predicting");
         for set in &sets {
-            predict_into(&model, set, args.batch_size, &mut csv, &pb)?;
+            predict_into(&model, guard.as_ref(), set, args.batch_size, &mut csv, &pb)?;
         }
         pb.finish_and_clear();
         csv.finish()?;
@@ -67,6 +69,7 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
 
 fn predict_into(
     model: &TrainedModel,
+    guard: Option<&super::Guard>,
     set: &Dataset,
     batch: usize,
     csv: &mut CovarianceWriter<&mut dyn Write>,
@@ -74,11 +77,20 @@ fn predict_into(
 ) -> Result<()> {
     let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
     super::for_each_chunk(set, h, w, |start, images| {
-        let covs = super::predict(model, &images, batch)?;
-        for (k, r) in covs.iter().enumerate() {
-            csv.write(&super::frame_key(set, start + k), r)?;
+        let chunk = super::predict_chunk(model, guard, &images, batch)?;
+        match &chunk.guarded {
+            None => {
+                for (k, r) in chunk.dice.iter().enumerate() {
+                    csv.write(&super::frame_key(set, start + k), r, &[])?;
+                }
+            }
+            Some((guarded, phi)) => {
+                for (k, (r, f)) in guarded.iter().zip(phi).enumerate() {
+                    csv.write(&super::frame_key(set, start + k), r, &[*f])?;
+                }
+            }
         }
-        pb.inc(covs.len() as u64);
+        pb.inc(chunk.dice.len() as u64);
         Ok(())
     })
 }

@@ -25,7 +25,9 @@ pub fn vo(args: SimulateVo) -> Result<()> {
         VoScenario::Dynamic => Scenario::Dynamic,
         VoScenario::UnseenDynamic => Scenario::UnseenDynamic,
     };
-    let cfg = VoConfig { n: args.n, seed: args.seed, floor_seed: args.floor_seed, scenario, ..Default::default() };
+    let defaults = VoConfig::default();
+    let camera = dice_sim::vo::Camera { distortion: args.lens_distortion, ..defaults.camera };
+    let cfg = VoConfig { n: args.n, seed: args.seed, floor_seed: args.floor_seed, scenario, camera, ..defaults };
     let s = simulate_vo(&cfg, &args.out)?;
     let mm = |v: [f64; 3]| format!("{:.3} mm, {:.3} mm, {:.3} mrad", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3);
     println!("wrote {} measurements to {} ({} with an occluder in view, {} over blank floor)", s.n, args.out.display(), s.occluded, s.blank);

@@ -13,10 +13,10 @@ use dice_eval::baseline::{ConstantBaseline, fit_scale};
 use dice_eval::cello::Cello;
 use dice_model::covariance::cov_to_alpha;
 use dice_model::trained::{load_weights, weights_path};
-use dice_model::{DiceNet, ModelMeta, TrainedModel};
+use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
 use dice_train::fit::FitData;
 use dice_train::run::TrainState;
-use dice_train::{Event, RunDir, TrainConfig};
+use dice_train::{Event, GuardConfig, RunDir, TrainConfig};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
@@ -165,12 +165,11 @@ fn fit_cello(prep: &Prepared, meta: &ModelMeta) -> Result<Cello> {
 }
 
 /// The scale factor of every method on the holdout split (`calibration.json`).
-fn calibrate(run: &RunDir, prep: &Prepared, device: &Device) -> Result<()> {
-    let model = TrainedModel::load(&run.path, device)?;
+fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<()> {
     let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
     let errors = &prep.holdout.errors;
     let mut scales = BTreeMap::new();
-    scales.insert("dice".to_string(), fit_scale(errors, &super::predict(&model, &prep.holdout.images, 256)?)?);
+    scales.insert("dice".to_string(), fit_scale(errors, &super::predict(model, &prep.holdout.images, 256)?)?);
     scales.insert("constant".to_string(), fit_scale(errors, &vec![prep.constant.matrix(); errors.len()])?);
     let cello = super::load_cello(run)?;
     let covs: Vec<DMatrix<f64>> = super::frame_features(&prep.holdout.images, h, w).iter().map(|f| cello.predict(f)).collect();
@@ -180,6 +179,27 @@ fn calibrate(run: &RunDir, prep: &Prepared, device: &Device) -> Result<()> {
     }
     let calibration = super::Calibration { split: prep.holdout_name.to_string(), n: errors.len(), scales };
     run.write_json("calibration.json", &calibration)?;
+    Ok(())
+}
+
+/// The familiarity guard's summary (`familiarity.json`): reference features from the
+/// training split, τ from the validation split (or, without one, the training
+/// split's odd frames against its even ones).
+fn summarise_training_set(run: &RunDir, prep: &Prepared, model: &TrainedModel, cfg: &GuardConfig) -> Result<()> {
+    let features = |images: &[f32]| -> Result<Vec<Vec<f32>>> {
+        Ok(model.predict_with_features(images, 256).context("computing the familiarity features")?.features)
+    };
+    let train = features(&prep.train.images)?;
+    let (reference, calibration) = if prep.holdout_name == "validation" {
+        (train, features(&prep.holdout.images)?)
+    } else {
+        let (even, odd): (Vec<_>, Vec<_>) = train.into_iter().enumerate().partition(|(i, _)| i % 2 == 0);
+        (even.into_iter().map(|(_, f)| f).collect(), odd.into_iter().map(|(_, f)| f).collect())
+    };
+    let split = if prep.holdout_name == "validation" { "validation" } else { "training (odd frames)" };
+    let blocks = model.meta.network.guard_feature_blocks();
+    let guard = Familiarity::fit(&reference, &calibration, &blocks, split, cfg.neighbours, cfg.quantile, cfg.reference_frames)?;
+    run.write_json("familiarity.json", &guard)?;
     Ok(())
 }
 
@@ -226,7 +246,9 @@ fn fit_and_report(
     let state = dice_train::fit(net, optim, state, &prep.fit, cfg, run, &device.clone().autodiff(), &mut on)?;
     match state.best {
         Some((nll, epoch)) => {
-            calibrate(run, prep, device)?;
+            let model = TrainedModel::load(&run.path, device)?;
+            calibrate(run, prep, &model)?;
+            summarise_training_set(run, prep, &model, &cfg.guard)?;
             println!(
                 "trained {} epochs; best epoch {epoch} (validation NLL {nll:.4}); model in {}",
                 state.epochs_done,

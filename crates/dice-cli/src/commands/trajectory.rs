@@ -54,7 +54,8 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     let options = TumOptions { max_difference: args.max_time_difference, motion: MotionError::Planar, estimate: args.estimate.clone() };
     let track = read_planar_track(&args.data, &options)?;
     super::check_dimension(&model, &track.data, &run.path)?;
-    let covs = super::method_covariances(&run, &model, &track.data, &methods, args.batch_size)?;
+    let guard = super::Guard::load_if(args.guard, &run)?;
+    let covs = super::method_covariances(&run, &model, &track.data, &methods, guard.as_ref(), args.batch_size)?;
 
     let motions: Vec<Pose2> = track.estimate.windows(2).map(|w| relative(&w[0], &w[1])).collect();
     let (start, last) = (track.truth[0], *track.truth.last().expect("two or more frames"));

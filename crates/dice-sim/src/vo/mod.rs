@@ -19,7 +19,8 @@
 //! labels.csv          frame k ≥ 1 with the error e = z − z* of the motion from
 //!                     frame k−1 to k (Δx, Δy in metres in frame k−1's axes, Δθ in
 //!                     radians), timestamp, the true position x, y, and the
-//!                     fractions of the frame `occluded` and `blank`
+//!                     fractions of the frame `occluded` and `blank`, and its
+//!                     `class`: occluded, blank (≥ 5 %) or clean
 //! cramer-rao.csv      the alignment's own covariance σ̂²(JᵀJ)⁻¹ (covariance CSV)
 //! tum/                the same sequence as TUM files: rgb.txt, rgb/ (hard links
 //!                     to frames/), groundtruth.txt, estimate.txt (the measured
@@ -218,7 +219,7 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
 
     let f = |v: f64| format!("{v:e}");
     let mut csv = csv::Writer::from_writer(Vec::new());
-    csv.write_record(["frame", "e0", "e1", "e2", "timestamp", "x", "y", "occluded", "blank"]).expect("in memory");
+    csv.write_record(["frame", "e0", "e1", "e2", "timestamp", "x", "y", "occluded", "blank", "class"]).expect("in memory");
     let header = ["frame", "cov_0_0", "cov_0_1", "cov_0_2", "cov_1_1", "cov_1_2", "cov_2_2"];
     let mut cr = csv::Writer::from_writer(Vec::new());
     cr.write_record(header).expect("in memory");
@@ -229,7 +230,7 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
         let name = format!("frames/{:06}.png", m.k);
         let p = &poses[m.k];
         let (occluded, blank) = (m.content.occluded, m.content.blank);
-        csv.write_record([name.clone(), f(e[0]), f(e[1]), f(e[2]), f(m.k as f64 / cfg.rate), f(p.x), f(p.y), f(occluded), f(blank)])
+        csv.write_record([name.clone(), f(e[0]), f(e[1]), f(e[2]), f(m.k as f64 / cfg.rate), f(p.x), f(p.y), f(occluded), f(blank), m.content.class().into()])
             .expect("in memory");
         let c = &m.cramer_rao;
         let upper = [c[(0, 0)], c[(0, 1)], c[(0, 2)], c[(1, 1)], c[(1, 2)], c[(2, 2)]].map(f);
@@ -270,7 +271,7 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
         s.map(f64::sqrt)
     };
     let all: Vec<&Measurement> = measurements.iter().collect();
-    let clean: Vec<&Measurement> = measurements.iter().filter(|m| m.content.occluded == 0.0 && m.content.blank < 0.05).collect();
+    let clean: Vec<&Measurement> = measurements.iter().filter(|m| m.content.class() == "clean").collect();
     Ok(VoSummary {
         n: cfg.n,
         rms: rms(&all),

@@ -314,6 +314,20 @@ pub struct FrameContent {
     pub blank: f64,
 }
 
+impl FrameContent {
+    /// The frame's class, as written in labels.csv's `class` column: `occluded`
+    /// (an occluder in view), else `blank` (at least 5 % blank floor), else `clean`.
+    pub fn class(&self) -> &'static str {
+        if self.occluded > 0.0 {
+            "occluded"
+        } else if self.blank >= 0.05 {
+            "blank"
+        } else {
+            "clean"
+        }
+    }
+}
+
 /// The camera and its sensor.
 #[derive(Clone, Copy, Debug)]
 pub struct Camera {
