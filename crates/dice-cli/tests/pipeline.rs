@@ -425,3 +425,45 @@ fn eval_scores_each_class_and_the_guarded_model() {
     let err = fails(&["eval", "--model", s(&run), "--data", s(&data), "--group-by", "scenario"]);
     assert!(err.contains("no `scenario` column") && err.contains("labels.csv"), "{err}");
 }
+
+/// The covariances of `dice predict` output, row by row.
+fn covariance_rows(csv: &str) -> Vec<Vec<f64>> {
+    csv.lines().skip(1).map(|l| l.split(',').skip(1).map(|v| v.parse().unwrap()).collect()).collect()
+}
+
+#[test]
+fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = fixtures().join("light-test");
+    let single_cfg = tiny_config(tmp.path(), 3);
+    let cfg = tmp.path().join("ensemble.json");
+    let text = std::fs::read_to_string(&single_cfg).unwrap().replacen('{', r#"{"ensemble": 2, "#, 1);
+    std::fs::write(&cfg, text).unwrap();
+    let (single, straight, resumed) = (tmp.path().join("single"), tmp.path().join("straight"), tmp.path().join("resumed"));
+    ok(&["train", "--config", s(&single_cfg), "--data", s(&data), "--out", s(&single)]);
+    let out = ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&straight)]);
+    assert!(out.contains("member 2: trained 3 epochs") && out.contains("an ensemble of 2"), "{out}");
+    // Member 1 trains as the single network of the same seed does; member 2 has its own seed.
+    assert_eq!(metrics_without_time(&single), metrics_without_time(&straight));
+    assert_ne!(metrics_without_time(&straight), metrics_without_time(&straight.join("member-2")));
+    // Stopped after 2 epochs of each member, resumed to 3: the same ensemble.
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&resumed), "--epochs", "2"]);
+    ok(&["train", "--resume", s(&resumed), "--epochs", "3"]);
+    assert_eq!(metrics_without_time(&straight.join("member-2")), metrics_without_time(&resumed.join("member-2")));
+    let predict = |run: &std::path::Path| ok(&["predict", "--model", s(run), s(&data)]);
+    assert_eq!(predict(&straight), predict(&resumed));
+    // The ensemble's R is the mean of its members': R₂ = 2R − R₁ must be a valid
+    // covariance, and differ from R₁.
+    let (r, r1) = (covariance_rows(&predict(&straight)), covariance_rows(&predict(&single)));
+    let mut differs = false;
+    for (r, r1) in r.iter().zip(&r1) {
+        let r2: Vec<f64> = r.iter().zip(r1).map(|(a, b)| 2.0 * a - b).collect();
+        assert!(r2[0] > 0.0 && r2[2] > 0.0 && r2[0] * r2[2] > r2[1] * r2[1], "{r:?} {r1:?}");
+        differs |= r.iter().zip(r1).any(|(a, b)| (a - b).abs() > 1e-6 * b.abs());
+    }
+    assert!(differs);
+    // A damaged member is refused like a damaged model.
+    std::fs::write(straight.join("member-2/model.bpk"), b"broken").unwrap();
+    let err = fails(&["predict", "--model", s(&straight), s(&data)]);
+    assert!(err.contains("member-2") && err.contains("model.bpk"), "{err}");
+}

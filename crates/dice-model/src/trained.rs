@@ -1,6 +1,14 @@
-//! A trained covariance model: the network together with what is needed to
-//! turn its output into covariances in the data's units (the error scaling),
-//! saved as `model.json` (this metadata) beside `model.bpk` (Burn's weights).
+//! A trained covariance model: the network (or a deep ensemble of them) together
+//! with what is needed to turn its output into covariances in the data's units
+//! (the error scaling), saved as `model.json` (this metadata) beside `model.bpk`
+//! (Burn's weights; member m ≥ 2 of an ensemble in `member-m/model.bpk`).
+//!
+//! An ensemble of M networks trained from different seeds predicts the moment-
+//! matched Gaussian of its members' mixture: every member predicts a zero-mean
+//! error, N(0, R_m), so the mixture (1/M) Σ N(0, R_m) has covariance
+//! R = (1/M) Σ R_m, exactly. The arithmetic mean is the right rule: where the
+//! members disagree it is dominated by the widest, so disagreement widens R
+//! (a geometric or harmonic mean would let one over-confident member narrow it).
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +17,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::covariance::{alpha_to_cov, n_params, unscale_alpha};
+use crate::covariance::{alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
 use crate::network::{DiceNet, NetworkConfig};
 use crate::ModelError;
 
@@ -33,6 +41,13 @@ pub struct ModelMeta {
     /// Per-component scale s_k of the errors (their root mean square over the
     /// training set): the network works on e_k / s_k.
     pub error_scale: Vec<f64>,
+    /// Members M of the deep ensemble (1: a single network, the paper).
+    #[serde(default = "one")]
+    pub ensemble: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl ModelMeta {
@@ -51,7 +66,7 @@ impl ModelMeta {
                 error_scale[k]
             )));
         }
-        Ok(Self { format_version: MODEL_FORMAT_VERSION, p: error_scale.len(), network, error_scale })
+        Ok(Self { format_version: MODEL_FORMAT_VERSION, p: error_scale.len(), network, error_scale, ensemble: 1 })
     }
 }
 
@@ -64,11 +79,12 @@ pub struct Prediction {
     pub features: Vec<Vec<f32>>,
 }
 
-/// A network and its metadata, ready to predict.
+/// A network (or an ensemble) and its metadata, ready to predict.
 #[derive(Debug)]
 pub struct TrainedModel {
-    /// The network (in validation mode for prediction).
-    pub net: DiceNet,
+    /// The ensemble's networks, in validation mode for prediction; the first
+    /// also gives the familiarity guard's features.
+    pub members: Vec<DiceNet>,
     /// Its metadata.
     pub meta: ModelMeta,
 }
@@ -80,6 +96,11 @@ pub fn meta_path(dir: &Path) -> PathBuf {
 /// The weights file of a model directory.
 pub fn weights_path(dir: &Path) -> PathBuf {
     dir.join("model.bpk")
+}
+/// The directory of ensemble member `m` (1-based): the model directory itself for
+/// the first, `member-m/` inside it for the others.
+pub fn member_dir(dir: &Path, m: usize) -> PathBuf {
+    if m <= 1 { dir.to_path_buf() } else { dir.join(format!("member-{m}")) }
 }
 
 impl TrainedModel {
@@ -98,10 +119,20 @@ impl TrainedModel {
                 ),
             ));
         }
-        let meta = ModelMeta::new(meta.network, meta.error_scale)
+        let ensemble = meta.ensemble;
+        let mut meta = ModelMeta::new(meta.network, meta.error_scale)
             .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
-        let net = load_weights(DiceNet::new(&meta.network, meta.p, device), &weights_path(dir))?;
-        Ok(Self { net: net.valid(), meta })
+        if ensemble == 0 {
+            return Err(ModelError::Corrupt(mp, "ensemble must be at least 1".into()));
+        }
+        meta.ensemble = ensemble;
+        let members = (1..=ensemble)
+            .map(|m| {
+                let net = DiceNet::new(&meta.network, meta.p, device);
+                Ok(load_weights(net, &weights_path(&member_dir(dir, m)))?.valid())
+            })
+            .collect::<Result<Vec<_>, ModelError>>()?;
+        Ok(Self { members, meta })
     }
 
     /// Free parameters α, in the data's units, for `n` images stored row-major
@@ -128,27 +159,33 @@ impl TrainedModel {
         for chunk in images.chunks(frame * batch.max(1)) {
             let n = chunk.len() / frame;
             let x = Tensor::<4>::from_data(TensorData::new(chunk.to_vec(), [n, 1, h, w]), &device);
-            let (features, mut means) = self.net.features_and_channel_means(x, keep_features);
+            let (features, mut means) = self.members[0].features_and_channel_means(x.clone(), keep_features);
             if keep_features {
                 means.push(features.clone());
                 let f = Tensor::cat(means, 1).into_data().try_to_vec::<f32>().expect("features are f32");
                 out.features.extend(f.chunks(r).map(<[f32]>::to_vec));
             }
-            let alpha = self.net.head(features).into_data();
-            let alpha = alpha.try_to_vec::<f32>().expect("network output is f32");
-            for row in alpha.chunks(q) {
-                let row: Vec<f64> = row.iter().map(|&v| v as f64).collect();
-                if let Some(k) = row.iter().position(|v| !v.is_finite())
-                    .or_else(|| row[nl..].iter().position(|v| v.abs() > LOG_VARIANCE_LIMIT).map(|k| k + nl))
-                {
-                    return Err(ModelError::Prediction(format!(
-                        "the network's output {k} for image {} is {} \
-                         (outside what a covariance can be built from)",
-                        out.alpha.len(),
-                        row[k]
-                    )));
+            let mut alphas = vec![self.members[0].head(features)];
+            alphas.extend(self.members[1..].iter().map(|net| net.forward(x.clone())));
+            let alphas: Vec<Vec<f32>> =
+                alphas.into_iter().map(|a| a.into_data().try_to_vec::<f32>().expect("network output is f32")).collect();
+            for i in 0..n {
+                let mut members = Vec::with_capacity(alphas.len());
+                for alpha in &alphas {
+                    let row: Vec<f64> = alpha[i * q..(i + 1) * q].iter().map(|&v| v as f64).collect();
+                    if let Some(k) = row.iter().position(|v| !v.is_finite())
+                        .or_else(|| row[nl..].iter().position(|v| v.abs() > LOG_VARIANCE_LIMIT).map(|k| k + nl))
+                    {
+                        return Err(ModelError::Prediction(format!(
+                            "the network's output {k} for image {} is {} \
+                             (outside what a covariance can be built from)",
+                            out.alpha.len(),
+                            row[k]
+                        )));
+                    }
+                    members.push(unscale_alpha(&row, &self.meta.error_scale));
                 }
-                out.alpha.push(unscale_alpha(&row, &self.meta.error_scale));
+                out.alpha.push(mixture_alpha(members, self.meta.p));
             }
         }
         Ok(out)
@@ -164,8 +201,18 @@ impl TrainedModel {
     }
 
     fn net_device(&self) -> Device {
-        self.net.devices().into_iter().next().expect("the network has parameters")
+        self.members[0].devices().into_iter().next().expect("the network has parameters")
     }
+}
+
+/// α of the members' mixture covariance R = (1/M) Σ R_m (the α itself for one member).
+fn mixture_alpha(mut members: Vec<Vec<f64>>, p: usize) -> Vec<f64> {
+    if members.len() == 1 {
+        return members.pop().expect("one member");
+    }
+    let m = members.len() as f64;
+    let mean = members.iter().map(|a| alpha_to_cov(a, p)).fold(DMatrix::zeros(p, p), |acc, r| acc + r) / m;
+    cov_to_alpha(&mean).expect("a mean of positive definite matrices is positive definite")
 }
 
 /// Loads Burn weights from `path` into `net`, refusing a file that does not fit it.

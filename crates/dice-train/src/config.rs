@@ -207,6 +207,10 @@ pub struct TrainConfig {
     pub gradient_clip_norm: Option<f64>,
     /// The familiarity guard's summary of the training set.
     pub guard: GuardConfig,
+    /// Members M of a deep ensemble (Lakshminarayanan et al., NeurIPS 2017): M
+    /// networks trained in turn with seeds seed, seed + 1, … on the same split,
+    /// predicting the mean of their covariances (1: one network, the paper).
+    pub ensemble: usize,
 }
 
 impl Default for TrainConfig {
@@ -224,6 +228,7 @@ impl Default for TrainConfig {
             seed: 0,
             gradient_clip_norm: None,
             guard: GuardConfig::default(),
+            ensemble: 1,
         }
     }
 }
@@ -235,6 +240,12 @@ impl TrainConfig {
         let cfg: Self = serde_json::from_str(&text).map_err(|e| TrainError::Invalid(path.to_path_buf(), e.to_string()))?;
         cfg.validate().map_err(|m| TrainError::Invalid(path.to_path_buf(), m))?;
         Ok(cfg)
+    }
+
+    /// The config of ensemble member `m` (1-based): the seed of its weights, batch
+    /// order, dropout and mirrors is seed + m − 1; the split stays the run's.
+    pub fn for_member(&self, m: usize) -> Self {
+        Self { seed: self.seed.wrapping_add(m as u64 - 1), ..self.clone() }
     }
 
     /// Checks the values make sense, naming the field that does not.
@@ -256,6 +267,9 @@ impl TrainConfig {
             && !(c > 0.0 && c.is_finite())
         {
             return Err(format!("gradient_clip_norm must be positive, got {c}"));
+        }
+        if self.ensemble == 0 {
+            return Err("ensemble must be at least 1".into());
         }
         let g = &self.guard;
         if g.neighbours == 0 || g.reference_frames < g.neighbours {

@@ -9,6 +9,8 @@
 //! RUN/cello.json         the CELLO baseline (training split, tuned on the validation split)
 //! RUN/calibration.json   each method's LL-maximising scale on the validation split
 //! RUN/familiarity.json   the familiarity guard's summary of the training split
+//! RUN/member-M/          ensemble members 2, 3, …: each a run directory of its own
+//!                        (model.bpk, metrics.csv, checkpoint, manifest)
 //! RUN/metrics.csv        one row per epoch: epoch,train_nll,val_nll,val_kld,seconds
 //! RUN/checkpoint.json    the state after the last complete epoch, naming its files:
 //! RUN/checkpoint-NNNNNN/ weights.bpk, optimizer.bpk and best.bpk (the best weights so far)
@@ -35,7 +37,7 @@ use std::path::{Path, PathBuf};
 
 use burn::optim::ModuleOptimizer;
 use dice_data::atomic::{crash_point, is_temporary, write_atomic, write_atomic_with};
-use dice_model::trained::{load_weights, meta_path, save_weights, weights_path};
+use dice_model::trained::{load_weights, member_dir, meta_path, save_weights, weights_path};
 use dice_model::DiceNet;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 use sha2::{Digest, Sha256};
@@ -132,7 +134,19 @@ impl RunDir {
         }
         let run = Self { path: path.to_path_buf() };
         run.verify()?;
+        for m in 2.. {
+            let member = run.member(m);
+            if !member.path.is_dir() {
+                break;
+            }
+            member.verify()?;
+        }
         Ok(run)
+    }
+
+    /// Ensemble member `m`'s run directory (1-based; the first is this one).
+    pub fn member(&self, m: usize) -> RunDir {
+        RunDir { path: member_dir(&self.path, m) }
     }
 
     /// Checks every file recorded in `manifest.json` against its checksum and size.

@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use dice_eval::baseline::{ConstantBaseline, fit_scale};
 use dice_eval::cello::Cello;
 use dice_model::covariance::cov_to_alpha;
-use dice_model::trained::{load_weights, weights_path};
+use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
 use dice_train::fit::FitData;
 use dice_train::run::TrainState;
@@ -203,8 +203,8 @@ fn summarise_training_set(run: &RunDir, prep: &Prepared, model: &TrainedModel, c
     Ok(())
 }
 
-/// Trains into `run` from `state`, drawing progress, and prints the outcome.
-fn fit_and_report(
+/// Trains one network into `run` from `state`, drawing progress.
+fn fit_member(
     net: DiceNet,
     optim: burn::optim::ModuleOptimizer,
     state: TrainState,
@@ -212,7 +212,7 @@ fn fit_and_report(
     cfg: &TrainConfig,
     run: &RunDir,
     device: &Device,
-) -> Result<()> {
+) -> Result<TrainState> {
     let mut bar: Option<indicatif::ProgressBar> = None;
     let mut running = (0.0, 0usize);
     let mut on = |event: Event| match event {
@@ -243,28 +243,76 @@ fn fit_and_report(
             );
         }
     };
-    let state = dice_train::fit(net, optim, state, &prep.fit, cfg, run, &device.clone().autodiff(), &mut on)?;
-    match state.best {
-        Some((nll, epoch)) => {
-            let model = TrainedModel::load(&run.path, device)?;
-            calibrate(run, prep, &model)?;
-            summarise_training_set(run, prep, &model, &cfg.guard)?;
-            println!(
-                "trained {} epochs; best epoch {epoch} (validation NLL {nll:.4}); model in {}",
-                state.epochs_done,
-                run.path.display()
-            )
+    Ok(dice_train::fit(net, optim, state, &prep.fit, cfg, run, &device.clone().autodiff(), &mut on)?)
+}
+
+/// A fresh network for ensemble member `m`: the pre-trained one's weights (its member
+/// m where it has one, else its first), or the training set's constant covariance.
+fn initial_net(m: usize, meta: &ModelMeta, prep: &Prepared, cfg: &TrainConfig, init_from: Option<&Path>, ad: &Device) -> Result<DiceNet> {
+    ad.seed(cfg.for_member(m).seed);
+    let net = DiceNet::new(&meta.network, meta.p, ad);
+    Ok(match init_from {
+        Some(old) => {
+            let member = weights_path(&member_dir(old, m));
+            load_weights(net, &if member.exists() { member } else { weights_path(old) })?
         }
-        None => println!("no epoch was run; {} holds no model", run.path.display()),
+        None => {
+            // Start at the training set's constant covariance, in scaled units: C_s = S⁻¹ C S⁻¹.
+            let c = prep.constant.matrix();
+            let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (meta.error_scale[i] * meta.error_scale[j]));
+            let alpha: Vec<f32> = cov_to_alpha(&cs).expect("the constant covariance is positive definite").iter().map(|&v| v as f32).collect();
+            net.with_constant_output(&alpha)
+        }
+    })
+}
+
+/// Trains every member of the ensemble in turn (the first into `run`, member m
+/// into `run/member-m`), each from its checkpoint where it has one, then
+/// calibrates the whole model and summarises the training set for the guard.
+fn train_members(prep: &Prepared, cfg: &TrainConfig, meta: &ModelMeta, run: &RunDir, init_from: Option<&Path>, device: &Device) -> Result<()> {
+    let ad = device.clone().autodiff();
+    let mut outcomes = Vec::new();
+    for m in 1..=cfg.ensemble {
+        let member_cfg = cfg.for_member(m);
+        let member = run.member(m);
+        let optim = cfg.optimizer.build(cfg.gradient_clip_norm);
+        let (net, optim, state) = if member.file("checkpoint.json").exists() {
+            let (net, optim, state) = member.load_checkpoint(DiceNet::new(&meta.network, meta.p, &ad), optim)?;
+            if cfg.ensemble > 1 {
+                eprintln!("member {m} of {}: resuming after epoch {}", cfg.ensemble, state.epochs_done);
+            }
+            (net, optim, state)
+        } else {
+            if m > 1 {
+                RunDir::create(&member.path)?;
+                eprintln!("member {m} of {} (seed {})", cfg.ensemble, member_cfg.seed);
+            }
+            (initial_net(m, meta, prep, cfg, init_from, &ad)?, optim, TrainState::default())
+        };
+        let state = fit_member(net, optim, state, prep, &member_cfg, &member, device)?;
+        let Some(best) = state.best else {
+            println!("no epoch was run; {} holds no model", member.path.display());
+            return Ok(());
+        };
+        outcomes.push((state.epochs_done, best));
     }
+    let model = TrainedModel::load(&run.path, device)?;
+    calibrate(run, prep, &model)?;
+    summarise_training_set(run, prep, &model, &cfg.guard)?;
+    for (m, (epochs, (nll, epoch))) in outcomes.iter().enumerate() {
+        let who = if cfg.ensemble > 1 { format!("member {}: ", m + 1) } else { String::new() };
+        println!("{who}trained {epochs} epochs; best epoch {epoch} (validation NLL {nll:.4})");
+    }
+    let what = if cfg.ensemble > 1 { format!("an ensemble of {}", cfg.ensemble) } else { "model".into() };
+    println!("{what} in {}", run.path.display());
     Ok(())
 }
 
-/// Creates the run directory, writes its files and trains `net` from scratch or from weights.
+/// Creates the run directory, writes its files and trains from scratch or from weights.
 fn start_run(
     cfg: &TrainConfig,
     data: &Dataset,
-    meta: ModelMeta,
+    mut meta: ModelMeta,
     out: &Path,
     info: RunInfo,
     init_from: Option<&Path>,
@@ -273,20 +321,8 @@ fn start_run(
     if let Some(m) = &cfg.mirror {
         m.check_dimension(data.p).map_err(|e| anyhow::anyhow!("the config's {e} ({})", data.source.display()))?;
     }
+    meta.ensemble = cfg.ensemble;
     let prep = prepare(cfg, data, &meta, device)?;
-    let ad = device.clone().autodiff();
-    ad.seed(cfg.seed);
-    let net = DiceNet::new(&meta.network, meta.p, &ad);
-    let net = match init_from {
-        Some(old) => load_weights(net, &weights_path(old))?,
-        None => {
-            // Start at the training set's constant covariance, in scaled units: C_s = S⁻¹ C S⁻¹.
-            let c = prep.constant.matrix();
-            let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (meta.error_scale[i] * meta.error_scale[j]));
-            let alpha: Vec<f32> = cov_to_alpha(&cs).expect("the constant covariance is positive definite").iter().map(|&v| v as f32).collect();
-            net.with_constant_output(&alpha)
-        }
-    };
     let run = RunDir::create(out)?;
     let _lock = run.lock()?;
     run.write_json("config.json", cfg)?;
@@ -300,7 +336,7 @@ fn start_run(
         prep.fit.train.len() + n_valid,
         data.source.display()
     );
-    fit_and_report(net, cfg.optimizer.build(cfg.gradient_clip_norm), TrainState::default(), &prep, cfg, &run, device)
+    train_members(&prep, cfg, &meta, &run, init_from, device)
 }
 
 pub fn train(args: Train, compute: &Compute) -> Result<()> {
@@ -365,12 +401,9 @@ fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
         bail!("{} now has {}-dimensional errors; the run was trained on {}", data.source.display(), data.p, meta.p);
     }
     let prep = prepare(&cfg, &data, &meta, device)?;
-    let ad = device.clone().autodiff();
-    let net = DiceNet::new(&meta.network, meta.p, &ad);
-    let (net, optim, state) = run.load_checkpoint(net, cfg.optimizer.build(cfg.gradient_clip_norm))?;
     if flags.epochs.is_some() || flags.learning_rate.is_some() {
         run.write_json("config.json", &cfg)?;
     }
-    eprintln!("resuming {} after epoch {}", dir.display(), state.epochs_done);
-    fit_and_report(net, optim, state, &prep, &cfg, &run, device)
+    eprintln!("resuming {}", dir.display());
+    train_members(&prep, &cfg, &meta, &run, info.fine_tuned_from.as_deref(), device)
 }
