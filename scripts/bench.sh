@@ -2,7 +2,8 @@
 # Speed of dice against the same network in JAX, measured in one run on this
 # machine (crates/dice-train/benches/speed.rs and scripts/bench_jax.py, the
 # paper's Sec. V-C network on 48x64 frames, p = 3): training samples/s at
-# mini-batch 500, inference frames/s at batch 1 and 256, and end-to-end
+# mini-batch 500, inference frames/s at batch 1 and 256 (and what the familiarity
+# guard's search adds to the latter), and end-to-end
 # `dice predict` frames/s on 640x480 PNG files against decoding them alone, with
 # the peak memory of that predict. Makes a venv with JAX (CPU, from PyPI) in
 # WORKDIR the first time. Writes results/bench.txt.
@@ -57,6 +58,9 @@ for key, name in [("train_samples_per_s", "training, mini-batch 500 (samples/s)"
                   ("infer_batch256_frames_per_s", "inference, batch 256 (frames/s)"),
                   ("infer_batch1_frames_per_s", "inference, batch 1 (frames/s)")]:
     print(f"{name:34} {dice[key]:>10.1f} {jax[key]:>10.1f} {dice[key] / jax[key]:>9.2f}")
+g = dice["guard_batch256_frames_per_s"]
+n = dice["infer_batch256_frames_per_s"]
+print(f"familiarity guard, batch 256 (frames/s): {g:.1f} alone; network and guard together {1 / (1 / n + 1 / g):.1f}, {(1 / (1 / n + 1 / g)) / n:.2f} of the network alone")
 e2e = frames / seconds
 print(f"dice predict on {frames} 640x480 PNGs: {e2e:.1f} frames/s (median of 3, model loading included),")
 print(f"  {e2e / dice['decode_png_frames_per_s']:.2f} of decoding them alone ({dice['decode_png_frames_per_s']:.1f} frames/s); peak RSS {rss_mib:.0f} MiB")

@@ -7,15 +7,17 @@
 # method's trace with the squared error (results/table1.md); then the loop-closure
 # experiment (Sec. V-F): each test set's odometry closed onto its true end with
 # each method's covariances, scored by the absolute position error
-# (results/table2.md, with the trajectories drawn in results/fig7-SET.png).
+# (results/table2.md, with the trajectories drawn in results/fig7-SET.png); and the
+# familiarity guard (issue 7): the LL of each class of frames (clean, blank,
+# occluded) for the constant, dice and the guarded dice (results/table3.md).
 # Usage: scripts/reproduce-paper.sh [--quick] [WORKDIR]   (default: runs/paper, runs/paper-quick)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 quick=0
 if [[ "${1:-}" == "--quick" ]]; then quick=1; shift; fi
 work=${1:-$( ((quick)) && echo runs/paper-quick || echo runs/paper )}
-if (( quick )); then n_train=300; n_test=200; epochs=20; out=results/table1-quick.md; out2=results/table2-quick.md; figs=$work
-else n_train=1500; n_test=500; epochs=60; out=results/table1.md; out2=results/table2.md; figs=results; fi
+if (( quick )); then n_train=300; n_test=200; epochs=20; out=results/table1-quick.md; out2=results/table2-quick.md; out3=results/table3-quick.md; figs=$work
+else n_train=1500; n_test=500; epochs=100; out=results/table1.md; out2=results/table2.md; out3=results/table3.md; figs=results; fi
 cargo build --release -q --workspace --all-targets  # the same build as the tests
 dice=target/release/dice
 rm -rf "$work"
@@ -45,9 +47,9 @@ simulated=$(date +%s)
 "$dice" train --config configs/vo.json --data "$work/train" --out "$work/run" --epochs "$epochs"
 trained=$(date +%s)
 for s in dynamic white-wall unseen-dynamic; do
-    "$dice" eval --model "$work/run" --data "$work/test-$s" \
+    "$dice" eval --model "$work/run" --data "$work/test-$s" --guard --group-by class \
         --baseline "constant,file:$work/test-$s/cramer-rao.csv,cello" | tee "$work/eval-$s.txt"
-    "$dice" eval --model "$work/run" --data "$work/test-$s" \
+    "$dice" eval --model "$work/run" --data "$work/test-$s" --guard --group-by class \
         --baseline "constant,file:$work/test-$s/cramer-rao.csv,cello" --json > "$work/eval-$s.json"
     "$dice" trajectory --model "$work/run" --data "$work/test-$s/tum" \
         --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello" \
@@ -55,25 +57,24 @@ for s in dynamic white-wall unseen-dynamic; do
     "$dice" trajectory --model "$work/run" --data "$work/test-$s/tum" \
         --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello" --json > "$work/trajectory-$s.json"
 done
-python3 - "$work" "$out" "$out2" "$figs" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))" <<'PY'
+python3 - "$work" "$out" "$out2" "$out3" "$figs" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))" <<'PY'
 import json, os, sys
-work, out, out2, figs, n_train, n_test, t_sim, t_train = sys.argv[1:9]
+work, out, out2, out3, figs, n_train, n_test, t_sim, t_train = sys.argv[1:10]
 sets = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic", "Unseen-Dynamic")]
 names = {"dice": "dice", "constant": "constant", "cello": "CELLO"}
 evals = {s: json.load(open(f"{work}/eval-{s}.json"))["methods"] for s, _ in sets}
 def label(m):
     return "Cramér–Rao" if m.startswith("file:") else names.get(m, m)
 order = ["constant", "Cramér–Rao", "CELLO", "dice"]
+def markdown(header, rows):
+    """A markdown table: the header cells, then (name, cells) rows."""
+    return ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"] + [f"| {n} | " + " | ".join(c) + " |" for n, c in rows]
+def per_set(results, names, cell):
+    """One row per method name, one column per test set, cell(method's result) in each."""
+    return markdown(["method"] + [t for _, t in sets],
+                    [(n, [cell(next(m for m in results[s] if label(m["method"]) == n)) for s, _ in sets]) for n in names])
 def table(key, fmt):
-    rows = ["| method | " + " | ".join(t for _, t in sets) + " |", "|---" * (len(sets) + 1) + "|"]
-    for name in order:
-        cells = []
-        for s, _ in sets:
-            m = next(m for m in evals[s] if label(m["method"]) == name)
-            v = m[key]
-            cells.append("-" if v is None else fmt.format(v))
-        rows.append(f"| {name} | " + " | ".join(cells) + " |")
-    return rows
+    return per_set(evals, order, lambda m: "-" if m[key] is None else fmt.format(m[key]))
 lines = [
     "# Table I on the simulated visual-odometry sensor",
     "",
@@ -104,14 +105,7 @@ print("\n".join(lines))
 
 trajs = {s: json.load(open(f"{work}/trajectory-{s}.json"))["methods"] for s, _ in sets}
 def table2(fmt):
-    rows = ["| method | " + " | ".join(t for _, t in sets) + " |", "|---" * (len(sets) + 1) + "|"]
-    for name in ["odometry"] + order:
-        cells = []
-        for s, _ in sets:
-            m = next(m for m in trajs[s] if label(m["method"]) == name)
-            cells.append(fmt(m))
-        rows.append(f"| {name} | " + " | ".join(cells) + " |")
-    return rows
+    return per_set(trajs, ["odometry"] + order, fmt)
 lines = [
     "# Table II on the simulated visual-odometry sensor",
     "",
@@ -130,5 +124,29 @@ lines = [
     "Trajectories: " + ", ".join(f"[{t}]({os.path.relpath(f'{figs}/fig7-{s}.png', os.path.dirname(out2))})" for s, t in sets) + ".",
 ]
 open(out2, "w").write("\n".join(lines) + "\n")
+print("\n".join(lines))
+
+guard = json.load(open(f"{work}/run/familiarity.json"))
+classes = ["clean", "blank", "occluded"]
+def table3(s):
+    by = {m["method"]: m for m in evals[s]}
+    n = {c: by["dice"]["classes"].get(c, {}).get("n", 0) for c in classes}
+    cells = lambda m: [f"{m['ll']:.3f}", f"{m['ll_worst_decile']:.2f}"] + [
+        f"{m['classes'][c]['ll']:.3f}" if c in m["classes"] else "-" for c in classes]
+    return markdown(["method", "all", "worst decile"] + [f"{c} (n = {n[c]})" for c in classes],
+                    [(name, cells(by[name])) for name in ["constant", "dice", "dice+guard"]])
+lines = [
+    "# The familiarity guard on the simulated visual-odometry sensor",
+    "",
+    "Produced by `scripts/reproduce-paper.sh` with the model of table 1. The guard's threshold τ is the",
+    f"{guard['quantile']} quantile of the novelty over the {guard['calibration_split']} split ({guard['calibration_n']} frames),",
+    f"with k = {guard['neighbours']} neighbours among {len(guard['reference'])} training frames. `dice+guard` is",
+    "`dice eval --guard`; classes are labels.csv's `class` column (clean: no occluder and under 5 % blank).",
+    "",
+    "Mean LL per class of frames (nats; higher is better):",
+]
+for s, t in sets:
+    lines += ["", f"{t}:", "", *table3(s)]
+open(out3, "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY

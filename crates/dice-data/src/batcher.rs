@@ -51,6 +51,11 @@ impl TensorBatcher {
         Batch { images: self.images.clone().select(0, idx.clone()), errors: self.errors.clone().select(0, idx) }
     }
 
+    /// The frames at `indices`, in that order, `[len, h, w]` row-major (a copy).
+    pub fn frames(&self, indices: &[usize]) -> Vec<f32> {
+        self.batch(indices).images.into_data().try_to_vec::<f32>().expect("frames are f32")
+    }
+
     /// Consecutive batches of at most `size` samples covering every sample in order.
     pub fn batches_in_order(&self, size: usize) -> impl Iterator<Item = Batch> + '_ {
         (0..self.len).step_by(size.max(1)).map(move |start| {
@@ -77,6 +82,7 @@ mod tests {
         assert_eq!(batch.errors.into_data().try_to_vec::<f32>().unwrap(), vec![30.0, 31.0, 10.0, 11.0]);
         assert_eq!(batch.images.dims(), [2, 1, 2, 3]);
         assert_eq!(batch.images.into_data().try_to_vec::<f32>().unwrap()[0], 18.0);
+        assert_eq!(b.frames(&[2]), (12..18).map(|v| v as f32).collect::<Vec<_>>());
         let sizes: Vec<usize> = b.batches_in_order(3).map(|b| b.errors.dims()[0]).collect();
         assert_eq!(sizes, vec![3, 1]);
     }

@@ -22,6 +22,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::ModelError;
 
+/// The least τ, in standardised feature units (where typical distances are of order 1).
+pub const MIN_THRESHOLD: f64 = 1e-6;
+
 /// The guard's summary of a training set (`familiarity.json` in a run directory).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -99,12 +102,9 @@ impl Familiarity {
         guard.reference = train.iter().step_by(stride).map(|f| guard.standardise(f)).collect();
         let mut d = guard.distances(calibration);
         d.sort_by(f64::total_cmp);
-        guard.threshold = quantile_of_sorted(&d, quantile);
-        if !(guard.threshold > 0.0) {
-            return Err(ModelError::Config(
-                "the familiarity threshold is 0: the calibration frames coincide with training frames".into(),
-            ));
-        }
+        // Floored for a training set of identical frames, whose distances are all 0:
+        // then any other frame is unfamiliar.
+        guard.threshold = quantile_of_sorted(&d, quantile).max(MIN_THRESHOLD);
         Ok(guard)
     }
 
@@ -113,24 +113,49 @@ impl Familiarity {
     }
 
     /// d(ξ) of each feature vector: the mean distance to its k nearest reference frames.
+    ///
+    /// The squared distances of a block of queries Z to all references R come from one
+    /// matrix product, ‖z − r‖² = ‖z‖² + ‖r‖² − 2 z·r (Burn's `gemm`), then each
+    /// row's k smallest are kept.
     pub fn distances(&self, features: &[Vec<f32>]) -> Vec<f64> {
-        features
-            .par_iter()
-            .map(|f| {
-                let z = self.standardise(f);
-                let mut nearest = vec![f64::INFINITY; self.neighbours];
-                for r in &self.reference {
-                    let d2: f32 = z.iter().zip(r).map(|(a, b)| (a - b) * (a - b)).sum();
-                    let d2 = d2 as f64;
-                    if d2 < nearest[self.neighbours - 1] {
-                        let at = nearest.partition_point(|&v| v <= d2);
-                        nearest.insert(at, d2);
-                        nearest.pop();
-                    }
-                }
-                nearest.iter().map(|d2| d2.sqrt()).sum::<f64>() / self.neighbours as f64
-            })
-            .collect()
+        const BLOCK: usize = 256;
+        let r = self.mean.len();
+        let m = self.reference.len();
+        let refs: Vec<f32> = self.reference.iter().flatten().copied().collect();
+        let ref_norms: Vec<f32> = self.reference.iter().map(|v| v.iter().map(|x| x * x).sum()).collect();
+        let mut out = Vec::with_capacity(features.len());
+        for block in features.chunks(BLOCK) {
+            let z: Vec<f32> = block.iter().flat_map(|f| self.standardise(f)).collect();
+            let n = block.len();
+            let mut dot = vec![0.0f32; n * m];
+            // SAFETY: dot is n×m (row stride m), z is n×r (row stride r) and refs is
+            // m×r, read as its transpose r×m (row stride 1, column stride r); all in bounds.
+            unsafe {
+                gemm::gemm(
+                    n, m, r,
+                    dot.as_mut_ptr(), 1, m as isize,
+                    false,
+                    z.as_ptr(), 1, r as isize,
+                    refs.as_ptr(), r as isize, 1,
+                    0.0, 1.0,
+                    false, false, false,
+                    gemm::Parallelism::Rayon(0),
+                );
+            }
+            let rows: Vec<f64> = dot
+                .par_chunks(m)
+                .zip(z.par_chunks(r))
+                .map(|(dots, zi)| {
+                    let zn: f32 = zi.iter().map(|x| x * x).sum();
+                    let mut d2: Vec<f32> = dots.iter().zip(&ref_norms).map(|(d, rn)| (zn + rn - 2.0 * d).max(0.0)).collect();
+                    let k = self.neighbours.min(m);
+                    d2.select_nth_unstable_by(k - 1, f32::total_cmp);
+                    d2[..k].iter().map(|&v| (v as f64).sqrt()).sum::<f64>() / k as f64
+                })
+                .collect();
+            out.extend(rows);
+        }
+        out
     }
 
     /// φ = τ / d of each feature vector (capped at 1e6 for an exact training frame).

@@ -3,7 +3,9 @@
 //! frames) on the CPU backend dice uses (burn-flex): training samples per
 //! second at mini-batch 500 (forward, Eq. 13 loss, backward and a Nesterov SGD
 //! step), and inference frames per second at batch 1 and 256; each the median
-//! of 7 timed runs after a warm-up. With `DICE_BENCH_FRAMES=DIR` it also times
+//! of 7 timed runs after a warm-up; and the familiarity guard's search (4096
+//! reference frames of this network's guard features) at batch 256, beside the
+//! forward pass it follows. With `DICE_BENCH_FRAMES=DIR` it also times
 //! decoding DIR's PNG files alone (the `image` crate, as `dice predict` uses).
 //!
 //! Run with `cargo bench --workspace --bench speed`, or `scripts/bench.sh`,
@@ -15,7 +17,7 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use dice_model::ldl::ldl_nll_loss;
 use dice_model::network::NetworkConfig;
-use dice_model::DiceNet;
+use dice_model::{DiceNet, Familiarity};
 use dice_train::OptimizerConfig;
 
 /// The `dice` binary's allocator (see crates/dice-cli/src/main.rs).
@@ -82,6 +84,17 @@ fn main() {
         let reps = if b == 1 { 64 } else { 1 };
         println!("infer_batch{b}_frames_per_s {:.1}", (b * reps) as f64 / t);
     }
+
+    // The guard's features: each conv block's channel means and the penultimate layer.
+    let r: usize = cfg.guard_feature_blocks().iter().sum();
+    let features = |n: usize, seed: u64| values(n * r, seed).chunks(r).map(<[f32]>::to_vec).collect::<Vec<_>>();
+    let guard = Familiarity::fit(&features(4096, 3), &features(256, 4), &cfg.guard_feature_blocks(), "bench", 5, 0.99, 4096)
+        .expect("a guard");
+    let queries = features(256, 5);
+    let t = median_seconds(|| {
+        std::hint::black_box(guard.familiarity(&queries));
+    });
+    println!("guard_batch256_frames_per_s {:.1}", 256.0 / t);
 
     if let Ok(dir) = std::env::var("DICE_BENCH_FRAMES") {
         let mut files: Vec<_> = std::fs::read_dir(&dir)

@@ -10,7 +10,7 @@ use dice_data::split::train_validation_split;
 use std::collections::BTreeMap;
 
 use dice_eval::baseline::{ConstantBaseline, fit_scale};
-use dice_eval::cello::Cello;
+use dice_eval::cello::{Cello, N_FEATURES};
 use dice_model::covariance::cov_to_alpha;
 use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
@@ -84,10 +84,12 @@ fn error_scale(data: &Dataset, train: &[usize]) -> Vec<f64> {
         .collect()
 }
 
-/// The samples the baselines are fitted or tuned on, decoded at the network's input size.
+/// What the baselines are fitted or tuned on, per split; the split's frames
+/// themselves live only in its batcher (one copy of the data set in memory).
+#[derive(Clone)]
 struct Split {
-    images: Vec<f32>,
     errors: Vec<Vec<f64>>,
+    cello_features: Vec<[f64; N_FEATURES]>,
     truth: Option<Vec<DMatrix<f64>>>,
 }
 
@@ -106,50 +108,66 @@ struct Prepared {
     holdout_name: &'static str,
 }
 
-/// The split, decoded frames and scaled errors of a run, on `device`.
+impl Prepared {
+    /// The frames of the holdout split.
+    fn holdout_frames(&self) -> &TensorBatcher {
+        self.fit.valid.as_ref().unwrap_or(&self.fit.train)
+    }
+}
+
+/// Frames handed at a time from a batcher to a prediction (bounds the copies).
+const FRAME_CHUNK: usize = 4096;
+
+/// `each` applied to the frames of `set` at `indices`, [`FRAME_CHUNK`] at a time, results in order.
+fn over_frames<T>(set: &TensorBatcher, indices: &[usize], mut each: impl FnMut(&[f32]) -> Result<Vec<T>>) -> Result<Vec<T>> {
+    let mut out = Vec::with_capacity(indices.len());
+    for chunk in indices.chunks(FRAME_CHUNK) {
+        out.extend(each(&set.frames(chunk))?);
+    }
+    Ok(out)
+}
+
+/// The split, decoded frames and scaled errors of a run, on `device`. Each split is
+/// decoded straight into the buffer its batcher keeps, so memory holds the data set
+/// once, as the prepared tensors.
 fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device) -> Result<Prepared> {
     let (train_idx, valid_idx) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed, cfg.validation_block);
     let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
         .with_context(|| format!("fitting the constant covariance to {}", data.source.display()))?;
     let (h, w) = (meta.network.input_height, meta.network.input_width);
-    let spinner = progress::bar(data.len() as u64, "decoding");
-    let images = dice_data::frames::load_frames(data, h, w)?;
-    spinner.finish_and_clear();
-    let frame = h * w;
-    let split = |idx: &[usize]| Split {
-        images: idx.iter().flat_map(|&i| images[i * frame..(i + 1) * frame].iter().copied()).collect(),
-        errors: idx.iter().map(|&i| data.samples[i].error.clone()).collect(),
-        truth: data.has_true_cov().then(|| idx.iter().map(|&i| data.samples[i].true_cov.clone().unwrap()).collect()),
-    };
-    let (train, valid) = (split(&train_idx), split(&valid_idx));
     let scale = &meta.error_scale;
-    let s_inv = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(data.p, scale.iter().map(|s| 1.0 / s)));
-    let batcher = |s: &Split| {
-        let errors = s.errors.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
-        TensorBatcher::new(s.images.clone(), h, w, errors, data.p, device)
+    let spinner = progress::bar(data.len() as u64, "decoding");
+    let split = |idx: &[usize]| -> Result<(Split, TensorBatcher)> {
+        let images = dice_data::frames::load_frames(&data.subset(idx), h, w)?;
+        let split = Split {
+            errors: idx.iter().map(|&i| data.samples[i].error.clone()).collect(),
+            cello_features: super::frame_features(&images, h, w),
+            truth: data.has_true_cov().then(|| idx.iter().map(|&i| data.samples[i].true_cov.clone().unwrap()).collect()),
+        };
+        let errors = split.errors.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
+        Ok((split, TensorBatcher::new(images, h, w, errors, data.p, device)))
     };
+    let (train, train_frames) = split(&train_idx)?;
+    let (valid, valid_frames) = split(&valid_idx)?;
+    spinner.finish_and_clear();
+    let s_inv = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(data.p, scale.iter().map(|s| 1.0 / s)));
     let has_valid = !valid_idx.is_empty();
     let fit = FitData {
-        train: batcher(&train),
-        valid: has_valid.then(|| batcher(&valid)),
+        train: train_frames,
+        valid: has_valid.then_some(valid_frames),
         valid_true_cov: valid.truth.as_ref().filter(|_| has_valid).map(|t| t.iter().map(|r| &s_inv * r * &s_inv).collect()),
         nll_offset: 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>(),
     };
-    let (holdout, holdout_name) = if has_valid {
-        (valid, "validation")
-    } else {
-        (Split { images: train.images.clone(), errors: train.errors.clone(), truth: train.truth.clone() }, "training")
-    };
+    let (holdout, holdout_name) = if has_valid { (valid, "validation") } else { (train.clone(), "training") };
     Ok(Prepared { fit, constant, train, holdout, holdout_name })
 }
 
 /// Fits CELLO on the training split, choosing k, h and w₀ on the holdout split.
-fn fit_cello(prep: &Prepared, meta: &ModelMeta) -> Result<Cello> {
-    let (h, w) = (meta.network.input_height, meta.network.input_width);
+fn fit_cello(prep: &Prepared) -> Result<Cello> {
     let cello = Cello::fit(
-        &super::frame_features(&prep.train.images, h, w),
+        &prep.train.cello_features,
         &prep.train.errors,
-        &super::frame_features(&prep.holdout.images, h, w),
+        &prep.holdout.cello_features,
         &prep.holdout.errors,
         &prep.constant.matrix(),
     )?;
@@ -166,13 +184,14 @@ fn fit_cello(prep: &Prepared, meta: &ModelMeta) -> Result<Cello> {
 
 /// The scale factor of every method on the holdout split (`calibration.json`).
 fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<()> {
-    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
     let errors = &prep.holdout.errors;
+    let all: Vec<usize> = (0..errors.len()).collect();
+    let dice = over_frames(prep.holdout_frames(), &all, |images| super::predict(model, images, 256))?;
     let mut scales = BTreeMap::new();
-    scales.insert("dice".to_string(), fit_scale(errors, &super::predict(model, &prep.holdout.images, 256)?)?);
+    scales.insert("dice".to_string(), fit_scale(errors, &dice)?);
     scales.insert("constant".to_string(), fit_scale(errors, &vec![prep.constant.matrix(); errors.len()])?);
     let cello = super::load_cello(run)?;
-    let covs: Vec<DMatrix<f64>> = super::frame_features(&prep.holdout.images, h, w).iter().map(|f| cello.predict(f)).collect();
+    let covs: Vec<DMatrix<f64>> = prep.holdout.cello_features.iter().map(|f| cello.predict(f)).collect();
     scales.insert("cello".to_string(), fit_scale(errors, &covs)?);
     if let Some(t) = &prep.holdout.truth {
         scales.insert("oracle".to_string(), fit_scale(errors, t)?);
@@ -182,21 +201,25 @@ fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<()> 
     Ok(())
 }
 
-/// The familiarity guard's summary (`familiarity.json`): reference features from the
-/// training split, τ from the validation split (or, without one, the training
-/// split's odd frames against its even ones).
-fn summarise_training_set(run: &RunDir, prep: &Prepared, model: &TrainedModel, cfg: &GuardConfig) -> Result<()> {
-    let features = |images: &[f32]| -> Result<Vec<Vec<f32>>> {
-        Ok(model.predict_with_features(images, 256).context("computing the familiarity features")?.features)
+/// The familiarity guard's summary (`familiarity.json`): reference features from up to
+/// `reference_frames` training frames spread evenly over the split, τ from the
+/// validation split (or, without one, the training split's odd frames against its even ones).
+fn summarise_training_set(prep: &Prepared, model: &TrainedModel, cfg: &GuardConfig, run: &RunDir) -> Result<()> {
+    let features = |set: &TensorBatcher, idx: &[usize]| {
+        over_frames(set, idx, |images| Ok(model.predict_with_features(images, 256).context("computing the familiarity features")?.features))
     };
-    let train = features(&prep.train.images)?;
-    let (reference, calibration) = if prep.holdout_name == "validation" {
-        (train, features(&prep.holdout.images)?)
+    let n = prep.fit.train.len();
+    let (reference, calibration, split) = if let Some(valid) = &prep.fit.valid {
+        let stride = n.div_ceil(cfg.reference_frames);
+        let reference: Vec<usize> = (0..n).step_by(stride).collect();
+        let all: Vec<usize> = (0..valid.len()).collect();
+        (features(&prep.fit.train, &reference)?, features(valid, &all)?, "validation")
     } else {
-        let (even, odd): (Vec<_>, Vec<_>) = train.into_iter().enumerate().partition(|(i, _)| i % 2 == 0);
-        (even.into_iter().map(|(_, f)| f).collect(), odd.into_iter().map(|(_, f)| f).collect())
+        let stride = 2 * n.div_ceil(2 * cfg.reference_frames);
+        let even: Vec<usize> = (0..n).step_by(stride).collect();
+        let odd: Vec<usize> = (1..n).step_by(2).collect();
+        (features(&prep.fit.train, &even)?, features(&prep.fit.train, &odd)?, "training (odd frames)")
     };
-    let split = if prep.holdout_name == "validation" { "validation" } else { "training (odd frames)" };
     let blocks = model.meta.network.guard_feature_blocks();
     let guard = Familiarity::fit(&reference, &calibration, &blocks, split, cfg.neighbours, cfg.quantile, cfg.reference_frames)?;
     run.write_json("familiarity.json", &guard)?;
@@ -298,7 +321,7 @@ fn train_members(prep: &Prepared, cfg: &TrainConfig, meta: &ModelMeta, run: &Run
     }
     let model = TrainedModel::load(&run.path, device)?;
     calibrate(run, prep, &model)?;
-    summarise_training_set(run, prep, &model, &cfg.guard)?;
+    summarise_training_set(prep, &model, &cfg.guard, run)?;
     for (m, (epochs, (nll, epoch))) in outcomes.iter().enumerate() {
         let who = if cfg.ensemble > 1 { format!("member {}: ", m + 1) } else { String::new() };
         println!("{who}trained {epochs} epochs; best epoch {epoch} (validation NLL {nll:.4})");
@@ -329,7 +352,7 @@ fn start_run(
     run.write_json("run.json", &info)?;
     run.write_json("model.json", &meta)?;
     run.write_json("constant.json", &prep.constant)?;
-    run.write_json("cello.json", &fit_cello(&prep, &meta)?)?;
+    run.write_json("cello.json", &fit_cello(&prep)?)?;
     let n_valid = prep.fit.valid.as_ref().map_or(0, |v| v.len());
     eprintln!(
         "training on {} samples ({n_valid} for validation) from {}",
