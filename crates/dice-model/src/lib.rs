@@ -10,6 +10,7 @@
 
 pub mod covariance;
 pub mod familiarity;
+pub mod inference;
 pub mod ldl;
 pub mod network;
 pub mod trained;

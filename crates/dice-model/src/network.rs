@@ -117,6 +117,21 @@ impl NetworkConfig {
     }
 }
 
+/// A weight tensor and its bias.
+pub type Layer<const D: usize> = (Tensor<D>, Option<Tensor<1>>);
+
+/// The weights of a [`DiceNet`] ([`DiceNet::parts`]).
+pub struct NetParts {
+    /// Each convolution's `[c_out, c_in, k, k]` weight and bias.
+    pub convs: Vec<Layer<4>>,
+    /// The fully connected layer, if any.
+    pub hidden: Option<Layer<2>>,
+    /// The output layer.
+    pub output: Layer<2>,
+    /// Floor and ceiling on d (±∞ for none).
+    pub d_limits: (f64, f64),
+}
+
 /// The network g_h(ξ) = W f_k(ξ) + b of Eq. 10.
 #[derive(Module, Debug)]
 pub struct DiceNet {
@@ -210,6 +225,18 @@ impl DiceNet {
             None => x,
         };
         (features, means)
+    }
+
+    /// The weights, for [`crate::inference::FastNet`]: each convolution's weight and
+    /// bias, the hidden and output layers' (`[d_input, d_output]`) and bias, and the limits on d.
+    pub fn parts(&self) -> NetParts {
+        let dense = |l: &Linear| (l.weight.val(), l.bias.as_ref().map(|b| b.val()));
+        NetParts {
+            convs: self.convs.iter().map(|c| (c.weight.val(), c.bias.as_ref().map(|b| b.val()))).collect(),
+            hidden: self.hidden.as_ref().map(dense),
+            output: dense(&self.output),
+            d_limits: (self.d_min, self.d_max),
+        }
     }
 
     /// α from penultimate features: dropout, the linear output, and the limits on d.

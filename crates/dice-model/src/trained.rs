@@ -13,11 +13,12 @@
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::Device;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::covariance::{alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
+use crate::inference::FastNet;
 use crate::network::{DiceNet, NetworkConfig};
 use crate::ModelError;
 
@@ -82,11 +83,11 @@ pub struct Prediction {
 /// A network (or an ensemble) and its metadata, ready to predict.
 #[derive(Debug)]
 pub struct TrainedModel {
-    /// The ensemble's networks, in validation mode for prediction; the first
-    /// also gives the familiarity guard's features.
-    pub members: Vec<DiceNet>,
     /// Its metadata.
     pub meta: ModelMeta,
+    /// The ensemble's networks, laid out for prediction on the CPU; the first
+    /// also gives the familiarity guard's features.
+    fast: Vec<FastNet>,
 }
 
 /// The metadata file of a model directory.
@@ -129,10 +130,17 @@ impl TrainedModel {
         let members = (1..=ensemble)
             .map(|m| {
                 let net = DiceNet::new(&meta.network, meta.p, device);
-                Ok(load_weights(net, &weights_path(&member_dir(dir, m)))?.valid())
+                load_weights(net, &weights_path(&member_dir(dir, m)))
             })
             .collect::<Result<Vec<_>, ModelError>>()?;
-        Ok(Self { members, meta })
+        Ok(Self::new(&members, meta))
+    }
+
+    /// A model of the networks `members` (one, or an ensemble) with `meta`.
+    pub fn new(members: &[DiceNet], meta: ModelMeta) -> Self {
+        assert!(!members.is_empty(), "a model has at least one network");
+        let fast = members.iter().map(|net| FastNet::from_net(net, &meta.network, meta.p)).collect();
+        Self { meta, fast }
     }
 
     /// Free parameters α, in the data's units, for `n` images stored row-major
@@ -151,24 +159,17 @@ impl TrainedModel {
         let (h, w) = (self.meta.network.input_height, self.meta.network.input_width);
         let frame = h * w;
         assert_eq!(images.len() % frame, 0, "images must be whole {h}x{w} frames");
-        let device = self.net_device();
         let q = n_params(self.meta.p);
         let nl = q - self.meta.p;
-        let r: usize = self.meta.network.guard_feature_blocks().iter().sum();
         let mut out = Prediction { alpha: Vec::with_capacity(images.len() / frame), features: Vec::new() };
         for chunk in images.chunks(frame * batch.max(1)) {
             let n = chunk.len() / frame;
-            let x = Tensor::<4>::from_data(TensorData::new(chunk.to_vec(), [n, 1, h, w]), &device);
-            let (features, mut means) = self.members[0].features_and_channel_means(x.clone(), keep_features);
-            if keep_features {
-                means.push(features.clone());
-                let f = Tensor::cat(means, 1).into_data().try_to_vec::<f32>().expect("features are f32");
-                out.features.extend(f.chunks(r).map(<[f32]>::to_vec));
+            let mut alphas = Vec::with_capacity(self.fast.len());
+            for (m, net) in self.fast.iter().enumerate() {
+                let (alpha, features) = net.forward(chunk, n, keep_features && m == 0);
+                out.features.extend(features);
+                alphas.push(alpha);
             }
-            let mut alphas = vec![self.members[0].head(features)];
-            alphas.extend(self.members[1..].iter().map(|net| net.forward(x.clone())));
-            let alphas: Vec<Vec<f32>> =
-                alphas.into_iter().map(|a| a.into_data().try_to_vec::<f32>().expect("network output is f32")).collect();
             for i in 0..n {
                 let mut members = Vec::with_capacity(alphas.len());
                 for alpha in &alphas {
@@ -200,9 +201,6 @@ impl TrainedModel {
             .collect())
     }
 
-    fn net_device(&self) -> Device {
-        self.members[0].devices().into_iter().next().expect("the network has parameters")
-    }
 }
 
 /// α of the members' mixture covariance R = (1/M) Σ R_m (the α itself for one member).

@@ -94,7 +94,7 @@ fn predicted_covariances_are_positive_definite_for_extreme_inputs() {
     };
     let p = 3;
     let meta = ModelMeta::new(network.clone(), vec![1e-3, 1.0, 50.0]).unwrap();
-    let model = TrainedModel { members: vec![DiceNet::new(&network, p, &device)], meta };
+    let model = TrainedModel::new(&[DiceNet::new(&network, p, &device)], meta);
     let frame = 12 * 16;
     let mut images = Vec::new();
     for level in [0.0_f32, 1.0, 10.0, -10.0] {
@@ -121,7 +121,7 @@ fn constant_output_predicts_the_given_covariance() {
     let alpha32: Vec<f32> = alpha.iter().map(|&v| v as f32).collect();
     let net = DiceNet::new(&network, 2, &device).with_constant_output(&alpha32);
     let meta = ModelMeta::new(network, vec![1.0, 1.0]).unwrap();
-    let model = TrainedModel { members: vec![net], meta };
+    let model = TrainedModel::new(&[net], meta);
     let images: Vec<f32> = pseudo_random(3 * 64, 9, 1.0).iter().map(|&v| v as f32).collect();
     for r in model.predict_covariances(&images, 8).unwrap() {
         assert!((&r - &target).abs().max() < 1e-5, "{r}");
@@ -141,7 +141,7 @@ fn log_variance_limits_bound_the_prediction() {
     };
     let scale = vec![0.1, 3.0];
     let meta = ModelMeta::new(network.clone(), scale.clone()).unwrap();
-    let model = TrainedModel { members: vec![DiceNet::new(&network, 2, &device)], meta };
+    let model = TrainedModel::new(&[DiceNet::new(&network, 2, &device)], meta);
     let images: Vec<f32> = pseudo_random(4 * 64, 3, 1e4).iter().map(|&v| v as f32).collect();
     for a in model.predict_alpha(&images, 4).unwrap() {
         // In data units d_k is shifted by 2 ln s_k (R = S R_s S).
@@ -159,16 +159,16 @@ fn an_ensemble_predicts_its_members_mean_covariance() {
     let scale = vec![0.5, 2.0, 1e-3];
     let (one, two) = (DiceNet::new(&network, 3, &device), DiceNet::new(&network, 3, &device));
     let meta = ModelMeta::new(network.clone(), scale).unwrap();
-    let single = |net| TrainedModel { members: vec![net], meta: meta.clone() };
+    let single = |net: DiceNet| TrainedModel::new(&[net], meta.clone());
     let images: Vec<f32> = pseudo_random(5 * 64, 4, 1.0).iter().map(|&v| v as f32).collect();
     let (a, b) = (single(one.clone()).predict_covariances(&images, 2).unwrap(), single(two.clone()).predict_covariances(&images, 2).unwrap());
     // Identical members: exactly the one member.
-    let twins = TrainedModel { members: vec![one.clone(), one.clone()], meta: meta.clone() };
+    let twins = TrainedModel::new(&[one.clone(), one.clone()], meta.clone());
     for (r, want) in twins.predict_covariances(&images, 3).unwrap().iter().zip(&a) {
         assert!((r - want).abs().max() <= 1e-12 * want.abs().max(), "{r} vs {want}");
     }
     // Two different members: the mean of their covariances, wider than the narrower.
-    let pair = TrainedModel { members: vec![one, two], meta };
+    let pair = TrainedModel::new(&[one, two], meta);
     for ((r, ra), rb) in pair.predict_covariances(&images, 5).unwrap().iter().zip(&a).zip(&b) {
         let mean = (ra + rb) * 0.5;
         assert!((r - &mean).abs().max() <= 1e-10 * mean.abs().max(), "{r} vs {mean}");

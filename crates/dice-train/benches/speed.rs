@@ -17,6 +17,8 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use dice_model::ldl::ldl_nll_loss;
 use dice_model::network::NetworkConfig;
+use burn::module::Module;
+use dice_model::inference::FastNet;
 use dice_model::{DiceNet, Familiarity};
 use dice_train::OptimizerConfig;
 
@@ -71,18 +73,26 @@ fn main() {
     });
     println!("train_samples_per_s {:.1}", batch as f64 / train);
 
-    let net = DiceNet::new(&cfg, p, &device);
+    // Inference as `dice predict` runs it (FastNet), and through Burn's own forward.
+    let net = DiceNet::new(&cfg, p, &device).valid();
+    let fast = FastNet::from_net(&net, &cfg, p);
     for b in [1, 256] {
+        // Many batches of one, so that a timed run is not a single call.
+        let reps = if b == 1 { 64 } else { 1 };
+        let pixels = values(b * h * w, 1);
+        let t = median_seconds(|| {
+            for _ in 0..reps {
+                std::hint::black_box(fast.forward(&pixels, b, false));
+            }
+        });
+        println!("infer_batch{b}_frames_per_s {:.1}", (b * reps) as f64 / t);
         let x = images(b, &device);
         let t = median_seconds(|| {
-            // Many batches of one, so that a timed run is not a single call.
-            let reps = if b == 1 { 64 } else { 1 };
             for _ in 0..reps {
                 std::hint::black_box(net.forward(x.clone()).into_data());
             }
         });
-        let reps = if b == 1 { 64 } else { 1 };
-        println!("infer_batch{b}_frames_per_s {:.1}", (b * reps) as f64 / t);
+        println!("infer_burn_batch{b}_frames_per_s {:.1}", (b * reps) as f64 / t);
     }
 
     // The guard's features: each conv block's channel means and the penultimate layer.

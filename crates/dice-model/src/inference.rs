@@ -1,0 +1,321 @@
+//! A forward pass of the trained network for prediction on the CPU, outside Burn:
+//! the same function g_h(ξ) of Eq. 10 as [`DiceNet::forward`] in validation mode,
+//! computed in a layout chosen for it.
+//!
+//! Activations are kept channels-last (H × W × C). A convolution is an im2col
+//! band of output rows times the kernel matrix, one `gemm` (the matrix product
+//! of Burn's CPU backend) per band, followed in the same pass by the bias, the
+//! leaky ReLU and the 2×2 max-pooling, so that a band never leaves the cache; the
+//! bands of every frame of a block run in parallel. The fully connected layers
+//! are one `gemm` for the whole block. The first layer's weight rows are
+//! permuted once so that it reads the channels-last features in place of Burn's
+//! (C, H, W) flattening.
+
+use burn::tensor::Tensor;
+use rayon::prelude::*;
+
+use crate::network::{DiceNet, NetworkConfig};
+
+/// Conv output rows per band (even, so that a band pools to whole rows).
+const BAND_ROWS: usize = 4;
+
+/// One convolution block: weights as a (k·k·C_in) × C_out matrix, rows in (dy, dx, c_in) order.
+#[derive(Clone, Debug)]
+struct ConvBlock {
+    weights: Vec<f32>,
+    bias: Vec<f32>,
+    c_in: usize,
+    c_out: usize,
+    /// Input height and width.
+    h: usize,
+    w: usize,
+}
+
+/// A dense layer: `weights` is d_in × d_out row-major.
+#[derive(Clone, Debug)]
+struct Dense {
+    weights: Vec<f32>,
+    bias: Vec<f32>,
+    d_in: usize,
+    d_out: usize,
+}
+
+/// The network's weights, laid out for [`FastNet::forward`].
+#[derive(Clone, Debug)]
+pub struct FastNet {
+    convs: Vec<ConvBlock>,
+    hidden: Option<Dense>,
+    output: Dense,
+    kernel: usize,
+    slope: f32,
+    p: usize,
+    d_limits: (f32, f32),
+}
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().try_to_vec::<f32>().expect("weights are f32")
+}
+
+/// C = A · B for row-major A (m × k), B (k × n), C (m × n).
+fn matmul(c: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize, parallel: bool) {
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    let parallelism = if parallel { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
+    // SAFETY: the three buffers hold the row-major matrices asserted above.
+    unsafe {
+        gemm::gemm(
+            m, n, k,
+            c.as_mut_ptr(), 1, n as isize,
+            false,
+            a.as_ptr(), 1, k as isize,
+            b.as_ptr(), 1, n as isize,
+            0.0, 1.0,
+            false, false, false,
+            parallelism,
+        );
+    }
+}
+
+impl FastNet {
+    /// The weights of `net` (built with `config`, for p-dimensional errors).
+    pub fn from_net(net: &DiceNet, config: &NetworkConfig, p: usize) -> Self {
+        let parts = net.parts();
+        let k = config.kernel_size;
+        let (mut h, mut w) = (config.input_height, config.input_width);
+        let mut convs = Vec::new();
+        for (weight, bias) in parts.convs {
+            let [c_out, c_in, kh, kw] = weight.dims();
+            assert_eq!((kh, kw), (k, k));
+            let wt = values(weight);
+            // Burn's [c_out, c_in, dy, dx] → rows (dy, dx, c_in), columns c_out.
+            let mut weights = vec![0.0; k * k * c_in * c_out];
+            for co in 0..c_out {
+                for ci in 0..c_in {
+                    for dy in 0..k {
+                        for dx in 0..k {
+                            weights[((dy * k + dx) * c_in + ci) * c_out + co] = wt[((co * c_in + ci) * k + dy) * k + dx];
+                        }
+                    }
+                }
+            }
+            let bias = bias.map(values).unwrap_or_else(|| vec![0.0; c_out]);
+            convs.push(ConvBlock { weights, bias, c_in, c_out, h, w });
+            (h, w) = (h / 2, w / 2);
+        }
+        let c = convs.last().map_or(1, |b| b.c_out);
+        let dense = |(weight, bias): (Tensor<2>, Option<Tensor<1>>)| {
+            let [d_in, d_out] = weight.dims();
+            let weights = values(weight);
+            let bias = bias.map(values).unwrap_or_else(|| vec![0.0; d_out]);
+            Dense { weights, bias, d_in, d_out }
+        };
+        // The first dense layer reads Burn's (c, y, x) flattening; give it (y, x, c) rows.
+        let to_channels_last = |mut d: Dense| {
+            let mut weights = vec![0.0; d.weights.len()];
+            for ch in 0..c {
+                for y in 0..h {
+                    for x in 0..w {
+                        let (from, to) = ((ch * h + y) * w + x, (y * w + x) * c + ch);
+                        weights[to * d.d_out..(to + 1) * d.d_out].copy_from_slice(&d.weights[from * d.d_out..(from + 1) * d.d_out]);
+                    }
+                }
+            }
+            d.weights = weights;
+            d
+        };
+        let (hidden, output) = match parts.hidden {
+            // (hidden and output are Burn's Linear weights: d_input × d_output.)
+            Some(hd) => (Some(to_channels_last(dense(hd))), dense(parts.output)),
+            None => (None, to_channels_last(dense(parts.output))),
+        };
+        let (lo, hi) = parts.d_limits;
+        Self {
+            convs,
+            hidden,
+            output,
+            kernel: k,
+            slope: config.leaky_slope as f32,
+            p,
+            d_limits: (lo.max(-1e30) as f32, hi.min(1e30) as f32),
+        }
+    }
+
+    /// α for `n` images (`[n, h, w]` row-major), and if `channel_means`, the guard's
+    /// features per image (each block's channel means, then the penultimate layer).
+    pub fn forward(&self, images: &[f32], n: usize, channel_means: bool) -> (Vec<f32>, Vec<Vec<f32>>) {
+        let mut x = images.to_vec();
+        let mut means: Vec<Vec<f32>> = vec![Vec::new(); if channel_means { n } else { 0 }];
+        for block in &self.convs {
+            x = self.conv_block(block, &x, n);
+            if channel_means {
+                let (hw, c) = ((block.h / 2) * (block.w / 2), block.c_out);
+                for (frame, m) in x.chunks(hw * c).zip(&mut means) {
+                    let mut sum = vec![0.0f32; c];
+                    for px in frame.chunks(c) {
+                        sum.iter_mut().zip(px).for_each(|(s, v)| *s += v);
+                    }
+                    m.extend(sum.iter().map(|s| s / hw as f32));
+                }
+            }
+        }
+        let leaky = |v: f32| if v >= 0.0 { v } else { v * self.slope };
+        if let Some(hd) = &self.hidden {
+            x = self.dense(hd, &x, n);
+            x.iter_mut().for_each(|v| *v = leaky(*v));
+        }
+        if channel_means {
+            let r = x.len() / n;
+            for (m, f) in means.iter_mut().zip(x.chunks(r)) {
+                match (&self.hidden, self.convs.last()) {
+                    // Without a hidden layer the features are the maps, in Burn's (c, y, x) order.
+                    (None, Some(b)) => {
+                        let (hw, c) = ((b.h / 2) * (b.w / 2), b.c_out);
+                        m.extend((0..c).flat_map(|ch| (0..hw).map(move |i| f[i * c + ch])));
+                    }
+                    _ => m.extend_from_slice(f),
+                }
+            }
+        }
+        let mut alpha = self.dense(&self.output, &x, n);
+        let q = self.output.d_out;
+        for row in alpha.chunks_mut(q) {
+            for d in &mut row[q - self.p..] {
+                *d = d.clamp(self.d_limits.0, self.d_limits.1);
+            }
+        }
+        (alpha, means)
+    }
+
+    fn dense(&self, d: &Dense, x: &[f32], n: usize) -> Vec<f32> {
+        let mut out: Vec<f32> = d.bias.iter().copied().cycle().take(n * d.d_out).collect();
+        let mut product = vec![0.0; n * d.d_out];
+        matmul(&mut product, x, &d.weights, n, d.d_in, d.d_out, true);
+        out.iter_mut().zip(&product).for_each(|(o, p)| *o += p);
+        out
+    }
+
+    /// Convolution ("same" padding), bias, leaky ReLU and 2×2 max-pooling of `n`
+    /// channels-last frames; returns the pooled maps, channels-last.
+    fn conv_block(&self, b: &ConvBlock, x: &[f32], n: usize) -> Vec<f32> {
+        let (k, pad) = (self.kernel, self.kernel / 2);
+        let (h, w, ci, co) = (b.h, b.w, b.c_in, b.c_out);
+        let (ph, pw) = (h / 2, w / 2);
+        let kk = k * k * ci;
+        let bands = ph.div_ceil(BAND_ROWS / 2);
+        let mut out = vec![0.0f32; n * ph * pw * co];
+        let band_len = (BAND_ROWS / 2) * pw * co;
+        // Each frame's pooled rows, split into bands of BAND_ROWS / 2 pooled rows.
+        let chunks: Vec<(usize, usize, &mut [f32])> = out
+            .chunks_mut(ph * pw * co)
+            .enumerate()
+            .flat_map(|(f, frame)| frame.chunks_mut(band_len).enumerate().map(move |(band, dst)| (f, band, dst)))
+            .collect();
+        debug_assert_eq!(chunks.len(), n * bands);
+        chunks.into_par_iter().for_each(|(f, band, dst)| {
+            let src = &x[f * h * w * ci..(f + 1) * h * w * ci];
+            let y0 = band * BAND_ROWS;
+            let rows = dst.len() / (pw * co) * 2;
+            // im2col of the band's conv rows (only the 2·pw columns that pooling reads).
+            let cols = 2 * pw;
+            let mut patches = vec![0.0f32; rows * cols * kk];
+            for r in 0..rows {
+                let y = y0 + r;
+                for xo in 0..cols {
+                    let row = &mut patches[(r * cols + xo) * kk..(r * cols + xo + 1) * kk];
+                    for dy in 0..k {
+                        let sy = y as isize + dy as isize - pad as isize;
+                        if sy < 0 || sy >= h as isize {
+                            continue;
+                        }
+                        for dx in 0..k {
+                            let sx = xo as isize + dx as isize - pad as isize;
+                            if sx < 0 || sx >= w as isize {
+                                continue;
+                            }
+                            let from = (sy as usize * w + sx as usize) * ci;
+                            row[(dy * k + dx) * ci..(dy * k + dx + 1) * ci].copy_from_slice(&src[from..from + ci]);
+                        }
+                    }
+                }
+            }
+            let mut conv = vec![0.0f32; rows * cols * co];
+            matmul(&mut conv, &patches, &b.weights, rows * cols, kk, co, false);
+            // Bias and leaky ReLU, then the 2×2 max.
+            let slope = self.slope;
+            for (py, out_row) in dst.chunks_mut(pw * co).enumerate() {
+                for px in 0..pw {
+                    for c in 0..co {
+                        let at = |r: usize, xo: usize| {
+                            let v = conv[((2 * py + r) * cols + 2 * px + xo) * co + c] + b.bias[c];
+                            if v >= 0.0 { v } else { v * slope }
+                        };
+                        out_row[px * co + c] = at(0, 0).max(at(0, 1)).max(at(1, 0)).max(at(1, 1));
+                    }
+                }
+            }
+        });
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::module::Module;
+    use burn::tensor::{Device, TensorData};
+
+    fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+            })
+            .collect()
+    }
+
+    /// The largest |a − b| over max |b|.
+    fn relative_gap(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs())) / scale
+    }
+
+    #[test]
+    fn matches_burns_forward_and_features_on_every_architecture() {
+        let device = Device::flex();
+        let cases = [
+            NetworkConfig { input_height: 12, input_width: 16, conv_channels: vec![4, 3], hidden: 5, ..Default::default() },
+            // Odd sizes (pooling floors), no hidden layer, a 3x3 kernel, limits on d.
+            NetworkConfig {
+                input_height: 13,
+                input_width: 19,
+                conv_channels: vec![3],
+                kernel_size: 3,
+                hidden: 0,
+                log_variance_range: Some([-0.05, 0.05]),
+                ..Default::default()
+            },
+            NetworkConfig { input_height: 6, input_width: 7, conv_channels: vec![], hidden: 4, leaky_slope: 0.2, ..Default::default() },
+            NetworkConfig { input_height: 48, input_width: 64, conv_channels: vec![8, 8], hidden: 16, ..Default::default() },
+        ];
+        for (i, cfg) in cases.iter().enumerate() {
+            let p = 3;
+            let net = DiceNet::new(cfg, p, &device).valid();
+            let fast = FastNet::from_net(&net, cfg, p);
+            let n = 5;
+            let frame = cfg.input_height * cfg.input_width;
+            let images = pseudo_random(n * frame, i as u64 + 1);
+            let x = Tensor::<4>::from_data(TensorData::new(images.clone(), [n, 1, cfg.input_height, cfg.input_width]), &device);
+            let (pen, mut means) = net.features_and_channel_means(x.clone(), true);
+            let want = net.forward(x).into_data().try_to_vec::<f32>().unwrap();
+            means.push(pen);
+            let want_features = Tensor::cat(means, 1).into_data().try_to_vec::<f32>().unwrap();
+            let (alpha, features) = fast.forward(&images, n, true);
+            assert!(relative_gap(&alpha, &want) < 1e-5, "case {i}: α {:?} vs {:?}", &alpha[..6], &want[..6]);
+            let features: Vec<f32> = features.concat();
+            assert!(relative_gap(&features, &want_features) < 1e-5, "case {i}: features differ");
+        }
+    }
+}
