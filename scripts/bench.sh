@@ -58,6 +58,7 @@ for key, name in [("train_samples_per_s", "training, mini-batch 500 (samples/s)"
                   ("infer_batch256_frames_per_s", "inference, batch 256 (frames/s)"),
                   ("infer_batch1_frames_per_s", "inference, batch 1 (frames/s)")]:
     print(f"{name:34} {dice[key]:>10.1f} {jax[key]:>10.1f} {dice[key] / jax[key]:>9.2f}")
+print(f"  (inference is dice's own forward pass, FastNet; through Burn's: {dice['infer_burn_batch256_frames_per_s']:.1f} at batch 256, {dice['infer_burn_batch1_frames_per_s']:.1f} at batch 1)")
 g = dice["guard_batch256_frames_per_s"]
 n = dice["infer_batch256_frames_per_s"]
 print(f"familiarity guard, batch 256 (frames/s): {g:.1f} alone; network and guard together {1 / (1 / n + 1 / g):.1f}, {(1 / (1 / n + 1 / g)) / n:.2f} of the network alone")
