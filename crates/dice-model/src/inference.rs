@@ -188,7 +188,7 @@ impl FastNet {
     fn dense(&self, d: &Dense, x: &[f32], n: usize) -> Vec<f32> {
         let mut out: Vec<f32> = d.bias.iter().copied().cycle().take(n * d.d_out).collect();
         let mut product = vec![0.0; n * d.d_out];
-        matmul(&mut product, x, &d.weights, n, d.d_in, d.d_out, true);
+        matmul(&mut product, x, &d.weights, n, d.d_in, d.d_out, n >= 16);
         out.iter_mut().zip(&product).for_each(|(o, p)| *o += p);
         out
     }
@@ -214,46 +214,60 @@ impl FastNet {
             let src = &x[f * h * w * ci..(f + 1) * h * w * ci];
             let y0 = band * BAND_ROWS;
             let rows = dst.len() / (pw * co) * 2;
-            // im2col of the band's conv rows (only the 2·pw columns that pooling reads).
+            // im2col of the band's conv rows (only the 2·pw columns that pooling reads):
+            // for each kernel row dy, the k·c_in values of a patch row are contiguous in
+            // the channels-last source, so they are copied at once; padding is zero.
             let cols = 2 * pw;
-            let mut patches = vec![0.0f32; rows * cols * kk];
-            for r in 0..rows {
-                let y = y0 + r;
-                for xo in 0..cols {
-                    let row = &mut patches[(r * cols + xo) * kk..(r * cols + xo + 1) * kk];
-                    for dy in 0..k {
-                        let sy = y as isize + dy as isize - pad as isize;
-                        if sy < 0 || sy >= h as isize {
-                            continue;
-                        }
-                        for dx in 0..k {
-                            let sx = xo as isize + dx as isize - pad as isize;
-                            if sx < 0 || sx >= w as isize {
+            SCRATCH.with_borrow_mut(|(patches, conv)| {
+                patches.resize(rows * cols * kk, 0.0);
+                conv.resize(rows * cols * co, 0.0);
+                for r in 0..rows {
+                    let y = y0 + r;
+                    for xo in 0..cols {
+                        let row = &mut patches[(r * cols + xo) * kk..(r * cols + xo + 1) * kk];
+                        // Source columns xo − pad … xo − pad + k − 1, clipped to the image.
+                        let (x_lo, x_hi) = (xo.saturating_sub(pad), (xo + k - pad).min(w));
+                        let skip = (pad - xo.min(pad)) * ci;
+                        for dy in 0..k {
+                            let dst = &mut row[dy * k * ci..(dy + 1) * k * ci];
+                            let sy = (y + dy).wrapping_sub(pad);
+                            if sy >= h {
+                                dst.fill(0.0);
                                 continue;
                             }
-                            let from = (sy as usize * w + sx as usize) * ci;
-                            row[(dy * k + dx) * ci..(dy * k + dx + 1) * ci].copy_from_slice(&src[from..from + ci]);
+                            let from = &src[(sy * w + x_lo) * ci..(sy * w + x_hi) * ci];
+                            dst[..skip].fill(0.0);
+                            dst[skip..skip + from.len()].copy_from_slice(from);
+                            dst[skip + from.len()..].fill(0.0);
                         }
                     }
                 }
-            }
-            let mut conv = vec![0.0f32; rows * cols * co];
-            matmul(&mut conv, &patches, &b.weights, rows * cols, kk, co, false);
-            // Bias and leaky ReLU, then the 2×2 max.
-            let slope = self.slope;
-            for (py, out_row) in dst.chunks_mut(pw * co).enumerate() {
-                for px in 0..pw {
-                    for c in 0..co {
-                        let at = |r: usize, xo: usize| {
-                            let v = conv[((2 * py + r) * cols + 2 * px + xo) * co + c] + b.bias[c];
-                            if v >= 0.0 { v } else { v * slope }
-                        };
-                        out_row[px * co + c] = at(0, 0).max(at(0, 1)).max(at(1, 0)).max(at(1, 1));
-                    }
-                }
-            }
+                matmul(conv, patches, &b.weights, rows * cols, kk, co, false);
+                pool_into(dst, conv, &b.bias, pw, cols, co, self.slope);
+            });
         });
         out
+    }
+}
+
+thread_local! {
+    /// Each thread's im2col and convolution buffers, reused from band to band.
+    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// Bias and leaky ReLU of the convolution rows `conv` (`cols` wide, channels-last),
+/// then their 2×2 max into the pooled rows `dst` (`pw` wide).
+fn pool_into(dst: &mut [f32], conv: &[f32], bias: &[f32], pw: usize, cols: usize, co: usize, slope: f32) {
+    for (py, out_row) in dst.chunks_mut(pw * co).enumerate() {
+        for px in 0..pw {
+            for c in 0..co {
+                let at = |r: usize, xo: usize| {
+                    let v = conv[((2 * py + r) * cols + 2 * px + xo) * co + c] + bias[c];
+                    if v >= 0.0 { v } else { v * slope }
+                };
+                out_row[px * co + c] = at(0, 0).max(at(0, 1)).max(at(1, 0)).max(at(1, 1));
+            }
+        }
     }
 }
 
