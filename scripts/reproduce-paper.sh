@@ -54,8 +54,24 @@ for s in dynamic white-wall unseen-dynamic; do
     "$dice" trajectory --model "$work/run" --data "$work/test-$s/tum" \
         --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello" \
         --plot "$figs/fig7-$s.png" --out "$work/trajectories-$s" | tee "$work/trajectory-$s.txt"
+    # Not a method: each class's second moment E[eeᵀ] measured on this very test set, what
+    # a covariance that knows only a frame's class gives (Table II's last row).
+    python3 - "$work/test-$s" <<'ORACLE'
+import csv, sys
+import numpy as np
+d = sys.argv[1]
+rows = list(csv.DictReader(open(f"{d}/labels.csv")))
+e = {r["frame"]: np.array([float(r[f"e{k}"]) for k in range(3)]) for r in rows}
+second = {c: np.mean([np.outer(e[r["frame"]], e[r["frame"]]) for r in rows if r["class"] == c], axis=0)
+          for c in {r["class"] for r in rows}}
+with open(f"{d}/tum/class-oracle.csv", "w") as out:
+    out.write("frame," + ",".join(f"cov_{i}_{j}" for i in range(3) for j in range(i, 3)) + "\n")
+    for r in rows:
+        m = second[r["class"]]
+        out.write(r["frame"].replace("frames/", "rgb/") + "," + ",".join(f"{m[i, j]:e}" for i in range(3) for j in range(i, 3)) + "\n")
+ORACLE
     "$dice" trajectory --model "$work/run" --data "$work/test-$s/tum" \
-        --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello" --json > "$work/trajectory-$s.json"
+        --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello,file:$work/test-$s/tum/class-oracle.csv" --json > "$work/trajectory-$s.json"
 done
 python3 - "$work" "$out" "$out2" "$out3" "$figs" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))" <<'PY'
 import json, os, sys
@@ -64,6 +80,8 @@ sets = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic",
 names = {"dice": "dice", "constant": "constant", "cello": "CELLO"}
 evals = {s: json.load(open(f"{work}/eval-{s}.json"))["methods"] for s, _ in sets}
 def label(m):
+    if m.endswith("class-oracle.csv"):
+        return "class oracle"
     return "Cramér–Rao" if m.startswith("file:") else names.get(m, m)
 order = ["constant", "Cramér–Rao", "CELLO", "dice"]
 def markdown(header, rows):
@@ -105,13 +123,15 @@ print("\n".join(lines))
 
 trajs = {s: json.load(open(f"{work}/trajectory-{s}.json"))["methods"] for s, _ in sets}
 def table2(fmt):
-    return per_set(trajs, ["odometry"] + order, fmt)
+    return per_set(trajs, ["odometry"] + order + ["class oracle"], fmt)
 lines = [
     "# Table II on the simulated visual-odometry sensor",
     "",
     "Produced by `scripts/reproduce-paper.sh` with the model of table 1: each test set's odometry",
     "closed onto the true motion from its first frame to its last (σ = 1 mm, 1 mrad) with each",
-    "method's covariances (Eq. 17, `dice trajectory`); odometry is the dead-reckoned chain.",
+    "method's covariances (Eq. 17, `dice trajectory`); odometry is the dead-reckoned chain. The class",
+    "oracle is not a method: each frame gets its class's (clean, blank, occluded) second moment of the",
+    "error measured on the test set itself: what a covariance that knows only each frame's class gives.",
     "",
     "Absolute position error, mean ± standard error over the poses (metres; lower is better):",
     "",
