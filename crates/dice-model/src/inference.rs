@@ -56,6 +56,14 @@ fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().convert::<f32>().try_to_vec::<f32>().expect("weights are f32")
 }
 
+/// SplitMix64's step: a well-mixed 64-bit hash.
+fn splitmix(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 /// C = A · B for row-major A (m × k), B (k × n), C (m × n).
 fn matmul(c: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize, parallel: bool) {
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
@@ -142,6 +150,13 @@ impl FastNet {
     /// α for `n` images (`[n, h, w]` row-major), and if `channel_means`, the guard's
     /// features per image (each block's channel means, then the penultimate layer).
     pub fn forward(&self, images: &[f32], n: usize, channel_means: bool) -> (Vec<f32>, Vec<Vec<f32>>) {
+        let (mut alpha, means) = self.forward_sampled(images, n, channel_means, None);
+        (alpha.pop().expect("one α"), means)
+    }
+
+    /// As [`Self::forward`], with `mc = Some((T, rate))`: α under T dropout masks
+    /// (Monte-Carlo dropout), one `[n, q]` block per draw.
+    pub fn forward_sampled(&self, images: &[f32], n: usize, channel_means: bool, mc: Option<(usize, f32)>) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
         let mut x = images.to_vec();
         let mut means: Vec<Vec<f32>> = vec![Vec::new(); if channel_means { n } else { 0 }];
         for block in &self.convs {
@@ -175,14 +190,51 @@ impl FastNet {
                 }
             }
         }
-        let mut alpha = self.dense(&self.output, &x, n);
+        let alpha = self.head(&x, n);
+        let alpha = match mc {
+            None => vec![alpha],
+            Some((samples, rate)) => self.dropout_samples(&x, n, samples, rate),
+        };
+        (alpha, means)
+    }
+
+    /// α from penultimate features `x` (`n` rows): the output layer and the limits on d.
+    fn head(&self, x: &[f32], n: usize) -> Vec<f32> {
+        let mut alpha = self.dense(&self.output, x, n);
         let q = self.output.d_out;
         for row in alpha.chunks_mut(q) {
             for d in &mut row[q - self.p..] {
                 *d = d.clamp(self.d_limits.0, self.d_limits.1);
             }
         }
-        (alpha, means)
+        alpha
+    }
+
+    /// Monte-Carlo dropout (Gal and Ghahramani, ICML 2016): α under `samples` draws
+    /// of the dropout mask (each unit kept with probability 1 − `rate`, scaled by
+    /// 1/(1 − `rate`)), as in training. A frame's masks are drawn from a hash of its
+    /// features, so a frame gets the same prediction in any batch.
+    fn dropout_samples(&self, x: &[f32], n: usize, samples: usize, rate: f32) -> Vec<Vec<f32>> {
+        let r = x.len() / n;
+        let keep = 1.0 - rate;
+        let seeds: Vec<u64> = x.chunks(r).map(|f| f.iter().fold(0x243F_6A88_85A3_08D3, |h, v| splitmix(h ^ v.to_bits() as u64))).collect();
+        (0..samples)
+            .map(|t| {
+                let masked: Vec<f32> = x
+                    .chunks(r)
+                    .zip(&seeds)
+                    .flat_map(|(f, &seed)| {
+                        let mut state = splitmix(seed ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                        f.iter().map(move |&v| {
+                            state = splitmix(state);
+                            let u = (state >> 40) as f32 / (1u64 << 24) as f32;
+                            if u < keep { v / keep } else { 0.0 }
+                        })
+                    })
+                    .collect();
+                self.head(&masked, n)
+            })
+            .collect()
     }
 
     fn dense(&self, d: &Dense, x: &[f32], n: usize) -> Vec<f32> {
@@ -330,6 +382,38 @@ mod tests {
             assert!(relative_gap(&alpha, &want) < 1e-5, "case {i}: α {:?} vs {:?}", &alpha[..6], &want[..6]);
             let features: Vec<f32> = features.concat();
             assert!(relative_gap(&features, &want_features) < 1e-5, "case {i}: features differ");
+        }
+    }
+
+    #[test]
+    fn dropout_draws_average_to_the_exact_expectation_over_masks() {
+        use crate::covariance::alpha_to_cov;
+        let device = Device::flex();
+        // Three hidden units: the 2³ masks of dropout 0.5 are equally likely.
+        let cfg = NetworkConfig { input_height: 4, input_width: 4, conv_channels: vec![], hidden: 3, dropout: 0.5, ..Default::default() };
+        let p = 2;
+        let fast = FastNet::from_net(&DiceNet::new(&cfg, p, &device), &cfg, p);
+        let image = pseudo_random(16, 7);
+        let cov = |a: &[f32]| alpha_to_cov(&a.iter().map(|&v| v as f64).collect::<Vec<_>>(), p);
+        // Exact: the hidden activations under each mask, through the output layer.
+        let hidden = fast.hidden.as_ref().unwrap();
+        let mut h = fast.dense(hidden, &image, 1);
+        h.iter_mut().for_each(|v| *v = if *v >= 0.0 { *v } else { *v * fast.slope });
+        let mut exact = nalgebra::DMatrix::zeros(p, p);
+        for mask in 0..8u32 {
+            let masked: Vec<f32> = h.iter().enumerate().map(|(j, v)| if mask >> j & 1 == 1 { v / 0.5 } else { 0.0 }).collect();
+            exact += cov(&fast.head(&masked, 1)) / 8.0;
+        }
+        let (draws, _) = fast.forward_sampled(&image, 1, false, Some((20000, 0.5)));
+        let mean = draws.iter().map(|a| cov(a)).fold(nalgebra::DMatrix::zeros(p, p), |acc, r| acc + r) / draws.len() as f64;
+        assert!((&mean - &exact).norm() < 0.03 * exact.norm(), "{mean} vs {exact}");
+        // A frame's draws do not depend on the batch it is in.
+        let pair: Vec<f32> = pseudo_random(16, 8).into_iter().chain(image.iter().copied()).collect();
+        let (in_pair, _) = fast.forward_sampled(&pair, 2, false, Some((5, 0.5)));
+        let (alone, _) = fast.forward_sampled(&image, 1, false, Some((5, 0.5)));
+        let q = 3;
+        for (a, b) in in_pair.iter().zip(&alone) {
+            assert!(relative_gap(&a[q..], b) < 1e-6);
         }
     }
 }

@@ -9,6 +9,7 @@
 //! R = (1/M) Σ R_m, exactly. The arithmetic mean is the right rule: where the
 //! members disagree it is dominated by the widest, so disagreement widens R
 //! (a geometric or harmonic mean would let one over-confident member narrow it).
+//! Monte-Carlo dropout (`mc_dropout_samples`) treats each dropout draw as a member.
 
 use std::path::{Path, PathBuf};
 
@@ -45,6 +46,10 @@ pub struct ModelMeta {
     /// Members M of the deep ensemble (1: a single network, the paper).
     #[serde(default = "one")]
     pub ensemble: usize,
+    /// Monte-Carlo dropout draws T per prediction (0: none, the paper); R is the mean
+    /// of the T (times M) covariances, as for an ensemble.
+    #[serde(default)]
+    pub mc_dropout_samples: usize,
 }
 
 fn one() -> usize {
@@ -67,7 +72,7 @@ impl ModelMeta {
                 error_scale[k]
             )));
         }
-        Ok(Self { format_version: MODEL_FORMAT_VERSION, p: error_scale.len(), network, error_scale, ensemble: 1 })
+        Ok(Self { format_version: MODEL_FORMAT_VERSION, p: error_scale.len(), network, error_scale, ensemble: 1, mc_dropout_samples: 0 })
     }
 }
 
@@ -120,13 +125,13 @@ impl TrainedModel {
                 ),
             ));
         }
-        let ensemble = meta.ensemble;
+        let (ensemble, mc) = (meta.ensemble, meta.mc_dropout_samples);
         let mut meta = ModelMeta::new(meta.network, meta.error_scale)
             .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
         if ensemble == 0 {
             return Err(ModelError::Corrupt(mp, "ensemble must be at least 1".into()));
         }
-        meta.ensemble = ensemble;
+        (meta.ensemble, meta.mc_dropout_samples) = (ensemble, mc);
         let members = (1..=ensemble)
             .map(|m| {
                 let net = DiceNet::new(&meta.network, meta.p, device);
@@ -164,11 +169,12 @@ impl TrainedModel {
         let mut out = Prediction { alpha: Vec::with_capacity(images.len() / frame), features: Vec::new() };
         for chunk in images.chunks(frame * batch.max(1)) {
             let n = chunk.len() / frame;
-            let mut alphas = Vec::with_capacity(self.fast.len());
+            let mc = (self.meta.mc_dropout_samples > 0).then(|| (self.meta.mc_dropout_samples, self.meta.network.dropout as f32));
+            let mut alphas = Vec::new();
             for (m, net) in self.fast.iter().enumerate() {
-                let (alpha, features) = net.forward(chunk, n, keep_features && m == 0);
+                let (alpha, features) = net.forward_sampled(chunk, n, keep_features && m == 0, mc);
                 out.features.extend(features);
-                alphas.push(alpha);
+                alphas.extend(alpha);
             }
             for i in 0..n {
                 let mut members = Vec::with_capacity(alphas.len());
@@ -203,7 +209,8 @@ impl TrainedModel {
 
 }
 
-/// α of the members' mixture covariance R = (1/M) Σ R_m (the α itself for one member).
+/// α of the members' (or dropout draws') mixture covariance R = (1/M) Σ R_m (the α
+/// itself for one).
 fn mixture_alpha(mut members: Vec<Vec<f64>>, p: usize) -> Vec<f64> {
     if members.len() == 1 {
         return members.pop().expect("one member");

@@ -211,6 +211,9 @@ pub struct TrainConfig {
     /// networks trained in turn with seeds seed, seed + 1, … on the same split,
     /// predicting the mean of their covariances (1: one network, the paper).
     pub ensemble: usize,
+    /// Monte-Carlo dropout at prediction time (Gal and Ghahramani, 2016): this many
+    /// draws of the dropout mask per frame, R the mean of their covariances (0: none).
+    pub mc_dropout_samples: usize,
 }
 
 impl Default for TrainConfig {
@@ -229,6 +232,7 @@ impl Default for TrainConfig {
             gradient_clip_norm: None,
             guard: GuardConfig::default(),
             ensemble: 1,
+            mc_dropout_samples: 0,
         }
     }
 }
@@ -270,6 +274,9 @@ impl TrainConfig {
         }
         if self.ensemble == 0 {
             return Err("ensemble must be at least 1".into());
+        }
+        if self.mc_dropout_samples > 0 && self.network.dropout == 0.0 {
+            return Err("mc_dropout_samples needs network.dropout above 0".into());
         }
         let g = &self.guard;
         if g.neighbours == 0 || g.reference_frames < g.neighbours {

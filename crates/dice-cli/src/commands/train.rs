@@ -344,7 +344,7 @@ fn start_run(
     if let Some(m) = &cfg.mirror {
         m.check_dimension(data.p).map_err(|e| anyhow::anyhow!("the config's {e} ({})", data.source.display()))?;
     }
-    meta.ensemble = cfg.ensemble;
+    (meta.ensemble, meta.mc_dropout_samples) = (cfg.ensemble, cfg.mc_dropout_samples);
     let prep = prepare(cfg, data, &meta, device)?;
     let run = RunDir::create(out)?;
     let _lock = run.lock()?;
