@@ -314,6 +314,20 @@ mod tests {
     }
 
     #[test]
+    fn epistemic_settings_are_checked() {
+        let parse = |text: &str| serde_json::from_str::<TrainConfig>(text).unwrap().validate();
+        assert!(parse(r#"{"ensemble": 3, "mc_dropout_samples": 20}"#).is_ok());
+        assert!(parse(r#"{"ensemble": 0}"#).unwrap_err().contains("ensemble"));
+        let err = parse(r#"{"network": {"dropout": 0.0}, "mc_dropout_samples": 20}"#).unwrap_err();
+        assert!(err.contains("mc_dropout_samples") && err.contains("dropout"), "{err}");
+        assert!(parse(r#"{"guard": {"quantile": 1.5}}"#).unwrap_err().contains("guard.quantile"));
+        assert!(parse(r#"{"guard": {"neighbours": 10, "reference_frames": 5}}"#).unwrap_err().contains("neighbours"));
+        // Member m trains with seed + m − 1.
+        let cfg: TrainConfig = serde_json::from_str(r#"{"seed": 7}"#).unwrap();
+        assert_eq!((cfg.for_member(1).seed, cfg.for_member(3).seed), (7, 9));
+    }
+
+    #[test]
     fn bundled_configs_load() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
         let paper = TrainConfig::load(&dir.join("paper.json")).unwrap();
