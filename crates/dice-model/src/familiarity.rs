@@ -1,5 +1,5 @@
 //! The familiarity guard: how far an input lies from the training set in the
-//! network's penultimate feature space, and the covariance widened where it is far.
+//! network's own features, and the covariance widened where it is far.
 //!
 //! The paper's network predicts aleatoric noise only (Sec. III): on an input unlike
 //! its training set it may predict a small covariance where the sensor fails. The
@@ -21,6 +21,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::ModelError;
+use crate::inference::matmul;
 
 /// The least τ, in standardised feature units (where typical distances are of order 1).
 pub const MIN_THRESHOLD: f64 = 1e-6;
@@ -121,27 +122,15 @@ impl Familiarity {
         const BLOCK: usize = 256;
         let r = self.mean.len();
         let m = self.reference.len();
-        let refs: Vec<f32> = self.reference.iter().flatten().copied().collect();
+        // Rᵀ, r × m row-major, for the product Z Rᵀ.
+        let refs_t: Vec<f32> = (0..r).flat_map(|j| self.reference.iter().map(move |v| v[j])).collect();
         let ref_norms: Vec<f32> = self.reference.iter().map(|v| v.iter().map(|x| x * x).sum()).collect();
         let mut out = Vec::with_capacity(features.len());
         for block in features.chunks(BLOCK) {
             let z: Vec<f32> = block.iter().flat_map(|f| self.standardise(f)).collect();
             let n = block.len();
             let mut dot = vec![0.0f32; n * m];
-            // SAFETY: dot is n×m (row stride m), z is n×r (row stride r) and refs is
-            // m×r, read as its transpose r×m (row stride 1, column stride r); all in bounds.
-            unsafe {
-                gemm::gemm(
-                    n, m, r,
-                    dot.as_mut_ptr(), 1, m as isize,
-                    false,
-                    z.as_ptr(), 1, r as isize,
-                    refs.as_ptr(), r as isize, 1,
-                    0.0, 1.0,
-                    false, false, false,
-                    gemm::Parallelism::Rayon(0),
-                );
-            }
+            matmul(&mut dot, &z, &refs_t, n, r, m, true);
             let rows: Vec<f64> = dot
                 .par_chunks(m)
                 .zip(z.par_chunks(r))

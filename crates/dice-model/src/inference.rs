@@ -65,7 +65,7 @@ fn splitmix(x: u64) -> u64 {
 }
 
 /// C = A · B for row-major A (m × k), B (k × n), C (m × n).
-fn matmul(c: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize, parallel: bool) {
+pub(crate) fn matmul(c: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize, parallel: bool) {
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
     let parallelism = if parallel { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
     // SAFETY: the three buffers hold the row-major matrices asserted above.

@@ -78,19 +78,12 @@ fn predict_into(
     let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
     super::for_each_chunk(set, h, w, |start, images| {
         let chunk = super::predict_chunk(model, guard, &images, batch)?;
-        match &chunk.guarded {
-            None => {
-                for (k, r) in chunk.dice.iter().enumerate() {
-                    csv.write(&super::frame_key(set, start + k), r, &[])?;
-                }
-            }
-            Some((guarded, phi)) => {
-                for (k, (r, f)) in guarded.iter().zip(phi).enumerate() {
-                    csv.write(&super::frame_key(set, start + k), r, &[*f])?;
-                }
-            }
+        // With the guard: its covariances, and each frame's φ as the extra column.
+        let (covs, phi) = chunk.guarded.unwrap_or((chunk.dice, Vec::new()));
+        for (k, r) in covs.iter().enumerate() {
+            csv.write(&super::frame_key(set, start + k), r, phi.get(k..=k).unwrap_or(&[]))?;
         }
-        pb.inc(chunk.dice.len() as u64);
+        pb.inc(covs.len() as u64);
         Ok(())
     })
 }
