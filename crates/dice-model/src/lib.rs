@@ -8,6 +8,7 @@
 //!
 //! Nothing here prints or exits; errors are [`ModelError`].
 
+pub mod conv_block;
 pub mod covariance;
 pub mod familiarity;
 pub mod inference;

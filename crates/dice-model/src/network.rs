@@ -10,7 +10,6 @@
 
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{
     Dropout, DropoutConfig, LeakyRelu, LeakyReluConfig, Linear, LinearConfig,
     PaddingConfig2d,
@@ -18,6 +17,7 @@ use burn::nn::{
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use crate::conv_block::conv_block;
 use crate::covariance::n_params;
 
 /// The architecture, as stored in a run directory's `model.json` and in the
@@ -136,7 +136,6 @@ pub struct NetParts {
 #[derive(Module, Debug)]
 pub struct DiceNet {
     convs: Vec<Conv2d>,
-    pool: MaxPool2d,
     activation: LeakyRelu,
     hidden: Option<Linear>,
     dropout: Dropout,
@@ -169,7 +168,6 @@ impl DiceNet {
         };
         Self {
             convs,
-            pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
             activation: LeakyReluConfig::new().with_negative_slope(config.leaky_slope).init(),
             hidden,
             dropout: DropoutConfig::new(config.dropout).init(),
@@ -214,7 +212,7 @@ impl DiceNet {
         let mut x = images;
         let mut means = Vec::new();
         for conv in &self.convs {
-            x = self.pool.forward(self.activation.forward(conv.forward(x)));
+            x = conv_block(conv, x, self.activation.negative_slope);
             if channel_means {
                 means.push(x.clone().mean_dim(3).mean_dim(2).flatten(1, 3));
             }
