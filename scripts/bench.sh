@@ -64,5 +64,6 @@ n = dice["infer_batch256_frames_per_s"]
 print(f"familiarity guard, batch 256 (frames/s): {g:.1f} alone; network and guard together {1 / (1 / n + 1 / g):.1f}, {(1 / (1 / n + 1 / g)) / n:.2f} of the network alone")
 e2e = frames / seconds
 print(f"dice predict on {frames} 640x480 PNGs: {e2e:.1f} frames/s (median of 3, model loading included),")
-print(f"  {e2e / dice['decode_png_frames_per_s']:.2f} of decoding them alone ({dice['decode_png_frames_per_s']:.1f} frames/s); peak RSS {rss_mib:.0f} MiB")
+one, every = dice['decode_png_frames_per_s'], dice['decode_png_parallel_frames_per_s']
+print(f"  {e2e / one:.2f} of decoding them alone on one thread ({one:.1f} frames/s), {e2e / every:.2f} of decoding them on every core ({every:.1f} frames/s); peak RSS {rss_mib:.0f} MiB")
 PY

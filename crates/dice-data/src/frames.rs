@@ -5,8 +5,9 @@
 
 use std::path::Path;
 
-use image::imageops::FilterType;
-use image::{ImageBuffer, ImageReader, Limits, Luma};
+use std::cell::RefCell;
+
+use image::{ColorType, DynamicImage, ImageDecoder, ImageReader, Limits};
 use rayon::prelude::*;
 
 use crate::{DataError, Dataset};
@@ -16,6 +17,22 @@ pub const MAX_IMAGE_SIDE: u32 = 16_384;
 
 /// Decodes one image file and returns its `height × width` greyscale pixels in [0, 1].
 pub fn load_frame(path: &Path, height: usize, width: usize) -> Result<Vec<f32>, String> {
+    let mut out = vec![0.0; height * width];
+    load_frame_into(path, height, width, &mut out)?;
+    Ok(out)
+}
+
+thread_local! {
+    /// Each thread's decoded 8-bit pixels and resampling rows, reused from frame to frame
+    /// (a fresh 640×480 buffer per frame costs more in page faults than the resize).
+    static SCRATCH: RefCell<(Vec<u8>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// [`load_frame`] into `out` (`height × width`). An 8-bit greyscale file is decoded
+/// into a reused buffer and resampled from its bytes; any other is converted to
+/// luma first. Either way the result is `image`'s `to_luma32f` and
+/// `resize(…, FilterType::Triangle)`, value for value.
+pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]) -> Result<(), String> {
     let mut reader = ImageReader::open(path)
         .map_err(|e| format!("cannot open: {e}"))?
         .with_guessed_format()
@@ -23,15 +40,69 @@ pub fn load_frame(path: &Path, height: usize, width: usize) -> Result<Vec<f32>, 
     let mut limits = Limits::default();
     limits.max_image_width = Some(MAX_IMAGE_SIDE);
     limits.max_image_height = Some(MAX_IMAGE_SIDE);
-    reader.limits(limits);
-    let img = reader.decode().map_err(|e| format!("cannot decode the image: {e}"))?;
-    let grey: ImageBuffer<Luma<f32>, Vec<f32>> = img.to_luma32f();
-    let grey = if grey.width() as usize == width && grey.height() as usize == height {
-        grey
-    } else {
-        image::imageops::resize(&grey, width as u32, height as u32, FilterType::Triangle)
-    };
-    Ok(grey.into_raw().into_iter().map(|v| v.clamp(0.0, 1.0)).collect())
+    reader.limits(limits.clone());
+    let decode_error = |e: image::ImageError| format!("cannot decode the image: {e}");
+    let decoder = reader.into_decoder().map_err(decode_error)?;
+    limits.reserve(decoder.total_bytes()).map_err(decode_error)?;
+    let (w, h) = decoder.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    SCRATCH.with_borrow_mut(|(bytes, rows)| {
+        if decoder.color_type() == ColorType::L8 {
+            bytes.resize(w * h, 0);
+            decoder.read_image(bytes).map_err(decode_error)?;
+            // image's u8 → f32 conversion: v / 255.
+            resample_triangle(|i| bytes[i] as f32 / 255.0, w, h, width, height, rows, out);
+        } else {
+            let grey = DynamicImage::from_decoder(decoder).map_err(decode_error)?.to_luma32f();
+            resample_triangle(|i| grey.as_raw()[i], w, h, width, height, rows, out);
+        }
+        out.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
+        Ok(())
+    })
+}
+
+/// The first source sample and the normalised weights of each of `to` output samples
+/// resampled from `from`, as `image`'s `FilterType::Triangle`: the triangle kernel,
+/// widened by the ratio when shrinking (so that it averages the area), in the same
+/// f32 arithmetic.
+fn triangle_taps(from: usize, to: usize) -> Vec<(usize, Vec<f32>)> {
+    let ratio = from as f32 / to as f32;
+    let sratio = ratio.max(1.0);
+    (0..to)
+        .map(|o| {
+            let centre = (o as f32 + 0.5) * ratio;
+            let left = ((centre - sratio).floor() as i64).clamp(0, from as i64 - 1);
+            let right = ((centre + sratio).ceil() as i64).clamp(left + 1, from as i64);
+            let centre = centre - 0.5;
+            let mut weights: Vec<f32> = (left..right).map(|i| (1.0 - ((i as f32 - centre) / sratio).abs()).max(0.0)).collect();
+            let sum: f32 = weights.iter().sum();
+            weights.iter_mut().for_each(|w| *w /= sum);
+            (left as usize, weights)
+        })
+        .collect()
+}
+
+/// Resamples the `w × h` image `at(i)` (row-major) to `out` (`to_w × to_h`): rows
+/// first, then columns, as `image::imageops::resize` does (each sum in the same order).
+fn resample_triangle(at: impl Fn(usize) -> f32, w: usize, h: usize, to_w: usize, to_h: usize, rows: &mut Vec<f32>, out: &mut [f32]) {
+    if (w, h) == (to_w, to_h) {
+        out.iter_mut().enumerate().for_each(|(i, o)| *o = at(i));
+        return;
+    }
+    rows.clear();
+    rows.resize(to_h * w, 0.0);
+    for ((first, weights), row) in triangle_taps(h, to_h).into_iter().zip(rows.chunks_mut(w)) {
+        for (j, &wt) in weights.iter().enumerate() {
+            let src = (first + j) * w;
+            row.iter_mut().enumerate().for_each(|(x, r)| *r += at(src + x) * wt);
+        }
+    }
+    let taps = triangle_taps(w, to_w);
+    for (row, dst) in rows.chunks(w).zip(out.chunks_mut(to_w)) {
+        for ((first, weights), d) in taps.iter().zip(dst.iter_mut()) {
+            *d = weights.iter().zip(&row[*first..]).fold(0.0, |t, (wt, v)| t + v * wt);
+        }
+    }
 }
 
 /// Refuses a frame that resolves outside `root` (through a symbolic link).
@@ -57,14 +128,12 @@ pub fn load_frames(dataset: &Dataset, height: usize, width: usize) -> Result<Vec
     let mut out = vec![0.0_f32; dataset.len() * frame];
     out.par_chunks_mut(frame).enumerate().try_for_each(|(i, dst)| {
         let path = dataset.frame_path(i);
-        let pixels = check_inside(&dataset.root, &path).and_then(|()| load_frame(&path, height, width)).map_err(|message| DataError::Frame {
+        check_inside(&dataset.root, &path).and_then(|()| load_frame_into(&path, height, width, dst)).map_err(|message| DataError::Frame {
             labels: dataset.source.clone(),
             line: (dataset.samples[i].line > 0).then_some(dataset.samples[i].line),
             frame: path.clone(),
             message,
-        })?;
-        dst.copy_from_slice(&pixels);
-        Ok(())
+        })
     })?;
     Ok(out)
 }
@@ -89,6 +158,31 @@ mod tests {
         let same = load_frame(&path, 8, 8).unwrap();
         assert_eq!(same[0], 0.0);
         assert_eq!(same[7], 1.0);
+    }
+
+    #[test]
+    fn frames_equal_images_own_greyscale_and_triangle_resize() {
+        use image::imageops::{FilterType, resize};
+        let dir = tempfile::tempdir().unwrap();
+        let mut state = 12345u32;
+        let mut byte = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 24) as u8
+        };
+        // (source w, h) → (target w, h): shrinking by 10, by odd ratios, enlarging, mixed.
+        for (i, &((sw, sh), (tw, th))) in [((640, 480), (64, 48)), ((37, 23), (8, 5)), ((3, 5), (8, 6)), ((20, 7), (6, 9)), ((9, 9), (9, 9))].iter().enumerate() {
+            let grey = image::GrayImage::from_fn(sw, sh, |_, _| image::Luma([byte()]));
+            let colour = image::RgbImage::from_fn(sw, sh, |_, _| image::Rgb([byte(), byte(), byte()]));
+            for (kind, img) in [("grey", image::DynamicImage::from(grey)), ("colour", image::DynamicImage::from(colour))] {
+                let path = dir.path().join(format!("{i}-{kind}.png"));
+                img.save(&path).unwrap();
+                let luma = img.to_luma32f();
+                let want: Vec<f32> = if (sw, sh) == (tw, th) { luma.into_raw() } else { resize(&luma, tw, th, FilterType::Triangle).into_raw() };
+                let want: Vec<f32> = want.into_iter().map(|v| v.clamp(0.0, 1.0)).collect();
+                let got = load_frame(&path, th as usize, tw as usize).unwrap();
+                assert_eq!(got, want, "{sw}x{sh} {kind} to {tw}x{th}");
+            }
+        }
     }
 
     #[test]

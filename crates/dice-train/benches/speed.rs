@@ -6,7 +6,8 @@
 //! of 7 timed runs after a warm-up; and the familiarity guard's search (4096
 //! reference frames of this network's guard features) at batch 256, beside the
 //! forward pass it follows. With `DICE_BENCH_FRAMES=DIR` it also times
-//! decoding DIR's PNG files alone (the `image` crate, as `dice predict` uses).
+//! decoding DIR's PNG files alone (`image::open`, greyscale), on one thread and
+//! on every core.
 //!
 //! Run with `cargo bench --workspace --bench speed`, or `scripts/bench.sh`,
 //! which runs the same network in JAX beside it and prints the ratios.
@@ -21,6 +22,7 @@ use burn::module::Module;
 use dice_model::inference::FastNet;
 use dice_model::{DiceNet, Familiarity};
 use dice_train::OptimizerConfig;
+use rayon::prelude::*;
 
 /// The `dice` binary's allocator (see crates/dice-cli/src/main.rs).
 #[global_allocator]
@@ -119,5 +121,12 @@ fn main() {
             }
         });
         println!("decode_png_frames_per_s {:.1}", files.len() as f64 / t);
+        // The same on every core, as `dice predict` decodes.
+        let t = median_seconds(|| {
+            files.par_iter().for_each(|f| {
+                std::hint::black_box(image::open(f).expect("a PNG").to_luma8());
+            });
+        });
+        println!("decode_png_parallel_frames_per_s {:.1}", files.len() as f64 / t);
     }
 }
