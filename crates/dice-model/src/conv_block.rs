@@ -154,14 +154,14 @@ fn col2im_add(s: &BlockShape, cols: &[f32], y0: usize, rows: usize, x: &mut [f32
 /// Bits of a pooled output's switch: which of the window's four (0..3), and 4 if its Z < 0.
 const NEGATIVE: u8 = 4;
 
-/// Offset in a band's row-major map (`w` wide) of window position `code & 3` at pooled column `px`.
+/// Offset from a 2×2 window's top-left corner, in a row-major map `w` wide, of its position `code & 3`.
 fn window_offset(code: u8, w: usize) -> usize {
     (code as usize >> 1 & 1) * w + (code as usize & 1)
 }
 
 /// The block's forward pass on one frame, writing its pooled output and switches.
 fn forward_frame(s: &BlockShape, x: &[f32], weight: &[f32], bias: &[f32], slope: f32, out: &mut [f32], switches: &mut [u8], scratch: &mut (Vec<f32>, Vec<f32>)) {
-    let (_, pw) = s.pooled();
+    let (ph, pw) = s.pooled();
     let (cols, z) = scratch;
     for (y0, rows) in s.bands() {
         let n = rows * s.w;
@@ -174,7 +174,7 @@ fn forward_frame(s: &BlockShape, x: &[f32], weight: &[f32], bias: &[f32], slope:
         gemm_strided(z, s.c_out, n, s.taps(), weight, (s.taps(), 1), cols, (n, 1), true);
         for (c, zc) in z.chunks(n).enumerate() {
             for pr in 0..rows / 2 {
-                let at = (c * s.pooled().0 + y0 / 2 + pr) * pw;
+                let at = (c * ph + y0 / 2 + pr) * pw;
                 for px in 0..pw {
                     let base = 2 * pr * s.w + 2 * px;
                     let (mut best, mut code) = (zc[base], 0u8);
@@ -195,10 +195,9 @@ fn forward_frame(s: &BlockShape, x: &[f32], weight: &[f32], bias: &[f32], slope:
 
 /// The block's backward pass on one frame: adds to `gw` and `gb`, and writes ∂L/∂x into `gx` if given.
 #[allow(clippy::too_many_arguments)]
-fn backward_frame(s: &BlockShape, x: &[f32], weight: &[f32], slope: f32, gy: &[f32], switches: &[u8], gx: Option<&mut [f32]>, gw: &mut [f32], gb: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>, Vec<f32>)) {
+fn backward_frame(s: &BlockShape, x: &[f32], weight: &[f32], slope: f32, gy: &[f32], switches: &[u8], mut gx: Option<&mut [f32]>, gw: &mut [f32], gb: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>, Vec<f32>)) {
     let (ph, pw) = s.pooled();
     let (cols, gz, gcols) = scratch;
-    let mut gx = gx;
     for (y0, rows) in s.bands() {
         let n = rows * s.w;
         gz.clear();
