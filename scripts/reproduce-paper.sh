@@ -49,7 +49,7 @@ trained=$(date +%s)
 for s in dynamic white-wall unseen-dynamic; do
     "$dice" eval --model "$work/run" --data "$work/test-$s" --guard --group-by class \
         --baseline "constant,file:$work/test-$s/cramer-rao.csv,cello" | tee "$work/eval-$s.txt"
-    "$dice" eval --model "$work/run" --data "$work/test-$s" --guard --group-by class \
+    "$dice" eval --model "$work/run" --data "$work/test-$s" --guard --group-by class --each-member \
         --baseline "constant,file:$work/test-$s/cramer-rao.csv,cello" --json > "$work/eval-$s.json"
     "$dice" trajectory --model "$work/run" --data "$work/test-$s/tum" \
         --baseline "constant,file:$work/test-$s/tum/cramer-rao.csv,cello" \
@@ -80,6 +80,8 @@ sets = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic",
 names = {"dice": "dice", "constant": "constant", "cello": "CELLO"}
 evals = {s: json.load(open(f"{work}/eval-{s}.json"))["methods"] for s, _ in sets}
 def label(m):
+    if m.startswith("dice#"):
+        return f"dice, network {m[5:]} alone"
     if m.endswith("class-oracle.csv"):
         return "class oracle"
     return "Cramér–Rao" if m.startswith("file:") else names.get(m, m)
@@ -91,8 +93,9 @@ def per_set(results, names, cell):
     """One row per method name, one column per test set, cell(method's result) in each."""
     return markdown(["method"] + [t for _, t in sets],
                     [(n, [cell(next(m for m in results[s] if label(m["method"]) == n)) for s, _ in sets]) for n in names])
-def table(key, fmt):
-    return per_set(evals, order, lambda m: "-" if m[key] is None else fmt.format(m[key]))
+members = [label(m["method"]) for m in evals["dynamic"] if m["method"].startswith("dice#")]
+def table(key, fmt, extra=()):
+    return per_set(evals, order + list(extra), lambda m: "-" if m[key] is None else fmt.format(m[key]))
 lines = [
     "# Table I on the simulated visual-odometry sensor",
     "",
@@ -106,9 +109,10 @@ lines = [
     open(f"{work}/sensor.txt").read().rstrip(),
     "```",
     "",
-    "Mean log-likelihood of the test errors (nats; higher is better):",
+    f"Mean log-likelihood of the test errors (nats; higher is better). dice is the ensemble of {len(members)}",
+    "networks that configs/vo.json trains (seeds 0, 1, …, on the same data); the last rows score each alone:",
     "",
-    *table("ll", "{:.2f}"),
+    *table("ll", "{:.2f}", members),
     "",
     "Mean LL of the worst tenth of the test errors:",
     "",

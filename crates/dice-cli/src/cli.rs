@@ -216,6 +216,10 @@ pub struct Eval {
     /// this column of labels.csv (`dice simulate vo` writes `class`: clean, blank, occluded).
     #[arg(long, value_name = "COLUMN")]
     pub group_by: Option<String>,
+    /// Also score each network of an ensemble on its own, as the methods
+    /// `dice#1` … `dice#M`: what the ensemble gains over its members.
+    #[arg(long)]
+    pub each_member: bool,
     /// Frames per network batch.
     #[arg(long, default_value_t = 256)]
     pub batch_size: usize,

@@ -462,6 +462,15 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
         differs |= r.iter().zip(r1).any(|(a, b)| (a - b).abs() > 1e-6 * b.abs());
     }
     assert!(differs);
+    // Each member scored alone: the first is the single network of the same seed.
+    let ll = |table: &str, method: &str| -> f64 {
+        let line = table.lines().find(|l| l.split_whitespace().next() == Some(method)).unwrap_or_else(|| panic!("no {method} row in {table}"));
+        line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    };
+    let members = ok(&["eval", "--model", s(&straight), "--data", s(&data), "--each-member"]);
+    let alone = ok(&["eval", "--model", s(&single), "--data", s(&data)]);
+    assert_eq!(ll(&members, "dice#1"), ll(&alone, "dice"), "{members}");
+    assert_ne!(ll(&members, "dice#2"), ll(&members, "dice#1"), "{members}");
     // A damaged member is refused like a damaged model.
     std::fs::write(straight.join("member-2/model.bpk"), b"broken").unwrap();
     let err = fails(&["predict", "--model", s(&straight), s(&data)]);

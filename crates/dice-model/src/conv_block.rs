@@ -17,8 +17,9 @@
 //!   ∂L/∂b += Σ ∂L/∂Z, and, where x needs a gradient, ∂L/∂Xᵀ = Wᵀ ∂L/∂Z folded
 //!   back onto the input (col2im).
 //!
-//! The frames of a batch run in parallel; the weight gradients are summed per
-//! thread and then over threads. [`conv_block`] uses it on flex devices and
+//! The frames of a batch run in parallel; the weight gradients are summed over
+//! fixed groups of frames and then over the groups in order, so that they do
+//! not depend on the number of threads. [`conv_block`] uses it on flex devices and
 //! falls back to [`reference_conv_block`], the composition of Burn's
 //! operations, elsewhere; the tests check the two agree, values and gradients.
 
@@ -242,30 +243,35 @@ pub fn forward(s: &BlockShape, n: usize, x: &[f32], weight: &[f32], bias: &[f32]
     (out, switches)
 }
 
+/// Frames whose weight gradients are summed together before the chunks' sums are
+/// added in order: a fixed grouping, so that the sum, and so training, is the same
+/// bit for bit on any number of threads (a resumed run repeats the uninterrupted one).
+const FRAMES_PER_SUM: usize = 16;
+
 /// Gradients of the block on `n` frames from ∂L/∂y: (∂L/∂x if `want_gx`, ∂L/∂W, ∂L/∂b).
 pub fn backward(s: &BlockShape, n: usize, x: &[f32], weight: &[f32], slope: f32, gy: &[f32], switches: &[u8], want_gx: bool) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
     assert_eq!((x.len(), gy.len(), switches.len()), (n * s.in_len(), n * s.out_len(), n * s.out_len()));
     let mut gx = if want_gx { vec![0.0f32; n * s.in_len()] } else { Vec::new() };
-    let gx_frames: Vec<Option<&mut [f32]>> = if want_gx { gx.chunks_mut(s.in_len().max(1)).map(Some).collect() } else { (0..n).map(|_| None).collect() };
+    let mut gx_frames: Vec<Option<&mut [f32]>> = if want_gx { gx.chunks_mut(s.in_len().max(1)).map(Some).collect() } else { (0..n).map(|_| None).collect() };
     let zeros = || (vec![0.0f32; s.c_out * s.taps()], vec![0.0f32; s.c_out]);
-    let (gw, gb) = gx_frames
-        .into_par_iter()
+    let sums: Vec<(Vec<f32>, Vec<f32>)> = gx_frames
+        .par_chunks_mut(FRAMES_PER_SUM)
         .enumerate()
-        .with_min_len(4)
-        .fold(
-            || (zeros(), (Vec::new(), Vec::new(), Vec::new())),
-            |((mut gw, mut gb), mut scratch), (f, gxf)| {
+        .map(|(chunk, frames)| {
+            let ((mut gw, mut gb), mut scratch) = (zeros(), (Vec::new(), Vec::new(), Vec::new()));
+            for (j, gxf) in frames.iter_mut().enumerate() {
+                let f = chunk * FRAMES_PER_SUM + j;
                 let (xf, yf) = (&x[f * s.in_len()..(f + 1) * s.in_len()], f * s.out_len()..(f + 1) * s.out_len());
-                backward_frame(s, xf, weight, slope, &gy[yf.clone()], &switches[yf], gxf, &mut gw, &mut gb, &mut scratch);
-                ((gw, gb), scratch)
-            },
-        )
-        .map(|(g, _)| g)
-        .reduce(zeros, |(mut gw, mut gb), (w2, b2)| {
-            gw.iter_mut().zip(&w2).for_each(|(a, b)| *a += b);
-            gb.iter_mut().zip(&b2).for_each(|(a, b)| *a += b);
+                backward_frame(s, xf, weight, slope, &gy[yf.clone()], &switches[yf], gxf.as_deref_mut(), &mut gw, &mut gb, &mut scratch);
+            }
             (gw, gb)
-        });
+        })
+        .collect();
+    let (mut gw, mut gb) = zeros();
+    for (w2, b2) in &sums {
+        gw.iter_mut().zip(w2).for_each(|(a, b)| *a += b);
+        gb.iter_mut().zip(b2).for_each(|(a, b)| *a += b);
+    }
     (want_gx.then_some(gx), gw, gb)
 }
 
@@ -483,6 +489,22 @@ mod tests {
             assert!(relative_gap(&fused.1, &want.1) < 1e-5, "case {i}: ∂L/∂W");
             assert!(relative_gap(&fused.2, &want.2) < 1e-5, "case {i}: ∂L/∂b");
         }
+    }
+
+    #[test]
+    fn gradients_are_the_same_bit_for_bit_on_one_thread_and_on_several() {
+        let s = BlockShape { c_in: 3, c_out: 4, h: 8, w: 10, k: 5 };
+        let n = 37;
+        let (x, weight, bias) = (pseudo_random(n * s.in_len(), 1), pseudo_random(s.c_out * s.taps(), 2), pseudo_random(s.c_out, 3));
+        let gy = pseudo_random(n * s.out_len(), 4);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let (_, switches) = forward(&s, n, &x, &weight, &bias, 0.01);
+                backward(&s, n, &x, &weight, 0.01, &gy, &switches, true)
+            })
+        };
+        assert_eq!(run(1), run(3));
     }
 
     #[test]

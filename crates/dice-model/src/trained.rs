@@ -148,6 +148,13 @@ impl TrainedModel {
         Self { meta, fast }
     }
 
+    /// Network `m` (1-based) of the ensemble on its own, as a one-network model.
+    pub fn member(&self, m: usize) -> Option<Self> {
+        let fast = self.fast.get(m.checked_sub(1)?)?.clone();
+        let meta = ModelMeta { ensemble: 1, ..self.meta.clone() };
+        Some(Self { meta, fast: vec![fast] })
+    }
+
     /// Free parameters α, in the data's units, for `n` images stored row-major
     /// as `[n, height, width]` in `images`, evaluated `batch` at a time.
     pub fn predict_alpha(&self, images: &[f32], batch: usize) -> Result<Vec<Vec<f64>>, ModelError> {

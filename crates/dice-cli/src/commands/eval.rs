@@ -55,7 +55,14 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     }
 
     let guard = super::Guard::load_if(args.guard, &run)?;
-    let all = super::method_covariances(&run, &model, &data, &methods, guard.as_ref(), args.batch_size)?;
+    let mut all = super::method_covariances(&run, &model, &data, &methods, guard.as_ref(), args.batch_size)?;
+    if args.each_member {
+        for m in 1..=model.meta.ensemble {
+            let member = model.member(m).expect("m is a member");
+            let (_, covs) = super::method_covariances(&run, &member, &data, &[], None, args.batch_size)?.swap_remove(0);
+            all.push((format!("dice#{m}"), covs));
+        }
+    }
     let calibration: Option<super::Calibration> = if args.fit_scale { Some(run.read_json("calibration.json")?) } else { None };
     let mut rows = Vec::new();
     for (method, covs) in &all {
