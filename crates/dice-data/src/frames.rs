@@ -3,9 +3,8 @@
 //! when shrinking) filter, and scale to [0, 1]. Frames are decoded in parallel,
 //! once per run, into one contiguous `[n, height, width]` buffer.
 
-use std::path::Path;
-
 use std::cell::RefCell;
+use std::path::Path;
 
 use image::{ColorType, DynamicImage, ImageDecoder, ImageReader, Limits};
 use rayon::prelude::*;
@@ -46,6 +45,9 @@ pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]
     limits.reserve(decoder.total_bytes()).map_err(decode_error)?;
     let (w, h) = decoder.dimensions();
     let (w, h) = (w as usize, h as usize);
+    if w == 0 || h == 0 {
+        return Err(format!("the image is empty ({w}x{h} pixels)"));
+    }
     SCRATCH.with_borrow_mut(|(bytes, rows)| {
         if decoder.color_type() == ColorType::L8 {
             bytes.resize(w * h, 0);
