@@ -326,27 +326,10 @@ fn pool_into(dst: &mut [f32], conv: &[f32], bias: &[f32], pw: usize, cols: usize
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::{pseudo_random, relative_gap};
     use burn::module::Module;
     use burn::tensor::{Device, TensorData};
 
-    fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..n)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
-            })
-            .collect()
-    }
-
-    /// The largest |a − b| over max |b|.
-    fn relative_gap(a: &[f32], b: &[f32]) -> f32 {
-        assert_eq!(a.len(), b.len());
-        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs())) / scale
-    }
 
     #[test]
     fn matches_burns_forward_and_features_on_every_architecture() {

@@ -17,6 +17,31 @@ pub mod ldl;
 pub mod network;
 pub mod trained;
 
+#[cfg(test)]
+mod test_support {
+    //! Inputs and comparisons shared by the unit tests.
+
+    /// Deterministic pseudo-random values in [−1, 1) (xorshift64).
+    pub fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+            })
+            .collect()
+    }
+
+    /// The largest |a − b| over max |b|.
+    pub fn relative_gap(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs())) / scale
+    }
+}
+
 pub use network::{DiceNet, NetworkConfig};
 pub use familiarity::Familiarity;
 pub use trained::{ModelMeta, Prediction, TrainedModel};
