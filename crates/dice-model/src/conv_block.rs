@@ -112,44 +112,45 @@ fn valid_columns(w: usize, shift: isize) -> (usize, usize) {
     (lo, hi)
 }
 
-/// Xᵀ of conv rows `y0 .. y0 + rows` of one frame `x` (`[c_in, h, w]`):
-/// row (c, dy, dx) of `cols` (`taps × rows·w`) is the input shifted by (dy, dx) − k/2, zero outside.
-fn im2col(s: &BlockShape, x: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
+/// Calls `each` for every `w`-wide row of a band's Xᵀ (conv rows `y0 .. y0 + rows`,
+/// `taps × rows·w`) with its offset in Xᵀ and, where the frame row (`[c_in, h, w]`) it
+/// reads is inside the frame, the frame offset of column `lo` and the columns `lo..hi`
+/// that lie inside it. Row (c, dy, dx) is the input shifted by (dy, dx) − k/2, zero outside.
+fn for_each_band_source(s: &BlockShape, y0: usize, rows: usize, mut each: impl FnMut(usize, Option<(usize, usize, usize)>)) {
     let (k, pad, w) = (s.k, s.k / 2, s.w);
-    let n = rows * w;
-    for (tap, row) in cols[..s.taps() * n].chunks_mut(n).enumerate() {
+    for tap in 0..s.taps() {
         let (c, dy, dx) = (tap / (k * k), tap / k % k, tap % k);
         let (lo, hi) = valid_columns(w, dx as isize - pad as isize);
-        for (r, dst) in row.chunks_mut(w).enumerate() {
+        for r in 0..rows {
             let sy = (y0 + r + dy).wrapping_sub(pad);
-            if sy >= s.h {
-                dst.fill(0.0);
-                continue;
-            }
-            let src = &x[(c * s.h + sy) * w..(c * s.h + sy + 1) * w];
-            dst[..lo].fill(0.0);
-            dst[lo..hi].copy_from_slice(&src[lo + dx - pad..hi + dx - pad]);
-            dst[hi..].fill(0.0);
+            let at = (tap * rows + r) * w;
+            each(at, (sy < s.h).then(|| ((c * s.h + sy) * w + lo + dx - pad, lo, hi)));
         }
     }
 }
 
+/// Xᵀ of conv rows `y0 .. y0 + rows` of one frame `x` into `cols` ([`for_each_band_source`]).
+fn im2col(s: &BlockShape, x: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
+    for_each_band_source(s, y0, rows, |at, source| {
+        let dst = &mut cols[at..at + s.w];
+        match source {
+            None => dst.fill(0.0),
+            Some((from, lo, hi)) => {
+                dst[..lo].fill(0.0);
+                dst[lo..hi].copy_from_slice(&x[from..from + hi - lo]);
+                dst[hi..].fill(0.0);
+            }
+        }
+    });
+}
+
 /// The transpose of [`im2col`]: adds each row of `cols` back onto the input positions it was read from.
 fn col2im_add(s: &BlockShape, cols: &[f32], y0: usize, rows: usize, x: &mut [f32]) {
-    let (k, pad, w) = (s.k, s.k / 2, s.w);
-    let n = rows * w;
-    for (tap, row) in cols[..s.taps() * n].chunks(n).enumerate() {
-        let (c, dy, dx) = (tap / (k * k), tap / k % k, tap % k);
-        let (lo, hi) = valid_columns(w, dx as isize - pad as isize);
-        for (r, src) in row.chunks(w).enumerate() {
-            let sy = (y0 + r + dy).wrapping_sub(pad);
-            if sy >= s.h {
-                continue;
-            }
-            let dst = &mut x[(c * s.h + sy) * w + lo + dx - pad..(c * s.h + sy) * w + hi + dx - pad];
-            dst.iter_mut().zip(&src[lo..hi]).for_each(|(d, v)| *d += v);
+    for_each_band_source(s, y0, rows, |at, source| {
+        if let Some((to, lo, hi)) = source {
+            x[to..to + hi - lo].iter_mut().zip(&cols[at + lo..at + hi]).for_each(|(d, v)| *d += v);
         }
-    }
+    });
 }
 
 /// Bits of a pooled output's switch: which of the window's four (0..3), and 4 if its Z < 0.
