@@ -271,6 +271,41 @@ fn training_killed_at_each_crash_point_resumes_to_the_same_result() {
 }
 
 #[test]
+fn cosine_schedule_changes_the_steps_and_survives_a_crash() {
+    use std::os::unix::process::ExitStatusExt;
+    let tmp = tempfile::tempdir().unwrap();
+    let data = fixtures().join("light-test");
+    // tiny_config with a schedule: f = 1 is the constant step by the closed form.
+    let with_schedule = |name: &str, schedule: &str| {
+        let text = std::fs::read_to_string(tiny_config(tmp.path(), 3)).unwrap();
+        let path = tmp.path().join(format!("{name}.json"));
+        std::fs::write(&path, text.replacen('{', &format!(r#"{{"learning_rate_schedule": {schedule}, "#), 1)).unwrap();
+        path
+    };
+    let train = |cfg: &std::path::Path, run: &str| {
+        let run = tmp.path().join(run);
+        ok(&["train", "--config", s(cfg), "--data", s(&data), "--out", s(&run)]);
+        metrics_without_time(&run)
+    };
+    let constant = train(&tiny_config(tmp.path(), 3), "constant");
+    let flat = with_schedule("flat", r#"{"kind": "cosine", "final_fraction": 1.0}"#);
+    assert_eq!(train(&flat, "flat"), constant, "a cosine to f = 1 is the constant step");
+    let cosine = with_schedule("cosine", r#"{"kind": "cosine", "final_fraction": 0.01}"#);
+    let straight = train(&cosine, "cosine");
+    assert_ne!(straight, constant, "the schedule changes the steps");
+    // Killed in epoch 2 (batch 4 of 3 per epoch) and resumed: the same steps as straight through.
+    let run = tmp.path().join("killed");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dice"))
+        .args(["train", "--config", s(&cosine), "--data", s(&data), "--out", s(&run)])
+        .env("DICE_CRASH_AT", "batch#4")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.signal(), Some(9), "not killed: {}", String::from_utf8_lossy(&out.stderr));
+    ok(&["train", "--resume", s(&run)]);
+    assert_eq!(metrics_without_time(&run), straight);
+}
+
+#[test]
 fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("vo");

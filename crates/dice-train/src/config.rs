@@ -109,6 +109,53 @@ impl OptimizerConfig {
     }
 }
 
+/// How the step size changes over a run: a factor on the optimiser's
+/// `learning_rate` at each mini-batch, a function of the step's place in the
+/// whole run only, so a resumed run takes the uninterrupted run's steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum LearningRateSchedule {
+    /// `learning_rate` throughout (the paper).
+    #[default]
+    Constant,
+    /// Cosine annealing (Loshchilov and Hutter, ICLR 2017, without restarts):
+    /// η_t = η·(f + (1 − f)·½(1 + cos πt)), t running from 0 at the first
+    /// mini-batch to 1 at the last of the last epoch, so the last steps, which
+    /// pick the final and best models, are small and the epoch-to-epoch noise
+    /// of the validation NLL settles.
+    Cosine {
+        /// f: the last step's share of `learning_rate`.
+        #[serde(default = "default_final_fraction")]
+        final_fraction: f64,
+    },
+}
+
+fn default_final_fraction() -> f64 {
+    0.01
+}
+
+impl LearningRateSchedule {
+    /// The factor on `learning_rate` at `step` (0-based) of `steps` in the run.
+    pub fn factor(&self, step: usize, steps: usize) -> f64 {
+        match *self {
+            LearningRateSchedule::Constant => 1.0,
+            LearningRateSchedule::Cosine { final_fraction } => {
+                let t = if steps > 1 { step.min(steps - 1) as f64 / (steps - 1) as f64 } else { 0.0 };
+                final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        match *self {
+            LearningRateSchedule::Cosine { final_fraction } if !(final_fraction > 0.0 && final_fraction <= 1.0) => {
+                Err(format!("learning_rate_schedule.final_fraction must be in (0, 1], got {final_fraction}"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
 /// The sign of each error component (±1) under a mirror of the image, for the
 /// mirrors that map the sensor onto itself. For the planar visual odometry of
 /// Sec. V, whose errors (Δx, Δy, Δθ) are in the image's axes, mirroring left to
@@ -184,6 +231,8 @@ pub struct TrainConfig {
     pub network: NetworkConfig,
     /// The optimiser.
     pub optimizer: OptimizerConfig,
+    /// How the optimiser's step size changes over the epochs.
+    pub learning_rate_schedule: LearningRateSchedule,
     /// Mini-batch size (the paper: 500).
     pub batch_size: usize,
     /// Number of passes over the training set.
@@ -222,6 +271,7 @@ impl Default for TrainConfig {
             data: None,
             network: NetworkConfig::default(),
             optimizer: OptimizerConfig::default(),
+            learning_rate_schedule: LearningRateSchedule::Constant,
             batch_size: 500,
             epochs: 100,
             patience: None,
@@ -289,6 +339,7 @@ impl TrainConfig {
         if !(lr > 0.0 && lr.is_finite()) {
             return Err(format!("optimizer.learning_rate must be positive, got {lr}"));
         }
+        self.learning_rate_schedule.validate()?;
         Ok(())
     }
 }
@@ -325,6 +376,22 @@ mod tests {
         // Member m trains with seed + m − 1.
         let cfg: TrainConfig = serde_json::from_str(r#"{"seed": 7}"#).unwrap();
         assert_eq!((cfg.for_member(1).seed, cfg.for_member(3).seed), (7, 9));
+    }
+
+    #[test]
+    fn cosine_schedule_falls_from_one_to_the_final_fraction() {
+        let cosine: TrainConfig = serde_json::from_str(r#"{"learning_rate_schedule": {"kind": "cosine", "final_fraction": 0.1}}"#).unwrap();
+        let s = cosine.learning_rate_schedule;
+        // Closed forms at t = 0, ¼, ½, 1 (steps 0, 25, 50, 100 of 101): f + (1 − f)(1 + cos πt)/2.
+        let expected = [(0, 1.0), (25, 0.1 + 0.9 * (1.0 + 0.5f64.sqrt()) / 2.0), (50, 0.55), (100, 0.1)];
+        for (step, want) in expected {
+            assert!((s.factor(step, 101) - want).abs() < 1e-12, "step {step}: {} against {want}", s.factor(step, 101));
+        }
+        assert!((1..101).all(|k| s.factor(k, 101) < s.factor(k - 1, 101)), "not decreasing");
+        assert_eq!(LearningRateSchedule::Constant.factor(70, 101), 1.0);
+        assert_eq!(TrainConfig::default().learning_rate_schedule, LearningRateSchedule::Constant);
+        let bad = serde_json::from_str::<TrainConfig>(r#"{"learning_rate_schedule": {"kind": "cosine", "final_fraction": 0}}"#).unwrap();
+        assert!(bad.validate().unwrap_err().contains("final_fraction"));
     }
 
     #[test]

@@ -2,6 +2,10 @@
 //! the batch of ½(Σd + eᵀR⁻¹e), in the scaled error units of
 //! [`dice_model::ModelMeta::error_scale`].
 //!
+//! The step size at each mini-batch is the optimiser's `learning_rate` times the
+//! config's [`crate::LearningRateSchedule`] factor (constant, or cosine annealing
+//! over the whole run).
+//!
 //! Each epoch shuffles the training split with a seed derived from the run's
 //! seed and the epoch, and seeds dropout the same way, so an interrupted run
 //! resumed from its checkpoint repeats the uninterrupted one. After each epoch
@@ -167,6 +171,7 @@ pub fn fit(
     let bs = cfg.batch_size.min(n).max(1);
     let batches = n.div_ceil(bs);
     let lr = cfg.optimizer.learning_rate();
+    let steps = cfg.epochs * batches;
     for epoch in state.epochs_done + 1..=cfg.epochs {
         if let Some(p) = cfg.patience
             && let Some((_, best_epoch)) = state.best
@@ -191,7 +196,8 @@ pub fn fit(
                 return Err(TrainError::NonFinite { epoch, batch: b + 1, loss: value });
             }
             let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = optim.step(lr, net, grads);
+            let step = (epoch - 1) * batches + b;
+            net = optim.step(lr * cfg.learning_rate_schedule.factor(step, steps), net, grads);
             crash_point("batch");
             loss_sum += value * idx.len() as f64;
             on(Event::Batch { loss: value });
