@@ -50,6 +50,7 @@ pub struct FastNet {
     slope: f32,
     p: usize,
     d_limits: (f32, f32),
+    input_offset: f32,
 }
 
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
@@ -144,6 +145,7 @@ impl FastNet {
             slope: config.leaky_slope as f32,
             p,
             d_limits: (lo.max(-1e30) as f32, hi.min(1e30) as f32),
+            input_offset: parts.input_offset as f32,
         }
     }
 
@@ -157,7 +159,7 @@ impl FastNet {
     /// As [`Self::forward`], with `mc = Some((T, rate))`: α under T dropout masks
     /// (Monte-Carlo dropout), one `[n, q]` block per draw.
     pub fn forward_sampled(&self, images: &[f32], n: usize, channel_means: bool, mc: Option<(usize, f32)>) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
-        let mut x = images.to_vec();
+        let mut x: Vec<f32> = images.iter().map(|v| v - self.input_offset).collect();
         let mut means: Vec<Vec<f32>> = vec![Vec::new(); if channel_means { n } else { 0 }];
         for block in &self.convs {
             x = self.conv_block(block, &x, n);
@@ -347,7 +349,7 @@ mod tests {
                 ..Default::default()
             },
             NetworkConfig { input_height: 6, input_width: 7, conv_channels: vec![], hidden: 4, leaky_slope: 0.2, ..Default::default() },
-            NetworkConfig { input_height: 48, input_width: 64, conv_channels: vec![8, 8], hidden: 16, ..Default::default() },
+            NetworkConfig { input_height: 48, input_width: 64, conv_channels: vec![8, 8], hidden: 16, input_offset: 0.5, ..Default::default() },
         ];
         for (i, cfg) in cases.iter().enumerate() {
             let p = 3;

@@ -44,6 +44,11 @@ pub struct NetworkConfig {
     /// error units, where the training set's variance is 1, so d = 0 is "typical"):
     /// d is clamped to them in training and prediction alike. `null`: no limits (the paper).
     pub log_variance_range: Option<[f64; 2]>,
+    /// Subtracted from every input pixel (intensities in [0, 1]) before the first
+    /// convolution. The convolutions pad with zeros, so with 0 (the paper) the
+    /// border of every mid-grey frame reads as an edge; 0.5 centres the input so
+    /// that the padding reads as mid-grey and texture near the border stays visible.
+    pub input_offset: f64,
 }
 
 impl Default for NetworkConfig {
@@ -57,6 +62,7 @@ impl Default for NetworkConfig {
             dropout: 0.5,
             leaky_slope: 0.01,
             log_variance_range: None,
+            input_offset: 0.0,
         }
     }
 }
@@ -86,6 +92,9 @@ impl NetworkConfig {
             && !(lo < hi)
         {
             return Err(format!("log_variance_range must be [lo, hi] with lo < hi, got [{lo}, {hi}]"));
+        }
+        if !self.input_offset.is_finite() {
+            return Err(format!("input_offset must be finite, got {}", self.input_offset));
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return Err(format!("dropout must be in [0, 1), got {}", self.dropout));
@@ -130,6 +139,8 @@ pub struct NetParts {
     pub output: Layer<2>,
     /// Floor and ceiling on d (±∞ for none).
     pub d_limits: (f64, f64),
+    /// Subtracted from every pixel first.
+    pub input_offset: f64,
 }
 
 /// The network g_h(ξ) = W f_k(ξ) + b of Eq. 10.
@@ -144,6 +155,8 @@ pub struct DiceNet {
     p: usize,
     d_min: f64,
     d_max: f64,
+    /// Subtracted from every input pixel first ([`NetworkConfig::input_offset`]).
+    input_offset: f64,
 }
 
 impl DiceNet {
@@ -175,6 +188,7 @@ impl DiceNet {
             p,
             d_min: config.log_variance_range.map_or(f64::NEG_INFINITY, |r| r[0]),
             d_max: config.log_variance_range.map_or(f64::INFINITY, |r| r[1]),
+            input_offset: config.input_offset,
         }
     }
 
@@ -209,7 +223,7 @@ impl DiceNet {
     /// output averaged over the map, `[batch, channels]` per block: the spaces in
     /// which the familiarity guard measures distances.
     pub fn features_and_channel_means(&self, images: Tensor<4>, channel_means: bool) -> (Tensor<2>, Vec<Tensor<2>>) {
-        let mut x = images;
+        let mut x = if self.input_offset != 0.0 { images - self.input_offset as f32 } else { images };
         let mut means = Vec::new();
         for conv in &self.convs {
             x = conv_block(conv, x, self.activation.negative_slope);
@@ -234,6 +248,7 @@ impl DiceNet {
             hidden: self.hidden.as_ref().map(dense),
             output: dense(&self.output),
             d_limits: (self.d_min, self.d_max),
+            input_offset: self.input_offset,
         }
     }
 
@@ -252,5 +267,31 @@ impl DiceNet {
             return Tensor::cat(vec![l, d], 1);
         }
         alpha
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_support::pseudo_random;
+
+    #[test]
+    fn input_offset_shifts_the_pixels_before_the_first_convolution() {
+        let device = Device::flex();
+        let cfg = NetworkConfig { input_height: 8, input_width: 10, conv_channels: vec![3], hidden: 4, input_offset: 0.5, ..Default::default() };
+        let net = DiceNet::new(&cfg, 2, &device).valid();
+        let mut plain = net.clone();
+        plain.input_offset = 0.0;
+        let images = pseudo_random(2 * 80, 3);
+        let alpha = |net: &DiceNet, pixels: Vec<f32>| {
+            net.forward(Tensor::from_data(TensorData::new(pixels, [2, 1, 8, 10]), &device)).into_data().try_to_vec::<f32>().unwrap()
+        };
+        // The offset network on x is the plain one on x − 0.5, and differs from the plain one on x
+        // (the zero padding makes a shift of the input more than a change of bias).
+        let shifted = images.iter().map(|v| v - 0.5).collect();
+        assert_eq!(alpha(&net, images.clone()), alpha(&plain, shifted));
+        assert_ne!(alpha(&net, images.clone()), alpha(&plain, images));
+        let bad = NetworkConfig { input_offset: f64::NAN, ..Default::default() };
+        assert!(bad.validate().unwrap_err().contains("input_offset"));
     }
 }

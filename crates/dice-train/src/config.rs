@@ -111,7 +111,9 @@ impl OptimizerConfig {
 
 /// How the step size changes over a run: a factor on the optimiser's
 /// `learning_rate` at each mini-batch, a function of the step's place in the
-/// whole run only, so a resumed run takes the uninterrupted run's steps.
+/// whole run only, so a resumed run takes the uninterrupted run's steps (the
+/// run's `epochs` is its length: resuming with another `--epochs` reshapes
+/// the steps still to come).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum LearningRateSchedule {
