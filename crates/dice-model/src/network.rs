@@ -47,8 +47,14 @@ pub struct NetworkConfig {
     /// Subtracted from every input pixel (intensities in [0, 1]) before the first
     /// convolution. The convolutions pad with zeros, so with 0 (the paper) the
     /// border of every mid-grey frame reads as an edge; 0.5 centres the input so
-    /// that the padding reads as mid-grey and texture near the border stays visible.
+    /// that the padding reads as mid-grey. Left out of model.json when 0, so such
+    /// models stay readable by versions without it.
+    #[serde(skip_serializing_if = "is_zero")]
     pub input_offset: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for NetworkConfig {
@@ -293,5 +299,9 @@ mod tests {
         assert_ne!(alpha(&net, images.clone()), alpha(&plain, images));
         let bad = NetworkConfig { input_offset: f64::NAN, ..Default::default() };
         assert!(bad.validate().unwrap_err().contains("input_offset"));
+        // model.json: absent at 0 (readable by versions without it), kept otherwise.
+        assert!(!serde_json::to_string(&NetworkConfig::default()).unwrap().contains("input_offset"));
+        let back: NetworkConfig = serde_json::from_str(&serde_json::to_string(&cfg).unwrap()).unwrap();
+        assert_eq!(back, cfg);
     }
 }
