@@ -270,18 +270,58 @@ fn training_killed_at_each_crash_point_resumes_to_the_same_result() {
     }
 }
 
+/// The lowest validation NLL in a run's metrics.csv (the kept epoch's).
+fn best_validation_nll(run: &std::path::Path) -> f64 {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    text.lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap()).fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn per_member_validation_splits_hold_back_each_members_own_frames() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = fixtures().join("light-test");
+    let ensemble = |name: &str, split: &str| tiny_config_with(tmp.path(), 3, name, &format!(r#""ensemble": 2, "validation_split": "{split}""#));
+    let (shared_cfg, own_cfg) = (ensemble("shared", "shared"), ensemble("own", "per_member"));
+    let (shared, own, resumed) = (tmp.path().join("shared"), tmp.path().join("own"), tmp.path().join("resumed"));
+    ok(&["train", "--config", s(&shared_cfg), "--data", s(&data), "--out", s(&shared)]);
+    ok(&["train", "--config", s(&own_cfg), "--data", s(&data), "--out", s(&own)]);
+    // Member 1 holds back the same frames either way; member 2 other ones.
+    assert_eq!(metrics_without_time(&shared), metrics_without_time(&own));
+    assert_ne!(metrics_without_time(&shared.join("member-2")), metrics_without_time(&own.join("member-2")));
+    // Which frames: member 2's kept epoch scored by `dice eval` on the split drawn with
+    // seed 3 (tiny_config's, shared) or 4 (its own) gives back its validation NLL.
+    let labels = std::fs::read_to_string(data.join("labels.csv")).unwrap();
+    let rows: Vec<&str> = labels.lines().collect();
+    for (run, seed) in [(&shared, 3), (&own, 4)] {
+        let (_, valid) = dice_data::split::train_validation_split(rows.len() - 1, 0.2, seed, 1);
+        let subset = tmp.path().join(format!("valid-{seed}"));
+        std::fs::create_dir(&subset).unwrap();
+        std::fs::create_dir(subset.join("frames")).unwrap();
+        let kept: Vec<&str> = std::iter::once(rows[0]).chain(valid.iter().map(|&i| rows[i + 1])).collect();
+        for row in &kept[1..] {
+            let frame = row.split(',').next().unwrap();
+            std::fs::copy(data.join(frame), subset.join(frame)).unwrap();
+        }
+        std::fs::write(subset.join("labels.csv"), kept.join("\n") + "\n").unwrap();
+        let table = ok(&["eval", "--model", s(run), "--data", s(&subset), "--each-member"]);
+        let line = table.lines().find(|l| l.starts_with("dice#2 ")).unwrap_or_else(|| panic!("{table}"));
+        let ll: f64 = line.split_whitespace().nth(1).unwrap().parse().unwrap();
+        let nll = best_validation_nll(&run.join("member-2"));
+        assert!((ll + nll).abs() < 1e-3, "seed {seed}: eval LL {ll} against validation NLL {nll}");
+    }
+    // Stopped inside member 2 and resumed, it draws its own split again.
+    ok(&["train", "--config", s(&own_cfg), "--data", s(&data), "--out", s(&resumed), "--epochs", "2"]);
+    ok(&["train", "--resume", s(&resumed), "--epochs", "3"]);
+    assert_eq!(metrics_without_time(&own.join("member-2")), metrics_without_time(&resumed.join("member-2")));
+}
+
 #[test]
 fn cosine_schedule_changes_the_steps_and_survives_a_crash() {
     use std::os::unix::process::ExitStatusExt;
     let tmp = tempfile::tempdir().unwrap();
     let data = fixtures().join("light-test");
     // tiny_config with a schedule: f = 1 is the constant step by the closed form.
-    let with_schedule = |name: &str, schedule: &str| {
-        let text = std::fs::read_to_string(tiny_config(tmp.path(), 3)).unwrap();
-        let path = tmp.path().join(format!("{name}.json"));
-        std::fs::write(&path, text.replacen('{', &format!(r#"{{"learning_rate_schedule": {schedule}, "#), 1)).unwrap();
-        path
-    };
+    let with_schedule = |name: &str, schedule: &str| tiny_config_with(tmp.path(), 3, name, &format!(r#""learning_rate_schedule": {schedule}"#));
     let train = |cfg: &std::path::Path, run: &str| {
         let run = tmp.path().join(run);
         ok(&["train", "--config", s(cfg), "--data", s(&data), "--out", s(&run)]);
@@ -471,9 +511,7 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
     let tmp = tempfile::tempdir().unwrap();
     let data = fixtures().join("light-test");
     let single_cfg = tiny_config(tmp.path(), 3);
-    let cfg = tmp.path().join("ensemble.json");
-    let text = std::fs::read_to_string(&single_cfg).unwrap().replacen('{', r#"{"ensemble": 2, "#, 1);
-    std::fs::write(&cfg, text).unwrap();
+    let cfg = tiny_config_with(tmp.path(), 3, "ensemble", r#""ensemble": 2"#);
     let (single, straight, resumed) = (tmp.path().join("single"), tmp.path().join("straight"), tmp.path().join("resumed"));
     ok(&["train", "--config", s(&single_cfg), "--data", s(&data), "--out", s(&single)]);
     let out = ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&straight)]);

@@ -109,6 +109,23 @@ impl OptimizerConfig {
     }
 }
 
+/// Which frames each member of an ensemble holds back for early stopping and the
+/// choice of its best epoch.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ValidationSplit {
+    /// One split, drawn with `seed`, for every member.
+    #[default]
+    Shared,
+    /// Member m draws its own with its seed (seed + m − 1), so that every block the
+    /// first member holds back trains the others: a rare kind of frame that falls
+    /// in few blocks (a stretch of blank floor) is not lost to the whole ensemble
+    /// when one of them lands in the validation split. The calibration and the
+    /// familiarity guard still use the first member's split, on part of which the
+    /// other members trained.
+    PerMember,
+}
+
 /// How the step size changes over a run: a factor on the optimiser's
 /// `learning_rate` at each mini-batch, a function of the step's place in the
 /// whole run only, so a resumed run takes the uninterrupted run's steps (the
@@ -248,6 +265,9 @@ pub struct TrainConfig {
     /// frames are near copies, and a random split would validate on copies of
     /// training frames.
     pub validation_block: usize,
+    /// Whether the members of an ensemble share one validation split or each
+    /// holds back its own ([`ValidationSplit`]).
+    pub validation_split: ValidationSplit,
     /// Mirror augmentation (`null`: none): how each error component changes sign
     /// when the image is mirrored, for each mirror that leaves the sensor's
     /// error statistics the same.
@@ -259,7 +279,8 @@ pub struct TrainConfig {
     /// The familiarity guard's summary of the training set.
     pub guard: GuardConfig,
     /// Members M of a deep ensemble (Lakshminarayanan et al., NeurIPS 2017): M
-    /// networks trained in turn with seeds seed, seed + 1, … on the same split,
+    /// networks trained in turn with seeds seed, seed + 1, … (on one split, or each
+    /// on its own: `validation_split`),
     /// predicting the mean of their covariances (1: one network, the paper).
     pub ensemble: usize,
     /// Monte-Carlo dropout at prediction time (Gal and Ghahramani, 2016): this many
@@ -279,6 +300,7 @@ impl Default for TrainConfig {
             patience: None,
             validation_fraction: 0.1,
             validation_block: 1,
+            validation_split: ValidationSplit::Shared,
             mirror: None,
             seed: 0,
             gradient_clip_norm: None,
@@ -302,6 +324,17 @@ impl TrainConfig {
     /// order, dropout and mirrors is seed + m − 1; the split stays the run's.
     pub fn for_member(&self, m: usize) -> Self {
         Self { seed: self.seed.wrapping_add(m as u64 - 1), ..self.clone() }
+    }
+
+    /// The (training, validation) indices of member `m` (1-based) among `n` samples:
+    /// the split drawn with `seed`, or with the member's own seed under
+    /// [`ValidationSplit::PerMember`].
+    pub fn member_split(&self, m: usize, n: usize) -> (Vec<usize>, Vec<usize>) {
+        let seed = match self.validation_split {
+            ValidationSplit::Shared => self.seed,
+            ValidationSplit::PerMember => self.for_member(m).seed,
+        };
+        dice_data::split::train_validation_split(n, self.validation_fraction, seed, self.validation_block)
     }
 
     /// Checks the values make sense, naming the field that does not.

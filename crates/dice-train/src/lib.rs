@@ -12,7 +12,7 @@ pub mod config;
 pub mod fit;
 pub mod run;
 
-pub use config::{GuardConfig, LearningRateSchedule, MirrorSigns, OptimizerConfig, TrainConfig};
+pub use config::{GuardConfig, LearningRateSchedule, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
 pub use fit::{Event, MetricsRow, fit};
 pub use run::RunDir;
 

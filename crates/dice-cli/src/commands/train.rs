@@ -6,7 +6,6 @@ use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 use dice_data::Dataset;
 use dice_data::batcher::TensorBatcher;
-use dice_data::split::train_validation_split;
 use std::collections::BTreeMap;
 
 use dice_eval::baseline::{ConstantBaseline, fit_scale};
@@ -16,7 +15,7 @@ use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
 use dice_train::fit::FitData;
 use dice_train::run::TrainState;
-use dice_train::{Event, GuardConfig, RunDir, TrainConfig};
+use dice_train::{Event, GuardConfig, RunDir, TrainConfig, ValidationSplit};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
@@ -127,13 +126,21 @@ fn over_frames<T>(set: &TensorBatcher, indices: &[usize], mut each: impl FnMut(&
     Ok(out)
 }
 
-/// The split, decoded frames and scaled errors of a run, on `device`. Each split is
-/// decoded straight into the buffer its batcher keeps, so memory holds the data set
-/// once, as the prepared tensors.
+/// The split, decoded frames and scaled errors of a run (the first member's split),
+/// on `device`.
 fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device) -> Result<Prepared> {
-    let (train_idx, valid_idx) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed, cfg.validation_block);
+    let (train_idx, valid_idx) = cfg.member_split(1, data.len());
     let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
         .with_context(|| format!("fitting the constant covariance to {}", data.source.display()))?;
+    let (fit, train, valid) = decode_split(data, meta, &train_idx, &valid_idx, device)?;
+    let (holdout, holdout_name) = if fit.valid.is_some() { (valid, "validation") } else { (train.clone(), "training") };
+    Ok(Prepared { fit, constant, train, holdout, holdout_name })
+}
+
+/// The tensors of the split (`train_idx`, `valid_idx`) of `data` and both splits'
+/// errors and CELLO features. Each split is decoded straight into the buffer its
+/// batcher keeps, so memory holds the data set once, as the prepared tensors.
+fn decode_split(data: &Dataset, meta: &ModelMeta, train_idx: &[usize], valid_idx: &[usize], device: &Device) -> Result<(FitData, Split, Split)> {
     let (h, w) = (meta.network.input_height, meta.network.input_width);
     let scale = &meta.error_scale;
     let spinner = progress::bar(data.len() as u64, "decoding");
@@ -147,8 +154,8 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device)
         let errors = split.errors.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
         Ok((split, TensorBatcher::new(images, h, w, errors, data.p, device)))
     };
-    let (train, train_frames) = split(&train_idx)?;
-    let (valid, valid_frames) = split(&valid_idx)?;
+    let (train, train_frames) = split(train_idx)?;
+    let (valid, valid_frames) = split(valid_idx)?;
     spinner.finish_and_clear();
     let s_inv = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(data.p, scale.iter().map(|s| 1.0 / s)));
     let has_valid = !valid_idx.is_empty();
@@ -158,8 +165,7 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device)
         valid_true_cov: valid.truth.as_ref().filter(|_| has_valid).map(|t| t.iter().map(|r| &s_inv * r * &s_inv).collect()),
         nll_offset: 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>(),
     };
-    let (holdout, holdout_name) = if has_valid { (valid, "validation") } else { (train.clone(), "training") };
-    Ok(Prepared { fit, constant, train, holdout, holdout_name })
+    Ok((fit, train, valid))
 }
 
 /// Fits CELLO on the training split, choosing k, h and w₀ on the holdout split.
@@ -231,7 +237,7 @@ fn fit_member(
     net: DiceNet,
     optim: burn::optim::ModuleOptimizer,
     state: TrainState,
-    prep: &Prepared,
+    fit: &FitData,
     cfg: &TrainConfig,
     run: &RunDir,
     device: &Device,
@@ -266,7 +272,7 @@ fn fit_member(
             );
         }
     };
-    Ok(dice_train::fit(net, optim, state, &prep.fit, cfg, run, &device.clone().autodiff(), &mut on)?)
+    Ok(dice_train::fit(net, optim, state, fit, cfg, run, &device.clone().autodiff(), &mut on)?)
 }
 
 /// A fresh network for ensemble member `m`: the pre-trained one's weights (its member
@@ -292,7 +298,15 @@ fn initial_net(m: usize, meta: &ModelMeta, prep: &Prepared, cfg: &TrainConfig, i
 /// Trains every member of the ensemble in turn (the first into `run`, member m
 /// into `run/member-m`), each from its checkpoint where it has one, then
 /// calibrates the whole model and summarises the training set for the guard.
-fn train_members(prep: &Prepared, cfg: &TrainConfig, meta: &ModelMeta, run: &RunDir, init_from: Option<&Path>, device: &Device) -> Result<()> {
+fn train_members(
+    prep: &Prepared,
+    data: &Dataset,
+    cfg: &TrainConfig,
+    meta: &ModelMeta,
+    run: &RunDir,
+    init_from: Option<&Path>,
+    device: &Device,
+) -> Result<()> {
     let ad = device.clone().autodiff();
     let mut outcomes = Vec::new();
     for m in 1..=cfg.ensemble {
@@ -312,7 +326,14 @@ fn train_members(prep: &Prepared, cfg: &TrainConfig, meta: &ModelMeta, run: &Run
             }
             (initial_net(m, meta, prep, cfg, init_from, &ad)?, optim, TrainState::default())
         };
-        let state = fit_member(net, optim, state, prep, &member_cfg, &member, device)?;
+        // A member with a split of its own decodes it (and frees it when done).
+        let own = if m > 1 && cfg.validation_split == ValidationSplit::PerMember && cfg.validation_fraction > 0.0 {
+            let (train_idx, valid_idx) = cfg.member_split(m, data.len());
+            Some(decode_split(data, meta, &train_idx, &valid_idx, device)?.0)
+        } else {
+            None
+        };
+        let state = fit_member(net, optim, state, own.as_ref().unwrap_or(&prep.fit), &member_cfg, &member, device)?;
         let Some(best) = state.best else {
             println!("no epoch was run; {} holds no model", member.path.display());
             return Ok(());
@@ -359,7 +380,7 @@ fn start_run(
         prep.fit.train.len() + n_valid,
         data.source.display()
     );
-    train_members(&prep, cfg, &meta, &run, init_from, device)
+    train_members(&prep, data, cfg, &meta, &run, init_from, device)
 }
 
 pub fn train(args: Train, compute: &Compute) -> Result<()> {
@@ -370,7 +391,7 @@ pub fn train(args: Train, compute: &Compute) -> Result<()> {
     let config = args.config.as_deref().expect("clap requires --config without --resume");
     let cfg = load_config(config, &args.flags)?;
     let data = super::read_dataset(cfg.data.as_deref().unwrap(), &args.flags.data_options)?;
-    let (train_idx, _) = train_validation_split(data.len(), cfg.validation_fraction, cfg.seed, cfg.validation_block);
+    let (train_idx, _) = cfg.member_split(1, data.len());
     let meta = ModelMeta::new(cfg.network.clone(), error_scale(&data, &train_idx))
         .with_context(|| format!("training on {}", data.source.display()))?;
     let o = &args.flags.data_options;
@@ -428,5 +449,5 @@ fn resume(dir: &Path, flags: &TrainFlags, device: &Device) -> Result<()> {
         run.write_json("config.json", &cfg)?;
     }
     eprintln!("resuming {}", dir.display());
-    train_members(&prep, &cfg, &meta, &run, info.fine_tuned_from.as_deref(), device)
+    train_members(&prep, &data, &cfg, &meta, &run, info.fine_tuned_from.as_deref(), device)
 }

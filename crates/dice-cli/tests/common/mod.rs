@@ -48,6 +48,14 @@ pub fn tiny_config(dir: &Path, epochs: usize) -> PathBuf {
     path
 }
 
+/// [`tiny_config`] with the JSON fields `fields` (`"key": value, …`) added, in `dir/NAME.json`.
+pub fn tiny_config_with(dir: &Path, epochs: usize, name: &str, fields: &str) -> PathBuf {
+    let text = std::fs::read_to_string(tiny_config(dir, epochs)).unwrap();
+    let path = dir.join(format!("{name}.json"));
+    std::fs::write(&path, text.replacen('{', &format!("{{{fields}, "), 1)).unwrap();
+    path
+}
+
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
