@@ -110,7 +110,7 @@ lines = [
     "```",
     "",
     f"Mean log-likelihood of the test errors (nats; higher is better). dice is the ensemble of {len(members)}",
-    "networks that configs/vo.json trains (seeds 0, 1, …, on the same data); the last rows score each alone:",
+    "networks that configs/vo.json trains (seeds 0, 1, …, each holding back its own validation blocks); the last rows score each alone:",
     "",
     *table("ll", "{:.2f}", members),
     "",
