@@ -122,7 +122,8 @@ pub enum ValidationSplit {
     /// in few blocks (a stretch of blank floor) is not lost to the whole ensemble
     /// when one of them lands in the validation split. The calibration and the
     /// familiarity guard still use the first member's split, on part of which the
-    /// other members trained.
+    /// other members trained. Members 2… decode their split while they train, so
+    /// memory holds the decoded frames twice meanwhile.
     PerMember,
 }
 

@@ -139,7 +139,7 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device)
 
 /// The tensors of the split (`train_idx`, `valid_idx`) of `data` and both splits'
 /// errors and CELLO features. Each split is decoded straight into the buffer its
-/// batcher keeps, so memory holds the data set once, as the prepared tensors.
+/// batcher keeps, so one call holds the data set once, as the prepared tensors.
 fn decode_split(data: &Dataset, meta: &ModelMeta, train_idx: &[usize], valid_idx: &[usize], device: &Device) -> Result<(FitData, Split, Split)> {
     let (h, w) = (meta.network.input_height, meta.network.input_width);
     let scale = &meta.error_scale;
