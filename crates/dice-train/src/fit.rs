@@ -173,10 +173,7 @@ pub fn fit(
     let lr = cfg.optimizer.learning_rate();
     let steps = cfg.epochs * batches;
     for epoch in state.epochs_done + 1..=cfg.epochs {
-        if let Some(p) = cfg.patience
-            && let Some((_, best_epoch)) = state.best
-            && state.epochs_done >= best_epoch + p
-        {
+        if state.finished(cfg.epochs, cfg.patience) {
             break;
         }
         let started = Instant::now();

@@ -62,6 +62,15 @@ pub struct TrainState {
     pub checkpoint_sha256: BTreeMap<String, String>,
 }
 
+impl TrainState {
+    /// Whether no epoch is left: `epochs` are done, or `patience` epochs have passed
+    /// without a better one.
+    pub fn finished(&self, epochs: usize, patience: Option<usize>) -> bool {
+        let out_of_patience = matches!((patience, self.best), (Some(p), Some((_, best))) if self.epochs_done >= best + p);
+        self.epochs_done >= epochs || out_of_patience
+    }
+}
+
 /// Version of `manifest.json`.
 pub const MANIFEST_VERSION: u32 = 1;
 
@@ -393,5 +402,21 @@ impl RunDir {
         self.write_metrics(&state.rows)?;
         self.remove_stale_files(&state);
         Ok((net, optim, state))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_is_finished_after_its_epochs_or_its_patience() {
+        let state = |epochs_done, best| TrainState { epochs_done, best, ..Default::default() };
+        assert!(!state(0, None).finished(10, Some(3)));
+        assert!(!state(9, Some((1.0, 7))).finished(10, Some(3)));
+        assert!(state(10, Some((1.0, 7))).finished(10, Some(3)), "all epochs done");
+        assert!(state(8, Some((1.0, 5))).finished(10, Some(3)), "3 epochs since the best");
+        assert!(!state(8, Some((1.0, 5))).finished(10, None), "no patience");
+        assert!(!state(8, Some((1.0, 5))).finished(20, Some(4)));
     }
 }

@@ -326,8 +326,9 @@ fn train_members(
             }
             (initial_net(m, meta, prep, cfg, init_from, &ad)?, optim, TrainState::default())
         };
-        // A member with a split of its own decodes it (and frees it when done).
-        let own = if m > 1 && cfg.validation_split == ValidationSplit::PerMember && cfg.validation_fraction > 0.0 {
+        // A member with a split of its own and epochs left decodes it (and frees it when done).
+        let own_split = m > 1 && cfg.validation_split == ValidationSplit::PerMember && cfg.validation_fraction > 0.0;
+        let own = if own_split && !state.finished(member_cfg.epochs, member_cfg.patience) {
             let (train_idx, valid_idx) = cfg.member_split(m, data.len());
             Some(decode_split(data, meta, &train_idx, &valid_idx, device)?.0)
         } else {
