@@ -129,7 +129,7 @@ fn diverging_training_stops_and_keeps_the_last_good_epoch() {
 #[test]
 fn tum_sequence_trains_evaluates_and_predicts() {
     let tmp = tempfile::tempdir().unwrap();
-    let seq = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tum-fr1-xyz-37");
+    let seq = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data-fixtures/tum-fr1-xyz-37");
     let cfg = tiny_config(tmp.path(), 1);
     let run = tmp.path().join("run");
     ok(&["train", "--config", s(&cfg), "--data", s(&seq), "--out", s(&run)]);

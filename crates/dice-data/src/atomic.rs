@@ -35,7 +35,6 @@ pub fn crash_point(name: &str) {
         && point == name
         && HITS.fetch_add(1, Ordering::SeqCst) + 1 == *n
     {
-        eprintln!("dice: {CRASH_AT_ENV}={point}#{n} reached: killing this process");
         // SAFETY: kill(2) on our own pid has no memory-safety preconditions.
         unsafe {
             libc::kill(libc::getpid(), libc::SIGKILL);

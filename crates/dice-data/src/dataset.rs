@@ -9,9 +9,10 @@
 use std::collections::HashMap;
 use std::path::{Component, Path, PathBuf};
 
-use dice_model::covariance::{cov_column_names, from_upper_triangle};
+use dice_core::covariance::{cov_column_names, from_upper_triangle};
 use nalgebra::DMatrix;
 
+use crate::FileError;
 use crate::DataError;
 
 /// One labelled raw measurement.
@@ -80,8 +81,8 @@ impl Dataset {
 /// dataset without errors (p = 0), for prediction.
 pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
     fn walk(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), DataError> {
-        for entry in std::fs::read_dir(dir).map_err(|e| DataError::Io(dir.to_path_buf(), e))? {
-            let path = entry.map_err(|e| DataError::Io(dir.to_path_buf(), e))?.path();
+        for entry in std::fs::read_dir(dir).map_err(|e| FileError::Io(dir.to_path_buf(), e))? {
+            let path = entry.map_err(|e| FileError::Io(dir.to_path_buf(), e))?.path();
             if path.is_dir() {
                 walk(root, &path, out)?;
             } else if path
@@ -98,7 +99,7 @@ pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
     walk(dir, dir, &mut frames)?;
     frames.sort();
     if frames.is_empty() {
-        return Err(DataError::File(dir.to_path_buf(), "no png or jpeg images in this folder".into()));
+        return Err(FileError::File(dir.to_path_buf(), "no png or jpeg images in this folder".into()).into());
     }
     let samples = frames
         .into_iter()
@@ -145,9 +146,9 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     } else {
         (path.parent().map(Path::to_path_buf).unwrap_or_default(), path.to_path_buf())
     };
-    let file = std::fs::File::open(&labels).map_err(|e| DataError::Io(labels.clone(), e))?;
+    let file = std::fs::File::open(&labels).map_err(|e| FileError::Io(labels.clone(), e))?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(false).from_reader(file);
-    let file_err = |m: String| DataError::File(labels.clone(), m);
+    let file_err = |m: String| DataError::from(FileError::File(labels.clone(), m));
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
     let col: HashMap<&str, usize> = headers.iter().enumerate().map(|(i, h)| (h, i)).collect();
     let frame_col = *col.get("frame").ok_or_else(|| file_err("no `frame` column in the header row".into()))?;
@@ -185,10 +186,10 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     for record in reader.records() {
         let record = record.map_err(|e| {
             let line = e.position().map(|p| p.line()).unwrap_or(0);
-            DataError::Line { path: labels.clone(), line, message: format!("not a valid CSV row: {e}") }
+            FileError::Line { path: labels.clone(), line, message: format!("not a valid CSV row: {e}") }
         })?;
         let line = record.position().map(|p| p.line()).unwrap_or(0);
-        let line_err = |message: String| DataError::Line { path: labels.clone(), line, message };
+        let line_err = |message: String| DataError::from(FileError::Line { path: labels.clone(), line, message });
         let frame = check_relative_path(&record[frame_col]).map_err(line_err)?;
         let error = e_cols
             .iter()
@@ -229,11 +230,11 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
 /// the data set's order (for grouping frames into classes).
 pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError> {
     let path = &data.source;
-    let file_err = |m: String| DataError::File(path.clone(), m);
+    let file_err = |m: String| DataError::from(FileError::File(path.clone(), m));
     if path.extension().is_none_or(|e| e != "csv") {
         return Err(file_err(format!("column `{name}` is asked for, but this is not a labels.csv file")));
     }
-    let file = std::fs::File::open(path).map_err(|e| DataError::Io(path.clone(), e))?;
+    let file = std::fs::File::open(path).map_err(|e| FileError::Io(path.clone(), e))?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
     let col = headers
@@ -249,7 +250,7 @@ pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError>
         .iter()
         .map(|s| match by_line.remove(&s.line) {
             Some(v) if !v.is_empty() => Ok(v),
-            _ => Err(DataError::Line { path: path.clone(), line: s.line, message: format!("column `{name}` is empty") }),
+            _ => Err(DataError::from(FileError::Line { path: path.clone(), line: s.line, message: format!("column `{name}` is empty") })),
         })
         .collect()
 }
@@ -262,10 +263,11 @@ pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset
     } else if path.is_dir() || path.is_file() {
         read_labelled(path)
     } else {
-        Err(DataError::Io(
+        Err(FileError::Io(
             path.to_path_buf(),
             std::io::Error::new(std::io::ErrorKind::NotFound, "no such dataset directory"),
-        ))
+        )
+        .into())
     }
 }
 

@@ -8,6 +8,7 @@
 
 pub mod atomic;
 pub mod batcher;
+pub mod covcsv;
 pub mod dataset;
 pub mod frames;
 pub mod split;
@@ -17,25 +18,15 @@ pub use dataset::{Dataset, Sample};
 
 use std::path::PathBuf;
 
-/// What can go wrong reading a dataset. Line numbers are 1-based, header included.
+pub use dice_core::FileError;
+
+/// What can go wrong reading a dataset: a file (which one, which line, what was
+/// expected), or a frame image it names.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
-    /// The file could not be opened or read.
-    #[error("{}: {}", .0.display(), .1)]
-    Io(PathBuf, #[source] std::io::Error),
-    /// A problem with the file as a whole (a missing column, no rows).
-    #[error("{}: {}", .0.display(), .1)]
-    File(PathBuf, String),
-    /// A problem on one line of the file.
-    #[error("{}: line {line}: {message}", .path.display())]
-    Line {
-        /// The file.
-        path: PathBuf,
-        /// Its line, 1-based.
-        line: u64,
-        /// What was expected and what was found.
-        message: String,
-    },
+    /// A problem with a file: it could not be read, or it is not what its format says.
+    #[error(transparent)]
+    File(#[from] FileError),
     /// A frame image could not be used.
     #[error("{}{}: frame {}: {message}", .labels.display(), line_suffix(*.line), .frame.display())]
     Frame {

@@ -19,6 +19,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
+use dice_core::se2::wrap_angle;
+
+use crate::FileError;
 use crate::dataset::{check_relative_path, parse_finite};
 use crate::{DataError, Dataset, Sample};
 
@@ -69,7 +72,7 @@ pub fn planar_pose_line(t: f64, x: f64, y: f64, yaw: f64) -> String {
 
 /// Lines that carry data: not blank, not `#` comments, with their 1-based numbers.
 fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::Io(path.to_path_buf(), e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| FileError::Io(path.to_path_buf(), e))?;
     Ok(text
         .lines()
         .enumerate()
@@ -83,7 +86,7 @@ pub fn read_frame_list(path: &Path) -> Result<Vec<(u64, f64, PathBuf)>, DataErro
     data_lines(path)?
         .into_iter()
         .map(|(line, text)| {
-            let err = |message: String| DataError::Line { path: path.to_path_buf(), line, message };
+            let err = |message: String| DataError::from(FileError::Line { path: path.to_path_buf(), line, message });
             let mut fields = text.split_whitespace();
             let (Some(t), Some(p), None) = (fields.next(), fields.next(), fields.next()) else {
                 return Err(err(format!("expected `timestamp path`, found `{}`", text.trim())));
@@ -98,7 +101,7 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<StampedPose>, DataError> {
     data_lines(path)?
         .into_iter()
         .map(|(line, text)| {
-            let err = |message: String| DataError::Line { path: path.to_path_buf(), line, message };
+            let err = |message: String| DataError::from(FileError::Line { path: path.to_path_buf(), line, message });
             let fields: Vec<&str> = text.split_whitespace().collect();
             if fields.len() != 8 {
                 return Err(err(format!(
@@ -156,12 +159,6 @@ pub fn associate(a: &[f64], b: &[f64], max_difference: f64) -> Vec<(usize, usize
     pairs
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = a.rem_euclid(2.0 * std::f64::consts::PI);
-    if w > std::f64::consts::PI { w - 2.0 * std::f64::consts::PI } else { w }
-}
-
 /// The error of the estimated relative motion against the true one (see the module docs).
 pub fn relative_motion_error(
     est_prev: &Isometry3<f64>,
@@ -190,13 +187,13 @@ pub fn relative_motion_error(
 }
 
 /// Finds the estimate file of a sequence directory.
-fn find_estimate(dir: &Path) -> Result<PathBuf, DataError> {
+fn find_estimate(dir: &Path) -> Result<PathBuf, FileError> {
     let plain = dir.join("estimate.txt");
     if plain.exists() {
         return Ok(plain);
     }
     let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| DataError::Io(dir.to_path_buf(), e))?
+        .map_err(|e| FileError::Io(dir.to_path_buf(), e))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             let n = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -206,8 +203,8 @@ fn find_estimate(dir: &Path) -> Result<PathBuf, DataError> {
     found.sort();
     match found.len() {
         1 => Ok(found.remove(0)),
-        0 => Err(DataError::File(dir.to_path_buf(), "no estimate.txt (the estimated trajectory) in the sequence".into())),
-        _ => Err(DataError::File(
+        0 => Err(FileError::File(dir.to_path_buf(), "no estimate.txt (the estimated trajectory) in the sequence".into())),
+        _ => Err(FileError::File(
             dir.to_path_buf(),
             format!("several estimate*.txt files ({}); name one", found.len()),
         )),
@@ -243,14 +240,15 @@ fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, Da
         .filter_map(|i| Some((i, *to_gt.get(&i)?, *to_est.get(&i)?)))
         .collect();
     if matched.len() < 2 {
-        return Err(DataError::File(
+        return Err(FileError::File(
             rgb_path,
             format!(
                 "fewer than two frames associate with both groundtruth.txt and {} within {} s",
                 est_path.display(),
                 options.max_difference
             ),
-        ));
+        )
+        .into());
     }
     Ok(Associated { rgb_path, est_path, frames, gt, est, matched })
 }

@@ -1,5 +1,5 @@
 //! TUM association and relative-motion errors against hand-computed cases and
-//! against the real TUM slice in `shared/data/tum-fr1-xyz-37`.
+//! against the real TUM slice in `data-fixtures/tum-fr1-xyz-37`.
 
 use std::path::PathBuf;
 
@@ -7,7 +7,7 @@ use dice_data::tum::{MotionError, TumOptions, associate, read_frame_list, read_s
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 fn slice() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tum-fr1-xyz-37")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data-fixtures/tum-fr1-xyz-37")
 }
 
 fn planar(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {

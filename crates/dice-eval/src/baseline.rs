@@ -8,10 +8,9 @@
 //! - `oracle`: the labels' true covariance (simulation only), the upper bound;
 //! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
 
-use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use dice_model::covariance::{from_upper_triangle, upper_triangle};
+use dice_core::covariance::{from_upper_triangle, upper_triangle};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
@@ -101,17 +100,6 @@ pub fn fit_scale(errors: &[Vec<f64>], covs: &[DMatrix<f64>]) -> Result<f64, Eval
     Ok(nees / p)
 }
 
-/// Looks up the covariance of each of `frames` in a covariance CSV read into `map`.
-pub fn match_frames(path: &Path, map: &HashMap<String, DMatrix<f64>>, frames: &[String]) -> Result<Vec<DMatrix<f64>>, EvalError> {
-    frames
-        .iter()
-        .map(|f| {
-            map.get(f).cloned().ok_or_else(|| {
-                EvalError::File(path.to_path_buf(), format!("no row for frame `{f}` of the dataset"))
-            })
-        })
-        .collect()
-}
 
 #[cfg(test)]
 mod tests {

@@ -47,7 +47,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::EvalError;
-use dice_model::covariance::{from_upper_triangle, log_likelihood_and_mahalanobis, upper_triangle};
+use dice_core::covariance::{from_upper_triangle, log_likelihood_and_mahalanobis, upper_triangle};
 
 /// Number of features.
 pub const N_FEATURES: usize = 10;

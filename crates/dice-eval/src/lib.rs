@@ -9,31 +9,12 @@
 
 pub mod baseline;
 pub mod cello;
-pub mod covcsv;
 pub mod metrics;
 pub mod trajectory;
 
-use std::path::PathBuf;
-
-/// What can go wrong scoring or reading covariances.
+/// What can go wrong scoring covariances.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
-    /// A file could not be read or written.
-    #[error("{}: {}", .0.display(), .1)]
-    Io(PathBuf, #[source] std::io::Error),
-    /// A problem with a file as a whole.
-    #[error("{}: {}", .0.display(), .1)]
-    File(PathBuf, String),
-    /// A problem on one line of a file (1-based, header included).
-    #[error("{}: line {line}: {message}", .path.display())]
-    Line {
-        /// The file.
-        path: PathBuf,
-        /// Its line.
-        line: u64,
-        /// What was expected.
-        message: String,
-    },
     /// Inputs that cannot be scored.
     #[error("{0}")]
     Invalid(String),

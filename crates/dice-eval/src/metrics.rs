@@ -10,7 +10,7 @@
 //! - Spearman: the rank correlation of tr R_i with ‖e_i‖² (Fig. 6: do larger
 //!   predicted covariances go with larger errors?), undefined for a constant.
 
-use dice_model::covariance::{kl_divergence, log_likelihood_and_mahalanobis};
+use dice_core::covariance::{kl_divergence, log_likelihood_and_mahalanobis};
 use nalgebra::DMatrix;
 use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};

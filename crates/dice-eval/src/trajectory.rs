@@ -16,37 +16,8 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::EvalError;
 
-/// A planar pose or motion (x, y, θ): metres and radians.
-pub type Pose2 = [f64; 3];
-
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = a.rem_euclid(std::f64::consts::TAU);
-    if w > std::f64::consts::PI { w - std::f64::consts::TAU } else { w }
-}
-
-/// a ⊕ d: the pose reached by the motion d (in a's axes) from a.
-pub fn compose(a: &Pose2, d: &Pose2) -> Pose2 {
-    let (s, c) = a[2].sin_cos();
-    [a[0] + c * d[0] - s * d[1], a[1] + s * d[0] + c * d[1], wrap_angle(a[2] + d[2])]
-}
-
-/// h(a, b) = a⁻¹ ⊕ b: the motion from a to b in a's axes.
-pub fn relative(a: &Pose2, b: &Pose2) -> Pose2 {
-    let (s, c) = a[2].sin_cos();
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    [c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[2] - a[2])]
-}
-
-/// The poses x_0 … x_N reached by chaining `motions` from `start` (dead reckoning).
-pub fn dead_reckon(start: &Pose2, motions: &[Pose2]) -> Vec<Pose2> {
-    let mut poses = Vec::with_capacity(motions.len() + 1);
-    poses.push(*start);
-    for z in motions {
-        poses.push(compose(poses.last().expect("non-empty"), z));
-    }
-    poses
-}
+pub use dice_core::se2::{Pose2, dead_reckon, relative};
+use dice_core::se2::wrap_angle;
 
 /// The loop closure s* from x_0 to x_N and its covariance S.
 #[derive(Clone, Debug)]
@@ -280,18 +251,6 @@ mod tests {
 
     fn diag(v: f64) -> Matrix3<f64> {
         Matrix3::from_diagonal_element(v)
-    }
-
-    #[test]
-    fn compose_and_relative_are_inverse() {
-        let a = [0.3, -1.2, 2.9];
-        let d = [0.5, 0.25, 0.7];
-        let b = compose(&a, &d);
-        let back = relative(&a, &b);
-        for k in 0..3 {
-            assert!((back[k] - d[k]).abs() < 1e-12, "{back:?}");
-        }
-        assert!((b[2] - wrap_angle(3.6)).abs() < 1e-12 && b[2] < 0.0);
     }
 
     #[test]

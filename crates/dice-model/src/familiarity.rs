@@ -16,6 +16,7 @@
 //! R ⊔ C, the covariance that bounds both the network's R and the constant C
 //! ([`covariance_union`]). The guard only ever widens R.
 
+use dice_core::covariance::covariance_union;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -168,21 +169,6 @@ pub fn guarded_covariance(r: &DMatrix<f64>, fallback: &DMatrix<f64>, familiarity
     r * (1.0 - w) + covariance_union(r, fallback) * w
 }
 
-/// R ⊔ C: with R = L Lᵀ (Cholesky) and L⁻¹ C L⁻ᵀ = V Λ Vᵀ, the matrix
-/// L V max(Λ, I) Vᵀ Lᵀ. It is ⪰ R and ⪰ C (Loewner order), equals the larger one
-/// when they are ordered, and the element-wise maximum when both are diagonal;
-/// its error ellipsoid is the smallest one, along C's axes in R's whitened frame,
-/// that contains both.
-pub fn covariance_union(r: &DMatrix<f64>, c: &DMatrix<f64>) -> DMatrix<f64> {
-    let l = r.clone().cholesky().expect("R is positive definite").l();
-    let l_inv = l.clone().try_inverse().expect("a Cholesky factor is invertible");
-    let whitened = &l_inv * c * l_inv.transpose();
-    let eig = nalgebra::SymmetricEigen::new((&whitened + whitened.transpose()) * 0.5);
-    let lambda = DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(1.0)));
-    let m = &l * &eig.eigenvectors;
-    &m * lambda * m.transpose()
-}
-
 /// The `q` quantile of ascending `sorted` values, linearly interpolated.
 fn quantile_of_sorted(sorted: &[f64], q: f64) -> f64 {
     let at = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
@@ -201,27 +187,6 @@ mod tests {
             (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         });
         &a * a.transpose() + DMatrix::identity(3, 3) * 0.05
-    }
-
-    fn min_eigenvalue(m: &DMatrix<f64>) -> f64 {
-        nalgebra::SymmetricEigen::new(m.clone()).eigenvalues.min()
-    }
-
-    #[test]
-    fn union_bounds_both_and_reduces_to_closed_forms() {
-        for seed in 0..20 {
-            let (r, c) = (spd(seed), spd(seed + 100) * 3.0);
-            let u = covariance_union(&r, &c);
-            assert!(min_eigenvalue(&(&u - &r)) > -1e-10 && min_eigenvalue(&(&u - &c)) > -1e-10, "seed {seed}");
-            // Ordered pairs: the larger one.
-            let big = &r + &c;
-            assert!((covariance_union(&r, &big) - &big).norm() < 1e-9 * big.norm());
-            assert!((covariance_union(&big, &r) - &big).norm() < 1e-9 * big.norm());
-        }
-        let a = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![1.0, 5.0, 0.1]));
-        let b = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![2.0, 3.0, 0.2]));
-        let max = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![2.0, 5.0, 0.2]));
-        assert!((covariance_union(&a, &b) - max).norm() < 1e-12);
     }
 
     #[test]

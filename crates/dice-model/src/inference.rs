@@ -372,7 +372,7 @@ mod tests {
 
     #[test]
     fn dropout_draws_average_to_the_exact_expectation_over_masks() {
-        use crate::covariance::alpha_to_cov;
+        use dice_core::covariance::alpha_to_cov;
         let device = Device::flex();
         // Three hidden units: the 2³ masks of dropout 0.5 are equally likely.
         let cfg = NetworkConfig { input_height: 4, input_width: 4, conv_channels: vec![], hidden: 3, dropout: 0.5, ..Default::default() };

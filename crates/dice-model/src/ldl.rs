@@ -1,14 +1,14 @@
 //! The LDL head and the Gaussian negative log-likelihood of Eq. 13 on Burn tensors.
 //!
 //! The network outputs α = [l, d] per sample (Eq. 10, layout as in
-//! [`crate::covariance`]). With R = L D(exp d) Lᵀ (Eq. 11) and u = L⁻¹e by
+//! [`dice_core::covariance`]). With R = L D(exp d) Lᵀ (Eq. 11) and u = L⁻¹e by
 //! forward substitution, u_k = e_k − Σ_{j<k} L_kj u_j, the per-sample loss is
 //! ½(Σ_k d_k + Σ_k u_k² exp(−d_k)) = ½(log|R| + eᵀR⁻¹e) (Eq. 12–13): no matrix
 //! is formed or inverted, and the loss is differentiable everywhere in α.
 
 use burn::tensor::Tensor;
 
-use crate::covariance::{lower_index, n_lower, n_params};
+use dice_core::covariance::{lower_index, n_lower, n_params};
 
 /// ½(log|R| + eᵀR⁻¹e) per sample, shape `[batch]`, for α `[batch, q]` and e `[batch, p]`.
 pub fn ldl_nll(alpha: Tensor<2>, e: Tensor<2>) -> Tensor<1> {

@@ -10,7 +10,6 @@
 //! Nothing here prints or exits; errors are [`ModelError`].
 
 pub mod conv_block;
-pub mod covariance;
 pub mod familiarity;
 pub mod inference;
 pub mod ldl;

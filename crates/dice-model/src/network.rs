@@ -18,7 +18,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::conv_block::conv_block;
-use crate::covariance::n_params;
+use dice_core::covariance::n_params;
 
 /// The architecture, as stored in a run directory's `model.json` and in the
 /// `network` block of a training config. Every field has the paper's default.

@@ -18,7 +18,7 @@ use burn::tensor::Device;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::covariance::{alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
+use dice_core::covariance::{alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
 use crate::inference::FastNet;
 use crate::network::{DiceNet, NetworkConfig};
 use crate::ModelError;

@@ -3,7 +3,7 @@
 //! network's covariances positive definite for extreme inputs.
 
 use burn::tensor::{Device, Tensor, TensorData};
-use dice_model::covariance::{alpha_to_cov, n_params};
+use dice_core::covariance::{alpha_to_cov, n_params};
 use dice_model::{DiceNet, ModelMeta, NetworkConfig, TrainedModel};
 use nalgebra::{DMatrix, DVector};
 
@@ -117,7 +117,7 @@ fn constant_output_predicts_the_given_covariance() {
     let device = Device::flex();
     let network = NetworkConfig { input_height: 8, input_width: 8, conv_channels: vec![], hidden: 4, ..Default::default() };
     let target = DMatrix::from_row_slice(2, 2, &[2.0, 0.6, 0.6, 0.5]);
-    let alpha = dice_model::covariance::cov_to_alpha(&target).unwrap();
+    let alpha = dice_core::covariance::cov_to_alpha(&target).unwrap();
     let alpha32: Vec<f32> = alpha.iter().map(|&v| v as f32).collect();
     let net = DiceNet::new(&network, 2, &device).with_constant_output(&alpha32);
     let meta = ModelMeta::new(network, vec![1.0, 1.0]).unwrap();

@@ -26,7 +26,7 @@ fn labels_tum_files_and_cramer_rao_agree() {
             assert!((x - y).abs() < 1e-7, "{}: {:?} vs {:?}", a.frame.display(), a.error, b.error);
         }
     }
-    let (p, covs) = dice_eval::covcsv::read_covariances(&dir.path().join("cramer-rao.csv")).unwrap();
+    let (p, covs) = dice_data::covcsv::read_covariances(&dir.path().join("cramer-rao.csv")).unwrap();
     assert_eq!((p, covs.len()), (3, 90));
     // A second run into the same directory is refused.
     let again = simulate_vo(&VoConfig { n: 10, ..Default::default() }, dir.path());

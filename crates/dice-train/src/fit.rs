@@ -29,7 +29,7 @@ use burn::tensor::{Tensor, TensorData};
 use dice_data::batcher::{Batch, TensorBatcher};
 use dice_data::split::epoch_order;
 use dice_model::DiceNet;
-use dice_model::covariance::{alpha_to_cov, kl_divergence};
+use dice_core::covariance::{alpha_to_cov, kl_divergence};
 use dice_model::ldl::{ldl_nll, ldl_nll_loss};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};

@@ -5,8 +5,8 @@ use dice_vo::{AlignConfig, GreyImage, align, warp};
 
 /// The first frame of the slice, greyscale in [0, 1].
 fn texture() -> GreyImage {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tum-fr1-xyz-37/rgb/1305031102.175304.png");
-    let img = image::open(path).expect("the TUM slice in ../shared/data").to_luma32f();
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data-fixtures/tum-fr1-xyz-37/texture.png");
+    let img = image::open(path).expect("the TUM slice in data-fixtures").to_luma32f();
     GreyImage::new(img.width() as usize, img.height() as usize, img.into_raw())
 }
 

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use dice_data::Dataset;
-use dice_model::covariance::log_likelihood_and_mahalanobis;
+use dice_core::covariance::log_likelihood_and_mahalanobis;
 use dice_plot::{EllipseSample, EpochPoint};
 use nalgebra::DMatrix;
 

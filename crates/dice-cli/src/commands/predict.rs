@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use dice_data::dataset::image_folder;
 use dice_data::{Dataset, Sample};
-use dice_eval::covcsv::CovarianceWriter;
+use dice_data::covcsv::CovarianceWriter;
 use dice_model::TrainedModel;
 use dice_train::RunDir;
 

@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 
 use dice_eval::baseline::{ConstantBaseline, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
-use dice_model::covariance::cov_to_alpha;
+use dice_core::covariance::cov_to_alpha;
 use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
 use dice_train::fit::FitData;

@@ -38,7 +38,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-pub use world::{BlankPatch, Camera, Floor, FrameContent, Look, Occluder, Pose, Scene, closed_loop, occluders, wrap_angle};
+pub use world::{BlankPatch, Camera, Floor, FrameContent, Look, Occluder, Pose, Scene, closed_loop, occluders};
+use dice_core::se2::wrap_angle;
 
 use crate::SimError;
 

@@ -1,6 +1,7 @@
 //! The world the downward camera sees: a floor texture, blank stretches of
 //! floor, a closed-loop path, and occluders crossing the view.
 
+use dice_core::se2::{self, Pose2, wrap_angle};
 use dice_vo::GreyImage;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -22,25 +23,21 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// The pose as (x, y, θ).
+    pub fn as_array(&self) -> Pose2 {
+        [self.x, self.y, self.theta]
+    }
+
     /// The motion from `self` to `next` in `self`'s frame: (Δx, Δy, Δθ), Δθ wrapped to (−π, π].
-    pub fn relative(&self, next: &Pose) -> [f64; 3] {
-        let (s, c) = self.theta.sin_cos();
-        let (dx, dy) = (next.x - self.x, next.y - self.y);
-        [c * dx + s * dy, -s * dx + c * dy, wrap_angle(next.theta - self.theta)]
+    pub fn relative(&self, next: &Pose) -> Pose2 {
+        se2::relative(&self.as_array(), &next.as_array())
     }
 
     /// `self` followed by the motion `m` (in `self`'s frame).
-    pub fn compose(&self, m: &[f64; 3]) -> Pose {
-        let (s, c) = self.theta.sin_cos();
-        Pose { x: self.x + c * m[0] - s * m[1], y: self.y + s * m[0] + c * m[1], theta: wrap_angle(self.theta + m[2]) }
+    pub fn compose(&self, m: &Pose2) -> Pose {
+        let [x, y, theta] = se2::compose(&self.as_array(), m);
+        Pose { x, y, theta }
     }
-}
-
-/// An angle in (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let w = a - t * (a / t).round();
-    if w <= -std::f64::consts::PI { w + t } else { w }
 }
 
 /// A random value in [−1, 1] for a lattice point (splitmix64 of its coordinates).

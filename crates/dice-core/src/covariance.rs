@@ -192,6 +192,21 @@ pub fn log_likelihood_and_mahalanobis(e: &[f64], r: &DMatrix<f64>) -> Option<(f6
     Some((ll, maha))
 }
 
+/// R ⊔ C: with R = L Lᵀ (Cholesky) and L⁻¹ C L⁻ᵀ = V Λ Vᵀ, the matrix
+/// L V max(Λ, I) Vᵀ Lᵀ. It is ⪰ R and ⪰ C (Loewner order), equals the larger one
+/// when they are ordered, and the element-wise maximum when both are diagonal;
+/// its error ellipsoid is the smallest one, along C's axes in R's whitened frame,
+/// that contains both.
+pub fn covariance_union(r: &DMatrix<f64>, c: &DMatrix<f64>) -> DMatrix<f64> {
+    let l = r.clone().cholesky().expect("R is positive definite").l();
+    let l_inv = l.clone().try_inverse().expect("a Cholesky factor is invertible");
+    let whitened = &l_inv * c * l_inv.transpose();
+    let eig = nalgebra::SymmetricEigen::new((&whitened + whitened.transpose()) * 0.5);
+    let lambda = DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(1.0)));
+    let m = &l * &eig.eigenvectors;
+    &m * lambda * m.transpose()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -285,5 +300,26 @@ mod tests {
         let (ll, maha) = log_likelihood_and_mahalanobis(&[1.0, 1.0], &DMatrix::identity(2, 2)).unwrap();
         assert!((ll - (-(2.0 * std::f64::consts::PI).ln() - 1.0)).abs() < 1e-12);
         assert!((maha - 2.0).abs() < 1e-12);
+    }
+
+    fn min_eigenvalue(m: &DMatrix<f64>) -> f64 {
+        nalgebra::SymmetricEigen::new(m.clone()).eigenvalues.min()
+    }
+
+    #[test]
+    fn union_bounds_both_and_reduces_to_closed_forms() {
+        for seed in 0..20 {
+            let (r, c) = (spd(3, seed), spd(3, seed + 100) * 3.0);
+            let u = covariance_union(&r, &c);
+            assert!(min_eigenvalue(&(&u - &r)) > -1e-10 && min_eigenvalue(&(&u - &c)) > -1e-10, "seed {seed}");
+            // Ordered pairs: the larger one.
+            let big = &r + &c;
+            assert!((covariance_union(&r, &big) - &big).norm() < 1e-9 * big.norm());
+            assert!((covariance_union(&big, &r) - &big).norm() < 1e-9 * big.norm());
+        }
+        let a = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![1.0, 5.0, 0.1]));
+        let b = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![2.0, 3.0, 0.2]));
+        let max = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![2.0, 5.0, 0.2]));
+        assert!((covariance_union(&a, &b) - max).norm() < 1e-12);
     }
 }

@@ -7,10 +7,10 @@ use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
 
-use dice_model::covariance::{cov_column_names, dim_from_n_params, from_upper_triangle, upper_triangle};
+use dice_core::covariance::{cov_column_names, dim_from_n_params, from_upper_triangle, upper_triangle};
 use nalgebra::DMatrix;
 
-use crate::EvalError;
+use dice_core::FileError;
 
 /// Writes a covariance CSV row by row (streaming): the header on creation,
 /// values in full `f64` precision.
@@ -54,10 +54,10 @@ impl<W: Write> CovarianceWriter<W> {
 
 /// Reads a covariance CSV into frame → covariance, checking every matrix is
 /// positive definite. p is taken from the header.
-pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f64>>), EvalError> {
-    let file = std::fs::File::open(path).map_err(|e| EvalError::Io(path.to_path_buf(), e))?;
+pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f64>>), FileError> {
+    let file = std::fs::File::open(path).map_err(|e| FileError::Io(path.to_path_buf(), e))?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
-    let file_err = |m: String| EvalError::File(path.to_path_buf(), m);
+    let file_err = |m: String| FileError::File(path.to_path_buf(), m);
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
     if headers.get(0) != Some("frame") {
         return Err(file_err("the first column must be `frame`".into()));
@@ -74,13 +74,13 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
     }
     let mut out = HashMap::new();
     for record in reader.records() {
-        let record = record.map_err(|e| EvalError::Line {
+        let record = record.map_err(|e| FileError::Line {
             path: path.to_path_buf(),
             line: e.position().map(|p| p.line()).unwrap_or(0),
             message: format!("not a valid CSV row: {e}"),
         })?;
         let line = record.position().map(|p| p.line()).unwrap_or(0);
-        let line_err = |message: String| EvalError::Line { path: path.to_path_buf(), line, message };
+        let line_err = |message: String| FileError::Line { path: path.to_path_buf(), line, message };
         let mut upper = Vec::with_capacity(q);
         for (k, name) in want.iter().enumerate() {
             let text = &record[k + 1];
@@ -98,6 +98,18 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
         }
     }
     Ok((p, out))
+}
+
+/// Looks up the covariance of each of `frames` in a covariance CSV read into `map`.
+pub fn match_frames(path: &Path, map: &HashMap<String, DMatrix<f64>>, frames: &[String]) -> Result<Vec<DMatrix<f64>>, FileError> {
+    frames
+        .iter()
+        .map(|f| {
+            map.get(f).cloned().ok_or_else(|| {
+                FileError::File(path.to_path_buf(), format!("no row for frame `{f}` of the dataset"))
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]
