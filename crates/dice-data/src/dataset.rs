@@ -56,6 +56,16 @@ impl Dataset {
         self.samples.is_empty()
     }
 
+    /// Each sample's error e = z − z*.
+    pub fn errors(&self) -> Vec<Vec<f64>> {
+        self.samples.iter().map(|s| s.error.clone()).collect()
+    }
+
+    /// Each sample's true covariance, where every sample has one.
+    pub fn true_covariances(&self) -> Option<Vec<DMatrix<f64>>> {
+        self.has_true_cov().then(|| self.samples.iter().map(|s| s.true_cov.clone().expect("checked")).collect())
+    }
+
     /// Whether every sample has a true covariance.
     pub fn has_true_cov(&self) -> bool {
         !self.samples.is_empty() && self.samples.iter().all(|s| s.true_cov.is_some())

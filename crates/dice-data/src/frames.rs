@@ -63,6 +63,22 @@ pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]
     })
 }
 
+/// A grey frame of `width × height` row-major values in [0, 1] resized to
+/// `to_width × to_height` exactly as a frame read from a file is (the triangle
+/// filter of [`load_frame_into`], then clamped to [0, 1]).
+pub fn resize_grey(pixels: &[f32], width: usize, height: usize, to_width: usize, to_height: usize) -> Result<Vec<f32>, String> {
+    if width == 0 || height == 0 {
+        return Err(format!("the image is empty ({width}x{height} pixels)"));
+    }
+    if pixels.len() != width * height {
+        return Err(format!("{} values for {width}x{height} pixels", pixels.len()));
+    }
+    let (mut rows, mut out) = (Vec::new(), vec![0.0; to_width * to_height]);
+    resample_triangle(|i| pixels[i], width, height, to_width, to_height, &mut rows, &mut out);
+    out.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
+    Ok(out)
+}
+
 /// The first source sample and the normalised weights of each of `to` output samples
 /// resampled from `from`, as `image`'s `FilterType::Triangle`: the triangle kernel,
 /// widened by the ratio when shrinking (so that it averages the area), in the same
@@ -179,12 +195,22 @@ mod tests {
                 let path = dir.path().join(format!("{i}-{kind}.png"));
                 img.save(&path).unwrap();
                 let luma = img.to_luma32f();
+                let raw = luma.as_raw().clone();
                 let want: Vec<f32> = if (sw, sh) == (tw, th) { luma.into_raw() } else { resize(&luma, tw, th, FilterType::Triangle).into_raw() };
                 let want: Vec<f32> = want.into_iter().map(|v| v.clamp(0.0, 1.0)).collect();
                 let got = load_frame(&path, th as usize, tw as usize).unwrap();
                 assert_eq!(got, want, "{sw}x{sh} {kind} to {tw}x{th}");
+                // A decoded buffer is resized as the file is.
+                let buffer = resize_grey(&raw, sw as usize, sh as usize, tw as usize, th as usize).unwrap();
+                assert_eq!(buffer, want, "buffer {sw}x{sh} {kind} to {tw}x{th}");
             }
         }
+    }
+
+    #[test]
+    fn a_buffer_of_the_wrong_size_is_refused() {
+        assert!(resize_grey(&[0.5; 11], 4, 3, 2, 2).unwrap_err().contains("11 values for 4x3 pixels"));
+        assert!(resize_grey(&[], 0, 3, 2, 2).unwrap_err().contains("empty"));
     }
 
     #[test]

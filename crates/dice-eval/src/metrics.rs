@@ -10,6 +10,8 @@
 //! - Spearman: the rank correlation of tr R_i with ‖e_i‖² (Fig. 6: do larger
 //!   predicted covariances go with larger errors?), undefined for a constant.
 
+use std::collections::BTreeMap;
+
 use dice_core::covariance::{kl_divergence, log_likelihood_and_mahalanobis};
 use nalgebra::DMatrix;
 use serde::Serialize;
@@ -122,6 +124,60 @@ pub fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
         sbb += (y - mean).powi(2);
     }
     (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
+}
+
+/// One method's scores on a data set, as `dice eval` reports them.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodScores {
+    /// The method's label.
+    pub method: String,
+    /// Its scores on every sample.
+    #[serde(flatten)]
+    pub scores: Scores,
+    /// With a fitted scale c: c, and the LL under c·R.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
+    /// The LL under c·R.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ll_scaled: Option<f64>,
+    /// The scores of each class of samples.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub classes: BTreeMap<String, Scores>,
+}
+
+/// The scores of each method's covariances `(label, R_i)` for `errors` (and
+/// `truth`, where known): on every sample, under the scale factor `scales[label]`
+/// where one is given, and on each class of samples (class name → indices).
+pub fn score_methods(
+    errors: &[Vec<f64>],
+    truth: Option<&[DMatrix<f64>]>,
+    methods: &[(String, Vec<DMatrix<f64>>)],
+    scales: Option<&BTreeMap<String, f64>>,
+    classes: &BTreeMap<String, Vec<usize>>,
+) -> Result<Vec<MethodScores>, EvalError> {
+    let context = |what: String| move |e: EvalError| EvalError::Invalid(format!("scoring {what}: {e}"));
+    let mut rows = Vec::with_capacity(methods.len());
+    for (method, covs) in methods {
+        let scores = score(errors, covs, truth).map_err(context(method.clone()))?;
+        let scale = scales.and_then(|s| s.get(method).copied());
+        let ll_scaled = match scale {
+            Some(c) => Some(score(errors, &covs.iter().map(|r| r * c).collect::<Vec<_>>(), None)?.ll),
+            None => None,
+        };
+        let mut by_class = BTreeMap::new();
+        for (class, idx) in classes {
+            let t = truth.map(|t| pick(t, idx));
+            let s = score(&pick(errors, idx), &pick(covs, idx), t.as_deref()).map_err(context(format!("{method} on class {class}")))?;
+            by_class.insert(class.clone(), s);
+        }
+        rows.push(MethodScores { method: method.clone(), scores, scale, ll_scaled, classes: by_class });
+    }
+    Ok(rows)
+}
+
+/// The elements of `v` at `idx`.
+fn pick<T: Clone>(v: &[T], idx: &[usize]) -> Vec<T> {
+    idx.iter().map(|&i| v[i].clone()).collect()
 }
 
 #[cfg(test)]

@@ -12,7 +12,7 @@
 //! Gauss–Newton normal matrix is block-tridiagonal: each step is an exact
 //! O(N) block-Cholesky solve, on any trajectory length.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{DMatrix, Matrix3, Vector3};
 
 use crate::EvalError;
 
@@ -240,6 +240,72 @@ pub fn absolute_errors(estimate: &[Pose2], truth: &[Pose2]) -> Result<Trajectory
         rotation_mean: estimate[1..].iter().zip(&truth[1..]).map(|(e, t)| wrap_angle(e[2] - t[2]).abs()).sum::<f64>() / n,
         n: d.len(),
     })
+}
+
+/// One method's loop-closed trajectory and its errors against the truth.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop {
+    /// The method's label (`odometry` for the dead-reckoned chain).
+    pub method: String,
+    /// x_0 … x_N.
+    pub poses: Vec<Pose2>,
+    /// Their errors against the truth.
+    pub errors: TrajectoryErrors,
+    /// Gauss–Newton steps (0 for the dead-reckoned odometry).
+    pub iterations: usize,
+}
+
+/// The experiment of Sec. V-F on one sequence: the odometry z_i = estimate_{i−1} ⊖
+/// estimate_i, closed onto s* = truth_0 ⊖ truth_N with the covariance
+/// S = diag(σ_x², σ_y², σ_θ²) of `closure_sigma` (Eq. 17) once with each method's
+/// covariances `(label, R_i)`, x_0 held at the truth. The first result is the
+/// dead-reckoned odometry, then one per method.
+pub fn close_loops(
+    truth: &[Pose2],
+    estimate: &[Pose2],
+    closure_sigma: [f64; 3],
+    methods: &[(String, Vec<DMatrix<f64>>)],
+) -> Result<(LoopClosure, Vec<ClosedLoop>), EvalError> {
+    if truth.len() != estimate.len() || truth.len() < 2 {
+        return Err(EvalError::Invalid(format!(
+            "a loop closure needs two or more poses of the truth and the estimate each ({} and {})",
+            truth.len(),
+            estimate.len()
+        )));
+    }
+    let motions: Vec<Pose2> = estimate.windows(2).map(|w| relative(&w[0], &w[1])).collect();
+    let (start, last) = (truth[0], truth[truth.len() - 1]);
+    if !closure_sigma.iter().all(|s| *s > 0.0) {
+        return Err(EvalError::Invalid(format!("the loop closure's deviations must be positive, not {closure_sigma:?}")));
+    }
+    let covariance = Matrix3::from_diagonal(&Vector3::from_iterator(closure_sigma.iter().map(|s| s * s)));
+    let closure = LoopClosure { motion: relative(&start, &last), covariance };
+    let odometry = dead_reckon(&start, &motions);
+    let mut out = vec![ClosedLoop {
+        method: "odometry".into(),
+        errors: absolute_errors(&odometry, truth)?,
+        poses: odometry,
+        iterations: 0,
+    }];
+    for (method, rs) in methods {
+        if rs.iter().any(|r| r.shape() != (3, 3)) {
+            return Err(EvalError::Invalid(format!("the {method} covariances are not 3×3 (planar motion)")));
+        }
+        let graph = PoseGraph {
+            start,
+            motions: motions.clone(),
+            covariances: rs.iter().map(|r| Matrix3::from_iterator(r.iter().copied())).collect(),
+            closure: Some(closure.clone()),
+        };
+        let solution = solve(&graph).map_err(|e| EvalError::Invalid(format!("loop-closing with the {method} covariances: {e}")))?;
+        out.push(ClosedLoop {
+            method: method.clone(),
+            errors: absolute_errors(&solution.poses, truth)?,
+            poses: solution.poses,
+            iterations: solution.iterations,
+        });
+    }
+    Ok((closure, out))
 }
 
 #[cfg(test)]

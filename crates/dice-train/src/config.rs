@@ -3,6 +3,7 @@
 //! refused so a misspelt option is not silently ignored. Flags on the command
 //! line override the file.
 
+use dice_core::FileError;
 use std::path::{Path, PathBuf};
 
 use dice_model::NetworkConfig;
@@ -315,9 +316,9 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// Reads and checks a config file.
     pub fn load(path: &Path) -> Result<Self, TrainError> {
-        let text = std::fs::read_to_string(path).map_err(|e| TrainError::Io(path.to_path_buf(), e))?;
-        let cfg: Self = serde_json::from_str(&text).map_err(|e| TrainError::Invalid(path.to_path_buf(), e.to_string()))?;
-        cfg.validate().map_err(|m| TrainError::Invalid(path.to_path_buf(), m))?;
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::File(FileError::Io(path.to_path_buf(), e)))?;
+        let cfg: Self = serde_json::from_str(&text).map_err(|e| TrainError::File(FileError::File(path.to_path_buf(), e.to_string())))?;
+        cfg.validate().map_err(|m| TrainError::File(FileError::File(path.to_path_buf(), m)))?;
         Ok(cfg)
     }
 

@@ -1,32 +1,67 @@
-//! `dice-train` owns training: the config (`configs/*.json`), the run
-//! directory (what a trained model keeps: weights, metadata, baselines,
-//! metrics, checkpoints), and the loop that minimises the Eq. 13 loss with SGD
-//! (Nesterov) or Adam, with validation, early stopping and resumption.
+//! `dice-train` owns what a user calls to train a model and to use it: the
+//! config (`configs/*.json`), the run directory (what a trained model keeps:
+//! weights, metadata, baselines, metrics, checkpoints), the loop that
+//! minimises the Eq. 13 loss with SGD (Nesterov) or Adam, with validation,
+//! early stopping and resumption, the whole job of `dice train` as one call
+//! ([`train`], [`fine_tune`], [`resume`]), and the [`Predictor`] that opens a
+//! run and gives the covariance of a frame.
 //!
 //! It is its own crate because it is the one place where the model
 //! (`dice-model`), the data (`dice-data`) and the baselines (`dice-eval`) meet,
 //! as the training module does in Burn's examples. It reports progress through
 //! a callback and never prints.
+//!
+//! Training on a labelled data set and predicting one of its images, from Rust
+//! (`cargo test --doc` runs this):
+//!
+//! ```
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! # let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+//! # let out = tempfile::tempdir()?;
+//! use burn::tensor::Device;
+//! use dice_data::{dataset::read_dataset, tum::TumOptions};
+//! use dice_train::{Predictor, TrainConfig};
+//!
+//! let device = Device::flex();
+//! let mut config = TrainConfig::load(&root.join("configs/light.json"))?;
+//! config.epochs = 2;
+//! let data = read_dataset(&root.join("data-fixtures/light-train"), &TumOptions::default())?;
+//! let run = out.path().join("run");
+//! dice_train::train(&config, &data, &TumOptions::default(), &run, &device, &mut |_progress| {})?;
+//!
+//! let predictor = Predictor::open(&run, &device)?.with_guard()?;
+//! let r = predictor.predict_file(&root.join("data-fixtures/light-test/frames/000000.png"))?;
+//! assert_eq!((r.nrows(), r.ncols()), (predictor.p(), predictor.p()));
+//! assert!(r.cholesky().is_some(), "R is positive definite");
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod config;
 pub mod fit;
+pub mod pipeline;
+pub mod predictor;
 pub mod run;
 
 pub use config::{GuardConfig, LearningRateSchedule, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
 pub use fit::{Event, MetricsRow, fit};
+pub use pipeline::{MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
+pub use predictor::{Calibration, Covariances, Predictor};
 pub use run::RunDir;
 
-use std::path::PathBuf;
 
 /// What can go wrong training.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    /// A config or run file could not be read or written.
-    #[error("{}: {}", .0.display(), .1)]
-    Io(PathBuf, #[source] std::io::Error),
-    /// A config or run file was read but is invalid.
-    #[error("{}: {}", .0.display(), .1)]
-    Invalid(PathBuf, String),
+    /// A config or run file could not be read or written, or is invalid.
+    #[error(transparent)]
+    File(#[from] dice_core::FileError),
+    /// Data, a model and a request that do not fit together.
+    #[error("{0}")]
+    Mismatch(String),
+    /// An input frame that cannot be used.
+    #[error("{0}")]
+    Input(String),
     /// The loss became NaN or infinite.
     #[error(
         "the training loss is not finite ({loss}) at epoch {epoch}, batch {batch}; \

@@ -33,6 +33,7 @@
 //! `RUN/lock` (its process id) so that a second training into the same
 //! directory is refused; a lock left by a killed process is taken over.
 
+use dice_core::FileError;
 use std::path::{Path, PathBuf};
 
 use burn::optim::ModuleOptimizer;
@@ -86,7 +87,7 @@ pub struct Manifest {
 
 /// The SHA-256 (hex) and size of a file.
 pub fn file_digest(path: &Path) -> Result<(String, u64), TrainError> {
-    let bytes = std::fs::read(path).map_err(|e| TrainError::Io(path.to_path_buf(), e))?;
+    let bytes = std::fs::read(path).map_err(|e| TrainError::File(FileError::Io(path.to_path_buf(), e)))?;
     Ok((format!("{:x}", Sha256::digest(&bytes)), bytes.len() as u64))
 }
 
@@ -116,30 +117,30 @@ impl RunDir {
         let run = Self { path: path.to_path_buf() };
         for existing in [weights_path(path), run.file("checkpoint.json")] {
             if existing.exists() {
-                return Err(TrainError::Invalid(
+                return Err(TrainError::File(FileError::File(
                     path.to_path_buf(),
                     format!(
                         "already holds a run ({} exists); choose another --out, or continue it with --resume",
                         existing.display()
                     ),
-                ));
+                )));
             }
         }
-        std::fs::create_dir_all(path).map_err(|e| TrainError::Io(path.to_path_buf(), e))?;
+        std::fs::create_dir_all(path).map_err(|e| TrainError::File(FileError::Io(path.to_path_buf(), e)))?;
         Ok(run)
     }
 
     /// Opens an existing run directory that holds a trained model.
     pub fn open(path: &Path) -> Result<Self, TrainError> {
         if !path.is_dir() {
-            return Err(TrainError::Invalid(path.to_path_buf(), "no such run directory".into()));
+            return Err(TrainError::File(FileError::File(path.to_path_buf(), "no such run directory".into())));
         }
         let meta = meta_path(path);
         if !meta.exists() {
-            return Err(TrainError::Invalid(
+            return Err(TrainError::File(FileError::File(
                 path.to_path_buf(),
                 "not a run directory (no model.json); give the --out of a `dice train`".into(),
-            ));
+            )));
         }
         let run = Self { path: path.to_path_buf() };
         run.verify()?;
@@ -162,22 +163,22 @@ impl RunDir {
     pub fn verify(&self) -> Result<(), TrainError> {
         let manifest = self.manifest()?;
         if manifest.format_version != MANIFEST_VERSION {
-            return Err(TrainError::Invalid(
+            return Err(TrainError::File(FileError::File(
                 self.file("manifest.json"),
                 format!("format version {} (this dice reads version {MANIFEST_VERSION})", manifest.format_version),
-            ));
+            )));
         }
         for (name, (sha, bytes)) in &manifest.files {
             let path = self.file(name);
             if !path.exists() {
-                return Err(TrainError::Invalid(path, "missing (manifest.json records it)".into()));
+                return Err(TrainError::File(FileError::File(path, "missing (manifest.json records it)".into())));
             }
             let (got_sha, got_bytes) = file_digest(&path)?;
             if got_bytes != *bytes {
-                return Err(TrainError::Invalid(path, format!("{got_bytes} bytes, manifest.json records {bytes}: the file is truncated or was replaced")));
+                return Err(TrainError::File(FileError::File(path, format!("{got_bytes} bytes, manifest.json records {bytes}: the file is truncated or was replaced"))));
             }
             if got_sha != *sha {
-                return Err(TrainError::Invalid(path, "checksum mismatch with manifest.json: the file is corrupt or was changed after training".into()));
+                return Err(TrainError::File(FileError::File(path, "checksum mismatch with manifest.json: the file is corrupt or was changed after training".into())));
             }
         }
         Ok(())
@@ -186,7 +187,7 @@ impl RunDir {
     fn manifest(&self) -> Result<Manifest, TrainError> {
         let path = self.file("manifest.json");
         if !path.exists() {
-            return Err(TrainError::Invalid(self.path.clone(), "no manifest.json: the run is incomplete or was made by another tool".into()));
+            return Err(TrainError::File(FileError::File(self.path.clone(), "no manifest.json: the run is incomplete or was made by another tool".into())));
         }
         self.read_json("manifest.json")
     }
@@ -205,25 +206,25 @@ impl RunDir {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
                 Ok(mut f) => {
                     use std::io::Write;
-                    write!(f, "{}", std::process::id()).map_err(|e| TrainError::Io(path.clone(), e))?;
+                    write!(f, "{}", std::process::id()).map_err(|e| TrainError::File(FileError::Io(path.clone(), e)))?;
                     return Ok(RunLock { path });
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     let holder = std::fs::read_to_string(&path).unwrap_or_default();
                     let alive = holder.trim().parse::<u32>().is_ok_and(|pid| Path::new(&format!("/proc/{pid}")).exists());
                     if alive {
-                        return Err(TrainError::Invalid(
+                        return Err(TrainError::File(FileError::File(
                             self.path.clone(),
                             format!("another dice (process {}) is training into this directory", holder.trim()),
-                        ));
+                        )));
                     }
                     // Left by a process that no longer runs: take it over.
                     let _ = std::fs::remove_file(&path);
                 }
-                Err(e) => return Err(TrainError::Io(path, e)),
+                Err(e) => return Err(TrainError::File(FileError::Io(path, e))),
             }
         }
-        Err(TrainError::Invalid(path, "cannot take the lock".into()))
+        Err(TrainError::File(FileError::File(path, "cannot take the lock".into())))
     }
 
     /// A file in the run directory.
@@ -241,14 +242,14 @@ impl RunDir {
         let path = self.file(name);
         let mut text = serde_json::to_string_pretty(value).expect("serialisable");
         text.push('\n');
-        write_atomic(&path, text.as_bytes()).map_err(|e| TrainError::Io(path, e))
+        write_atomic(&path, text.as_bytes()).map_err(|e| TrainError::File(FileError::Io(path, e)))
     }
 
     /// Reads JSON from `name`.
     pub fn read_json<T: DeserializeOwned>(&self, name: &str) -> Result<T, TrainError> {
         let path = self.file(name);
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::Io(path.clone(), e))?;
-        serde_json::from_str(&text).map_err(|e| TrainError::Invalid(path, format!("not valid: {e}")))
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::File(FileError::Io(path.clone(), e)))?;
+        serde_json::from_str(&text).map_err(|e| TrainError::File(FileError::File(path, format!("not valid: {e}"))))
     }
 
     /// Rewrites `metrics.csv` from `rows`.
@@ -268,7 +269,7 @@ impl RunDir {
         }
         let path = self.file("metrics.csv");
         let bytes = w.into_inner().expect("in memory");
-        write_atomic(&path, &bytes).map_err(|e| TrainError::Io(path, e))
+        write_atomic(&path, &bytes).map_err(|e| TrainError::File(FileError::Io(path, e)))
     }
 
     /// Saves the checkpoint of the epoch just completed, then publishes its best model.
@@ -318,13 +319,13 @@ impl RunDir {
         improved: bool,
         previous_best: Option<&Path>,
     ) -> Result<BTreeMap<String, String>, TrainError> {
-        std::fs::create_dir_all(dir).map_err(|e| TrainError::Io(dir.to_path_buf(), e))?;
+        std::fs::create_dir_all(dir).map_err(|e| TrainError::File(FileError::Io(dir.to_path_buf(), e)))?;
         save_weights(net, &dir.join("weights.bpk"))?;
         crash_point("checkpoint:weights");
         let opt_path = dir.join("optimizer.bpk");
         optim
             .save(&opt_path)
-            .map_err(|e| TrainError::Io(opt_path.clone(), std::io::Error::other(format!("{e:?}"))))?;
+            .map_err(|e| TrainError::File(FileError::Io(opt_path.clone(), std::io::Error::other(format!("{e:?}")))))?;
         crash_point("checkpoint:optimizer");
         let best = dir.join("best.bpk");
         match previous_best.filter(|_| !improved) {
@@ -333,7 +334,7 @@ impl RunDir {
                 let _ = std::fs::remove_file(&best);
                 std::fs::hard_link(prev, &best)
                     .or_else(|_| std::fs::copy(prev, &best).map(drop))
-                    .map_err(|e| TrainError::Io(best.clone(), e))?;
+                    .map_err(|e| TrainError::File(FileError::Io(best.clone(), e)))?;
             }
         }
         crash_point("checkpoint:best");
@@ -353,7 +354,7 @@ impl RunDir {
         if !model.exists() || file_digest(&model)?.0 != *sha {
             let best = self.file(dir).join("best.bpk");
             write_atomic_with(&model, |tmp| std::fs::copy(&best, tmp).and_then(|_| std::fs::File::open(tmp)?.sync_all()))
-                .map_err(|e| TrainError::Io(model.clone(), e))?;
+                .map_err(|e| TrainError::File(FileError::Io(model.clone(), e)))?;
             crash_point("publish:model.bpk");
         }
         let recorded = self.file("manifest.json").exists() && self.manifest()?.files.get("model.bpk").is_some_and(|(s, _)| s == sha);
@@ -390,14 +391,14 @@ impl RunDir {
         let dir = self.file(state.checkpoint_dir.as_deref().unwrap_or_default());
         for (f, sha) in &state.checkpoint_sha256 {
             if file_digest(&dir.join(f))?.0 != *sha {
-                return Err(TrainError::Invalid(dir.join(f), "checksum mismatch with checkpoint.json: the checkpoint is corrupt".into()));
+                return Err(TrainError::File(FileError::File(dir.join(f), "checksum mismatch with checkpoint.json: the checkpoint is corrupt".into())));
             }
         }
         let net = load_weights(net, &dir.join("weights.bpk"))?;
         let opt_path = dir.join("optimizer.bpk");
         let optim = optim
             .load(&opt_path)
-            .map_err(|e| TrainError::Invalid(opt_path.clone(), format!("cannot load the optimiser state: {e:?}")))?;
+            .map_err(|e| TrainError::File(FileError::File(opt_path.clone(), format!("cannot load the optimiser state: {e:?}"))))?;
         self.publish_best(&state)?;
         self.write_metrics(&state.rows)?;
         self.remove_stale_files(&state);

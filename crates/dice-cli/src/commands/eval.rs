@@ -2,50 +2,29 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::{Context, Result};
-use dice_eval::metrics::{Scores, score};
-use dice_model::TrainedModel;
-use dice_train::RunDir;
-use nalgebra::DMatrix;
+use anyhow::Result;
+use dice_eval::metrics::{MethodScores, score_methods};
+use dice_train::Calibration;
 use serde::Serialize;
 
-use crate::backend;
 use super::plots;
 use crate::cli::{Compute, Eval};
-
-#[derive(Serialize)]
-struct Row {
-    method: String,
-    #[serde(flatten)]
-    scores: Scores,
-    /// With `--fit-scale`: the factor fitted at training time, and the LL under c·R.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    scale: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    ll_scaled: Option<f64>,
-    /// With `--group-by`: the scores of each class of frames.
-    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
-    classes: BTreeMap<String, Scores>,
-}
 
 #[derive(Serialize)]
 struct Report {
     model: String,
     data: String,
     p: usize,
-    methods: Vec<Row>,
+    methods: Vec<MethodScores>,
 }
 
 pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let methods = super::parse_methods(&args.baseline)?;
-    let device = backend::device(compute.backend, compute.threads)?;
-    let run = RunDir::open(&args.model)?;
-    let model = TrainedModel::load(&run.path, &device)?;
+    let predictor = super::open_predictor(&args.model, args.guard, compute)?;
     let data = super::read_dataset(&args.data, &args.data_options)?;
-    super::check_dimension(&model, &data, &run.path)?;
-    let truth: Option<Vec<DMatrix<f64>>> =
-        data.has_true_cov().then(|| data.samples.iter().map(|s| s.true_cov.clone().unwrap()).collect());
-    let errors: Vec<Vec<f64>> = data.samples.iter().map(|s| s.error.clone()).collect();
+    predictor.check_dimension(&data)?;
+    let truth = data.true_covariances();
+    let errors = data.errors();
     // Class name → the indices of its frames.
     let mut classes: BTreeMap<String, Vec<usize>> = BTreeMap::new();
     if let Some(column) = &args.group_by {
@@ -54,37 +33,28 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
         }
     }
 
-    let guard = super::Guard::load_if(args.guard, &run)?;
-    let mut all = super::method_covariances(&run, &model, &data, &methods, guard.as_ref(), args.batch_size)?;
+    let mut all = predictor.method_covariances(&data, &methods, args.batch_size)?;
     if args.each_member {
-        for m in 1..=model.meta.ensemble {
-            let member = model.member(m).expect("m is a member");
-            let (_, covs) = super::method_covariances(&run, &member, &data, &[], None, args.batch_size)?.swap_remove(0);
+        for m in 1..=predictor.model().meta.ensemble {
+            let member = predictor.member(m).expect("m is a member");
+            let (_, covs) = member.method_covariances(&data, &[], args.batch_size)?.swap_remove(0);
             all.push((format!("dice#{m}"), covs));
         }
     }
-    let calibration: Option<super::Calibration> = if args.fit_scale { Some(run.read_json("calibration.json")?) } else { None };
-    let mut rows = Vec::new();
-    for (method, covs) in &all {
-        let scores = score(&errors, covs, truth.as_deref()).with_context(|| format!("scoring {method}"))?;
-        let scale = calibration.as_ref().and_then(|c| c.scales.get(method).copied());
-        let ll_scaled = match scale {
-            Some(c) => Some(score(&errors, &covs.iter().map(|r| r * c).collect::<Vec<_>>(), None)?.ll),
-            None => None,
-        };
-        let mut by_class = BTreeMap::new();
-        for (class, idx) in &classes {
-            let t = truth.as_ref().map(|t| pick(t, idx));
-            let s = score(&pick(&errors, idx), &pick(covs, idx), t.as_deref()).with_context(|| format!("scoring {method} on class {class}"))?;
-            by_class.insert(class.clone(), s);
-        }
-        rows.push(Row { method: method.clone(), scores, scale, ll_scaled, classes: by_class });
-    }
+    let calibration: Option<Calibration> =
+        if args.fit_scale { Some(predictor.run().read_json("calibration.json")?) } else { None };
+    let scales = calibration.as_ref().map(|c| &c.scales);
+    let rows = score_methods(&errors, truth.as_deref(), &all, scales, &classes)?;
     if let Some(dir) = &args.plots {
         plots::draw(dir, &data, &all, truth.as_deref())?;
     }
     if args.json {
-        let report = Report { model: run.path.display().to_string(), data: data.source.display().to_string(), p: data.p, methods: rows };
+        let report = Report {
+            model: predictor.run().path.display().to_string(),
+            data: data.source.display().to_string(),
+            p: data.p,
+            methods: rows,
+        };
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print!("{}", table(&rows, args.fit_scale));
@@ -92,19 +62,17 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
             print!("{}", class_table(&rows, column));
         }
         if let Some(c) = &calibration {
-            println!("(scale: the factor c maximising the LL of c·R on the run's {} split, {} samples; LL@scale: the LL above under c·R)", c.split, c.n);
+            println!(
+                "(scale: the factor c maximising the LL of c·R on the run's {} split, {} samples; LL@scale: the LL above under c·R)",
+                c.split, c.n
+            );
         }
     }
     Ok(())
 }
 
-/// The elements of `v` at `idx`.
-fn pick<T: Clone>(v: &[T], idx: &[usize]) -> Vec<T> {
-    idx.iter().map(|&i| v[i].clone()).collect()
-}
-
 /// The comparison table: one row per method.
-fn table(rows: &[Row], with_scale: bool) -> String {
+fn table(rows: &[MethodScores], with_scale: bool) -> String {
     let width = rows.iter().map(|r| r.method.len()).max().unwrap_or(6).max(6);
     let mut out = format!(
         "{:<width$} {:>10} {:>10} {:>10} {:>9} {:>7} {:>7} {:>7} {:>8} {:>7}",
@@ -132,7 +100,7 @@ fn table(rows: &[Row], with_scale: bool) -> String {
 }
 
 /// Mean LL (and worst-decile LL) per method and class of frames.
-fn class_table(rows: &[Row], column: &str) -> String {
+fn class_table(rows: &[MethodScores], column: &str) -> String {
     let width = rows.iter().map(|r| r.method.len()).max().unwrap_or(6).max(6);
     let Some(first) = rows.first() else { return String::new() };
     let mut out = format!("\nLL by `{column}` (mean / worst decile):\n{:<width$}", "method");

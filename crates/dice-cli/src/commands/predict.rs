@@ -8,10 +8,9 @@ use anyhow::{Context, Result};
 use dice_data::dataset::image_folder;
 use dice_data::{Dataset, Sample};
 use dice_data::covcsv::CovarianceWriter;
-use dice_model::TrainedModel;
-use dice_train::RunDir;
+use dice_train::Predictor;
+use dice_train::predictor::frame_key;
 
-use crate::backend;
 use crate::cli::{Compute, Predict};
 use crate::progress;
 
@@ -30,18 +29,15 @@ fn frames_of(path: &Path, args: &Predict) -> Result<Dataset> {
 }
 
 pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
-    let device = backend::device(compute.backend, compute.threads)?;
-    let run = RunDir::open(&args.model)?;
-    let model = TrainedModel::load(&run.path, &device)?;
-    let guard = super::Guard::load_if(args.guard, &run)?;
+    let predictor = super::open_predictor(&args.model, args.guard, compute)?;
     let sets = args.paths.iter().map(|p| frames_of(p, &args)).collect::<Result<Vec<_>>>()?;
     let total: usize = sets.iter().map(Dataset::len).sum();
     let write_all = |out: &mut dyn Write| -> Result<()> {
-        let extra: &[&str] = if guard.is_some() { &["familiarity"] } else { &[] };
-        let mut csv = CovarianceWriter::with_extra(out, model.meta.p, extra)?;
+        let extra: &[&str] = if predictor.has_guard() { &["familiarity"] } else { &[] };
+        let mut csv = CovarianceWriter::with_extra(out, predictor.p(), extra)?;
         let pb = progress::bar(total as u64, "predicting");
         for set in &sets {
-            predict_into(&model, guard.as_ref(), set, args.batch_size, &mut csv, &pb)?;
+            predict_into(&predictor, set, args.batch_size, &mut csv, &pb)?;
         }
         pb.finish_and_clear();
         csv.finish()?;
@@ -68,20 +64,17 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
 }
 
 fn predict_into(
-    model: &TrainedModel,
-    guard: Option<&super::Guard>,
+    predictor: &Predictor,
     set: &Dataset,
     batch: usize,
     csv: &mut CovarianceWriter<&mut dyn Write>,
     pb: &indicatif::ProgressBar,
 ) -> Result<()> {
-    let (h, w) = (model.meta.network.input_height, model.meta.network.input_width);
-    super::for_each_chunk(set, h, w, |start, images| {
-        let chunk = super::predict_chunk(model, guard, &images, batch)?;
+    predictor.for_each_chunk(set, batch, |start, _, covs| -> Result<()> {
         // With the guard: its covariances, and each frame's φ as the extra column.
-        let (covs, phi) = chunk.guarded.unwrap_or((chunk.dice, Vec::new()));
+        let (covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
         for (k, r) in covs.iter().enumerate() {
-            csv.write(&super::frame_key(set, start + k), r, phi.get(k..=k).unwrap_or(&[]))?;
+            csv.write(&frame_key(set, start + k), r, phi.get(k..=k).unwrap_or(&[]))?;
         }
         pb.inc(covs.len() as u64);
         Ok(())

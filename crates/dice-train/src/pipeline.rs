@@ -1,0 +1,517 @@
+//! What `dice train`, `dice fine-tune` and `dice train --resume` do, as library
+//! calls: [`train`], [`fine_tune`] and [`resume`].
+//!
+//! A run is prepared from its data set once: the deterministic split, the
+//! error scaling s_k = sqrt(mean e_k²) over the training errors (so the network
+//! learns S⁻¹ R S⁻¹ with S = diag(s)), the constant covariance C = (1/N) Σ e eᵀ
+//! of the training split, and CELLO fitted on the training split with its
+//! hyper-parameters chosen on the validation split. Then each ensemble member
+//! is trained (from the constant covariance, or from a pre-trained run's
+//! weights), and the whole model is calibrated (the scale c maximising the
+//! held-out LL of c·R, per method) and summarised for the familiarity guard.
+//!
+//! Progress is reported through a [`Progress`] callback; nothing here prints.
+
+use dice_core::FileError;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Device;
+use dice_core::covariance::cov_to_alpha;
+use dice_data::batcher::TensorBatcher;
+use dice_data::tum::{MotionError, TumOptions};
+use dice_data::Dataset;
+use dice_eval::baseline::{ConstantBaseline, fit_scale};
+use dice_eval::cello::{Cello, N_FEATURES};
+use dice_model::trained::{load_weights, member_dir, weights_path};
+use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::fit::{Event, FitData};
+use crate::predictor::{Calibration, DEFAULT_BATCH, frame_features, load_cello};
+use crate::run::TrainState;
+use crate::{GuardConfig, RunDir, TrainConfig, TrainError, ValidationSplit};
+
+/// What training reports as it goes.
+pub enum Progress<'a> {
+    /// `frames` frames are being decoded.
+    Decoding {
+        /// How many.
+        frames: usize,
+    },
+    /// The frames are decoded.
+    Decoded,
+    /// CELLO was fitted; its hyper-parameters were chosen on `split`.
+    CelloFitted {
+        /// The fitted model.
+        cello: &'a Cello,
+        /// `validation`, or `training` when there is no validation split.
+        split: &'a str,
+    },
+    /// Training begins on `samples` samples, `validation` of them held back.
+    Starting {
+        /// All samples.
+        samples: usize,
+        /// Those held back for validation.
+        validation: usize,
+        /// Where they were read from.
+        source: &'a Path,
+    },
+    /// A stopped run goes on.
+    Resuming {
+        /// Its directory.
+        run: &'a Path,
+    },
+    /// An ensemble member starts (from scratch, `resumed_after` = None) or resumes.
+    Member {
+        /// 1-based.
+        member: usize,
+        /// Members in all.
+        of: usize,
+        /// Its seed.
+        seed: u64,
+        /// The epochs it had done, when it resumes.
+        resumed_after: Option<usize>,
+    },
+    /// An event of the training loop of the current member.
+    Fit(Event<'a>),
+}
+
+/// How one ensemble member's training ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MemberOutcome {
+    /// Epochs done.
+    pub epochs: usize,
+    /// The lowest validation NLL (per sample, nats).
+    pub best_nll: f64,
+    /// The epoch that reached it.
+    pub best_epoch: usize,
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TrainOutcome {
+    /// Every member trained; the run holds a model.
+    Trained {
+        /// The run directory.
+        run: PathBuf,
+        /// Each member's outcome, in order.
+        members: Vec<MemberOutcome>,
+    },
+    /// No epoch was run (`--epochs 0`): the member's directory holds no model.
+    NoEpoch {
+        /// That member's directory.
+        member: PathBuf,
+    },
+}
+
+/// How a run's data set was read, kept in `run.json` so `--resume` rebuilds
+/// exactly the same data.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// Full 6-DoF errors of a TUM sequence (else planar).
+    pub full_motion: bool,
+    /// TUM association's largest time difference, seconds.
+    pub max_time_difference: f64,
+    /// The TUM estimate file, when not found in the sequence.
+    pub estimate: Option<PathBuf>,
+    /// The run this one was fine-tuned from.
+    pub fine_tuned_from: Option<PathBuf>,
+}
+
+impl RunInfo {
+    /// The record of data read with `tum`.
+    pub fn new(tum: &TumOptions, fine_tuned_from: Option<PathBuf>) -> Self {
+        Self {
+            full_motion: tum.motion == MotionError::Full,
+            max_time_difference: tum.max_difference,
+            estimate: tum.estimate.clone(),
+            fine_tuned_from,
+        }
+    }
+
+    /// How to read the data again.
+    pub fn tum_options(&self) -> TumOptions {
+        TumOptions {
+            max_difference: self.max_time_difference,
+            motion: if self.full_motion { MotionError::Full } else { MotionError::Planar },
+            estimate: self.estimate.clone(),
+        }
+    }
+}
+
+/// Changes a resumed run may take: neither changes the data or the batches.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ResumeOverrides {
+    /// A new last epoch.
+    pub epochs: Option<usize>,
+    /// A new step size.
+    pub learning_rate: Option<f64>,
+}
+
+/// The callback training reports to.
+pub type Observer<'o> = &'o mut dyn FnMut(Progress<'_>);
+
+/// Trains `cfg` on `data` (read from `cfg.data` with `tum`) into the new run directory `out`.
+pub fn train(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    tum: &TumOptions,
+    out: &Path,
+    device: &Device,
+    observe: Observer,
+) -> Result<TrainOutcome, TrainError> {
+    let (train_idx, _) = cfg.member_split(1, data.len());
+    let meta = ModelMeta::new(cfg.network.clone(), error_scale(data, &train_idx))
+        .map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("training on it: {e}"))))?;
+    start_run(cfg, data, meta, out, RunInfo::new(tum, None), None, device, observe)
+}
+
+/// Trains on `data` from the weights of the run `pretrained` into the new run
+/// `out`: the pre-trained run fixes the architecture and the error scaling, and
+/// stays untouched.
+pub fn fine_tune(
+    pretrained: &Path,
+    cfg: &TrainConfig,
+    data: &Dataset,
+    tum: &TumOptions,
+    out: &Path,
+    device: &Device,
+    observe: Observer,
+) -> Result<TrainOutcome, TrainError> {
+    let old = RunDir::open(pretrained)?;
+    let model = TrainedModel::load(&old.path, device)?;
+    if data.p != model.meta.p {
+        let p = model.meta.p;
+        return Err(TrainError::Mismatch(format!(
+            "{} has {}-dimensional errors but the model in {} predicts {p}x{p} covariances",
+            data.source.display(),
+            data.p,
+            old.path.display(),
+        )));
+    }
+    let absolute = |p: &Path| std::path::absolute(p).map_err(|e| TrainError::File(FileError::Io(p.to_path_buf(), e)));
+    if absolute(out)? == absolute(&old.path)? {
+        return Err(TrainError::Mismatch(
+            "--out must differ from --model: fine-tuning leaves the pre-trained run untouched".into(),
+        ));
+    }
+    let cfg = TrainConfig { network: model.meta.network.clone(), ..cfg.clone() };
+    let info = RunInfo::new(tum, Some(absolute(&old.path)?));
+    start_run(&cfg, data, model.meta.clone(), out, info, Some(&old.path), device, observe)
+}
+
+/// Goes on with the stopped run `dir` from its checkpoints.
+pub fn resume(dir: &Path, overrides: ResumeOverrides, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
+    let run = RunDir { path: dir.to_path_buf() };
+    if !run.file("checkpoint.json").exists() {
+        return Err(TrainError::File(FileError::File(
+            dir.to_path_buf(),
+            "no checkpoint.json: not a run directory, or no epoch finished before it stopped".into(),
+        )));
+    }
+    let _lock = run.lock()?;
+    let mut cfg: TrainConfig = run.read_json("config.json")?;
+    if let Some(e) = overrides.epochs {
+        cfg.epochs = e;
+    }
+    if let Some(lr) = overrides.learning_rate {
+        cfg.optimizer.set_learning_rate(lr);
+    }
+    let info: RunInfo = run.read_json("run.json")?;
+    let meta: ModelMeta = run.read_json("model.json")?;
+    let Some(source) = cfg.data.as_deref() else {
+        return Err(TrainError::File(FileError::File(run.file("config.json"), "config.json names no data".into())));
+    };
+    let data = dice_data::dataset::read_dataset(source, &info.tum_options())?;
+    if data.p != meta.p {
+        return Err(TrainError::File(FileError::File(
+            data.source.clone(),
+            format!("now has {}-dimensional errors; the run was trained on {}", data.p, meta.p),
+        )));
+    }
+    let prep = prepare(&cfg, &data, &meta, device, observe)?;
+    if overrides.epochs.is_some() || overrides.learning_rate.is_some() {
+        run.write_json("config.json", &cfg)?;
+    }
+    observe(Progress::Resuming { run: dir });
+    train_members(&prep, &data, &cfg, &meta, &run, info.fine_tuned_from.as_deref(), device, observe)
+}
+
+/// s_k = sqrt(mean e_k²) over the training errors, computed as
+/// m·sqrt(mean (e_k/m)²) with m = max |e_k| so that it neither overflows nor underflows.
+fn error_scale(data: &Dataset, train: &[usize]) -> Vec<f64> {
+    (0..data.p)
+        .map(|k| {
+            let m = train.iter().map(|&i| data.samples[i].error[k].abs()).fold(0.0, f64::max);
+            if m == 0.0 {
+                return 0.0;
+            }
+            m * (train.iter().map(|&i| (data.samples[i].error[k] / m).powi(2)).sum::<f64>() / train.len() as f64).sqrt()
+        })
+        .collect()
+}
+
+/// What the baselines are fitted or tuned on, per split; the split's frames
+/// themselves live only in its batcher (one copy of the data set in memory).
+#[derive(Clone)]
+struct Split {
+    errors: Vec<Vec<f64>>,
+    cello_features: Vec<[f64; N_FEATURES]>,
+    truth: Option<Vec<DMatrix<f64>>>,
+}
+
+/// Everything a run needs from its data.
+struct Prepared {
+    /// The tensors the network trains on.
+    fit: FitData,
+    /// The constant covariance of the training split.
+    constant: ConstantBaseline,
+    /// The training split (CELLO's neighbours).
+    train: Split,
+    /// The validation split (CELLO's search and the scale fit), or the training
+    /// split again when there is no validation split.
+    holdout: Split,
+    /// Which split `holdout` is.
+    holdout_name: &'static str,
+}
+
+impl Prepared {
+    /// The frames of the holdout split.
+    fn holdout_frames(&self) -> &TensorBatcher {
+        self.fit.valid.as_ref().unwrap_or(&self.fit.train)
+    }
+}
+
+/// Frames handed at a time from a batcher to a prediction (bounds the copies).
+const FRAME_CHUNK: usize = 4096;
+
+/// `each` applied to the frames of `set` at `indices`, [`FRAME_CHUNK`] at a time, results in order.
+fn over_frames<T>(
+    set: &TensorBatcher,
+    indices: &[usize],
+    mut each: impl FnMut(&[f32]) -> Result<Vec<T>, TrainError>,
+) -> Result<Vec<T>, TrainError> {
+    let mut out = Vec::with_capacity(indices.len());
+    for chunk in indices.chunks(FRAME_CHUNK) {
+        out.extend(each(&set.frames(chunk))?);
+    }
+    Ok(out)
+}
+
+/// The split, decoded frames and scaled errors of a run (the first member's split),
+/// on `device`.
+fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device, observe: Observer) -> Result<Prepared, TrainError> {
+    let (train_idx, valid_idx) = cfg.member_split(1, data.len());
+    let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
+        .map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}"))))?;
+    let (fit, train, valid) = decode_split(data, meta, &train_idx, &valid_idx, device, observe)?;
+    let (holdout, holdout_name) = if fit.valid.is_some() { (valid, "validation") } else { (train.clone(), "training") };
+    Ok(Prepared { fit, constant, train, holdout, holdout_name })
+}
+
+/// The tensors of the split (`train_idx`, `valid_idx`) of `data` and both splits'
+/// errors and CELLO features. Each split is decoded straight into the buffer its
+/// batcher keeps, so one call holds the data set once, as the prepared tensors.
+fn decode_split(
+    data: &Dataset,
+    meta: &ModelMeta,
+    train_idx: &[usize],
+    valid_idx: &[usize],
+    device: &Device,
+    observe: Observer,
+) -> Result<(FitData, Split, Split), TrainError> {
+    let (h, w) = (meta.network.input_height, meta.network.input_width);
+    let scale = &meta.error_scale;
+    observe(Progress::Decoding { frames: data.len() });
+    let split = |idx: &[usize]| -> Result<(Split, TensorBatcher), TrainError> {
+        let images = dice_data::frames::load_frames(&data.subset(idx), h, w)?;
+        let split = Split {
+            errors: idx.iter().map(|&i| data.samples[i].error.clone()).collect(),
+            cello_features: frame_features(&images, h, w),
+            truth: data.has_true_cov().then(|| idx.iter().map(|&i| data.samples[i].true_cov.clone().unwrap()).collect()),
+        };
+        let errors = split.errors.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
+        Ok((split, TensorBatcher::new(images, h, w, errors, data.p, device)))
+    };
+    let (train, train_frames) = split(train_idx)?;
+    let (valid, valid_frames) = split(valid_idx)?;
+    observe(Progress::Decoded);
+    // Validation's true covariances in scaled units: S⁻¹ R* S⁻¹.
+    let s_inv = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(data.p, scale.iter().map(|s| 1.0 / s)));
+    let has_valid = !valid_idx.is_empty();
+    let fit = FitData {
+        train: train_frames,
+        valid: has_valid.then_some(valid_frames),
+        valid_true_cov: valid.truth.as_ref().filter(|_| has_valid).map(|t| t.iter().map(|r| &s_inv * r * &s_inv).collect()),
+        // The NLL in data units: ½p ln 2π + ln|S| added to the scaled loss.
+        nll_offset: 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>(),
+    };
+    Ok((fit, train, valid))
+}
+
+/// Fits CELLO on the training split, choosing k, h and w₀ on the holdout split.
+fn fit_cello(prep: &Prepared) -> Result<Cello, TrainError> {
+    Ok(Cello::fit(
+        &prep.train.cello_features,
+        &prep.train.errors,
+        &prep.holdout.cello_features,
+        &prep.holdout.errors,
+        &prep.constant.matrix(),
+    )?)
+}
+
+/// The scale factor of every method on the holdout split (`calibration.json`).
+fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<(), TrainError> {
+    let errors = &prep.holdout.errors;
+    let all: Vec<usize> = (0..errors.len()).collect();
+    let dice = over_frames(prep.holdout_frames(), &all, |images| Ok(model.predict_covariances(images, DEFAULT_BATCH)?))?;
+    let mut scales = BTreeMap::new();
+    scales.insert("dice".to_string(), fit_scale(errors, &dice)?);
+    scales.insert("constant".to_string(), fit_scale(errors, &vec![prep.constant.matrix(); errors.len()])?);
+    let cello = load_cello(run)?;
+    let covs: Vec<DMatrix<f64>> = prep.holdout.cello_features.iter().map(|f| cello.predict(f)).collect();
+    scales.insert("cello".to_string(), fit_scale(errors, &covs)?);
+    if let Some(t) = &prep.holdout.truth {
+        scales.insert("oracle".to_string(), fit_scale(errors, t)?);
+    }
+    let calibration = Calibration { split: prep.holdout_name.to_string(), n: errors.len(), scales };
+    run.write_json("calibration.json", &calibration)
+}
+
+/// The familiarity guard's summary (`familiarity.json`): reference features from up to
+/// `reference_frames` training frames spread evenly over the split, τ from the
+/// validation split (or, without one, the training split's odd frames against its even ones).
+fn summarise_training_set(prep: &Prepared, model: &TrainedModel, cfg: &GuardConfig, run: &RunDir) -> Result<(), TrainError> {
+    let features = |set: &TensorBatcher, idx: &[usize]| {
+        over_frames(set, idx, |images| Ok(model.predict_with_features(images, DEFAULT_BATCH)?.features))
+    };
+    let n = prep.fit.train.len();
+    let (reference, calibration, split) = if let Some(valid) = &prep.fit.valid {
+        let stride = n.div_ceil(cfg.reference_frames);
+        let reference: Vec<usize> = (0..n).step_by(stride).collect();
+        let all: Vec<usize> = (0..valid.len()).collect();
+        (features(&prep.fit.train, &reference)?, features(valid, &all)?, "validation")
+    } else {
+        let stride = 2 * n.div_ceil(2 * cfg.reference_frames);
+        let even: Vec<usize> = (0..n).step_by(stride).collect();
+        let odd: Vec<usize> = (1..n).step_by(2).collect();
+        (features(&prep.fit.train, &even)?, features(&prep.fit.train, &odd)?, "training (odd frames)")
+    };
+    let blocks = model.meta.network.guard_feature_blocks();
+    let guard = Familiarity::fit(&reference, &calibration, &blocks, split, cfg.neighbours, cfg.quantile, cfg.reference_frames)?;
+    run.write_json("familiarity.json", &guard)
+}
+
+/// A fresh network for ensemble member `m`: the pre-trained one's weights (its member
+/// m where it has one, else its first), or the training set's constant covariance.
+fn initial_net(
+    m: usize,
+    meta: &ModelMeta,
+    prep: &Prepared,
+    cfg: &TrainConfig,
+    init_from: Option<&Path>,
+    ad: &Device,
+) -> Result<DiceNet, TrainError> {
+    ad.seed(cfg.for_member(m).seed);
+    let net = DiceNet::new(&meta.network, meta.p, ad);
+    Ok(match init_from {
+        Some(old) => {
+            let member = weights_path(&member_dir(old, m));
+            load_weights(net, &if member.exists() { member } else { weights_path(old) })?
+        }
+        None => {
+            // Start at the training set's constant covariance, in scaled units: C_s = S⁻¹ C S⁻¹.
+            let c = prep.constant.matrix();
+            let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (meta.error_scale[i] * meta.error_scale[j]));
+            let alpha: Vec<f32> =
+                cov_to_alpha(&cs).expect("the constant covariance is positive definite").iter().map(|&v| v as f32).collect();
+            net.with_constant_output(&alpha)
+        }
+    })
+}
+
+/// Trains every member of the ensemble in turn (the first into `run`, member m
+/// into `run/member-m`), each from its checkpoint where it has one, then
+/// calibrates the whole model and summarises the training set for the guard.
+#[allow(clippy::too_many_arguments)]
+fn train_members(
+    prep: &Prepared,
+    data: &Dataset,
+    cfg: &TrainConfig,
+    meta: &ModelMeta,
+    run: &RunDir,
+    init_from: Option<&Path>,
+    device: &Device,
+    observe: Observer,
+) -> Result<TrainOutcome, TrainError> {
+    let ad = device.clone().autodiff();
+    let mut members = Vec::new();
+    for m in 1..=cfg.ensemble {
+        let member_cfg = cfg.for_member(m);
+        let member = run.member(m);
+        let optim = cfg.optimizer.build(cfg.gradient_clip_norm);
+        let (net, optim, state) = if member.file("checkpoint.json").exists() {
+            let (net, optim, state) = member.load_checkpoint(DiceNet::new(&meta.network, meta.p, &ad), optim)?;
+            let resumed_after = Some(state.epochs_done);
+            observe(Progress::Member { member: m, of: cfg.ensemble, seed: member_cfg.seed, resumed_after });
+            (net, optim, state)
+        } else {
+            if m > 1 {
+                RunDir::create(&member.path)?;
+            }
+            observe(Progress::Member { member: m, of: cfg.ensemble, seed: member_cfg.seed, resumed_after: None });
+            (initial_net(m, meta, prep, cfg, init_from, &ad)?, optim, TrainState::default())
+        };
+        // A member with a split of its own and epochs left decodes it (and frees it when done).
+        let own_split = m > 1 && cfg.validation_split == ValidationSplit::PerMember && cfg.validation_fraction > 0.0;
+        let own = if own_split && !state.finished(member_cfg.epochs, member_cfg.patience) {
+            let (train_idx, valid_idx) = cfg.member_split(m, data.len());
+            Some(decode_split(data, meta, &train_idx, &valid_idx, device, observe)?.0)
+        } else {
+            None
+        };
+        let fit = own.as_ref().unwrap_or(&prep.fit);
+        let state = crate::fit(net, optim, state, fit, &member_cfg, &member, &ad, &mut |e| observe(Progress::Fit(e)))?;
+        let Some((best_nll, best_epoch)) = state.best else {
+            return Ok(TrainOutcome::NoEpoch { member: member.path });
+        };
+        members.push(MemberOutcome { epochs: state.epochs_done, best_nll, best_epoch });
+    }
+    let model = TrainedModel::load(&run.path, device)?;
+    calibrate(run, prep, &model)?;
+    summarise_training_set(prep, &model, &cfg.guard, run)?;
+    Ok(TrainOutcome::Trained { run: run.path.clone(), members })
+}
+
+/// Creates the run directory, writes its files and trains from scratch or from weights.
+#[allow(clippy::too_many_arguments)]
+fn start_run(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    mut meta: ModelMeta,
+    out: &Path,
+    info: RunInfo,
+    init_from: Option<&Path>,
+    device: &Device,
+    observe: Observer,
+) -> Result<TrainOutcome, TrainError> {
+    if let Some(m) = &cfg.mirror {
+        m.check_dimension(data.p).map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("the config's {e}"))))?;
+    }
+    (meta.ensemble, meta.mc_dropout_samples) = (cfg.ensemble, cfg.mc_dropout_samples);
+    let prep = prepare(cfg, data, &meta, device, observe)?;
+    let run = RunDir::create(out)?;
+    let _lock = run.lock()?;
+    run.write_json("config.json", cfg)?;
+    run.write_json("run.json", &info)?;
+    run.write_json("model.json", &meta)?;
+    run.write_json("constant.json", &prep.constant)?;
+    let cello = fit_cello(&prep)?;
+    observe(Progress::CelloFitted { cello: &cello, split: prep.holdout_name });
+    run.write_json("cello.json", &cello)?;
+    let validation = prep.fit.valid.as_ref().map_or(0, |v| v.len());
+    observe(Progress::Starting { samples: prep.fit.train.len() + validation, validation, source: &data.source });
+    train_members(&prep, data, cfg, &meta, &run, init_from, device, observe)
+}

@@ -1,0 +1,300 @@
+//! Prediction from a trained run: [`Predictor`] opens a run directory (its
+//! manifest checked), and gives the covariance R = g(ξ) of the error of each
+//! frame ξ, from image files, decoded images or grey pixel buffers of any size
+//! (resized as training resized them), optionally widened by the familiarity
+//! guard toward R ⊔ C where a frame is far from the training set. It also
+//! computes the baselines a run keeps (constant, CELLO) for the same frames.
+//!
+//! ```no_run
+//! use burn::tensor::Device;
+//! use dice_train::Predictor;
+//!
+//! let predictor = Predictor::open("runs/vo".as_ref(), &Device::flex())?;
+//! let r = predictor.predict_file("frame.png".as_ref())?;
+//! println!("{}x{} covariance: {r}", predictor.p(), predictor.p());
+//! # Ok::<(), dice_train::TrainError>(())
+//! ```
+
+use dice_core::FileError;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use burn::tensor::Device;
+use dice_core::covariance::alpha_to_cov;
+use dice_data::covcsv::{match_frames, read_covariances};
+use dice_data::{DataError, Dataset};
+use dice_eval::baseline::{ConstantBaseline, Method};
+use dice_eval::cello::{Cello, N_FEATURES, features};
+use dice_model::familiarity::guarded_covariance;
+use dice_model::{Familiarity, TrainedModel};
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::{RunDir, TrainError};
+
+/// Frames decoded and predicted at a time: bounds memory on any data set size.
+pub const PREDICT_CHUNK: usize = 4096;
+
+/// Frames a batch of the network holds by default.
+pub const DEFAULT_BATCH: usize = 256;
+
+/// A run's familiarity guard and the constant covariance C it falls back to.
+pub struct Guard {
+    familiarity: Familiarity,
+    constant: DMatrix<f64>,
+}
+
+impl Guard {
+    /// Reads `familiarity.json` and `constant.json` from the run.
+    pub fn load(run: &RunDir) -> Result<Self, TrainError> {
+        if !run.file("familiarity.json").exists() {
+            return Err(TrainError::File(FileError::File(
+                run.path.clone(),
+                "no familiarity.json (the run predates the guard); train it again to use --guard".into(),
+            )));
+        }
+        let constant: ConstantBaseline = run.read_json("constant.json")?;
+        Ok(Self { familiarity: run.read_json("familiarity.json")?, constant: constant.matrix() })
+    }
+}
+
+/// The scale factors fitted at training time (`calibration.json`, for `eval --fit-scale`).
+#[derive(Serialize, Deserialize)]
+pub struct Calibration {
+    /// The split they were fitted on (`validation`, or `training` when there is none).
+    pub split: String,
+    /// Its size.
+    pub n: usize,
+    /// Method name → the scalar c maximising that split's LL under c·R.
+    pub scales: BTreeMap<String, f64>,
+}
+
+/// dice's covariances of a chunk of frames and, with the guard, the guarded
+/// covariances and each frame's familiarity φ.
+pub struct Covariances {
+    /// R of each frame, in the data's units.
+    pub dice: Vec<DMatrix<f64>>,
+    /// With the guard: (1 − w) R + w (R ⊔ C) of each frame, and its φ.
+    pub guarded: Option<(Vec<DMatrix<f64>>, Vec<f64>)>,
+}
+
+/// A trained run, ready to predict covariances.
+pub struct Predictor {
+    run: RunDir,
+    model: TrainedModel,
+    guard: Option<Guard>,
+}
+
+impl Predictor {
+    /// Opens the run directory `run` (checking every file its manifest records)
+    /// and loads its model onto `device`.
+    pub fn open(run: &Path, device: &Device) -> Result<Self, TrainError> {
+        let run = RunDir::open(run)?;
+        let model = TrainedModel::load(&run.path, device)?;
+        Ok(Self { run, model, guard: None })
+    }
+
+    /// The same predictor with the run's familiarity guard applied to every prediction.
+    pub fn with_guard(mut self) -> Result<Self, TrainError> {
+        self.guard = Some(Guard::load(&self.run)?);
+        Ok(self)
+    }
+
+    /// [`Predictor::with_guard`] when `wanted`.
+    pub fn with_guard_if(self, wanted: bool) -> Result<Self, TrainError> {
+        if wanted { self.with_guard() } else { Ok(self) }
+    }
+
+    /// Whether the guard is applied.
+    pub fn has_guard(&self) -> bool {
+        self.guard.is_some()
+    }
+
+    /// The run directory.
+    pub fn run(&self) -> &RunDir {
+        &self.run
+    }
+
+    /// The model (all members of an ensemble).
+    pub fn model(&self) -> &TrainedModel {
+        &self.model
+    }
+
+    /// The same run with only ensemble member `m` (1-based) and no guard.
+    pub fn member(&self, m: usize) -> Option<Self> {
+        Some(Self { run: self.run.clone(), model: self.model.member(m)?, guard: None })
+    }
+
+    /// The dimension p of the errors (R is p×p).
+    pub fn p(&self) -> usize {
+        self.model.meta.p
+    }
+
+    /// The network's input (height, width); frames of any other size are resized to it.
+    pub fn input_shape(&self) -> (usize, usize) {
+        (self.model.meta.network.input_height, self.model.meta.network.input_width)
+    }
+
+    /// The covariances of `images`, stored row-major as `[n, height, width]` at
+    /// [`Predictor::input_shape`] in [0, 1], `batch` frames at a time through the network.
+    pub fn predict_input(&self, images: &[f32], batch: usize) -> Result<Covariances, TrainError> {
+        let Some(guard) = &self.guard else {
+            return Ok(Covariances { dice: self.model.predict_covariances(images, batch)?, guarded: None });
+        };
+        let prediction = self.model.predict_with_features(images, batch)?;
+        let p = self.p();
+        let dice: Vec<DMatrix<f64>> = prediction.alpha.iter().map(|a| alpha_to_cov(a, p)).collect();
+        let phi = guard.familiarity.familiarity(&prediction.features);
+        let guarded = dice.iter().zip(&phi).map(|(r, &f)| guarded_covariance(r, &guard.constant, f)).collect();
+        Ok(Covariances { dice, guarded: Some((guarded, phi)) })
+    }
+
+    /// The covariance of one grey frame, `width × height` row-major values in [0, 1]
+    /// (guarded when the predictor has the guard).
+    pub fn predict_grey(&self, pixels: &[f32], width: usize, height: usize) -> Result<DMatrix<f64>, TrainError> {
+        let (h, w) = self.input_shape();
+        let resized = dice_data::frames::resize_grey(pixels, width, height, w, h)
+            .map_err(|m| TrainError::Input(format!("a {width}x{height} grey frame: {m}")))?;
+        self.one(&resized)
+    }
+
+    /// The covariance of one decoded image, converted to grey (Rec. 709 luma) and resized.
+    pub fn predict_image(&self, image: &image::DynamicImage) -> Result<DMatrix<f64>, TrainError> {
+        let grey = image.to_luma32f();
+        self.predict_grey(grey.as_raw(), grey.width() as usize, grey.height() as usize)
+    }
+
+    /// The covariance of the image file at `path`.
+    pub fn predict_file(&self, path: &Path) -> Result<DMatrix<f64>, TrainError> {
+        let (h, w) = self.input_shape();
+        let frame = dice_data::frames::load_frame(path, h, w).map_err(|message| DataError::Frame {
+            labels: path.to_path_buf(),
+            line: None,
+            frame: path.to_path_buf(),
+            message,
+        })?;
+        self.one(&frame)
+    }
+
+    fn one(&self, frame: &[f32]) -> Result<DMatrix<f64>, TrainError> {
+        let c = self.predict_input(frame, 1)?;
+        Ok(c.guarded.map_or(c.dice, |(g, _)| g).swap_remove(0))
+    }
+
+    /// Decodes the frames of `data` [`PREDICT_CHUNK`] at a time and hands each
+    /// chunk's first index, its frames at the input size and their covariances to `each`:
+    /// memory stays bounded on any data set.
+    pub fn for_each_chunk<E: From<TrainError>>(
+        &self,
+        data: &Dataset,
+        batch: usize,
+        mut each: impl FnMut(usize, &[f32], Covariances) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let (h, w) = self.input_shape();
+        for start in (0..data.len()).step_by(PREDICT_CHUNK) {
+            let idx: Vec<usize> = (start..(start + PREDICT_CHUNK).min(data.len())).collect();
+            let images = dice_data::frames::load_frames(&data.subset(&idx), h, w).map_err(TrainError::from)?;
+            let covs = self.predict_input(&images, batch)?;
+            each(start, &images, covs)?;
+        }
+        Ok(())
+    }
+
+    /// Fails unless the data's error dimension is the model's.
+    pub fn check_dimension(&self, data: &Dataset) -> Result<(), TrainError> {
+        if data.p != self.p() {
+            let p = self.p();
+            return Err(TrainError::Mismatch(format!(
+                "{} has {}-dimensional errors but the model in {} predicts {p}x{p} covariances",
+                data.source.display(),
+                data.p,
+                self.run.path.display(),
+            )));
+        }
+        Ok(())
+    }
+
+    /// The run's CELLO model (`cello.json`), ready to query.
+    pub fn cello(&self) -> Result<Cello, TrainError> {
+        load_cello(&self.run)
+    }
+
+    /// The covariances of every sample of `data` by dice (first, labelled `dice`),
+    /// by the guarded dice (`dice+guard`) when the predictor has the guard, and by
+    /// each of `methods`, in data order.
+    pub fn method_covariances(
+        &self,
+        data: &Dataset,
+        methods: &[Method],
+        batch: usize,
+    ) -> Result<Vec<(String, Vec<DMatrix<f64>>)>, TrainError> {
+        let (h, w) = self.input_shape();
+        let cello = if methods.contains(&Method::Cello) { Some(self.cello()?) } else { None };
+        let (mut dice, mut guarded, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new(), Vec::new());
+        self.for_each_chunk(data, batch, |_, images, covs| -> Result<(), TrainError> {
+            dice.extend(covs.dice);
+            guarded.extend(covs.guarded.into_iter().flat_map(|(g, _)| g));
+            if let Some(c) = &cello {
+                cello_covs.extend(frame_features(images, h, w).iter().map(|f| c.predict(f)));
+            }
+            Ok(())
+        })?;
+        let mut all: Vec<(String, Vec<DMatrix<f64>>)> = vec![("dice".into(), dice)];
+        if self.guard.is_some() {
+            all.push(("dice+guard".into(), guarded));
+        }
+        for m in methods {
+            let covs = match m {
+                Method::Constant => {
+                    let c: ConstantBaseline = self.run.read_json("constant.json")?;
+                    vec![c.matrix(); data.len()]
+                }
+                Method::Cello => std::mem::take(&mut cello_covs),
+                Method::Oracle => {
+                    if !data.has_true_cov() {
+                        return Err(TrainError::Mismatch(format!(
+                            "the oracle baseline needs the true covariance (cov_i_j columns) in {}",
+                            data.source.display()
+                        )));
+                    }
+                    data.samples.iter().map(|s| s.true_cov.clone().expect("checked")).collect()
+                }
+                Method::File(path) => file_covariances(path, data)?,
+            };
+            all.push((m.label(), covs));
+        }
+        Ok(all)
+    }
+}
+
+/// The covariances of a covariance CSV for the samples of `data`, matched by frame path.
+fn file_covariances(path: &Path, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+    let (p, map) = read_covariances(path)?;
+    if p != data.p {
+        return Err(TrainError::Mismatch(format!(
+            "{} holds {p}x{p} covariances but the data's errors are {}-dimensional",
+            path.display(),
+            data.p
+        )));
+    }
+    let frames: Vec<String> = (0..data.len()).map(|i| frame_key(data, i)).collect();
+    Ok(match_frames(path, &map, &frames)?)
+}
+
+/// The key that matches a sample's frame to a covariance CSV row: its path as written.
+pub fn frame_key(data: &Dataset, i: usize) -> String {
+    data.samples[i].frame.to_string_lossy().into_owned()
+}
+
+/// CELLO's features of each `h × w` frame in `images`, in parallel.
+pub(crate) fn frame_features(images: &[f32], h: usize, w: usize) -> Vec<[f64; N_FEATURES]> {
+    images.par_chunks(h * w).map(|im| features(im, h, w)).collect()
+}
+
+/// The run's CELLO model (`cello.json`), ready to query.
+pub(crate) fn load_cello(run: &RunDir) -> Result<Cello, TrainError> {
+    let mut cello: Cello = run.read_json("cello.json")?;
+    cello.build_tree()?;
+    Ok(cello)
+}
