@@ -25,6 +25,9 @@ pub fn device(backend: Backend, threads: usize) -> Result<Device> {
         #[allow(deprecated)]
         Backend::Ndarray => Ok(Device::ndarray()),
         #[allow(unreachable_patterns)]
-        other => bail!("this dice was built without the {other:?} backend (cargo feature `{}`)", format!("{other:?}").to_lowercase()),
+        other => bail!(
+            "this dice was built without the {other:?} backend (cargo feature `{}`)",
+            format!("{other:?}").to_lowercase()
+        ),
     }
 }

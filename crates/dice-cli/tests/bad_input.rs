@@ -54,12 +54,28 @@ fn bad_labels_and_frames_name_the_file_and_line() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = tiny_config(tmp.path(), 1);
     let cases: &[(&str, &str, &[&str])] = &[
-        ("missing frame", "frame,e0\ncam/a/0.png,0.1\ncam/none.png,0.2\n", &["labels.csv: line 3: frame", "none.png", "cannot open"]),
-        ("corrupt frame", "frame,e0\ncam/a/0.png,0.1\nbad.png,0.2\n", &["labels.csv: line 3: frame", "bad.png", "cannot decode"]),
-        ("non-numeric", "frame,e0\ncam/a/0.png,0.1\ncam/a/2.png,abc\n", &["labels.csv: line 3: column `e0`: expected a number, found `abc`"]),
+        (
+            "missing frame",
+            "frame,e0\ncam/a/0.png,0.1\ncam/none.png,0.2\n",
+            &["labels.csv: line 3: frame", "none.png", "cannot open"],
+        ),
+        (
+            "corrupt frame",
+            "frame,e0\ncam/a/0.png,0.1\nbad.png,0.2\n",
+            &["labels.csv: line 3: frame", "bad.png", "cannot decode"],
+        ),
+        (
+            "non-numeric",
+            "frame,e0\ncam/a/0.png,0.1\ncam/a/2.png,abc\n",
+            &["labels.csv: line 3: column `e0`: expected a number, found `abc`"],
+        ),
         ("non-finite", "frame,e0\ncam/a/0.png,NaN\n", &["labels.csv: line 2: column `e0`: expected a finite number"]),
         ("no e0", "frame,e1\ncam/a/0.png,0.1\n", &["labels.csv", "no `e0` column"]),
-        ("leaves the dataset", "frame,e0\n../outside.png,0.1\n", &["labels.csv: line 2", "leaves the dataset directory"]),
+        (
+            "leaves the dataset",
+            "frame,e0\n../outside.png,0.1\n",
+            &["labels.csv: line 2", "leaves the dataset directory"],
+        ),
         ("absolute", "frame,e0\n/etc/passwd,0.1\n", &["labels.csv: line 2", "is absolute"]),
     ];
     for (what, labels, needles) in cases {
@@ -98,8 +114,14 @@ fn missing_or_corrupt_run_directories_are_refused() {
         }
         dir
     };
-    let cases: &[(&str, &dyn Fn(&Path), &[&str])] = &[
-        ("broken-meta", &|d| std::fs::write(d.join("model.json"), "{ not json").unwrap(), &["model.json", "manifest.json records"]),
+    // (name, how the run is damaged, what the error must mention)
+    type Case<'a> = (&'a str, &'a dyn Fn(&Path), &'a [&'a str]);
+    let cases: &[Case] = &[
+        (
+            "broken-meta",
+            &|d| std::fs::write(d.join("model.json"), "{ not json").unwrap(),
+            &["model.json", "manifest.json records"],
+        ),
         (
             "truncated-weights",
             &|d| {
@@ -124,7 +146,11 @@ fn missing_or_corrupt_run_directories_are_refused() {
             "future-version",
             &|d| {
                 let text = std::fs::read_to_string(d.join("manifest.json")).unwrap();
-                std::fs::write(d.join("manifest.json"), text.replace("\"format_version\": 1", "\"format_version\": 99")).unwrap();
+                std::fs::write(
+                    d.join("manifest.json"),
+                    text.replace("\"format_version\": 1", "\"format_version\": 99"),
+                )
+                .unwrap();
             },
             &["manifest.json", "format version 99"],
         ),
@@ -132,7 +158,9 @@ fn missing_or_corrupt_run_directories_are_refused() {
     for (name, damage, needles) in cases {
         let dir = copy(name);
         damage(&dir);
-        for cmd in [&["eval", "--model", s(&dir), "--data", s(&test)][..], &["predict", "--model", s(&dir), s(&test)][..]] {
+        for cmd in
+            [&["eval", "--model", s(&dir), "--data", s(&test)][..], &["predict", "--model", s(&dir), s(&test)][..]]
+        {
             let err = fails(cmd);
             for n in *needles {
                 assert!(err.contains(n), "{name}: `{n}` not in {err}");
@@ -152,7 +180,11 @@ fn bad_mirror_signs_are_refused_before_a_run_is_made() {
         (r#"{"vertical": [1, 0.5]}"#, "mirror.vertical must hold only 1 and -1"),
     ] {
         let cfg = tmp.path().join("mirror.json");
-        std::fs::write(&cfg, format!(r#"{{"network": {{"conv_channels": [4], "hidden": 8}}, "epochs": 1, "mirror": {mirror}}}"#)).unwrap();
+        std::fs::write(
+            &cfg,
+            format!(r#"{{"network": {{"conv_channels": [4], "hidden": 8}}, "epochs": 1, "mirror": {mirror}}}"#),
+        )
+        .unwrap();
         let run = tmp.path().join("run");
         let err = fails(&["train", "--config", s(&cfg), "--data", s(&train), "--out", s(&run)]);
         assert!(err.contains(want), "{err}");
@@ -178,7 +210,13 @@ fn dimension_mismatch_and_failed_predictions_leave_no_output() {
     std::fs::write(&out, "precious").unwrap();
     fails(&["predict", "--model", s(&run), s(&data), "-o", s(&out)]);
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "precious");
-    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp")).count(), 0);
+    assert_eq!(
+        std::fs::read_dir(tmp.path())
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp"))
+            .count(),
+        0
+    );
 }
 
 /// Copies the light-test fixture to `dir`, multiplying e0 by `s0` and e1 by `s1` (and
@@ -206,11 +244,17 @@ fn rescaled_fixture(dir: &Path, s0: f64, s1: f64, flat_frames: bool) {
         } else {
             std::fs::copy(src.join(frame), dir.join(frame)).unwrap();
         }
-        let fields: Vec<String> = row
-            .iter()
-            .zip(headers.iter())
-            .map(|(v, h)| if factor(h) == 1.0 { v.to_string() } else { format!("{:e}", v.parse::<f64>().unwrap() * factor(h)) })
-            .collect();
+        let fields: Vec<String> =
+            row.iter()
+                .zip(headers.iter())
+                .map(|(v, h)| {
+                    if factor(h) == 1.0 {
+                        v.to_string()
+                    } else {
+                        format!("{:e}", v.parse::<f64>().unwrap() * factor(h))
+                    }
+                })
+                .collect();
         writer.write_record(&fields).unwrap();
     }
     writer.flush().unwrap();
@@ -218,7 +262,12 @@ fn rescaled_fixture(dir: &Path, s0: f64, s1: f64, flat_frames: bool) {
 
 fn method_lls(report: &str) -> Vec<(String, f64)> {
     let report: serde_json::Value = serde_json::from_str(report).unwrap();
-    report["methods"].as_array().unwrap().iter().map(|m| (m["method"].as_str().unwrap().to_string(), m["ll"].as_f64().unwrap())).collect()
+    report["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| (m["method"].as_str().unwrap().to_string(), m["ll"].as_f64().unwrap()))
+        .collect()
 }
 
 #[test]
@@ -236,7 +285,16 @@ fn errors_of_1e30_and_1e_30_train_as_well_as_unit_errors() {
     for data in [&plain, &extreme] {
         let run = tmp.path().join(format!("run-{}", data.file_name().unwrap().to_string_lossy()));
         ok(&["train", "--config", s(&cfg), "--data", s(data), "--out", s(&run)]);
-        lls.push(method_lls(&ok(&["eval", "--model", s(&run), "--data", s(data), "--baseline", "constant,cello,oracle", "--json"])));
+        lls.push(method_lls(&ok(&[
+            "eval",
+            "--model",
+            s(&run),
+            "--data",
+            s(data),
+            "--baseline",
+            "constant,cello,oracle",
+            "--json",
+        ])));
     }
     assert_eq!(lls[0].len(), 4);
     for ((method, a), (_, b)) in lls[0].iter().zip(&lls[1]) {
@@ -254,7 +312,8 @@ fn constant_images_train_to_the_constant_covariance() {
     rescaled_fixture(&data, 1.0, 1.0, true);
     let run = tmp.path().join("run");
     ok(&["train", "--config", s(&tiny_config(tmp.path(), 2)), "--data", s(&data), "--out", s(&run)]);
-    let lls = method_lls(&ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", "constant,cello", "--json"]));
+    let lls =
+        method_lls(&ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", "constant,cello", "--json"]));
     for (method, ll) in &lls {
         assert!((ll - lls[1].1).abs() < 0.05, "{method}: LL {ll}, constant {}", lls[1].1);
     }
@@ -289,7 +348,10 @@ fn snapshot(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
             if path.is_dir() {
                 stack.push(path);
             } else {
-                files.insert(path.strip_prefix(dir).unwrap().to_string_lossy().into_owned(), std::fs::read(&path).unwrap());
+                files.insert(
+                    path.strip_prefix(dir).unwrap().to_string_lossy().into_owned(),
+                    std::fs::read(&path).unwrap(),
+                );
             }
         }
     }
@@ -309,7 +371,8 @@ fn a_full_disk_names_the_file_and_loses_nothing() {
     let err = dice_with_disk_limit(16, &["train", "--resume", s(&run), "--epochs", "2"]);
     assert!(err.contains("checkpoint-000002") && err.contains("File too large"), "{err}");
     let after = snapshot(&run);
-    let changed: std::collections::BTreeSet<&String> = before.keys().chain(after.keys()).filter(|f| before.get(*f) != after.get(*f)).collect();
+    let changed: std::collections::BTreeSet<&String> =
+        before.keys().chain(after.keys()).filter(|f| before.get(*f) != after.get(*f)).collect();
     assert_eq!(Vec::from_iter(changed), ["config.json", "manifest.json"], "the run directory is as it was");
     ok(&["eval", "--model", s(&run), "--data", s(&test)]);
     ok(&["train", "--resume", s(&run), "--epochs", "2"]);
@@ -320,5 +383,11 @@ fn a_full_disk_names_the_file_and_loses_nothing() {
     let err = dice_with_disk_limit(4, &["predict", "--model", s(&run), s(&test), "-o", s(&out)]);
     assert!(err.contains("covs.csv") && err.contains("File too large"), "{err}");
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "precious");
-    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp")).count(), 0);
+    assert_eq!(
+        std::fs::read_dir(tmp.path())
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp"))
+            .count(),
+        0
+    );
 }

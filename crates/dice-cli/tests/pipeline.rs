@@ -32,7 +32,10 @@ fn train_eval_predict_fine_tune_on_fixtures() {
     let json = ok(&["eval", "--model", s(&run), "--data", s(&test), "--baseline", "constant,oracle", "--json"]);
     let report: serde_json::Value = serde_json::from_str(&json).unwrap();
     let methods = report["methods"].as_array().unwrap();
-    assert_eq!(methods.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(), ["dice", "constant", "oracle"]);
+    assert_eq!(
+        methods.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(),
+        ["dice", "constant", "oracle"]
+    );
     let dice_ll = methods[0]["ll"].as_f64().unwrap();
     let oracle_ll = methods[2]["ll"].as_f64().unwrap();
     assert!(oracle_ll > methods[1]["ll"].as_f64().unwrap(), "the oracle beats the constant");
@@ -55,7 +58,19 @@ fn train_eval_predict_fine_tune_on_fixtures() {
     // Fine-tune into a new directory; the old one is untouched.
     let tuned = tmp.path().join("tuned");
     let old_model = std::fs::read(run.join("model.bpk")).unwrap();
-    ok(&["fine-tune", "--model", s(&run), "--config", s(&cfg), "--data", s(&test), "--out", s(&tuned), "--epochs", "1"]);
+    ok(&[
+        "fine-tune",
+        "--model",
+        s(&run),
+        "--config",
+        s(&cfg),
+        "--data",
+        s(&test),
+        "--out",
+        s(&tuned),
+        "--epochs",
+        "1",
+    ]);
     assert_eq!(std::fs::read(run.join("model.bpk")).unwrap(), old_model);
     assert!(tuned.join("model.bpk").exists());
     let err = fails(&["fine-tune", "--model", s(&run), "--config", s(&cfg), "--data", s(&test), "--out", s(&run)]);
@@ -153,25 +168,48 @@ fn cello_scale_fit_and_figures() {
     let cfg = tiny_config(tmp.path(), 2);
     let out = ok(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-train")), "--out", s(&run)]);
     assert!(out.contains("CELLO: k = "), "the chosen hyper-parameters are printed: {out}");
-    let cello: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("cello.json")).unwrap()).unwrap();
+    let cello: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("cello.json")).unwrap()).unwrap();
     assert!(cello["k"].as_u64().unwrap() >= 8 && cello["search"].as_array().unwrap().len() > 10);
     let plots = tmp.path().join("plots");
     let json = ok(&[
-        "eval", "--model", s(&run), "--data", s(&fixtures().join("light-test")),
-        "--baseline", "constant,cello,oracle", "--fit-scale", "--plots", s(&plots), "--json",
+        "eval",
+        "--model",
+        s(&run),
+        "--data",
+        s(&fixtures().join("light-test")),
+        "--baseline",
+        "constant,cello,oracle",
+        "--fit-scale",
+        "--plots",
+        s(&plots),
+        "--json",
     ]);
     let report: serde_json::Value = serde_json::from_str(&json).unwrap();
     let methods = report["methods"].as_array().unwrap();
-    assert_eq!(methods.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(), ["dice", "constant", "cello", "oracle"]);
+    assert_eq!(
+        methods.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(),
+        ["dice", "constant", "cello", "oracle"]
+    );
     for m in methods {
-        let (scale, ll, scaled) = (m["scale"].as_f64().unwrap(), m["ll"].as_f64().unwrap(), m["ll_scaled"].as_f64().unwrap());
+        let (scale, ll, scaled) =
+            (m["scale"].as_f64().unwrap(), m["ll"].as_f64().unwrap(), m["ll_scaled"].as_f64().unwrap());
         assert!(scale > 0.0 && scaled.is_finite() && ll.is_finite(), "{m}");
     }
     for f in ["trace.png", "nees-dice.png", "nees-cello.png", "nees-constant.png", "nees-oracle.png", "ellipses.png"] {
         let img = image::open(plots.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert!(img.width() >= 800, "{f}");
     }
-    let table = ok(&["eval", "--model", s(&run), "--data", s(&fixtures().join("light-test")), "--baseline", "cello", "--fit-scale"]);
+    let table = ok(&[
+        "eval",
+        "--model",
+        s(&run),
+        "--data",
+        s(&fixtures().join("light-test")),
+        "--baseline",
+        "cello",
+        "--fit-scale",
+    ]);
     assert!(table.lines().next().unwrap().contains("LL@scale") && table.contains("\ncello "), "{table}");
     ok(&["plot-training", s(&run)]);
     assert!(image::open(run.join("training.png")).is_ok());
@@ -280,7 +318,9 @@ fn best_validation_nll(run: &std::path::Path) -> f64 {
 fn per_member_validation_splits_hold_back_each_members_own_frames() {
     let tmp = tempfile::tempdir().unwrap();
     let data = fixtures().join("light-test");
-    let ensemble = |name: &str, split: &str| tiny_config_with(tmp.path(), 3, name, &format!(r#""ensemble": 2, "validation_split": "{split}""#));
+    let ensemble = |name: &str, split: &str| {
+        tiny_config_with(tmp.path(), 3, name, &format!(r#""ensemble": 2, "validation_split": "{split}""#))
+    };
     let (shared_cfg, own_cfg) = (ensemble("shared", "shared"), ensemble("own", "per_member"));
     let (shared, own, resumed) = (tmp.path().join("shared"), tmp.path().join("own"), tmp.path().join("resumed"));
     ok(&["train", "--config", s(&shared_cfg), "--data", s(&data), "--out", s(&shared)]);
@@ -321,7 +361,9 @@ fn cosine_schedule_changes_the_steps_and_survives_a_crash() {
     let tmp = tempfile::tempdir().unwrap();
     let data = fixtures().join("light-test");
     // tiny_config with a schedule: f = 1 is the constant step by the closed form.
-    let with_schedule = |name: &str, schedule: &str| tiny_config_with(tmp.path(), 3, name, &format!(r#""learning_rate_schedule": {schedule}"#));
+    let with_schedule = |name: &str, schedule: &str| {
+        tiny_config_with(tmp.path(), 3, name, &format!(r#""learning_rate_schedule": {schedule}"#))
+    };
     let train = |cfg: &std::path::Path, run: &str| {
         let run = tmp.path().join(run);
         ok(&["train", "--config", s(cfg), "--data", s(&data), "--out", s(&run)]);
@@ -356,12 +398,25 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     let run = tmp.path().join("run");
     ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&data), "--out", s(&run)]);
     let cramer_rao = format!("file:{}", s(&data.join("cramer-rao.csv")));
-    let json = ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", &format!("constant,{cramer_rao}"), "--json"]);
+    let json = ok(&[
+        "eval",
+        "--model",
+        s(&run),
+        "--data",
+        s(&data),
+        "--baseline",
+        &format!("constant,{cramer_rao}"),
+        "--json",
+    ]);
     let report: serde_json::Value = serde_json::from_str(&json).unwrap();
     let methods = report["methods"].as_array().unwrap();
     assert_eq!((report["p"].as_u64(), methods.len()), (Some(3), 3));
     for m in methods {
-        assert!(m["ll"].as_f64().unwrap().is_finite() && m["ll_worst_decile"].as_f64().unwrap() <= m["ll"].as_f64().unwrap(), "{m}");
+        assert!(
+            m["ll"].as_f64().unwrap().is_finite()
+                && m["ll_worst_decile"].as_f64().unwrap() <= m["ll"].as_f64().unwrap(),
+            "{m}"
+        );
     }
     assert!(methods[1]["spearman"].is_null(), "a constant has no rank correlation");
     assert!(methods[2]["spearman"].as_f64().unwrap().abs() <= 1.0);
@@ -382,7 +437,12 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     assert_eq!(names[..3], ["odometry", "dice", "constant"]);
     // The odometry row is the estimate file's own position error, computed here from the two files.
     let read = |f: &str| -> Vec<Vec<f64>> {
-        std::fs::read_to_string(f).unwrap().lines().filter(|l| !l.starts_with('#')).map(|l| l.split(' ').map(|v| v.parse().unwrap()).collect()).collect()
+        std::fs::read_to_string(f)
+            .unwrap()
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| l.split(' ').map(|v| v.parse().unwrap()).collect())
+            .collect()
     };
     let (truth, estimate) = (read(s(&tum.join("groundtruth.txt"))), read(s(&tum.join("estimate.txt"))));
     let d: Vec<f64> = truth.iter().zip(&estimate).skip(1).map(|(t, e)| (t[1] - e[1]).hypot(t[2] - e[2])).collect();
@@ -465,7 +525,15 @@ fn guard_flags_noise_and_constant_frames_but_not_training_frames() {
 fn eval_scores_each_class_and_the_guarded_model() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    ok(&["train", "--config", s(&tiny_config(tmp.path(), 2)), "--data", s(&fixtures().join("light-train")), "--out", s(&run)]);
+    ok(&[
+        "train",
+        "--config",
+        s(&tiny_config(tmp.path(), 2)),
+        "--data",
+        s(&fixtures().join("light-train")),
+        "--out",
+        s(&run),
+    ]);
     // The test set with a `class` column: every third frame `b`.
     let data = tmp.path().join("test");
     std::fs::create_dir(&data).unwrap();
@@ -473,7 +541,13 @@ fn eval_scores_each_class_and_the_guarded_model() {
     let labels = std::fs::read_to_string(src.join("labels.csv")).unwrap();
     let mut with_class = String::new();
     for (i, line) in labels.lines().enumerate() {
-        let class = if i == 0 { "class" } else if i % 3 == 0 { "b" } else { "a" };
+        let class = if i == 0 {
+            "class"
+        } else if i % 3 == 0 {
+            "b"
+        } else {
+            "a"
+        };
         with_class += &format!("{line},{class}\n");
     }
     std::fs::write(data.join("labels.csv"), with_class).unwrap();
@@ -482,7 +556,19 @@ fn eval_scores_each_class_and_the_guarded_model() {
         let f = f.unwrap().path();
         std::fs::copy(&f, data.join("frames").join(f.file_name().unwrap())).unwrap();
     }
-    let report = ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", "constant", "--guard", "--group-by", "class", "--json"]);
+    let report = ok(&[
+        "eval",
+        "--model",
+        s(&run),
+        "--data",
+        s(&data),
+        "--baseline",
+        "constant",
+        "--guard",
+        "--group-by",
+        "class",
+        "--json",
+    ]);
     let v: serde_json::Value = serde_json::from_str(&report).unwrap();
     let methods = v["methods"].as_array().unwrap();
     let names: Vec<&str> = methods.iter().map(|m| m["method"].as_str().unwrap()).collect();
@@ -512,7 +598,8 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
     let data = fixtures().join("light-test");
     let single_cfg = tiny_config(tmp.path(), 3);
     let cfg = tiny_config_with(tmp.path(), 3, "ensemble", r#""ensemble": 2"#);
-    let (single, straight, resumed) = (tmp.path().join("single"), tmp.path().join("straight"), tmp.path().join("resumed"));
+    let (single, straight, resumed) =
+        (tmp.path().join("single"), tmp.path().join("straight"), tmp.path().join("resumed"));
     ok(&["train", "--config", s(&single_cfg), "--data", s(&data), "--out", s(&single)]);
     let out = ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&straight)]);
     assert!(out.contains("member 2: trained 3 epochs") && out.contains("an ensemble of 2"), "{out}");
@@ -537,7 +624,10 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
     assert!(differs);
     // Each member scored alone: the first is the single network of the same seed.
     let ll = |table: &str, method: &str| -> f64 {
-        let line = table.lines().find(|l| l.split_whitespace().next() == Some(method)).unwrap_or_else(|| panic!("no {method} row in {table}"));
+        let line = table
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(method))
+            .unwrap_or_else(|| panic!("no {method} row in {table}"));
         line.split_whitespace().nth(1).unwrap().parse().unwrap()
     };
     let members = ok(&["eval", "--model", s(&straight), "--data", s(&data), "--each-member"]);

@@ -62,7 +62,9 @@ mod tests {
     #[test]
     fn compose_and_relative_match_homogeneous_matrices() {
         // An independent computation: 3×3 homogeneous transforms.
-        let m = |p: &Pose2| nalgebra::Matrix3::new(p[2].cos(), -p[2].sin(), p[0], p[2].sin(), p[2].cos(), p[1], 0.0, 0.0, 1.0);
+        let m = |p: &Pose2| {
+            nalgebra::Matrix3::new(p[2].cos(), -p[2].sin(), p[0], p[2].sin(), p[2].cos(), p[1], 0.0, 0.0, 1.0)
+        };
         let (a, d) = ([0.4, -1.2, 2.9], [0.3, 0.1, 0.7]);
         let ad = compose(&a, &d);
         let want = m(&a) * m(&d);

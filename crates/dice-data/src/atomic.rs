@@ -65,10 +65,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 
 /// Lets `write` create the file at a temporary path, then renames it over `path`.
 /// On failure the temporary file is removed and `path` is left as it was.
-pub fn write_atomic_with(
-    path: &Path,
-    write: impl FnOnce(&Path) -> std::io::Result<()>,
-) -> std::io::Result<()> {
+pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> std::io::Result<()>) -> std::io::Result<()> {
     let tmp = tmp_sibling(path);
     let result = write(&tmp).and_then(|()| {
         crash_point(&format!("tmp:{}", path.file_name().unwrap_or_default().to_string_lossy()));

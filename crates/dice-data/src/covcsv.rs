@@ -63,9 +63,9 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
         return Err(file_err("the first column must be `frame`".into()));
     }
     let q = headers.iter().skip(1).take_while(|h| h.starts_with("cov_")).count();
-    let p = dim_from_n_params(q).filter(|&p| p <= 6).ok_or_else(|| {
-        file_err(format!("{q} covariance columns; expected p(p+1)/2 for some p from 1 to 6"))
-    })?;
+    let p = dim_from_n_params(q)
+        .filter(|&p| p <= 6)
+        .ok_or_else(|| file_err(format!("{q} covariance columns; expected p(p+1)/2 for some p from 1 to 6")))?;
     let want = cov_column_names(p);
     for (k, name) in want.iter().enumerate() {
         if &headers[k + 1] != name {
@@ -101,13 +101,17 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
 }
 
 /// Looks up the covariance of each of `frames` in a covariance CSV read into `map`.
-pub fn match_frames(path: &Path, map: &HashMap<String, DMatrix<f64>>, frames: &[String]) -> Result<Vec<DMatrix<f64>>, FileError> {
+pub fn match_frames(
+    path: &Path,
+    map: &HashMap<String, DMatrix<f64>>,
+    frames: &[String],
+) -> Result<Vec<DMatrix<f64>>, FileError> {
     frames
         .iter()
         .map(|f| {
-            map.get(f).cloned().ok_or_else(|| {
-                FileError::File(path.to_path_buf(), format!("no row for frame `{f}` of the dataset"))
-            })
+            map.get(f)
+                .cloned()
+                .ok_or_else(|| FileError::File(path.to_path_buf(), format!("no row for frame `{f}` of the dataset")))
         })
         .collect()
 }

@@ -12,8 +12,8 @@ use std::path::{Component, Path, PathBuf};
 use dice_core::covariance::{cov_column_names, from_upper_triangle};
 use nalgebra::DMatrix;
 
-use crate::FileError;
 use crate::DataError;
+use crate::FileError;
 
 /// One labelled raw measurement.
 #[derive(Clone, Debug, PartialEq)]
@@ -131,9 +131,7 @@ pub fn check_relative_path(frame: &str) -> Result<PathBuf, String> {
                 return Err(format!("frame path `{frame}` leaves the dataset directory (it contains `..`)"));
             }
             Component::RootDir | Component::Prefix(_) => {
-                return Err(format!(
-                    "frame path `{frame}` is absolute; it must be relative to the dataset directory"
-                ));
+                return Err(format!("frame path `{frame}` is absolute; it must be relative to the dataset directory"));
             }
         }
     }
@@ -247,10 +245,9 @@ pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError>
     let file = std::fs::File::open(path).map_err(|e| FileError::Io(path.clone(), e))?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
-    let col = headers
-        .iter()
-        .position(|h| h == name)
-        .ok_or_else(|| file_err(format!("no `{name}` column in the header row ({})", headers.iter().collect::<Vec<_>>().join(", "))))?;
+    let col = headers.iter().position(|h| h == name).ok_or_else(|| {
+        file_err(format!("no `{name}` column in the header row ({})", headers.iter().collect::<Vec<_>>().join(", ")))
+    })?;
     let mut by_line = HashMap::new();
     for record in reader.records() {
         let record = record.map_err(|e| file_err(format!("not a valid CSV file: {e}")))?;
@@ -260,7 +257,11 @@ pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError>
         .iter()
         .map(|s| match by_line.remove(&s.line) {
             Some(v) if !v.is_empty() => Ok(v),
-            _ => Err(DataError::from(FileError::Line { path: path.clone(), line: s.line, message: format!("column `{name}` is empty") })),
+            _ => Err(DataError::from(FileError::Line {
+                path: path.clone(),
+                line: s.line,
+                message: format!("column `{name}` is empty"),
+            })),
         })
         .collect()
 }
@@ -306,10 +307,7 @@ mod tests {
     #[test]
     fn reads_errors_covariances_and_ignores_other_columns() {
         let dir = tempfile::tempdir().unwrap();
-        let d = write(
-            dir.path(),
-            "frame,note,e1,e0,cov_0_0,cov_0_1,cov_1_1,timestamp\na/1.png,x,0.5,-1,2,0.1,1,3.5\n",
-        );
+        let d = write(dir.path(), "frame,note,e1,e0,cov_0_0,cov_0_1,cov_1_1,timestamp\na/1.png,x,0.5,-1,2,0.1,1,3.5\n");
         let ds = read_labelled(&d).unwrap();
         assert_eq!(ds.p, 2);
         assert_eq!(ds.samples[0].error, vec![-1.0, 0.5]);

@@ -66,7 +66,13 @@ pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]
 /// A grey frame of `width × height` row-major values in [0, 1] resized to
 /// `to_width × to_height` exactly as a frame read from a file is (the triangle
 /// filter of [`load_frame_into`], then clamped to [0, 1]).
-pub fn resize_grey(pixels: &[f32], width: usize, height: usize, to_width: usize, to_height: usize) -> Result<Vec<f32>, String> {
+pub fn resize_grey(
+    pixels: &[f32],
+    width: usize,
+    height: usize,
+    to_width: usize,
+    to_height: usize,
+) -> Result<Vec<f32>, String> {
     if width == 0 || height == 0 {
         return Err(format!("the image is empty ({width}x{height} pixels)"));
     }
@@ -92,7 +98,8 @@ fn triangle_taps(from: usize, to: usize) -> Vec<(usize, Vec<f32>)> {
             let left = ((centre - sratio).floor() as i64).clamp(0, from as i64 - 1);
             let right = ((centre + sratio).ceil() as i64).clamp(left + 1, from as i64);
             let centre = centre - 0.5;
-            let mut weights: Vec<f32> = (left..right).map(|i| (1.0 - ((i as f32 - centre) / sratio).abs()).max(0.0)).collect();
+            let mut weights: Vec<f32> =
+                (left..right).map(|i| (1.0 - ((i as f32 - centre) / sratio).abs()).max(0.0)).collect();
             let sum: f32 = weights.iter().sum();
             weights.iter_mut().for_each(|w| *w /= sum);
             (left as usize, weights)
@@ -102,7 +109,15 @@ fn triangle_taps(from: usize, to: usize) -> Vec<(usize, Vec<f32>)> {
 
 /// Resamples the `w × h` image `at(i)` (row-major) to `out` (`to_w × to_h`): rows
 /// first, then columns, as `image::imageops::resize` does (each sum in the same order).
-fn resample_triangle(at: impl Fn(usize) -> f32, w: usize, h: usize, to_w: usize, to_h: usize, rows: &mut Vec<f32>, out: &mut [f32]) {
+fn resample_triangle(
+    at: impl Fn(usize) -> f32,
+    w: usize,
+    h: usize,
+    to_w: usize,
+    to_h: usize,
+    rows: &mut Vec<f32>,
+    out: &mut [f32],
+) {
     if (w, h) == (to_w, to_h) {
         out.iter_mut().enumerate().for_each(|(i, o)| *o = at(i));
         return;
@@ -146,12 +161,14 @@ pub fn load_frames(dataset: &Dataset, height: usize, width: usize) -> Result<Vec
     let mut out = vec![0.0_f32; dataset.len() * frame];
     out.par_chunks_mut(frame).enumerate().try_for_each(|(i, dst)| {
         let path = dataset.frame_path(i);
-        check_inside(&dataset.root, &path).and_then(|()| load_frame_into(&path, height, width, dst)).map_err(|message| DataError::Frame {
-            labels: dataset.source.clone(),
-            line: (dataset.samples[i].line > 0).then_some(dataset.samples[i].line),
-            frame: path.clone(),
-            message,
-        })
+        check_inside(&dataset.root, &path).and_then(|()| load_frame_into(&path, height, width, dst)).map_err(
+            |message| DataError::Frame {
+                labels: dataset.source.clone(),
+                line: (dataset.samples[i].line > 0).then_some(dataset.samples[i].line),
+                frame: path.clone(),
+                message,
+            },
+        )
     })?;
     Ok(out)
 }
@@ -165,7 +182,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("a.png");
         // Left half black, right half white, 8x8 colour image.
-        let img = image::RgbImage::from_fn(8, 8, |x, _| if x < 4 { image::Rgb([0, 0, 0]) } else { image::Rgb([255, 255, 255]) });
+        let img =
+            image::RgbImage::from_fn(
+                8,
+                8,
+                |x, _| if x < 4 { image::Rgb([0, 0, 0]) } else { image::Rgb([255, 255, 255]) },
+            );
         img.save(&path).unwrap();
         let px = load_frame(&path, 2, 2).unwrap();
         assert_eq!(px.len(), 4);
@@ -188,15 +210,25 @@ mod tests {
             (state >> 24) as u8
         };
         // (source w, h) → (target w, h): shrinking by 10, by odd ratios, enlarging, mixed.
-        for (i, &((sw, sh), (tw, th))) in [((640, 480), (64, 48)), ((37, 23), (8, 5)), ((3, 5), (8, 6)), ((20, 7), (6, 9)), ((9, 9), (9, 9))].iter().enumerate() {
+        for (i, &((sw, sh), (tw, th))) in
+            [((640, 480), (64, 48)), ((37, 23), (8, 5)), ((3, 5), (8, 6)), ((20, 7), (6, 9)), ((9, 9), (9, 9))]
+                .iter()
+                .enumerate()
+        {
             let grey = image::GrayImage::from_fn(sw, sh, |_, _| image::Luma([byte()]));
             let colour = image::RgbImage::from_fn(sw, sh, |_, _| image::Rgb([byte(), byte(), byte()]));
-            for (kind, img) in [("grey", image::DynamicImage::from(grey)), ("colour", image::DynamicImage::from(colour))] {
+            for (kind, img) in
+                [("grey", image::DynamicImage::from(grey)), ("colour", image::DynamicImage::from(colour))]
+            {
                 let path = dir.path().join(format!("{i}-{kind}.png"));
                 img.save(&path).unwrap();
                 let luma = img.to_luma32f();
                 let raw = luma.as_raw().clone();
-                let want: Vec<f32> = if (sw, sh) == (tw, th) { luma.into_raw() } else { resize(&luma, tw, th, FilterType::Triangle).into_raw() };
+                let want: Vec<f32> = if (sw, sh) == (tw, th) {
+                    luma.into_raw()
+                } else {
+                    resize(&luma, tw, th, FilterType::Triangle).into_raw()
+                };
                 let want: Vec<f32> = want.into_iter().map(|v| v.clamp(0.0, 1.0)).collect();
                 let got = load_frame(&path, th as usize, tw as usize).unwrap();
                 assert_eq!(got, want, "{sw}x{sh} {kind} to {tw}x{th}");

@@ -104,10 +104,7 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<StampedPose>, DataError> {
             let err = |message: String| DataError::from(FileError::Line { path: path.to_path_buf(), line, message });
             let fields: Vec<&str> = text.split_whitespace().collect();
             if fields.len() != 8 {
-                return Err(err(format!(
-                    "expected 8 fields `timestamp tx ty tz qx qy qz qw`, found {}",
-                    fields.len()
-                )));
+                return Err(err(format!("expected 8 fields `timestamp tx ty tz qx qy qz qw`, found {}", fields.len())));
             }
             let names = ["timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw"];
             let v = fields
@@ -203,11 +200,12 @@ fn find_estimate(dir: &Path) -> Result<PathBuf, FileError> {
     found.sort();
     match found.len() {
         1 => Ok(found.remove(0)),
-        0 => Err(FileError::File(dir.to_path_buf(), "no estimate.txt (the estimated trajectory) in the sequence".into())),
-        _ => Err(FileError::File(
-            dir.to_path_buf(),
-            format!("several estimate*.txt files ({}); name one", found.len()),
-        )),
+        0 => {
+            Err(FileError::File(dir.to_path_buf(), "no estimate.txt (the estimated trajectory) in the sequence".into()))
+        }
+        _ => {
+            Err(FileError::File(dir.to_path_buf(), format!("several estimate*.txt files ({}); name one", found.len())))
+        }
     }
 }
 
@@ -236,9 +234,8 @@ fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, Da
         associate(&ft, &gt.iter().map(|p| p.t).collect::<Vec<_>>(), options.max_difference).into_iter().collect();
     let to_est: std::collections::HashMap<usize, usize> =
         associate(&ft, &est.iter().map(|p| p.t).collect::<Vec<_>>(), options.max_difference).into_iter().collect();
-    let matched: Vec<(usize, usize, usize)> = (0..frames.len())
-        .filter_map(|i| Some((i, *to_gt.get(&i)?, *to_est.get(&i)?)))
-        .collect();
+    let matched: Vec<(usize, usize, usize)> =
+        (0..frames.len()).filter_map(|i| Some((i, *to_gt.get(&i)?, *to_est.get(&i)?))).collect();
     if matched.len() < 2 {
         return Err(FileError::File(
             rgb_path,

@@ -3,7 +3,9 @@
 
 use std::path::PathBuf;
 
-use dice_data::tum::{MotionError, TumOptions, associate, read_frame_list, read_sequence, read_trajectory, relative_motion_error};
+use dice_data::tum::{
+    MotionError, TumOptions, associate, read_frame_list, read_sequence, read_trajectory, relative_motion_error,
+};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 fn slice() -> PathBuf {
@@ -45,7 +47,10 @@ fn planar_error_by_hand() {
 #[test]
 fn full_error_by_hand() {
     let id = Isometry3::identity();
-    let est = Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), UnitQuaternion::from_scaled_axis(Vector3::new(0.03, 0.0, 0.0)));
+    let est = Isometry3::from_parts(
+        Translation3::new(0.1, 0.2, 0.3),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.03, 0.0, 0.0)),
+    );
     let gt = Isometry3::from_parts(Translation3::new(0.1, 0.25, 0.3), UnitQuaternion::identity());
     let e = relative_motion_error(&id, &est, &id, &gt, MotionError::Full);
     for (got, want) in e.iter().zip([0.0, -0.05, 0.0, 0.03, 0.0, 0.0]) {
@@ -91,7 +96,12 @@ fn real_slice_associates_and_its_errors_match_an_independent_computation() {
 
     // Brute-force association, as associate.py: all pairs under 0.02 s, closest first.
     let load = |name: &str| -> Vec<Vec<f64>> {
-        std::fs::read_to_string(dir.join(name)).unwrap().lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()).map(numbers).collect()
+        std::fs::read_to_string(dir.join(name))
+            .unwrap()
+            .lines()
+            .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+            .map(numbers)
+            .collect()
     };
     let (gt, est) = (load("groundtruth.txt"), load("estimate-rgbdslam.txt"));
     let brute = |other: &[Vec<f64>]| -> Vec<Option<usize>> {

@@ -54,7 +54,13 @@ fn main() {
                     .map(|(j, p)| ((0..N_FEATURES).map(|k| (p[k] - z[k]).powi(2)).sum(), j))
                     .collect();
                 d.select_nth_unstable_by(31, |a, b| a.0.total_cmp(&b.0));
-                std::hint::black_box(kernel_estimate(&d[..32], &cello.errors, cello.bandwidth, cello.prior_weight, &prior));
+                std::hint::black_box(kernel_estimate(
+                    &d[..32],
+                    &cello.errors,
+                    cello.bandwidth,
+                    cello.prior_weight,
+                    &prior,
+                ));
             }
         });
         let rate = queries.len() as f64 / tree;

@@ -16,6 +16,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::EvalError;
 
+/// A method's label and its covariance R_i of every sample, in order.
+pub type Labelled = (String, Vec<DMatrix<f64>>);
+
 /// A baseline named on the command line.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Method {
@@ -78,7 +81,8 @@ impl ConstantBaseline {
         c /= errors.len() as f64;
         if c.clone().cholesky().is_none() {
             return Err(EvalError::Invalid(
-                "the training errors' covariance is singular (a component is always zero, or two are proportional)".into(),
+                "the training errors' covariance is singular (a component is always zero, or two are proportional)"
+                    .into(),
             ));
         }
         Ok(Self { p, n: errors.len(), cov: upper_triangle(&c) })
@@ -99,7 +103,6 @@ pub fn fit_scale(errors: &[Vec<f64>], covs: &[DMatrix<f64>]) -> Result<f64, Eval
     let nees = crate::metrics::score(errors, covs, None)?.nees;
     Ok(nees / p)
 }
-
 
 #[cfg(test)]
 mod tests {

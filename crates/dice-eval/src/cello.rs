@@ -84,10 +84,14 @@ pub fn features(image: &[f32], h: usize, w: usize) -> [f64; N_FEATURES] {
     for &v in image {
         hist[((v as f64 * BINS as f64) as usize).min(BINS - 1)] += 1;
     }
-    let entropy = -hist.iter().filter(|&&c| c > 0).map(|&c| {
-        let q = c as f64 / n;
-        q * q.ln()
-    }).sum::<f64>();
+    let entropy = -hist
+        .iter()
+        .filter(|&&c| c > 0)
+        .map(|&c| {
+            let q = c as f64 / n;
+            q * q.ln()
+        })
+        .sum::<f64>();
 
     let (mut mags, mut jxx, mut jxy, mut jyy, mut laps) = (Vec::new(), 0.0, 0.0, 0.0, Vec::new());
     for r in 1..h.saturating_sub(1) {
@@ -109,7 +113,11 @@ pub fn features(image: &[f32], h: usize, w: usize) -> [f64; N_FEATURES] {
         (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt())
     };
     let (grad_mean, grad_std) = mean_std(&mags);
-    let strong = if mags.is_empty() { 0.0 } else { mags.iter().filter(|&&m| m > STRONG_GRADIENT).count() as f64 / mags.len() as f64 };
+    let strong = if mags.is_empty() {
+        0.0
+    } else {
+        mags.iter().filter(|&&m| m > STRONG_GRADIENT).count() as f64 / mags.len() as f64
+    };
     // Eigenvalues of the 2x2 structure tensor: (tr ± sqrt((jxx − jyy)² + 4jxy²)) / 2.
     let tr = jxx + jyy;
     let disc = ((jxx - jyy).powi(2) + 4.0 * jxy * jxy).sqrt();
@@ -169,8 +177,8 @@ impl Cello {
             return Err(EvalError::Invalid("CELLO needs training samples with errors".into()));
         }
         let n = train.len() as f64;
-        let mut mean = vec![0.0; N_FEATURES];
-        let mut std = vec![0.0; N_FEATURES];
+        let mut mean = [0.0; N_FEATURES];
+        let mut std = [0.0; N_FEATURES];
         for f in train {
             for d in 0..N_FEATURES {
                 mean[d] += f[d] / n;
@@ -188,7 +196,7 @@ impl Cello {
             bandwidth: H_GRID[0],
             prior_weight: W0_GRID[0],
             prior: upper_triangle(prior),
-            feature_mean: mean,
+            feature_mean: mean.to_vec(),
             feature_std: std,
             points: Vec::new(),
             errors: train_errors.to_vec(),
@@ -202,7 +210,8 @@ impl Cello {
         }
         // Neighbours of every validation sample once, at the largest k.
         let kmax = K_GRID[K_GRID.len() - 1].min(train.len());
-        let neighbours: Vec<Vec<(f64, usize)>> = valid.iter().map(|f| cello.neighbours(&cello.standardise(f), kmax)).collect();
+        let neighbours: Vec<Vec<(f64, usize)>> =
+            valid.iter().map(|f| cello.neighbours(&cello.standardise(f), kmax)).collect();
         let mut best = (f64::NEG_INFINITY, cello.k, cello.bandwidth, cello.prior_weight);
         // k beyond the training split would repeat its largest value under another name.
         for &k in K_GRID.iter().filter(|&&k| k <= kmax || k == K_GRID[0]) {
@@ -232,7 +241,8 @@ impl Cello {
 
     /// Builds the k-d tree over the stored points (after loading from JSON).
     pub fn build_tree(&mut self) -> Result<(), EvalError> {
-        let tree = KdTree::new_from_slice(&self.points).map_err(|e| EvalError::Invalid(format!("building the CELLO k-d tree: {e:?}")))?;
+        let tree = KdTree::new_from_slice(&self.points)
+            .map_err(|e| EvalError::Invalid(format!("building the CELLO k-d tree: {e:?}")))?;
         self.tree = Some(tree);
         Ok(())
     }
@@ -248,7 +258,12 @@ impl Cello {
         let Some(k) = NonZeroUsize::new(k.min(self.points.len())) else {
             return Vec::new();
         };
-        tree.query(z).nearest_n::<SquaredEuclidean<f64>>(k).execute().into_iter().map(|n| (n.distance, n.item as usize)).collect()
+        tree.query(z)
+            .nearest_n::<SquaredEuclidean<f64>>(k)
+            .execute()
+            .into_iter()
+            .map(|n| (n.distance, n.item as usize))
+            .collect()
     }
 
     /// CELLO's covariance for a frame with features `f` (raw, not standardised).
@@ -260,7 +275,13 @@ impl Cello {
 
 /// (Σ_j w_j e_j e_jᵀ + w₀ C) / (Σ_j w_j + w₀), w_j = exp(−d_j² / 2h²), over
 /// `neighbours` given as (squared distance d_j², index into `errors`).
-pub fn kernel_estimate(neighbours: &[(f64, usize)], errors: &[Vec<f64>], h: f64, w0: f64, prior: &DMatrix<f64>) -> DMatrix<f64> {
+pub fn kernel_estimate(
+    neighbours: &[(f64, usize)],
+    errors: &[Vec<f64>],
+    h: f64,
+    w0: f64,
+    prior: &DMatrix<f64>,
+) -> DMatrix<f64> {
     let mut sum = prior * w0;
     let mut weight = w0;
     for &(d2, j) in neighbours {
@@ -360,7 +381,7 @@ mod tests {
         let valid = cloud(200, 3);
         let err = |f: &[f64; N_FEATURES], i: usize| {
             let s = 0.05 + f[0];
-            vec![s * if i % 2 == 0 { 1.0 } else { -1.0 }]
+            vec![s * if i.is_multiple_of(2) { 1.0 } else { -1.0 }]
         };
         let te: Vec<Vec<f64>> = train.iter().enumerate().map(|(i, f)| err(f, i)).collect();
         let ve: Vec<Vec<f64>> = valid.iter().enumerate().map(|(i, f)| err(f, i)).collect();
@@ -369,7 +390,11 @@ mod tests {
         assert_eq!(cello.search.len(), K_GRID.len() * H_GRID.len() * W0_GRID.len());
         let best = cello.validation_ll().unwrap();
         assert!(cello.search.iter().all(|s| s.3 <= best));
-        let constant_ll = ve.iter().map(|e| log_likelihood_and_mahalanobis(e, &DMatrix::from_element(1, 1, c)).unwrap().0).sum::<f64>() / 200.0;
+        let constant_ll = ve
+            .iter()
+            .map(|e| log_likelihood_and_mahalanobis(e, &DMatrix::from_element(1, 1, c)).unwrap().0)
+            .sum::<f64>()
+            / 200.0;
         assert!(best > constant_ll, "CELLO {best} should beat the constant {constant_ll} here");
     }
 }

@@ -18,6 +18,7 @@ use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use crate::EvalError;
+use crate::baseline::Labelled;
 
 /// The coverage levels reported.
 pub const COVERAGE_LEVELS: [f64; 3] = [0.68, 0.95, 0.99];
@@ -47,7 +48,11 @@ pub fn chi2_quantile(p: usize, level: f64) -> f64 {
 }
 
 /// Scores covariances `covs` against `errors`, and against `true_covs` where given.
-pub fn score(errors: &[Vec<f64>], covs: &[DMatrix<f64>], true_covs: Option<&[DMatrix<f64>]>) -> Result<Scores, EvalError> {
+pub fn score(
+    errors: &[Vec<f64>],
+    covs: &[DMatrix<f64>],
+    true_covs: Option<&[DMatrix<f64>]>,
+) -> Result<Scores, EvalError> {
     let n = errors.len();
     if n == 0 || covs.len() != n {
         return Err(EvalError::Invalid(format!("{n} errors but {} covariances", covs.len())));
@@ -151,7 +156,7 @@ pub struct MethodScores {
 pub fn score_methods(
     errors: &[Vec<f64>],
     truth: Option<&[DMatrix<f64>]>,
-    methods: &[(String, Vec<DMatrix<f64>>)],
+    methods: &[Labelled],
     scales: Option<&BTreeMap<String, f64>>,
     classes: &BTreeMap<String, Vec<usize>>,
 ) -> Result<Vec<MethodScores>, EvalError> {
@@ -167,7 +172,8 @@ pub fn score_methods(
         let mut by_class = BTreeMap::new();
         for (class, idx) in classes {
             let t = truth.map(|t| pick(t, idx));
-            let s = score(&pick(errors, idx), &pick(covs, idx), t.as_deref()).map_err(context(format!("{method} on class {class}")))?;
+            let s = score(&pick(errors, idx), &pick(covs, idx), t.as_deref())
+                .map_err(context(format!("{method} on class {class}")))?;
             by_class.insert(class.clone(), s);
         }
         rows.push(MethodScores { method: method.clone(), scores, scale, ll_scaled, classes: by_class });

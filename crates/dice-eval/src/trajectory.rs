@@ -12,12 +12,13 @@
 //! Gauss–Newton normal matrix is block-tridiagonal: each step is an exact
 //! O(N) block-Cholesky solve, on any trajectory length.
 
-use nalgebra::{DMatrix, Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 
 use crate::EvalError;
+use crate::baseline::Labelled;
 
-pub use dice_core::se2::{Pose2, dead_reckon, relative};
 use dice_core::se2::wrap_angle;
+pub use dice_core::se2::{Pose2, dead_reckon, relative};
 
 /// The loop closure s* from x_0 to x_N and its covariance S.
 #[derive(Clone, Debug)]
@@ -77,8 +78,11 @@ fn information(r: &Matrix3<f64>, what: &str) -> Result<Matrix3<f64>, EvalError> 
         .ok_or_else(|| EvalError::Invalid(format!("the covariance of {what} is not positive definite: {r:?}")))
 }
 
+/// The information matrices R_i⁻¹ of the motions and S⁻¹ of the closure, if any.
+type Information = (Vec<Matrix3<f64>>, Option<Matrix3<f64>>);
+
 impl PoseGraph {
-    fn check(&self) -> Result<(Vec<Matrix3<f64>>, Option<Matrix3<f64>>), EvalError> {
+    fn check(&self) -> Result<Information, EvalError> {
         if self.motions.len() != self.covariances.len() {
             return Err(EvalError::Invalid(format!(
                 "{} motions but {} covariances",
@@ -86,7 +90,12 @@ impl PoseGraph {
                 self.covariances.len()
             )));
         }
-        let w = self.covariances.iter().enumerate().map(|(i, r)| information(r, &format!("motion {}", i + 1))).collect::<Result<_, _>>()?;
+        let w = self
+            .covariances
+            .iter()
+            .enumerate()
+            .map(|(i, r)| information(r, &format!("motion {}", i + 1)))
+            .collect::<Result<_, _>>()?;
         let ws = self.closure.as_ref().map(|l| information(&l.covariance, "the loop closure")).transpose()?;
         Ok((w, ws))
     }
@@ -98,10 +107,15 @@ impl PoseGraph {
     }
 
     fn cost_with(&self, poses: &[Pose2], w: &[Matrix3<f64>], ws: Option<&Matrix3<f64>>) -> f64 {
-        let chain: f64 = self.motions.iter().enumerate().map(|(i, z)| {
-            let r = residual(&poses[i], &poses[i + 1], z);
-            (r.transpose() * w[i] * r)[0]
-        }).sum();
+        let chain: f64 = self
+            .motions
+            .iter()
+            .enumerate()
+            .map(|(i, z)| {
+                let r = residual(&poses[i], &poses[i + 1], z);
+                (r.transpose() * w[i] * r)[0]
+            })
+            .sum();
         let closure = match (&self.closure, ws) {
             (Some(l), Some(ws)) => {
                 let r = residual(&poses[0], poses.last().expect("non-empty"), &l.motion);
@@ -154,7 +168,12 @@ pub fn solve(graph: &PoseGraph) -> Result<Solution, EvalError> {
         let mut t = 1.0;
         let accepted = loop {
             let trial: Vec<Pose2> = std::iter::once(poses[0])
-                .chain(poses[1..].iter().zip(&step).map(|(x, d)| [x[0] + t * d[0], x[1] + t * d[1], wrap_angle(x[2] + t * d[2])]))
+                .chain(
+                    poses[1..]
+                        .iter()
+                        .zip(&step)
+                        .map(|(x, d)| [x[0] + t * d[0], x[1] + t * d[1], wrap_angle(x[2] + t * d[2])]),
+                )
                 .collect();
             let trial_cost = graph.cost_with(&trial, &w, ws.as_ref());
             if trial_cost <= cost {
@@ -237,7 +256,8 @@ pub fn absolute_errors(estimate: &[Pose2], truth: &[Pose2]) -> Result<Trajectory
         ape_standard_error: (var / n).sqrt(),
         ape_rmse: (d.iter().map(|v| v * v).sum::<f64>() / n).sqrt(),
         ape_max: d.iter().copied().fold(0.0, f64::max),
-        rotation_mean: estimate[1..].iter().zip(&truth[1..]).map(|(e, t)| wrap_angle(e[2] - t[2]).abs()).sum::<f64>() / n,
+        rotation_mean: estimate[1..].iter().zip(&truth[1..]).map(|(e, t)| wrap_angle(e[2] - t[2]).abs()).sum::<f64>()
+            / n,
         n: d.len(),
     })
 }
@@ -264,7 +284,7 @@ pub fn close_loops(
     truth: &[Pose2],
     estimate: &[Pose2],
     closure_sigma: [f64; 3],
-    methods: &[(String, Vec<DMatrix<f64>>)],
+    methods: &[Labelled],
 ) -> Result<(LoopClosure, Vec<ClosedLoop>), EvalError> {
     if truth.len() != estimate.len() || truth.len() < 2 {
         return Err(EvalError::Invalid(format!(
@@ -276,7 +296,9 @@ pub fn close_loops(
     let motions: Vec<Pose2> = estimate.windows(2).map(|w| relative(&w[0], &w[1])).collect();
     let (start, last) = (truth[0], truth[truth.len() - 1]);
     if !closure_sigma.iter().all(|s| *s > 0.0) {
-        return Err(EvalError::Invalid(format!("the loop closure's deviations must be positive, not {closure_sigma:?}")));
+        return Err(EvalError::Invalid(format!(
+            "the loop closure's deviations must be positive, not {closure_sigma:?}"
+        )));
     }
     let covariance = Matrix3::from_diagonal(&Vector3::from_iterator(closure_sigma.iter().map(|s| s * s)));
     let closure = LoopClosure { motion: relative(&start, &last), covariance };
@@ -297,7 +319,8 @@ pub fn close_loops(
             covariances: rs.iter().map(|r| Matrix3::from_iterator(r.iter().copied())).collect(),
             closure: Some(closure.clone()),
         };
-        let solution = solve(&graph).map_err(|e| EvalError::Invalid(format!("loop-closing with the {method} covariances: {e}")))?;
+        let solution = solve(&graph)
+            .map_err(|e| EvalError::Invalid(format!("loop-closing with the {method} covariances: {e}")))?;
         out.push(ClosedLoop {
             method: method.clone(),
             errors: absolute_errors(&solution.poses, truth)?,
@@ -348,11 +371,14 @@ mod tests {
         // A random SPD block-tridiagonal matrix: JᵀJ of a random chain-structured J, plus I.
         let mut dense = DMatrix::<f64>::identity(3 * n, 3 * n);
         for k in 0..n {
-            let j = DMatrix::<f64>::from_fn(3, 3 * n, |_, col| if col / 3 == k || col / 3 == k + 1 { rng.random_range(-1.0..1.0) } else { 0.0 });
+            let j = DMatrix::<f64>::from_fn(3, 3 * n, |_, col| {
+                if col / 3 == k || col / 3 == k + 1 { rng.random_range(-1.0..1.0) } else { 0.0 }
+            });
             dense += j.transpose() * j;
         }
         let a: Vec<Matrix3<f64>> = (0..n).map(|k| dense.fixed_view::<3, 3>(3 * k, 3 * k).into_owned()).collect();
-        let c: Vec<Matrix3<f64>> = (0..n - 1).map(|k| dense.fixed_view::<3, 3>(3 * k, 3 * k + 3).into_owned()).collect();
+        let c: Vec<Matrix3<f64>> =
+            (0..n - 1).map(|k| dense.fixed_view::<3, 3>(3 * k, 3 * k + 3).into_owned()).collect();
         let b: Vec<Vector3<f64>> = (0..n).map(|_| Vector3::new(rng.random(), rng.random(), rng.random())).collect();
         let x = solve_block_tridiagonal(&a, &c, &b).unwrap();
         let rhs = DMatrix::from_iterator(3 * n, 1, b.iter().flat_map(|v| v.iter().copied()));
@@ -380,7 +406,11 @@ mod tests {
                 let s = rng.random_range(0.005..0.05);
                 covariances.push(Matrix3::new(s * s, 0.3 * s * s, 0.0, 0.3 * s * s, s * s, 0.0, 0.0, 0.0, 0.1 * s * s));
                 let t = relative(&w[0], &w[1]);
-                [t[0] + rng.random_range(-s..s), t[1] + rng.random_range(-s..s), t[2] + rng.random_range(-0.3 * s..0.3 * s)]
+                [
+                    t[0] + rng.random_range(-s..s),
+                    t[1] + rng.random_range(-s..s),
+                    t[2] + rng.random_range(-0.3 * s..0.3 * s),
+                ]
             })
             .collect();
         let closure = Some(LoopClosure { motion: relative(&truth[0], &truth[n]), covariance: diag(1e-8) });
@@ -403,7 +433,10 @@ mod tests {
                 let down = graph.cost(&p).unwrap();
                 let grad = (up - down) / (2.0 * h);
                 let curvature = (up + down - 2.0 * sol.cost) / (h * h);
-                assert!(grad.abs() < 1e-4 * curvature.abs().max(1.0), "pose {i} coordinate {k}: gradient {grad}, curvature {curvature}");
+                assert!(
+                    grad.abs() < 1e-4 * curvature.abs().max(1.0),
+                    "pose {i} coordinate {k}: gradient {grad}, curvature {curvature}"
+                );
             }
         }
         // The tight loop closure pulls the last pose onto the truth, far from where dead reckoning ends.

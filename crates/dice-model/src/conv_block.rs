@@ -23,10 +23,10 @@
 //! falls back to [`reference_conv_block`], the composition of Burn's
 //! operations, elsewhere; the tests check the two agree, values and gradients.
 
+use burn::backend::autodiff::Autodiff;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::autodiff::Autodiff;
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Backend, DispatchDevice, Flex, backend_extension, tensor::FloatTensor};
 use burn::nn::conv::Conv2d;
@@ -86,20 +86,41 @@ impl BlockShape {
 
 /// dst (m × n, row-major) = [dst +] a · b, with a and b given by (row, column) strides.
 #[allow(clippy::too_many_arguments)]
-fn gemm_strided(dst: &mut [f32], m: usize, n: usize, k: usize, a: &[f32], a_strides: (usize, usize), b: &[f32], b_strides: (usize, usize), accumulate: bool) {
+fn gemm_strided(
+    dst: &mut [f32],
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    a_strides: (usize, usize),
+    b: &[f32],
+    b_strides: (usize, usize),
+    accumulate: bool,
+) {
     assert!(dst.len() >= m * n);
     let last = |(rs, cs): (usize, usize), rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs;
     assert!(m == 0 || n == 0 || k == 0 || (a.len() > last(a_strides, m, k) && b.len() > last(b_strides, k, n)));
     // SAFETY: every element read or written lies inside the slices, as asserted.
     unsafe {
         gemm::gemm(
-            m, n, k,
-            dst.as_mut_ptr(), 1, n as isize,
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
             accumulate,
-            a.as_ptr(), a_strides.1 as isize, a_strides.0 as isize,
-            b.as_ptr(), b_strides.1 as isize, b_strides.0 as isize,
-            1.0, 1.0,
-            false, false, false,
+            a.as_ptr(),
+            a_strides.1 as isize,
+            a_strides.0 as isize,
+            b.as_ptr(),
+            b_strides.1 as isize,
+            b_strides.0 as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
             gemm::Parallelism::None,
         );
     }
@@ -116,7 +137,12 @@ fn valid_columns(w: usize, shift: isize) -> (usize, usize) {
 /// `taps × rows·w`) with its offset in Xᵀ and, where the frame row (`[c_in, h, w]`) it
 /// reads is inside the frame, the frame offset of column `lo` and the columns `lo..hi`
 /// that lie inside it. Row (c, dy, dx) is the input shifted by (dy, dx) − k/2, zero outside.
-fn for_each_band_source(s: &BlockShape, y0: usize, rows: usize, mut each: impl FnMut(usize, Option<(usize, usize, usize)>)) {
+fn for_each_band_source(
+    s: &BlockShape,
+    y0: usize,
+    rows: usize,
+    mut each: impl FnMut(usize, Option<(usize, usize, usize)>),
+) {
     let (k, pad, w) = (s.k, s.k / 2, s.w);
     for tap in 0..s.taps() {
         let (c, dy, dx) = (tap / (k * k), tap / k % k, tap % k);
@@ -162,7 +188,17 @@ fn window_offset(code: u8, w: usize) -> usize {
 }
 
 /// The block's forward pass on one frame, writing its pooled output and switches.
-fn forward_frame(s: &BlockShape, x: &[f32], weight: &[f32], bias: &[f32], slope: f32, out: &mut [f32], switches: &mut [u8], scratch: &mut (Vec<f32>, Vec<f32>)) {
+#[allow(clippy::too_many_arguments)] // the kernel's slices, each read or written once
+fn forward_frame(
+    s: &BlockShape,
+    x: &[f32],
+    weight: &[f32],
+    bias: &[f32],
+    slope: f32,
+    out: &mut [f32],
+    switches: &mut [u8],
+    scratch: &mut (Vec<f32>, Vec<f32>),
+) {
     let (ph, pw) = s.pooled();
     let (cols, z) = scratch;
     for (y0, rows) in s.bands() {
@@ -197,7 +233,18 @@ fn forward_frame(s: &BlockShape, x: &[f32], weight: &[f32], bias: &[f32], slope:
 
 /// The block's backward pass on one frame: adds to `gw` and `gb`, and writes ∂L/∂x into `gx` if given.
 #[allow(clippy::too_many_arguments)]
-fn backward_frame(s: &BlockShape, x: &[f32], weight: &[f32], slope: f32, gy: &[f32], switches: &[u8], mut gx: Option<&mut [f32]>, gw: &mut [f32], gb: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>, Vec<f32>)) {
+fn backward_frame(
+    s: &BlockShape,
+    x: &[f32],
+    weight: &[f32],
+    slope: f32,
+    gy: &[f32],
+    switches: &[u8],
+    mut gx: Option<&mut [f32]>,
+    gw: &mut [f32],
+    gb: &mut [f32],
+    scratch: &mut (Vec<f32>, Vec<f32>, Vec<f32>),
+) {
     let (ph, pw) = s.pooled();
     let (cols, gz, gcols) = scratch;
     for (y0, rows) in s.bands() {
@@ -239,7 +286,10 @@ pub fn forward(s: &BlockShape, n: usize, x: &[f32], weight: &[f32], bias: &[f32]
         out.par_chunks_mut(s.out_len())
             .zip(switches.par_chunks_mut(s.out_len()))
             .zip(x.par_chunks(s.in_len().max(1)))
-            .for_each_init(|| (Vec::new(), Vec::new()), |scratch, ((o, sw), xf)| forward_frame(s, xf, weight, bias, slope, o, sw, scratch));
+            .for_each_init(
+                || (Vec::new(), Vec::new()),
+                |scratch, ((o, sw), xf)| forward_frame(s, xf, weight, bias, slope, o, sw, scratch),
+            );
     }
     (out, switches)
 }
@@ -250,10 +300,21 @@ pub fn forward(s: &BlockShape, n: usize, x: &[f32], weight: &[f32], bias: &[f32]
 const FRAMES_PER_SUM: usize = 16;
 
 /// Gradients of the block on `n` frames from ∂L/∂y: (∂L/∂x if `want_gx`, ∂L/∂W, ∂L/∂b).
-pub fn backward(s: &BlockShape, n: usize, x: &[f32], weight: &[f32], slope: f32, gy: &[f32], switches: &[u8], want_gx: bool) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
+#[allow(clippy::too_many_arguments)] // the kernel's slices, each read or written once
+pub fn backward(
+    s: &BlockShape,
+    n: usize,
+    x: &[f32],
+    weight: &[f32],
+    slope: f32,
+    gy: &[f32],
+    switches: &[u8],
+    want_gx: bool,
+) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
     assert_eq!((x.len(), gy.len(), switches.len()), (n * s.in_len(), n * s.out_len(), n * s.out_len()));
     let mut gx = if want_gx { vec![0.0f32; n * s.in_len()] } else { Vec::new() };
-    let mut gx_frames: Vec<Option<&mut [f32]>> = if want_gx { gx.chunks_mut(s.in_len().max(1)).map(Some).collect() } else { (0..n).map(|_| None).collect() };
+    let mut gx_frames: Vec<Option<&mut [f32]>> =
+        if want_gx { gx.chunks_mut(s.in_len().max(1)).map(Some).collect() } else { (0..n).map(|_| None).collect() };
     let zeros = || (vec![0.0f32; s.c_out * s.taps()], vec![0.0f32; s.c_out]);
     let sums: Vec<(Vec<f32>, Vec<f32>)> = gx_frames
         .par_chunks_mut(FRAMES_PER_SUM)
@@ -263,7 +324,18 @@ pub fn backward(s: &BlockShape, n: usize, x: &[f32], weight: &[f32], slope: f32,
             for (j, gxf) in frames.iter_mut().enumerate() {
                 let f = chunk * FRAMES_PER_SUM + j;
                 let (xf, yf) = (&x[f * s.in_len()..(f + 1) * s.in_len()], f * s.out_len()..(f + 1) * s.out_len());
-                backward_frame(s, xf, weight, slope, &gy[yf.clone()], &switches[yf], gxf.as_deref_mut(), &mut gw, &mut gb, &mut scratch);
+                backward_frame(
+                    s,
+                    xf,
+                    weight,
+                    slope,
+                    &gy[yf.clone()],
+                    &switches[yf],
+                    gxf.as_deref_mut(),
+                    &mut gw,
+                    &mut gb,
+                    &mut scratch,
+                );
             }
             (gw, gb)
         })
@@ -305,7 +377,12 @@ fn flex_forward(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor, slope: f
 #[backend_extension(Flex, Autodiff)]
 pub trait ConvBlockBackend: Backend {
     /// y = maxpool₂ₓ₂(leaky(conv(x, W) + b)) for x `[n, c_in, h, w]`, W `[c_out, c_in, k, k]`, b `[c_out]`.
-    fn conv_block(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, slope: f32) -> FloatTensor<Self>;
+    fn conv_block(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        slope: f32,
+    ) -> FloatTensor<Self>;
 }
 
 impl ConvBlockBackend for Flex {
@@ -325,7 +402,13 @@ struct BlockState {
 
 impl std::fmt::Debug for BlockState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "BlockState {{ x: {:?}, weight: {:?}, slope: {} }}", self.x.layout().shape(), self.weight.layout().shape(), self.slope)
+        write!(
+            f,
+            "BlockState {{ x: {:?}, weight: {:?}, slope: {} }}",
+            self.x.layout().shape(),
+            self.weight.layout().shape(),
+            self.slope
+        )
     }
 }
 
@@ -340,7 +423,16 @@ impl Backward<Flex, 3> for ConvBlockBackward {
         let gy = grads.consume::<Flex>(&ops.node);
         let st = ops.state;
         let (s, n) = shape_of(&st.x, &st.weight);
-        let (gx, gw, gb) = backward(&s, n, &flex_values(&st.x), &flex_values(&st.weight), st.slope, &flex_values(&gy), &st.switches, node_x.is_some());
+        let (gx, gw, gb) = backward(
+            &s,
+            n,
+            &flex_values(&st.x),
+            &flex_values(&st.weight),
+            st.slope,
+            &flex_values(&gy),
+            &st.switches,
+            node_x.is_some(),
+        );
         if let (Some(node), Some(gx)) = (node_x, gx) {
             grads.register::<Flex>(node.id, flex_tensor(gx, vec![n, s.c_in, s.h, s.w]));
         }
@@ -354,14 +446,21 @@ impl Backward<Flex, 3> for ConvBlockBackward {
 }
 
 impl<C: CheckpointStrategy> ConvBlockBackend for Autodiff<Flex, C> {
-    fn conv_block(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, slope: f32) -> FloatTensor<Self> {
+    fn conv_block(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        slope: f32,
+    ) -> FloatTensor<Self> {
         match ConvBlockBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
                 let (xp, wp) = (x.primitive().clone(), weight.primitive().clone());
                 let (out, switches) = flex_forward(&xp, &wp, bias.primitive(), slope);
                 prep.finish(BlockState { x: xp, weight: wp, slope, switches: std::sync::Arc::new(switches) }, out)
             }
-            OpsKind::UnTracked(prep) => prep.finish(flex_forward(x.primitive(), weight.primitive(), bias.primitive(), slope).0),
+            OpsKind::UnTracked(prep) => {
+                prep.finish(flex_forward(x.primitive(), weight.primitive(), bias.primitive(), slope).0)
+            }
         }
     }
 }
@@ -381,15 +480,22 @@ fn fused_applies(x: &Tensor<4>, slope: f64) -> bool {
 /// One block of the network: maxpool₂ₓ₂(leaky(conv(x))), fused where [`fused_applies`], else [`reference_conv_block`].
 pub fn conv_block(conv: &Conv2d, x: Tensor<4>, slope: f64) -> Tensor<4> {
     let [c_out, _, kh, kw] = conv.weight.dims();
-    let square_same = kh == kw && kh % 2 == 1 && conv.padding == PaddingConfig2d::Explicit(kh / 2, kh / 2, kh / 2, kh / 2);
-    if !square_same || conv.stride != [1, 1] || conv.dilation != [1, 1] || conv.groups != 1 || !fused_applies(&x, slope) {
+    let square_same =
+        kh == kw && kh % 2 == 1 && conv.padding == PaddingConfig2d::Explicit(kh / 2, kh / 2, kh / 2, kh / 2);
+    if !square_same || conv.stride != [1, 1] || conv.dilation != [1, 1] || conv.groups != 1 || !fused_applies(&x, slope)
+    {
         return reference_conv_block(conv, x, slope);
     }
     let bias = match &conv.bias {
         Some(b) => b.val(),
         None => Tensor::zeros([c_out], &x.device()),
     };
-    let y = <burn::backend::Dispatch as ConvBlockBackend>::conv_block(x.into_dispatch(), conv.weight.val().into_dispatch(), bias.into_dispatch(), slope as f32);
+    let y = <burn::backend::Dispatch as ConvBlockBackend>::conv_block(
+        x.into_dispatch(),
+        conv.weight.val().into_dispatch(),
+        bias.into_dispatch(),
+        slope as f32,
+    );
     Tensor::from_dispatch(y)
 }
 
@@ -435,7 +541,10 @@ mod tests {
         let device = Device::flex();
         for (i, &(n, c_in, c_out, h, w, k)) in CASES.iter().enumerate() {
             let conv = conv(c_in, c_out, k, &device);
-            let x = Tensor::<4>::from_data(TensorData::new(pseudo_random(n * c_in * h * w, i as u64 + 1), [n, c_in, h, w]), &device);
+            let x = Tensor::<4>::from_data(
+                TensorData::new(pseudo_random(n * c_in * h * w, i as u64 + 1), [n, c_in, h, w]),
+                &device,
+            );
             for slope in [0.01, 0.3] {
                 let fused = values(conv_block(&conv, x.clone(), slope));
                 let want = values(reference_conv_block(&conv, x.clone(), slope));
@@ -450,11 +559,23 @@ mod tests {
         for (i, &(n, c_in, c_out, h, w, k)) in CASES.iter().enumerate() {
             let mut conv = conv(c_in, c_out, k, &device);
             // A bias large enough that some windows' maxima are positive and some negative.
-            conv.bias = Some(Param::from_tensor(Tensor::from_data(TensorData::new(pseudo_random(c_out, 40 + i as u64), [c_out]), &device)));
-            let x = || Tensor::<4>::from_data(TensorData::new(pseudo_random(n * c_in * h * w, i as u64 + 1), [n, c_in, h, w]), &device).require_grad();
+            conv.bias = Some(Param::from_tensor(Tensor::from_data(
+                TensorData::new(pseudo_random(c_out, 40 + i as u64), [c_out]),
+                &device,
+            )));
+            let x = || {
+                Tensor::<4>::from_data(
+                    TensorData::new(pseudo_random(n * c_in * h * w, i as u64 + 1), [n, c_in, h, w]),
+                    &device,
+                )
+                .require_grad()
+            };
             // L = Σ r ⊙ y for a fixed random r, so ∂L/∂y = r.
             let (ph, pw) = (h / 2, w / 2);
-            let r = Tensor::<4>::from_data(TensorData::new(pseudo_random(n * c_out * ph * pw, 90 + i as u64), [n, c_out, ph, pw]), &device);
+            let r = Tensor::<4>::from_data(
+                TensorData::new(pseudo_random(n * c_out * ph * pw, 90 + i as u64), [n, c_out, ph, pw]),
+                &device,
+            );
             let grads_of = |block: &dyn Fn(Tensor<4>) -> Tensor<4>| {
                 let x = x();
                 let loss = (block(x.clone()) * r.clone()).sum();
@@ -478,7 +599,8 @@ mod tests {
     fn gradients_are_the_same_bit_for_bit_on_one_thread_and_on_several() {
         let s = BlockShape { c_in: 3, c_out: 4, h: 8, w: 10, k: 5 };
         let n = 37;
-        let (x, weight, bias) = (pseudo_random(n * s.in_len(), 1), pseudo_random(s.c_out * s.taps(), 2), pseudo_random(s.c_out, 3));
+        let (x, weight, bias) =
+            (pseudo_random(n * s.in_len(), 1), pseudo_random(s.c_out * s.taps(), 2), pseudo_random(s.c_out, 3));
         let gy = pseudo_random(n * s.out_len(), 4);
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();

@@ -137,7 +137,8 @@ impl Familiarity {
                 .zip(z.par_chunks(r))
                 .map(|(dots, zi)| {
                     let zn: f32 = zi.iter().map(|x| x * x).sum();
-                    let mut d2: Vec<f32> = dots.iter().zip(&ref_norms).map(|(d, rn)| (zn + rn - 2.0 * d).max(0.0)).collect();
+                    let mut d2: Vec<f32> =
+                        dots.iter().zip(&ref_norms).map(|(d, rn)| (zn + rn - 2.0 * d).max(0.0)).collect();
                     let k = self.neighbours.min(m);
                     d2.select_nth_unstable_by(k - 1, f32::total_cmp);
                     d2[..k].iter().map(|&v| (v as f64).sqrt()).sum::<f64>() / k as f64

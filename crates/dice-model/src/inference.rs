@@ -72,13 +72,24 @@ pub(crate) fn matmul(c: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n:
     // SAFETY: the three buffers hold the row-major matrices asserted above.
     unsafe {
         gemm::gemm(
-            m, n, k,
-            c.as_mut_ptr(), 1, n as isize,
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            1,
+            n as isize,
             false,
-            a.as_ptr(), 1, k as isize,
-            b.as_ptr(), 1, n as isize,
-            0.0, 1.0,
-            false, false, false,
+            a.as_ptr(),
+            1,
+            k as isize,
+            b.as_ptr(),
+            1,
+            n as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
             parallelism,
         );
     }
@@ -101,7 +112,8 @@ impl FastNet {
                 for ci in 0..c_in {
                     for dy in 0..k {
                         for dx in 0..k {
-                            weights[((dy * k + dx) * c_in + ci) * c_out + co] = wt[((co * c_in + ci) * k + dy) * k + dx];
+                            weights[((dy * k + dx) * c_in + ci) * c_out + co] =
+                                wt[((co * c_in + ci) * k + dy) * k + dx];
                         }
                     }
                 }
@@ -124,7 +136,8 @@ impl FastNet {
                 for y in 0..h {
                     for x in 0..w {
                         let (from, to) = ((ch * h + y) * w + x, (y * w + x) * c + ch);
-                        weights[to * d.d_out..(to + 1) * d.d_out].copy_from_slice(&d.weights[from * d.d_out..(from + 1) * d.d_out]);
+                        weights[to * d.d_out..(to + 1) * d.d_out]
+                            .copy_from_slice(&d.weights[from * d.d_out..(from + 1) * d.d_out]);
                     }
                 }
             }
@@ -158,7 +171,13 @@ impl FastNet {
 
     /// As [`Self::forward`], with `mc = Some((T, rate))`: α under T dropout masks
     /// (Monte-Carlo dropout), one `[n, q]` block per draw.
-    pub fn forward_sampled(&self, images: &[f32], n: usize, channel_means: bool, mc: Option<(usize, f32)>) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
+    pub fn forward_sampled(
+        &self,
+        images: &[f32],
+        n: usize,
+        channel_means: bool,
+        mc: Option<(usize, f32)>,
+    ) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
         let mut x: Vec<f32> = images.iter().map(|v| v - self.input_offset).collect();
         let mut means: Vec<Vec<f32>> = vec![Vec::new(); if channel_means { n } else { 0 }];
         for block in &self.convs {
@@ -219,7 +238,10 @@ impl FastNet {
     fn dropout_samples(&self, x: &[f32], n: usize, samples: usize, rate: f32) -> Vec<Vec<f32>> {
         let r = x.len() / n;
         let keep = 1.0 - rate;
-        let seeds: Vec<u64> = x.chunks(r).map(|f| f.iter().fold(0x243F_6A88_85A3_08D3, |h, v| splitmix(h ^ v.to_bits() as u64))).collect();
+        let seeds: Vec<u64> = x
+            .chunks(r)
+            .map(|f| f.iter().fold(0x243F_6A88_85A3_08D3, |h, v| splitmix(h ^ v.to_bits() as u64)))
+            .collect();
         (0..samples)
             .map(|t| {
                 let masked: Vec<f32> = x
@@ -332,12 +354,17 @@ mod tests {
     use burn::module::Module;
     use burn::tensor::{Device, TensorData};
 
-
     #[test]
     fn matches_burns_forward_and_features_on_every_architecture() {
         let device = Device::flex();
         let cases = [
-            NetworkConfig { input_height: 12, input_width: 16, conv_channels: vec![4, 3], hidden: 5, ..Default::default() },
+            NetworkConfig {
+                input_height: 12,
+                input_width: 16,
+                conv_channels: vec![4, 3],
+                hidden: 5,
+                ..Default::default()
+            },
             // Odd sizes (pooling floors), no hidden layer, a 3x3 kernel, limits on d.
             NetworkConfig {
                 input_height: 13,
@@ -348,8 +375,22 @@ mod tests {
                 log_variance_range: Some([-0.05, 0.05]),
                 ..Default::default()
             },
-            NetworkConfig { input_height: 6, input_width: 7, conv_channels: vec![], hidden: 4, leaky_slope: 0.2, ..Default::default() },
-            NetworkConfig { input_height: 48, input_width: 64, conv_channels: vec![8, 8], hidden: 16, input_offset: 0.5, ..Default::default() },
+            NetworkConfig {
+                input_height: 6,
+                input_width: 7,
+                conv_channels: vec![],
+                hidden: 4,
+                leaky_slope: 0.2,
+                ..Default::default()
+            },
+            NetworkConfig {
+                input_height: 48,
+                input_width: 64,
+                conv_channels: vec![8, 8],
+                hidden: 16,
+                input_offset: 0.5,
+                ..Default::default()
+            },
         ];
         for (i, cfg) in cases.iter().enumerate() {
             let p = 3;
@@ -358,7 +399,10 @@ mod tests {
             let n = 5;
             let frame = cfg.input_height * cfg.input_width;
             let images = pseudo_random(n * frame, i as u64 + 1);
-            let x = Tensor::<4>::from_data(TensorData::new(images.clone(), [n, 1, cfg.input_height, cfg.input_width]), &device);
+            let x = Tensor::<4>::from_data(
+                TensorData::new(images.clone(), [n, 1, cfg.input_height, cfg.input_width]),
+                &device,
+            );
             let (pen, mut means) = net.features_and_channel_means(x.clone(), true);
             let want = net.forward(x).into_data().try_to_vec::<f32>().unwrap();
             means.push(pen);
@@ -375,7 +419,14 @@ mod tests {
         use dice_core::covariance::alpha_to_cov;
         let device = Device::flex();
         // Three hidden units: the 2³ masks of dropout 0.5 are equally likely.
-        let cfg = NetworkConfig { input_height: 4, input_width: 4, conv_channels: vec![], hidden: 3, dropout: 0.5, ..Default::default() };
+        let cfg = NetworkConfig {
+            input_height: 4,
+            input_width: 4,
+            conv_channels: vec![],
+            hidden: 3,
+            dropout: 0.5,
+            ..Default::default()
+        };
         let p = 2;
         let fast = FastNet::from_net(&DiceNet::new(&cfg, p, &device), &cfg, p);
         let image = pseudo_random(16, 7);
@@ -386,11 +437,13 @@ mod tests {
         h.iter_mut().for_each(|v| *v = if *v >= 0.0 { *v } else { *v * fast.slope });
         let mut exact = nalgebra::DMatrix::zeros(p, p);
         for mask in 0..8u32 {
-            let masked: Vec<f32> = h.iter().enumerate().map(|(j, v)| if mask >> j & 1 == 1 { v / 0.5 } else { 0.0 }).collect();
+            let masked: Vec<f32> =
+                h.iter().enumerate().map(|(j, v)| if mask >> j & 1 == 1 { v / 0.5 } else { 0.0 }).collect();
             exact += cov(&fast.head(&masked, 1)) / 8.0;
         }
         let (draws, _) = fast.forward_sampled(&image, 1, false, Some((20000, 0.5)));
-        let mean = draws.iter().map(|a| cov(a)).fold(nalgebra::DMatrix::zeros(p, p), |acc, r| acc + r) / draws.len() as f64;
+        let mean =
+            draws.iter().map(|a| cov(a)).fold(nalgebra::DMatrix::zeros(p, p), |acc, r| acc + r) / draws.len() as f64;
         assert!((&mean - &exact).norm() < 0.03 * exact.norm(), "{mean} vs {exact}");
         // A frame's draws do not depend on the batch it is in.
         let pair: Vec<f32> = pseudo_random(16, 8).into_iter().chain(image.iter().copied()).collect();

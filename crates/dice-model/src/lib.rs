@@ -41,8 +41,8 @@ mod test_support {
     }
 }
 
-pub use network::{DiceNet, NetworkConfig};
 pub use familiarity::Familiarity;
+pub use network::{DiceNet, NetworkConfig};
 pub use trained::{ModelMeta, Prediction, TrainedModel};
 
 use std::path::PathBuf;

@@ -10,10 +10,7 @@
 
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{
-    Dropout, DropoutConfig, LeakyRelu, LeakyReluConfig, Linear, LinearConfig,
-    PaddingConfig2d,
-};
+use burn::nn::{Dropout, DropoutConfig, LeakyRelu, LeakyReluConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
@@ -79,7 +76,7 @@ impl NetworkConfig {
         if self.input_height == 0 || self.input_width == 0 {
             return Err("input_height and input_width must be positive".into());
         }
-        if self.kernel_size % 2 == 0 {
+        if self.kernel_size.is_multiple_of(2) {
             return Err(format!("kernel_size must be odd, got {}", self.kernel_size));
         }
         if self.conv_channels.contains(&0) {
@@ -95,7 +92,7 @@ impl NetworkConfig {
             ));
         }
         if let Some([lo, hi]) = self.log_variance_range
-            && !(lo < hi)
+            && lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less)
         {
             return Err(format!("log_variance_range must be [lo, hi] with lo < hi, got [{lo}, {hi}]"));
         }
@@ -207,10 +204,8 @@ impl DiceNet {
         let dims = weight.dims();
         assert_eq!(dims[1], alpha.len(), "alpha length must equal the output width");
         self.output.weight = Param::from_tensor(Tensor::zeros(dims, &device));
-        self.output.bias = Some(Param::from_tensor(Tensor::from_data(
-            TensorData::new(alpha.to_vec(), [alpha.len()]),
-            &device,
-        )));
+        self.output.bias =
+            Some(Param::from_tensor(Tensor::from_data(TensorData::new(alpha.to_vec(), [alpha.len()]), &device)));
         self
     }
 
@@ -284,13 +279,23 @@ mod tests {
     #[test]
     fn input_offset_shifts_the_pixels_before_the_first_convolution() {
         let device = Device::flex();
-        let cfg = NetworkConfig { input_height: 8, input_width: 10, conv_channels: vec![3], hidden: 4, input_offset: 0.5, ..Default::default() };
+        let cfg = NetworkConfig {
+            input_height: 8,
+            input_width: 10,
+            conv_channels: vec![3],
+            hidden: 4,
+            input_offset: 0.5,
+            ..Default::default()
+        };
         let net = DiceNet::new(&cfg, 2, &device).valid();
         let mut plain = net.clone();
         plain.input_offset = 0.0;
         let images = pseudo_random(2 * 80, 3);
         let alpha = |net: &DiceNet, pixels: Vec<f32>| {
-            net.forward(Tensor::from_data(TensorData::new(pixels, [2, 1, 8, 10]), &device)).into_data().try_to_vec::<f32>().unwrap()
+            net.forward(Tensor::from_data(TensorData::new(pixels, [2, 1, 8, 10]), &device))
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap()
         };
         // The offset network on x is the plain one on x − 0.5, and differs from the plain one on x
         // (the zero padding makes a shift of the input more than a change of bias).

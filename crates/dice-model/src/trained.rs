@@ -18,10 +18,10 @@ use burn::tensor::Device;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use dice_core::covariance::{alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
+use crate::ModelError;
 use crate::inference::FastNet;
 use crate::network::{DiceNet, NetworkConfig};
-use crate::ModelError;
+use dice_core::covariance::{alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
 
 /// Version of the `model.json` format; a file with another version is refused.
 pub const MODEL_FORMAT_VERSION: u32 = 1;
@@ -61,10 +61,7 @@ impl ModelMeta {
     pub fn new(network: NetworkConfig, error_scale: Vec<f64>) -> Result<Self, ModelError> {
         network.validate().map_err(ModelError::Config)?;
         if error_scale.is_empty() || error_scale.len() > 6 {
-            return Err(ModelError::Config(format!(
-                "p must be between 1 and 6, got {}",
-                error_scale.len()
-            )));
+            return Err(ModelError::Config(format!("p must be between 1 and 6, got {}", error_scale.len())));
         }
         if let Some(k) = error_scale.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(ModelError::Config(format!(
@@ -72,7 +69,14 @@ impl ModelMeta {
                 error_scale[k]
             )));
         }
-        Ok(Self { format_version: MODEL_FORMAT_VERSION, p: error_scale.len(), network, error_scale, ensemble: 1, mc_dropout_samples: 0 })
+        Ok(Self {
+            format_version: MODEL_FORMAT_VERSION,
+            p: error_scale.len(),
+            network,
+            error_scale,
+            ensemble: 1,
+            mc_dropout_samples: 0,
+        })
     }
 }
 
@@ -114,15 +118,12 @@ impl TrainedModel {
     pub fn load(dir: &Path, device: &Device) -> Result<Self, ModelError> {
         let mp = meta_path(dir);
         let text = std::fs::read_to_string(&mp).map_err(|e| ModelError::Io(mp.clone(), e))?;
-        let meta: ModelMeta = serde_json::from_str(&text)
-            .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
+        let meta: ModelMeta =
+            serde_json::from_str(&text).map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
         if meta.format_version != MODEL_FORMAT_VERSION {
             return Err(ModelError::Corrupt(
                 mp,
-                format!(
-                    "format version {} (this dice reads version {MODEL_FORMAT_VERSION})",
-                    meta.format_version
-                ),
+                format!("format version {} (this dice reads version {MODEL_FORMAT_VERSION})", meta.format_version),
             ));
         }
         let (ensemble, mc) = (meta.ensemble, meta.mc_dropout_samples);
@@ -176,7 +177,8 @@ impl TrainedModel {
         let mut out = Prediction { alpha: Vec::with_capacity(images.len() / frame), features: Vec::new() };
         for chunk in images.chunks(frame * batch.max(1)) {
             let n = chunk.len() / frame;
-            let mc = (self.meta.mc_dropout_samples > 0).then(|| (self.meta.mc_dropout_samples, self.meta.network.dropout as f32));
+            let mc = (self.meta.mc_dropout_samples > 0)
+                .then_some((self.meta.mc_dropout_samples, self.meta.network.dropout as f32));
             let mut alphas = Vec::new();
             for (m, net) in self.fast.iter().enumerate() {
                 let (alpha, features) = net.forward_sampled(chunk, n, keep_features && m == 0, mc);
@@ -187,7 +189,9 @@ impl TrainedModel {
                 let mut members = Vec::with_capacity(alphas.len());
                 for alpha in &alphas {
                     let row: Vec<f64> = alpha[i * q..(i + 1) * q].iter().map(|&v| v as f64).collect();
-                    if let Some(k) = row.iter().position(|v| !v.is_finite())
+                    if let Some(k) = row
+                        .iter()
+                        .position(|v| !v.is_finite())
                         .or_else(|| row[nl..].iter().position(|v| v.abs() > LOG_VARIANCE_LIMIT).map(|k| k + nl))
                     {
                         return Err(ModelError::Prediction(format!(
@@ -207,13 +211,8 @@ impl TrainedModel {
 
     /// Covariances R = L D Lᵀ in the data's units for `images` (see [`Self::predict_alpha`]).
     pub fn predict_covariances(&self, images: &[f32], batch: usize) -> Result<Vec<DMatrix<f64>>, ModelError> {
-        Ok(self
-            .predict_alpha(images, batch)?
-            .iter()
-            .map(|a| alpha_to_cov(a, self.meta.p))
-            .collect())
+        Ok(self.predict_alpha(images, batch)?.iter().map(|a| alpha_to_cov(a, self.meta.p)).collect())
     }
-
 }
 
 /// α of the members' (or dropout draws') mixture covariance R = (1/M) Σ R_m (the α
@@ -241,7 +240,5 @@ pub fn load_weights(net: DiceNet, path: &Path) -> Result<DiceNet, ModelError> {
 /// Saves the network's weights to `path` (a `.bpk` path). Burn's burnpack writer
 /// writes a scratch file and renames it into place, so the write is atomic.
 pub fn save_weights(net: &DiceNet, path: &Path) -> Result<(), ModelError> {
-    net.clone()
-        .save_file(path)
-        .map_err(|e| ModelError::Io(path.to_path_buf(), std::io::Error::other(format!("{e:?}"))))
+    net.clone().save_file(path).map_err(|e| ModelError::Io(path.to_path_buf(), std::io::Error::other(format!("{e:?}"))))
 }

@@ -115,7 +115,8 @@ fn predicted_covariances_are_positive_definite_for_extreme_inputs() {
 #[test]
 fn constant_output_predicts_the_given_covariance() {
     let device = Device::flex();
-    let network = NetworkConfig { input_height: 8, input_width: 8, conv_channels: vec![], hidden: 4, ..Default::default() };
+    let network =
+        NetworkConfig { input_height: 8, input_width: 8, conv_channels: vec![], hidden: 4, ..Default::default() };
     let target = DMatrix::from_row_slice(2, 2, &[2.0, 0.6, 0.6, 0.5]);
     let alpha = dice_core::covariance::cov_to_alpha(&target).unwrap();
     let alpha32: Vec<f32> = alpha.iter().map(|&v| v as f32).collect();
@@ -155,13 +156,17 @@ fn log_variance_limits_bound_the_prediction() {
 #[test]
 fn an_ensemble_predicts_its_members_mean_covariance() {
     let device = Device::flex();
-    let network = NetworkConfig { input_height: 8, input_width: 8, conv_channels: vec![2], hidden: 6, ..Default::default() };
+    let network =
+        NetworkConfig { input_height: 8, input_width: 8, conv_channels: vec![2], hidden: 6, ..Default::default() };
     let scale = vec![0.5, 2.0, 1e-3];
     let (one, two) = (DiceNet::new(&network, 3, &device), DiceNet::new(&network, 3, &device));
     let meta = ModelMeta::new(network.clone(), scale).unwrap();
     let single = |net: DiceNet| TrainedModel::new(&[net], meta.clone());
     let images: Vec<f32> = pseudo_random(5 * 64, 4, 1.0).iter().map(|&v| v as f32).collect();
-    let (a, b) = (single(one.clone()).predict_covariances(&images, 2).unwrap(), single(two.clone()).predict_covariances(&images, 2).unwrap());
+    let (a, b) = (
+        single(one.clone()).predict_covariances(&images, 2).unwrap(),
+        single(two.clone()).predict_covariances(&images, 2).unwrap(),
+    );
     // Identical members: exactly the one member.
     let twins = TrainedModel::new(&[one.clone(), one.clone()], meta.clone());
     for (r, want) in twins.predict_covariances(&images, 3).unwrap().iter().zip(&a) {

@@ -33,7 +33,10 @@ const PALETTE: [RGBColor; 6] = [RED, BLUE, RGBColor(0, 150, 0), MAGENTA, RGBColo
 fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
-        assert!(plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok(), "the bundled font is valid");
+        assert!(
+            plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok(),
+            "the bundled font is valid"
+        );
     });
 }
 
@@ -42,7 +45,10 @@ fn err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
 }
 
 /// Runs `draw` on a fresh PNG at `path` and saves it.
-fn png(path: &Path, draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>) -> Result<(), PlotError> {
+fn png(
+    path: &Path,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>,
+) -> Result<(), PlotError> {
     png_sized(path, SIZE, draw)
 }
 
@@ -59,14 +65,20 @@ fn png_sized(
 }
 
 /// A chart with the figures' common caption, margins and label areas.
-fn chart_on<'a, 'b, DB: DrawingBackend>(area: &'a DrawingArea<DB, plotters::coord::Shift>, caption: &str, size: u32) -> ChartBuilder<'a, 'b, DB> {
+fn chart_on<'a, 'b, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, plotters::coord::Shift>,
+    caption: &str,
+    size: u32,
+) -> ChartBuilder<'a, 'b, DB> {
     let mut b = ChartBuilder::on(area);
     b.caption(caption, ("sans-serif", size)).margin(15).x_label_area_size(45).y_label_area_size(75);
     b
 }
 
 /// The legend box, the same on every figure.
-fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(chart: &mut ChartContext<'a, DB, CT>) -> Result<(), String> {
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> Result<(), String> {
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
@@ -100,14 +112,19 @@ pub fn trace_vs_error(path: &Path, methods: &[(String, Vec<f64>)], err_sq: &[f64
             .draw()
             .map_err(|e| e.to_string())?;
         chart
-            .draw_series(err_sq.iter().enumerate().map(|(i, &v)| Circle::new((i, v.max(lo)), 2, BLACK.mix(0.5).filled())))
+            .draw_series(
+                err_sq.iter().enumerate().map(|(i, &v)| Circle::new((i, v.max(lo)), 2, BLACK.mix(0.5).filled())),
+            )
             .map_err(|e| e.to_string())?
             .label("|e|²")
             .legend(|(x, y)| Circle::new((x + 10, y), 3, BLACK.filled()));
         for (k, (name, trace)) in methods.iter().enumerate() {
             let colour = PALETTE[k % PALETTE.len()];
             chart
-                .draw_series(LineSeries::new(trace.iter().enumerate().map(|(i, &v)| (i, v.max(lo))), colour.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    trace.iter().enumerate().map(|(i, &v)| (i, v.max(lo))),
+                    colour.stroke_width(2),
+                ))
                 .map_err(|e| e.to_string())?
                 .label(format!("tr(R), {name}"))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
@@ -134,11 +151,15 @@ pub fn nees_histogram(path: &Path, method: &str, nees: &[f64], p: usize) -> Resu
             }
         }
         let density: Vec<f64> = counts.iter().map(|&c| c as f64 / (sorted.len().max(1) as f64 * width)).collect();
-        let curve: Vec<(f64, f64)> = (1..=400).map(|i| {
-            let x = top * i as f64 / 400.0;
-            (x, chi2.pdf(x))
-        }).collect();
-        let ymax = density.iter().copied().chain(curve.iter().map(|c| c.1).filter(|v| v.is_finite())).fold(0.0, f64::max) * 1.1;
+        let curve: Vec<(f64, f64)> = (1..=400)
+            .map(|i| {
+                let x = top * i as f64 / 400.0;
+                (x, chi2.pdf(x))
+            })
+            .collect();
+        let ymax =
+            density.iter().copied().chain(curve.iter().map(|c| c.1).filter(|v| v.is_finite())).fold(0.0, f64::max)
+                * 1.1;
         let mut chart = chart_on(root, &format!("NEES of {method} against the chi-squared density, p = {p}"), 26)
             .build_cartesian_2d(0.0..top, 0.0..ymax.max(1e-9))
             .map_err(|e| e.to_string())?;
@@ -157,7 +178,10 @@ pub fn nees_histogram(path: &Path, method: &str, nees: &[f64], p: usize) -> Resu
             .label(format!("{method} ({} samples)", sorted.len()))
             .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], BLUE.mix(0.4).filled()));
         chart
-            .draw_series(LineSeries::new(curve.into_iter().filter(|c| c.1.is_finite() && c.1 <= ymax), RED.stroke_width(3)))
+            .draw_series(LineSeries::new(
+                curve.into_iter().filter(|c| c.1.is_finite() && c.1 <= ymax),
+                RED.stroke_width(3),
+            ))
             .map_err(|e| e.to_string())?
             .label(format!("chi-squared density, {p} degrees of freedom"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(3)));
@@ -186,11 +210,14 @@ pub struct EllipseSample {
     pub covs: Vec<(String, DMatrix<f64>)>,
 }
 
+/// A labelled polyline: a name and its points.
+type NamedCurve = (String, Vec<(f64, f64)>);
+
 /// 1-σ ellipses of 2×2 covariances at sample positions, enlarged by `scale` for
 /// visibility (as the paper's figures do).
 pub fn ellipses(path: &Path, samples: &[EllipseSample], scale: f64) -> Result<(), PlotError> {
     png(path, |root| {
-        let pts: Vec<Vec<(String, Vec<(f64, f64)>)>> = samples
+        let pts: Vec<Vec<NamedCurve>> = samples
             .iter()
             .map(|s| s.covs.iter().map(|(n, r)| (n.clone(), ellipse_points(r, s.center, scale))).collect())
             .collect();
@@ -207,7 +234,8 @@ pub fn ellipses(path: &Path, samples: &[EllipseSample], scale: f64) -> Result<()
             .label_style(("sans-serif", 16))
             .draw()
             .map_err(|e| e.to_string())?;
-        let names: Vec<String> = samples.first().map(|s| s.covs.iter().map(|c| c.0.clone()).collect()).unwrap_or_default();
+        let names: Vec<String> =
+            samples.first().map(|s| s.covs.iter().map(|c| c.0.clone()).collect()).unwrap_or_default();
         for (k, name) in names.iter().enumerate() {
             let colour = PALETTE[k % PALETTE.len()];
             let series: Vec<Vec<(f64, f64)>> = pts.iter().filter_map(|s| s.get(k).map(|e| e.1.clone())).collect();
@@ -247,7 +275,13 @@ pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError
         let mut chart = chart_on(&panels[0], "Negative log-likelihood per epoch", 22)
             .build_cartesian_2d(1..last.max(2), (lo - pad)..(hi + pad))
             .map_err(|e| e.to_string())?;
-        chart.configure_mesh().x_desc("epoch").y_desc("NLL (nats per sample)").label_style(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("epoch")
+            .y_desc("NLL (nats per sample)")
+            .label_style(("sans-serif", 16))
+            .draw()
+            .map_err(|e| e.to_string())?;
         chart
             .draw_series(LineSeries::new(rows.iter().map(|r| (r.epoch, r.train_nll)), BLUE.stroke_width(2)))
             .map_err(|e| e.to_string())?
@@ -264,9 +298,18 @@ pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError
             let mut chart = chart_on(&panels[1], "Validation KL divergence per epoch", 22)
                 .build_cartesian_2d(1..last.max(2), 0.0..khi * 1.05)
                 .map_err(|e| e.to_string())?;
-            chart.configure_mesh().x_desc("epoch").y_desc("KLD (nats)").label_style(("sans-serif", 16)).draw().map_err(|e| e.to_string())?;
             chart
-                .draw_series(LineSeries::new(rows.iter().filter_map(|r| Some((r.epoch, r.val_kld?))), RGBColor(0, 150, 0).stroke_width(2)))
+                .configure_mesh()
+                .x_desc("epoch")
+                .y_desc("KLD (nats)")
+                .label_style(("sans-serif", 16))
+                .draw()
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(
+                    rows.iter().filter_map(|r| Some((r.epoch, r.val_kld?))),
+                    RGBColor(0, 150, 0).stroke_width(2),
+                ))
                 .map_err(|e| e.to_string())?
                 .label("validation KLD")
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(0, 150, 0).stroke_width(2)));
@@ -276,50 +319,14 @@ pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn ellipse_of_a_diagonal_covariance_has_its_standard_deviations_as_axes() {
-        let r = DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 1.0]);
-        let pts = ellipse_points(&r, (1.0, 2.0), 1.0);
-        let max_dx = pts.iter().map(|p| (p.0 - 1.0).abs()).fold(0.0, f64::max);
-        let max_dy = pts.iter().map(|p| (p.1 - 2.0).abs()).fold(0.0, f64::max);
-        assert!((max_dx - 2.0).abs() < 1e-9 && (max_dy - 1.0).abs() < 1e-9, "{max_dx} {max_dy}");
-        // Every point satisfies xᵀR⁻¹x = 1.
-        for p in pts {
-            let (x, y) = (p.0 - 1.0, p.1 - 2.0);
-            assert!((x * x / 4.0 + y * y - 1.0).abs() < 1e-9);
-        }
-    }
-
-    #[test]
-    fn figures_are_pngs_of_the_right_size() {
-        let dir = tempfile::tempdir().unwrap();
-        let r = DMatrix::from_row_slice(2, 2, &[1.0, 0.3, 0.3, 0.5]);
-        let trace = dir.path().join("t.png");
-        trace_vs_error(&trace, &[("dice".into(), vec![1.0, 2.0, 0.5]), ("constant".into(), vec![1.0; 3])], &[0.5, 3.0, 0.1]).unwrap();
-        let nees = dir.path().join("n.png");
-        nees_histogram(&nees, "dice", &[0.5, 1.0, 2.0, 3.5, 0.2], 2).unwrap();
-        let ell = dir.path().join("e.png");
-        ellipses(&ell, &[EllipseSample { center: (0.0, 0.0), covs: vec![("dice".into(), r.clone()), ("true".into(), r)] }], 2.0).unwrap();
-        let curves = dir.path().join("c.png");
-        let rows: Vec<EpochPoint> = (1..5).map(|e| EpochPoint { epoch: e, train_nll: -(e as f64), val_nll: Some(-(e as f64) + 0.1), val_kld: Some(1.0 / e as f64) }).collect();
-        training_curves(&curves, &rows).unwrap();
-        for p in [trace, nees, ell, curves] {
-            let img = image::open(&p).unwrap();
-            assert_eq!((img.width(), img.height()), SIZE);
-            // Not blank: text and lines put dark pixels on the white page.
-            let dark = img.to_luma8().pixels().filter(|px| px.0[0] < 100).count();
-            assert!(dark > 1000, "{}: {dark} dark pixels", p.display());
-        }
-    }
-}
-
 /// Planar trajectories (x, y in metres) over the ground truth, drawn black, on
 /// equal axes; the series in palette order (Fig. 7).
-pub fn trajectories(path: &Path, title: &str, truth: &[(f64, f64)], series: &[(String, Vec<(f64, f64)>)]) -> Result<(), PlotError> {
+pub fn trajectories(
+    path: &Path,
+    title: &str,
+    truth: &[(f64, f64)],
+    series: &[(String, Vec<(f64, f64)>)],
+) -> Result<(), PlotError> {
     png_sized(path, (900, 900), |root| {
         let all = || truth.iter().chain(series.iter().flat_map(|s| s.1.iter()));
         let (x0, x1) = range_of(all().map(|p| p.0));
@@ -352,4 +359,62 @@ pub fn trajectories(path: &Path, title: &str, truth: &[(f64, f64)], series: &[(S
         }
         draw_legend(&mut chart)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ellipse_of_a_diagonal_covariance_has_its_standard_deviations_as_axes() {
+        let r = DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 1.0]);
+        let pts = ellipse_points(&r, (1.0, 2.0), 1.0);
+        let max_dx = pts.iter().map(|p| (p.0 - 1.0).abs()).fold(0.0, f64::max);
+        let max_dy = pts.iter().map(|p| (p.1 - 2.0).abs()).fold(0.0, f64::max);
+        assert!((max_dx - 2.0).abs() < 1e-9 && (max_dy - 1.0).abs() < 1e-9, "{max_dx} {max_dy}");
+        // Every point satisfies xᵀR⁻¹x = 1.
+        for p in pts {
+            let (x, y) = (p.0 - 1.0, p.1 - 2.0);
+            assert!((x * x / 4.0 + y * y - 1.0).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn figures_are_pngs_of_the_right_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let r = DMatrix::from_row_slice(2, 2, &[1.0, 0.3, 0.3, 0.5]);
+        let trace = dir.path().join("t.png");
+        trace_vs_error(
+            &trace,
+            &[("dice".into(), vec![1.0, 2.0, 0.5]), ("constant".into(), vec![1.0; 3])],
+            &[0.5, 3.0, 0.1],
+        )
+        .unwrap();
+        let nees = dir.path().join("n.png");
+        nees_histogram(&nees, "dice", &[0.5, 1.0, 2.0, 3.5, 0.2], 2).unwrap();
+        let ell = dir.path().join("e.png");
+        ellipses(
+            &ell,
+            &[EllipseSample { center: (0.0, 0.0), covs: vec![("dice".into(), r.clone()), ("true".into(), r)] }],
+            2.0,
+        )
+        .unwrap();
+        let curves = dir.path().join("c.png");
+        let rows: Vec<EpochPoint> = (1..5)
+            .map(|e| EpochPoint {
+                epoch: e,
+                train_nll: -(e as f64),
+                val_nll: Some(-(e as f64) + 0.1),
+                val_kld: Some(1.0 / e as f64),
+            })
+            .collect();
+        training_curves(&curves, &rows).unwrap();
+        for p in [trace, nees, ell, curves] {
+            let img = image::open(&p).unwrap();
+            assert_eq!((img.width(), img.height()), SIZE);
+            // Not blank: text and lines put dark pixels on the white page.
+            let dark = img.to_luma8().pixels().filter(|px| px.0[0] < 100).count();
+            assert!(dark > 1000, "{}: {dark} dark pixels", p.display());
+        }
+    }
 }

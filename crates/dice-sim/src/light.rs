@@ -70,7 +70,8 @@ pub fn brightness_map(k: usize, map_seed: u64) -> Vec<f64> {
                 .iter()
                 .map(|&(a, cu, cv, s)| a * (-((u - cu).powi(2) + (v - cv).powi(2)) / (2.0 * s * s)).exp())
                 .sum();
-            let ripple = 0.35 * (std::f64::consts::TAU * u / lu + pu).cos() * (std::f64::consts::TAU * v / lv + pv).cos();
+            let ripple =
+                0.35 * (std::f64::consts::TAU * u / lu + pu).cos() * (std::f64::consts::TAU * v / lv + pv).cos();
             blob + ripple
         })
         .collect();
@@ -121,7 +122,10 @@ pub fn simulate_light(cfg: &LightConfig, out: &Path) -> Result<LightSummary, Sim
         return Err(SimError::Invalid("--n must be at least 1".into()));
     }
     if k < cfg.height + 2 || k < cfg.width + 2 {
-        return Err(SimError::Invalid(format!("the map ({k} cells) must be larger than the {}x{} patch", cfg.height, cfg.width)));
+        return Err(SimError::Invalid(format!(
+            "the map ({k} cells) must be larger than the {}x{} patch",
+            cfg.height, cfg.width
+        )));
     }
     let labels = out.join("labels.csv");
     if labels.exists() {
@@ -130,14 +134,19 @@ pub fn simulate_light(cfg: &LightConfig, out: &Path) -> Result<LightSummary, Sim
             labels.display()
         )));
     }
-    let io = |p: &Path| { let p = p.to_path_buf(); move |e| SimError::Io(p, e) };
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |e| SimError::Io(p, e)
+    };
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(io(&frames_dir))?;
     let map = brightness_map(k, cfg.map_seed);
     let map_png = out.join("map.png");
-    image::GrayImage::from_fn(k as u32, k as u32, |x, y| image::Luma([(map[y as usize * k + x as usize] * 255.0).round() as u8]))
-        .save(&map_png)
-        .map_err(|e| SimError::Io(map_png.clone(), std::io::Error::other(e)))?;
+    image::GrayImage::from_fn(k as u32, k as u32, |x, y| {
+        image::Luma([(map[y as usize * k + x as usize] * 255.0).round() as u8])
+    })
+    .save(&map_png)
+    .map_err(|e| SimError::Io(map_png.clone(), std::io::Error::other(e)))?;
 
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let (hh, hw) = (cfg.height / 2, cfg.width / 2);
@@ -187,7 +196,9 @@ mod tests {
         let k = 256;
         let map = brightness_map(k, 7);
         assert!(map.iter().all(|v| (0.0..=1.0).contains(v)));
-        let covs: Vec<Matrix2<f64>> = (20..236).step_by(20).flat_map(|r| (20..236).step_by(20).map(move |c| (r, c)))
+        let covs: Vec<Matrix2<f64>> = (20..236)
+            .step_by(20)
+            .flat_map(|r| (20..236).step_by(20).map(move |c| (r, c)))
             .map(|(r, c)| noise_model(&map, k, r, c))
             .collect();
         let traces: Vec<f64> = covs.iter().map(|c| c.trace()).collect();

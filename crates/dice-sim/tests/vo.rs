@@ -36,7 +36,8 @@ fn labels_tum_files_and_cramer_rao_agree() {
 /// Mean squared translation error of the labelled frames for which `pick` holds.
 fn mean_sq(dir: &std::path::Path, pick: impl Fn(f64, f64) -> bool) -> (f64, usize) {
     let mut reader = csv::Reader::from_path(dir.join("labels.csv")).unwrap();
-    let rows: Vec<Vec<f64>> = reader.records().map(|r| r.unwrap().iter().skip(1).take(8).map(|v| v.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> =
+        reader.records().map(|r| r.unwrap().iter().skip(1).take(8).map(|v| v.parse().unwrap()).collect()).collect();
     let chosen: Vec<&Vec<f64>> = rows.iter().filter(|r| pick(r[6], r[7])).collect();
     (chosen.iter().map(|r| r[0] * r[0] + r[1] * r[1]).sum::<f64>() / chosen.len().max(1) as f64, chosen.len())
 }
@@ -52,6 +53,9 @@ fn errors_grow_with_occluders_and_blank_floor_and_are_small_on_texture() {
         let (dir, s) = simulate(scenario, 150, 2);
         let (bad, n) = mean_sq(dir.path(), |occluded, blank| if column == 0 { occluded > 0.1 } else { blank > 0.5 });
         assert!(n > 5, "{scenario:?}: {s:?}");
-        assert!(bad > 10.0 * textured, "{scenario:?}: mean squared error {bad:e} on {n} hard frames, {textured:e} on texture");
+        assert!(
+            bad > 10.0 * textured,
+            "{scenario:?}: mean squared error {bad:e} on {n} hard frames, {textured:e} on texture"
+        );
     }
 }

@@ -14,12 +14,12 @@
 
 use std::time::Instant;
 
+use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
+use dice_model::inference::FastNet;
 use dice_model::ldl::ldl_nll_loss;
 use dice_model::network::NetworkConfig;
-use burn::module::Module;
-use dice_model::inference::FastNet;
 use dice_model::{DiceNet, Familiarity};
 use dice_train::OptimizerConfig;
 use rayon::prelude::*;
@@ -100,8 +100,9 @@ fn main() {
     // The guard's features: each conv block's channel means and the penultimate layer.
     let r: usize = cfg.guard_feature_blocks().iter().sum();
     let features = |n: usize, seed: u64| values(n * r, seed).chunks(r).map(<[f32]>::to_vec).collect::<Vec<_>>();
-    let guard = Familiarity::fit(&features(4096, 3), &features(256, 4), &cfg.guard_feature_blocks(), "bench", 5, 0.99, 4096)
-        .expect("a guard");
+    let guard =
+        Familiarity::fit(&features(4096, 3), &features(256, 4), &cfg.guard_feature_blocks(), "bench", 5, 0.99, 4096)
+            .expect("a guard");
     let queries = features(256, 5);
     let t = median_seconds(|| {
         std::hint::black_box(guard.familiarity(&queries));

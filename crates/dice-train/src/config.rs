@@ -81,7 +81,9 @@ impl OptimizerConfig {
     /// Overrides the step size.
     pub fn set_learning_rate(&mut self, lr: f64) {
         match self {
-            OptimizerConfig::Sgd { learning_rate, .. } | OptimizerConfig::Adam { learning_rate, .. } => *learning_rate = lr,
+            OptimizerConfig::Sgd { learning_rate, .. } | OptimizerConfig::Adam { learning_rate, .. } => {
+                *learning_rate = lr
+            }
         }
     }
 
@@ -317,7 +319,8 @@ impl TrainConfig {
     /// Reads and checks a config file.
     pub fn load(path: &Path) -> Result<Self, TrainError> {
         let text = std::fs::read_to_string(path).map_err(|e| TrainError::File(FileError::Io(path.to_path_buf(), e)))?;
-        let cfg: Self = serde_json::from_str(&text).map_err(|e| TrainError::File(FileError::File(path.to_path_buf(), e.to_string())))?;
+        let cfg: Self = serde_json::from_str(&text)
+            .map_err(|e| TrainError::File(FileError::File(path.to_path_buf(), e.to_string())))?;
         cfg.validate().map_err(|m| TrainError::File(FileError::File(path.to_path_buf(), m)))?;
         Ok(cfg)
     }
@@ -367,7 +370,10 @@ impl TrainConfig {
         }
         let g = &self.guard;
         if g.neighbours == 0 || g.reference_frames < g.neighbours {
-            return Err(format!("guard: neighbours must be at least 1 and at most reference_frames, got {} and {}", g.neighbours, g.reference_frames));
+            return Err(format!(
+                "guard: neighbours must be at least 1 and at most reference_frames, got {} and {}",
+                g.neighbours, g.reference_frames
+            ));
         }
         if !(g.quantile > 0.0 && g.quantile <= 1.0) {
             return Err(format!("guard.quantile must be in (0, 1], got {}", g.quantile));
@@ -390,14 +396,18 @@ mod tests {
         let cfg: TrainConfig = serde_json::from_str("{}").unwrap();
         assert_eq!(cfg.batch_size, 500);
         assert_eq!(cfg.network.conv_channels, vec![32, 32]);
-        assert_eq!(cfg.optimizer, OptimizerConfig::Sgd { learning_rate: 1e-4, momentum: 0.9, nesterov: true, weight_decay: 0.0 });
+        assert_eq!(
+            cfg.optimizer,
+            OptimizerConfig::Sgd { learning_rate: 1e-4, momentum: 0.9, nesterov: true, weight_decay: 0.0 }
+        );
     }
 
     #[test]
     fn unknown_fields_are_refused() {
         assert!(serde_json::from_str::<TrainConfig>(r#"{"epoch": 3}"#).is_err());
         assert!(serde_json::from_str::<TrainConfig>(r#"{"network": {"hiden": 3}}"#).is_err());
-        let adam: TrainConfig = serde_json::from_str(r#"{"optimizer": {"kind": "adam", "learning_rate": 0.001}}"#).unwrap();
+        let adam: TrainConfig =
+            serde_json::from_str(r#"{"optimizer": {"kind": "adam", "learning_rate": 0.001}}"#).unwrap();
         assert!(matches!(adam.optimizer, OptimizerConfig::Adam { beta2, .. } if beta2 == 0.999));
     }
 
@@ -417,7 +427,8 @@ mod tests {
 
     #[test]
     fn cosine_schedule_falls_from_one_to_the_final_fraction() {
-        let cosine: TrainConfig = serde_json::from_str(r#"{"learning_rate_schedule": {"kind": "cosine", "final_fraction": 0.1}}"#).unwrap();
+        let cosine: TrainConfig =
+            serde_json::from_str(r#"{"learning_rate_schedule": {"kind": "cosine", "final_fraction": 0.1}}"#).unwrap();
         let s = cosine.learning_rate_schedule;
         // Closed forms at t = 0, ¼, ½, 1 (steps 0, 25, 50, 100 of 101): f + (1 − f)(1 + cos πt)/2.
         let expected = [(0, 1.0), (25, 0.1 + 0.9 * (1.0 + 0.5f64.sqrt()) / 2.0), (50, 0.55), (100, 0.1)];
@@ -427,7 +438,10 @@ mod tests {
         assert!((1..101).all(|k| s.factor(k, 101) < s.factor(k - 1, 101)), "not decreasing");
         assert_eq!(LearningRateSchedule::Constant.factor(70, 101), 1.0);
         assert_eq!(TrainConfig::default().learning_rate_schedule, LearningRateSchedule::Constant);
-        let bad = serde_json::from_str::<TrainConfig>(r#"{"learning_rate_schedule": {"kind": "cosine", "final_fraction": 0}}"#).unwrap();
+        let bad = serde_json::from_str::<TrainConfig>(
+            r#"{"learning_rate_schedule": {"kind": "cosine", "final_fraction": 0}}"#,
+        )
+        .unwrap();
         assert!(bad.validate().unwrap_err().contains("final_fraction"));
     }
 

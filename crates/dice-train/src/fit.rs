@@ -24,18 +24,18 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Device;
-use dice_data::atomic::crash_point;
 use burn::tensor::{Tensor, TensorData};
+use dice_core::covariance::{alpha_to_cov, kl_divergence};
+use dice_data::atomic::crash_point;
 use dice_data::batcher::{Batch, TensorBatcher};
 use dice_data::split::epoch_order;
 use dice_model::DiceNet;
-use dice_core::covariance::{alpha_to_cov, kl_divergence};
 use dice_model::ldl::{ldl_nll, ldl_nll_loss};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::run::{RunDir, TrainState};
 use crate::config::MirrorSigns;
+use crate::run::{RunDir, TrainState};
 use crate::{TrainConfig, TrainError};
 
 /// One row of `metrics.csv`. NLLs are per sample, in nats, in the data's units
@@ -87,7 +87,12 @@ pub struct FitData {
 }
 
 /// Scores `net` (switched to validation mode) on `set`: mean scaled loss and mean KLD.
-pub fn validate(net: &DiceNet, set: &TensorBatcher, true_cov: Option<&[DMatrix<f64>]>, batch: usize) -> (f64, Option<f64>) {
+pub fn validate(
+    net: &DiceNet,
+    set: &TensorBatcher,
+    true_cov: Option<&[DMatrix<f64>]>,
+    batch: usize,
+) -> (f64, Option<f64>) {
     let net = net.valid();
     let mut total = 0.0;
     let mut alphas: Vec<f32> = Vec::new();
@@ -117,7 +122,8 @@ pub fn validate(net: &DiceNet, set: &TensorBatcher, true_cov: Option<&[DMatrix<f
 
 /// A 64-bit hash of the seed, the epoch and the batch (SplitMix64's finaliser).
 fn mix(seed: u64, epoch: usize, batch: usize) -> u64 {
-    let mut z = seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (batch as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+    let mut z =
+        seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (batch as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -233,7 +239,10 @@ mod tests {
     fn mirrors_reverse_the_image_and_change_the_error_signs() {
         let device = Device::flex();
         // One 2×3 image with distinct pixels, and one error (1, 2, 3).
-        let images = Tensor::<4>::from_data(TensorData::new((0..6).map(|v| v as f32).collect::<Vec<_>>(), [1, 1, 2, 3]), &device);
+        let images = Tensor::<4>::from_data(
+            TensorData::new((0..6).map(|v| v as f32).collect::<Vec<_>>(), [1, 1, 2, 3]),
+            &device,
+        );
         let errors = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 3]), &device);
         let m = MirrorSigns { horizontal: Some(vec![-1.0, 1.0, -1.0]), vertical: Some(vec![1.0, -1.0, -1.0]) };
         let run = |draw| {

@@ -49,7 +49,6 @@ pub use pipeline::{MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutco
 pub use predictor::{Calibration, Covariances, Predictor};
 pub use run::RunDir;
 
-
 /// What can go wrong training.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {

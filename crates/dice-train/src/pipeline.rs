@@ -18,9 +18,9 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 use dice_core::covariance::cov_to_alpha;
+use dice_data::Dataset;
 use dice_data::batcher::TensorBatcher;
 use dice_data::tum::{MotionError, TumOptions};
-use dice_data::Dataset;
 use dice_eval::baseline::{ConstantBaseline, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
 use dice_model::trained::{load_weights, member_dir, weights_path};
@@ -203,7 +203,12 @@ pub fn fine_tune(
 }
 
 /// Goes on with the stopped run `dir` from its checkpoints.
-pub fn resume(dir: &Path, overrides: ResumeOverrides, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
+pub fn resume(
+    dir: &Path,
+    overrides: ResumeOverrides,
+    device: &Device,
+    observe: Observer,
+) -> Result<TrainOutcome, TrainError> {
     let run = RunDir { path: dir.to_path_buf() };
     if !run.file("checkpoint.json").exists() {
         return Err(TrainError::File(FileError::File(
@@ -302,10 +307,18 @@ fn over_frames<T>(
 
 /// The split, decoded frames and scaled errors of a run (the first member's split),
 /// on `device`.
-fn prepare(cfg: &TrainConfig, data: &Dataset, meta: &ModelMeta, device: &Device, observe: Observer) -> Result<Prepared, TrainError> {
+fn prepare(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    meta: &ModelMeta,
+    device: &Device,
+    observe: Observer,
+) -> Result<Prepared, TrainError> {
     let (train_idx, valid_idx) = cfg.member_split(1, data.len());
     let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
-        .map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}"))))?;
+        .map_err(|e| {
+            TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}")))
+        })?;
     let (fit, train, valid) = decode_split(data, meta, &train_idx, &valid_idx, device, observe)?;
     let (holdout, holdout_name) = if fit.valid.is_some() { (valid, "validation") } else { (train.clone(), "training") };
     Ok(Prepared { fit, constant, train, holdout, holdout_name })
@@ -330,7 +343,9 @@ fn decode_split(
         let split = Split {
             errors: idx.iter().map(|&i| data.samples[i].error.clone()).collect(),
             cello_features: frame_features(&images, h, w),
-            truth: data.has_true_cov().then(|| idx.iter().map(|&i| data.samples[i].true_cov.clone().unwrap()).collect()),
+            truth: data
+                .has_true_cov()
+                .then(|| idx.iter().map(|&i| data.samples[i].true_cov.clone().unwrap()).collect()),
         };
         let errors = split.errors.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
         Ok((split, TensorBatcher::new(images, h, w, errors, data.p, device)))
@@ -344,7 +359,11 @@ fn decode_split(
     let fit = FitData {
         train: train_frames,
         valid: has_valid.then_some(valid_frames),
-        valid_true_cov: valid.truth.as_ref().filter(|_| has_valid).map(|t| t.iter().map(|r| &s_inv * r * &s_inv).collect()),
+        valid_true_cov: valid
+            .truth
+            .as_ref()
+            .filter(|_| has_valid)
+            .map(|t| t.iter().map(|r| &s_inv * r * &s_inv).collect()),
         // The NLL in data units: ½p ln 2π + ln|S| added to the scaled loss.
         nll_offset: 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>(),
     };
@@ -366,7 +385,8 @@ fn fit_cello(prep: &Prepared) -> Result<Cello, TrainError> {
 fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<(), TrainError> {
     let errors = &prep.holdout.errors;
     let all: Vec<usize> = (0..errors.len()).collect();
-    let dice = over_frames(prep.holdout_frames(), &all, |images| Ok(model.predict_covariances(images, DEFAULT_BATCH)?))?;
+    let dice =
+        over_frames(prep.holdout_frames(), &all, |images| Ok(model.predict_covariances(images, DEFAULT_BATCH)?))?;
     let mut scales = BTreeMap::new();
     scales.insert("dice".to_string(), fit_scale(errors, &dice)?);
     scales.insert("constant".to_string(), fit_scale(errors, &vec![prep.constant.matrix(); errors.len()])?);
@@ -383,7 +403,12 @@ fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<(), 
 /// The familiarity guard's summary (`familiarity.json`): reference features from up to
 /// `reference_frames` training frames spread evenly over the split, τ from the
 /// validation split (or, without one, the training split's odd frames against its even ones).
-fn summarise_training_set(prep: &Prepared, model: &TrainedModel, cfg: &GuardConfig, run: &RunDir) -> Result<(), TrainError> {
+fn summarise_training_set(
+    prep: &Prepared,
+    model: &TrainedModel,
+    cfg: &GuardConfig,
+    run: &RunDir,
+) -> Result<(), TrainError> {
     let features = |set: &TensorBatcher, idx: &[usize]| {
         over_frames(set, idx, |images| Ok(model.predict_with_features(images, DEFAULT_BATCH)?.features))
     };
@@ -400,7 +425,8 @@ fn summarise_training_set(prep: &Prepared, model: &TrainedModel, cfg: &GuardConf
         (features(&prep.fit.train, &even)?, features(&prep.fit.train, &odd)?, "training (odd frames)")
     };
     let blocks = model.meta.network.guard_feature_blocks();
-    let guard = Familiarity::fit(&reference, &calibration, &blocks, split, cfg.neighbours, cfg.quantile, cfg.reference_frames)?;
+    let guard =
+        Familiarity::fit(&reference, &calibration, &blocks, split, cfg.neighbours, cfg.quantile, cfg.reference_frames)?;
     run.write_json("familiarity.json", &guard)
 }
 
@@ -425,8 +451,11 @@ fn initial_net(
             // Start at the training set's constant covariance, in scaled units: C_s = S⁻¹ C S⁻¹.
             let c = prep.constant.matrix();
             let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (meta.error_scale[i] * meta.error_scale[j]));
-            let alpha: Vec<f32> =
-                cov_to_alpha(&cs).expect("the constant covariance is positive definite").iter().map(|&v| v as f32).collect();
+            let alpha: Vec<f32> = cov_to_alpha(&cs)
+                .expect("the constant covariance is positive definite")
+                .iter()
+                .map(|&v| v as f32)
+                .collect();
             net.with_constant_output(&alpha)
         }
     })
@@ -498,7 +527,8 @@ fn start_run(
     observe: Observer,
 ) -> Result<TrainOutcome, TrainError> {
     if let Some(m) = &cfg.mirror {
-        m.check_dimension(data.p).map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("the config's {e}"))))?;
+        m.check_dimension(data.p)
+            .map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("the config's {e}"))))?;
     }
     (meta.ensemble, meta.mc_dropout_samples) = (cfg.ensemble, cfg.mc_dropout_samples);
     let prep = prepare(cfg, data, &meta, device, observe)?;

@@ -23,7 +23,7 @@ use burn::tensor::Device;
 use dice_core::covariance::alpha_to_cov;
 use dice_data::covcsv::{match_frames, read_covariances};
 use dice_data::{DataError, Dataset};
-use dice_eval::baseline::{ConstantBaseline, Method};
+use dice_eval::baseline::{ConstantBaseline, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
 use dice_model::familiarity::guarded_covariance;
 use dice_model::{Familiarity, TrainedModel};
@@ -228,7 +228,7 @@ impl Predictor {
         data: &Dataset,
         methods: &[Method],
         batch: usize,
-    ) -> Result<Vec<(String, Vec<DMatrix<f64>>)>, TrainError> {
+    ) -> Result<Vec<Labelled>, TrainError> {
         let (h, w) = self.input_shape();
         let cello = if methods.contains(&Method::Cello) { Some(self.cello()?) } else { None };
         let (mut dice, mut guarded, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new(), Vec::new());
@@ -240,7 +240,7 @@ impl Predictor {
             }
             Ok(())
         })?;
-        let mut all: Vec<(String, Vec<DMatrix<f64>>)> = vec![("dice".into(), dice)];
+        let mut all: Vec<Labelled> = vec![("dice".into(), dice)];
         if self.guard.is_some() {
             all.push(("dice+guard".into(), guarded));
         }

@@ -38,14 +38,14 @@ use std::path::{Path, PathBuf};
 
 use burn::optim::ModuleOptimizer;
 use dice_data::atomic::{crash_point, is_temporary, write_atomic, write_atomic_with};
-use dice_model::trained::{load_weights, member_dir, meta_path, save_weights, weights_path};
 use dice_model::DiceNet;
+use dice_model::trained::{load_weights, member_dir, meta_path, save_weights, weights_path};
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 
-use crate::fit::MetricsRow;
 use crate::TrainError;
+use crate::fit::MetricsRow;
 
 /// Where training stands after a complete epoch (`checkpoint.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -67,7 +67,8 @@ impl TrainState {
     /// Whether no epoch is left: `epochs` are done, or `patience` epochs have passed
     /// without a better one.
     pub fn finished(&self, epochs: usize, patience: Option<usize>) -> bool {
-        let out_of_patience = matches!((patience, self.best), (Some(p), Some((_, best))) if self.epochs_done >= best + p);
+        let out_of_patience =
+            matches!((patience, self.best), (Some(p), Some((_, best))) if self.epochs_done >= best + p);
         self.epochs_done >= epochs || out_of_patience
     }
 }
@@ -175,10 +176,16 @@ impl RunDir {
             }
             let (got_sha, got_bytes) = file_digest(&path)?;
             if got_bytes != *bytes {
-                return Err(TrainError::File(FileError::File(path, format!("{got_bytes} bytes, manifest.json records {bytes}: the file is truncated or was replaced"))));
+                return Err(TrainError::File(FileError::File(
+                    path,
+                    format!("{got_bytes} bytes, manifest.json records {bytes}: the file is truncated or was replaced"),
+                )));
             }
             if got_sha != *sha {
-                return Err(TrainError::File(FileError::File(path, "checksum mismatch with manifest.json: the file is corrupt or was changed after training".into())));
+                return Err(TrainError::File(FileError::File(
+                    path,
+                    "checksum mismatch with manifest.json: the file is corrupt or was changed after training".into(),
+                )));
             }
         }
         Ok(())
@@ -187,14 +194,21 @@ impl RunDir {
     fn manifest(&self) -> Result<Manifest, TrainError> {
         let path = self.file("manifest.json");
         if !path.exists() {
-            return Err(TrainError::File(FileError::File(self.path.clone(), "no manifest.json: the run is incomplete or was made by another tool".into())));
+            return Err(TrainError::File(FileError::File(
+                self.path.clone(),
+                "no manifest.json: the run is incomplete or was made by another tool".into(),
+            )));
         }
         self.read_json("manifest.json")
     }
 
     /// Records `name`'s current checksum in `manifest.json`.
     fn record(&self, name: &str) -> Result<(), TrainError> {
-        let mut manifest = if self.file("manifest.json").exists() { self.manifest()? } else { Manifest { format_version: MANIFEST_VERSION, ..Default::default() } };
+        let mut manifest = if self.file("manifest.json").exists() {
+            self.manifest()?
+        } else {
+            Manifest { format_version: MANIFEST_VERSION, ..Default::default() }
+        };
         manifest.files.insert(name.to_string(), file_digest(&self.file(name))?);
         self.write_json_unrecorded("manifest.json", &manifest)
     }
@@ -206,12 +220,14 @@ impl RunDir {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
                 Ok(mut f) => {
                     use std::io::Write;
-                    write!(f, "{}", std::process::id()).map_err(|e| TrainError::File(FileError::Io(path.clone(), e)))?;
+                    write!(f, "{}", std::process::id())
+                        .map_err(|e| TrainError::File(FileError::Io(path.clone(), e)))?;
                     return Ok(RunLock { path });
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     let holder = std::fs::read_to_string(&path).unwrap_or_default();
-                    let alive = holder.trim().parse::<u32>().is_ok_and(|pid| Path::new(&format!("/proc/{pid}")).exists());
+                    let alive =
+                        holder.trim().parse::<u32>().is_ok_and(|pid| Path::new(&format!("/proc/{pid}")).exists());
                     if alive {
                         return Err(TrainError::File(FileError::File(
                             self.path.clone(),
@@ -287,7 +303,13 @@ impl RunDir {
     ///
     /// A failed write (a full disk) removes the half-made directory and leaves the
     /// previous checkpoint and model as they were.
-    pub fn save_checkpoint(&self, net: &DiceNet, optim: &ModuleOptimizer, state: &mut TrainState, improved: bool) -> Result<(), TrainError> {
+    pub fn save_checkpoint(
+        &self,
+        net: &DiceNet,
+        optim: &ModuleOptimizer,
+        state: &mut TrainState,
+        improved: bool,
+    ) -> Result<(), TrainError> {
         let name = format!("checkpoint-{:06}", state.epochs_done);
         let dir = self.file(&name);
         let previous_best = state.checkpoint_dir.as_ref().map(|d| self.file(d).join("best.bpk"));
@@ -353,11 +375,14 @@ impl RunDir {
         let model = weights_path(&self.path);
         if !model.exists() || file_digest(&model)?.0 != *sha {
             let best = self.file(dir).join("best.bpk");
-            write_atomic_with(&model, |tmp| std::fs::copy(&best, tmp).and_then(|_| std::fs::File::open(tmp)?.sync_all()))
-                .map_err(|e| TrainError::File(FileError::Io(model.clone(), e)))?;
+            write_atomic_with(&model, |tmp| {
+                std::fs::copy(&best, tmp).and_then(|_| std::fs::File::open(tmp)?.sync_all())
+            })
+            .map_err(|e| TrainError::File(FileError::Io(model.clone(), e)))?;
             crash_point("publish:model.bpk");
         }
-        let recorded = self.file("manifest.json").exists() && self.manifest()?.files.get("model.bpk").is_some_and(|(s, _)| s == sha);
+        let recorded = self.file("manifest.json").exists()
+            && self.manifest()?.files.get("model.bpk").is_some_and(|(s, _)| s == sha);
         if !recorded {
             self.record("model.bpk")?;
         }
@@ -386,19 +411,26 @@ impl RunDir {
     /// Loads the last checkpoint into `net` and `optim` and repairs what a kill
     /// after it left unfinished (publishing its best model, rewriting
     /// `metrics.csv`, removing stale files).
-    pub fn load_checkpoint(&self, net: DiceNet, optim: ModuleOptimizer) -> Result<(DiceNet, ModuleOptimizer, TrainState), TrainError> {
+    pub fn load_checkpoint(
+        &self,
+        net: DiceNet,
+        optim: ModuleOptimizer,
+    ) -> Result<(DiceNet, ModuleOptimizer, TrainState), TrainError> {
         let state: TrainState = self.read_json("checkpoint.json")?;
         let dir = self.file(state.checkpoint_dir.as_deref().unwrap_or_default());
         for (f, sha) in &state.checkpoint_sha256 {
             if file_digest(&dir.join(f))?.0 != *sha {
-                return Err(TrainError::File(FileError::File(dir.join(f), "checksum mismatch with checkpoint.json: the checkpoint is corrupt".into())));
+                return Err(TrainError::File(FileError::File(
+                    dir.join(f),
+                    "checksum mismatch with checkpoint.json: the checkpoint is corrupt".into(),
+                )));
             }
         }
         let net = load_weights(net, &dir.join("weights.bpk"))?;
         let opt_path = dir.join("optimizer.bpk");
-        let optim = optim
-            .load(&opt_path)
-            .map_err(|e| TrainError::File(FileError::File(opt_path.clone(), format!("cannot load the optimiser state: {e:?}"))))?;
+        let optim = optim.load(&opt_path).map_err(|e| {
+            TrainError::File(FileError::File(opt_path.clone(), format!("cannot load the optimiser state: {e:?}")))
+        })?;
         self.publish_best(&state)?;
         self.write_metrics(&state.rows)?;
         self.remove_stale_files(&state);

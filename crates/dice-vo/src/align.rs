@@ -111,8 +111,10 @@ impl Level {
                 let (x0, y0) = ((wx as usize).min(w - 2), (wy as usize).min(h - 2));
                 let (fx, fy) = ((wx - x0 as f64) as f32, (wy - y0 as f64) as f32);
                 let i = y0 * w + x0;
-                let (a, b, c, d) = (self.previous[i], self.previous[i + 1], self.previous[i + w], self.previous[i + w + 1]);
-                let lerp = |k: usize| (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy;
+                let (a, b, c, d) =
+                    (self.previous[i], self.previous[i + 1], self.previous[i + w], self.previous[i + w + 1]);
+                let lerp =
+                    |k: usize| (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy;
                 let r = (lerp(0) - cur) as f64;
                 let (gx, gy) = (lerp(1) as f64, lerp(2) as f64);
                 let j = [gx * self.scale, gy * self.scale, gx * (-sin * dx - cos * dy) + gy * (cos * dx - sin * dy)];
@@ -178,7 +180,8 @@ pub fn align(previous: &GreyImage, current: &GreyImage, cfg: &AlignConfig) -> Al
                 at = next;
                 lambda = (lambda / 10.0).max(1e-7);
                 // Converged once a step moves no pixel of this level by more than 1/100.
-                let small = (step[0].powi(2) + step[1].powi(2)).sqrt() * level.scale < 1e-2 && step[2].abs() * 200.0 * level.scale < 1e-2;
+                let small = (step[0].powi(2) + step[1].powi(2)).sqrt() * level.scale < 1e-2
+                    && step[2].abs() * 200.0 * level.scale < 1e-2;
                 if small {
                     break;
                 }

@@ -65,8 +65,16 @@ fn noise_raises_the_cramer_rao_bound_as_sigma_squared() {
             .collect();
         GreyImage::new(clean.width, clean.height, data)
     };
-    let (a, b) = (align(&previous, &noisy(0.01), &AlignConfig::default()), align(&previous, &noisy(0.04), &AlignConfig::default()));
-    assert!((a.rms_residual - 0.01).abs() < 0.002 && (b.rms_residual - 0.04).abs() < 0.006, "{} {}", a.rms_residual, b.rms_residual);
+    let (a, b) = (
+        align(&previous, &noisy(0.01), &AlignConfig::default()),
+        align(&previous, &noisy(0.04), &AlignConfig::default()),
+    );
+    assert!(
+        (a.rms_residual - 0.01).abs() < 0.002 && (b.rms_residual - 0.04).abs() < 0.006,
+        "{} {}",
+        a.rms_residual,
+        b.rms_residual
+    );
     let ratio = b.covariance[(0, 0)] / a.covariance[(0, 0)];
     assert!((10.0..25.0).contains(&ratio), "{ratio}");
 }

@@ -3,12 +3,13 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use dice_data::Dataset;
 use dice_core::covariance::log_likelihood_and_mahalanobis;
+use dice_data::Dataset;
 use dice_plot::{EllipseSample, EpochPoint};
 use nalgebra::DMatrix;
 
 use crate::cli::PlotTraining;
+use dice_eval::baseline::Labelled;
 
 /// A file-name-safe form of a method name.
 fn slug(name: &str) -> String {
@@ -16,10 +17,11 @@ fn slug(name: &str) -> String {
 }
 
 /// trace.png, nees-METHOD.png for each method, and ellipses.png for p = 2.
-pub fn draw(dir: &Path, data: &Dataset, methods: &[(String, Vec<DMatrix<f64>>)], truth: Option<&[DMatrix<f64>]>) -> Result<()> {
+pub fn draw(dir: &Path, data: &Dataset, methods: &[Labelled], truth: Option<&[DMatrix<f64>]>) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let err_sq: Vec<f64> = data.samples.iter().map(|s| s.error.iter().map(|e| e * e).sum()).collect();
-    let traces: Vec<(String, Vec<f64>)> = methods.iter().map(|(n, c)| (n.clone(), c.iter().map(|r| r.trace()).collect())).collect();
+    let traces: Vec<(String, Vec<f64>)> =
+        methods.iter().map(|(n, c)| (n.clone(), c.iter().map(|r| r.trace()).collect())).collect();
     dice_plot::trace_vs_error(&dir.join("trace.png"), &traces, &err_sq)?;
     for (name, covs) in methods {
         let nees: Vec<f64> = data
@@ -32,7 +34,8 @@ pub fn draw(dir: &Path, data: &Dataset, methods: &[(String, Vec<DMatrix<f64>>)],
     }
     if data.p == 2 {
         let picks: Vec<usize> = (0..12.min(data.len())).map(|k| k * data.len() / 12.min(data.len())).collect();
-        let mut named: Vec<(String, &[DMatrix<f64>])> = methods.iter().map(|(n, c)| (n.clone(), c.as_slice())).collect();
+        let mut named: Vec<(String, &[DMatrix<f64>])> =
+            methods.iter().map(|(n, c)| (n.clone(), c.as_slice())).collect();
         if let Some(t) = truth.filter(|_| !methods.iter().any(|m| m.0 == "oracle")) {
             named.push(("true".into(), t));
         }
@@ -41,7 +44,9 @@ pub fn draw(dir: &Path, data: &Dataset, methods: &[(String, Vec<DMatrix<f64>>)],
         let centers: Vec<(f64, f64)> = picks
             .iter()
             .enumerate()
-            .map(|(k, &i)| data.samples[i].position.unwrap_or(((k % 4) as f64 * 4.0 * sigma, (k / 4) as f64 * 4.0 * sigma)))
+            .map(|(k, &i)| {
+                data.samples[i].position.unwrap_or(((k % 4) as f64 * 4.0 * sigma, (k / 4) as f64 * 4.0 * sigma))
+            })
             .collect();
         let (x0, x1) = centers.iter().fold((f64::MAX, f64::MIN), |a, c| (a.0.min(c.0), a.1.max(c.0)));
         let (y0, y1) = centers.iter().fold((f64::MAX, f64::MIN), |a, c| (a.0.min(c.1), a.1.max(c.1)));
@@ -51,7 +56,10 @@ pub fn draw(dir: &Path, data: &Dataset, methods: &[(String, Vec<DMatrix<f64>>)],
         let samples: Vec<EllipseSample> = picks
             .iter()
             .zip(&centers)
-            .map(|(&i, &center)| EllipseSample { center, covs: named.iter().map(|(n, c)| (n.clone(), c[i].clone())).collect() })
+            .map(|(&i, &center)| EllipseSample {
+                center,
+                covs: named.iter().map(|(n, c)| (n.clone(), c[i].clone())).collect(),
+            })
             .collect();
         dice_plot::ellipses(&dir.join("ellipses.png"), &samples, scale)?;
     }
@@ -70,7 +78,9 @@ pub fn plot_training(args: PlotTraining) -> Result<()> {
         .skip(1)
         .map(|(i, line)| {
             let f: Vec<&str> = line.split(',').collect();
-            let bad = || anyhow::anyhow!("{}: line {}: expected epoch,train_nll,val_nll,val_kld,seconds", path.display(), i + 1);
+            let bad = || {
+                anyhow::anyhow!("{}: line {}: expected epoch,train_nll,val_nll,val_kld,seconds", path.display(), i + 1)
+            };
             if f.len() != 5 {
                 return Err(bad());
             }

@@ -5,9 +5,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::{Dataset, Sample};
-use dice_data::covcsv::CovarianceWriter;
 use dice_train::Predictor;
 use dice_train::predictor::frame_key;
 
@@ -21,7 +21,14 @@ fn frames_of(path: &Path, args: &Predict) -> Result<Dataset> {
     } else if path.is_dir() {
         Ok(image_folder(path)?)
     } else if path.is_file() {
-        let sample = Sample { frame: path.to_path_buf(), error: Vec::new(), timestamp: None, true_cov: None, position: None, line: 0 };
+        let sample = Sample {
+            frame: path.to_path_buf(),
+            error: Vec::new(),
+            timestamp: None,
+            true_cov: None,
+            position: None,
+            line: 0,
+        };
         Ok(Dataset { root: PathBuf::new(), source: path.to_path_buf(), p: 0, samples: vec![sample] })
     } else {
         anyhow::bail!("{}: no such file or directory", path.display())

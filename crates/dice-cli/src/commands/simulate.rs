@@ -7,7 +7,13 @@ use dice_sim::vo::{Scenario, VoConfig, simulate_vo};
 use crate::cli::{SimulateLight, SimulateVo, VoScenario};
 
 pub fn light(args: SimulateLight) -> Result<()> {
-    let cfg = LightConfig { n: args.n, seed: args.seed, map_seed: args.map_seed, map_size: args.map_size, ..Default::default() };
+    let cfg = LightConfig {
+        n: args.n,
+        seed: args.seed,
+        map_seed: args.map_seed,
+        map_size: args.map_size,
+        ..Default::default()
+    };
     let summary = simulate_light(&cfg, &args.out)?;
     println!(
         "wrote {} samples to {} (mean trace of the true covariance {:.3e} m²)",
@@ -30,7 +36,18 @@ pub fn vo(args: SimulateVo) -> Result<()> {
     let cfg = VoConfig { n: args.n, seed: args.seed, floor_seed: args.floor_seed, scenario, camera, ..defaults };
     let s = simulate_vo(&cfg, &args.out)?;
     let mm = |v: [f64; 3]| format!("{:.3} mm, {:.3} mm, {:.3} mrad", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3);
-    println!("wrote {} measurements to {} ({} with an occluder in view, {} over blank floor)", s.n, args.out.display(), s.occluded, s.blank);
-    println!("RMS error (x, y, yaw): {} over all; {} over the {} clean frames", mm(s.rms), mm(s.rms_clean.0), s.rms_clean.1);
+    println!(
+        "wrote {} measurements to {} ({} with an occluder in view, {} over blank floor)",
+        s.n,
+        args.out.display(),
+        s.occluded,
+        s.blank
+    );
+    println!(
+        "RMS error (x, y, yaw): {} over all; {} over the {} clean frames",
+        mm(s.rms),
+        mm(s.rms_clean.0),
+        s.rms_clean.1
+    );
     Ok(())
 }

@@ -140,7 +140,10 @@ fn report(outcome: &TrainOutcome) {
             let ensemble = members.len() > 1;
             for (m, o) in members.iter().enumerate() {
                 let who = if ensemble { format!("member {}: ", m + 1) } else { String::new() };
-                println!("{who}trained {} epochs; best epoch {} (validation NLL {:.4})", o.epochs, o.best_epoch, o.best_nll);
+                println!(
+                    "{who}trained {} epochs; best epoch {} (validation NLL {:.4})",
+                    o.epochs, o.best_epoch, o.best_nll
+                );
             }
             let what = if ensemble { format!("an ensemble of {}", members.len()) } else { "model".into() };
             println!("{what} in {}", run.display());

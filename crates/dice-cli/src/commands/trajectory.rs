@@ -45,7 +45,11 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
             args.data.display()
         );
     }
-    let options = TumOptions { max_difference: args.max_time_difference, motion: MotionError::Planar, estimate: args.estimate.clone() };
+    let options = TumOptions {
+        max_difference: args.max_time_difference,
+        motion: MotionError::Planar,
+        estimate: args.estimate.clone(),
+    };
     let track = read_planar_track(&args.data, &options)?;
     predictor.check_dimension(&track.data)?;
     let covs = predictor.method_covariances(&track.data, &methods, args.batch_size)?;
@@ -61,7 +65,8 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
         let title = format!("Loop-closed trajectories, {}", args.data.display());
         dice_plot::trajectories(path, &title, &xy(&track.truth), &series)?;
     }
-    let rows: Vec<Row> = loops.iter().map(|l| Row { method: &l.method, errors: &l.errors, iterations: l.iterations }).collect();
+    let rows: Vec<Row> =
+        loops.iter().map(|l| Row { method: &l.method, errors: &l.errors, iterations: l.iterations }).collect();
     if args.json {
         let report = Report {
             model: predictor.run().path.display().to_string(),
@@ -114,7 +119,8 @@ fn write_tum(dir: &Path, timestamps: &[f64], loops: &[ClosedLoop]) -> Result<()>
             text += &planar_pose_line(t, p[0], p[1], p[2]);
         }
         let path = dir.join(format!("{}.txt", file_name(&l.method)));
-        dice_data::atomic::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+        dice_data::atomic::write_atomic(&path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
@@ -122,7 +128,10 @@ fn write_tum(dir: &Path, timestamps: &[f64], loops: &[ClosedLoop]) -> Result<()>
 /// A file name for a method label: `file:dir/cramer-rao.csv` becomes `file-cramer-rao`.
 fn file_name(method: &str) -> String {
     match method.strip_prefix("file:") {
-        Some(path) => format!("file-{}", Path::new(path).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
+        Some(path) => format!(
+            "file-{}",
+            Path::new(path).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+        ),
         None => method.to_string(),
     }
 }

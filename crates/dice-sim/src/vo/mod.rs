@@ -38,8 +38,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-pub use world::{BlankPatch, Camera, Floor, FrameContent, Look, Occluder, Pose, Scene, closed_loop, occluders};
 use dice_core::se2::wrap_angle;
+pub use world::{BlankPatch, Camera, Floor, FrameContent, Look, Occluder, Pose, Scene, closed_loop, occluders};
 
 use crate::SimError;
 
@@ -136,7 +136,11 @@ pub fn measure(
     let cam = cfg.camera;
     // The floor under the path, with the camera's half-diagonal to spare.
     let reach = poses.iter().map(|p| p.x.abs().max(p.y.abs())).fold(0.0, f64::max);
-    let floor = Floor::new(cfg.floor_seed, cam.gsd, reach + 0.5 * cam.gsd * ((cam.width.pow(2) + cam.height.pow(2)) as f64).sqrt() + 0.05);
+    let floor = Floor::new(
+        cfg.floor_seed,
+        cam.gsd,
+        reach + 0.5 * cam.gsd * ((cam.width.pow(2) + cam.height.pow(2)) as f64).sqrt() + 0.05,
+    );
     let patches = if cfg.scenario == Scenario::WhiteWall {
         // Two blank stretches per lap of the path, centred on it.
         let count = (2.0 * (cfg.n as f64 * cfg.step / (std::f64::consts::TAU * 2.0)).round().max(1.0)) as usize;
@@ -164,7 +168,8 @@ pub fn measure(
         .into_par_iter()
         .map(|(a, b)| {
             let first = a.saturating_sub(1);
-            let frames: Vec<(dice_vo::GreyImage, FrameContent)> = (first..=b).map(|k| scene.render(&cam, &poses[k], k)).collect();
+            let frames: Vec<(dice_vo::GreyImage, FrameContent)> =
+                (first..=b).map(|k| scene.render(&cam, &poses[k], k)).collect();
             for k in a..=b {
                 save(k, &frames[k - first].0)?;
             }
@@ -198,7 +203,10 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
     }
     let labels = out.join("labels.csv");
     if labels.exists() {
-        return Err(SimError::Invalid(format!("{} already exists; choose another --out or remove it first", labels.display())));
+        return Err(SimError::Invalid(format!(
+            "{} already exists; choose another --out or remove it first",
+            labels.display()
+        )));
     }
     let frames_dir = out.join("frames");
     let tum_rgb = out.join("tum/rgb");
@@ -220,7 +228,8 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
 
     let f = |v: f64| format!("{v:e}");
     let mut csv = csv::Writer::from_writer(Vec::new());
-    csv.write_record(["frame", "e0", "e1", "e2", "timestamp", "x", "y", "occluded", "blank", "class"]).expect("in memory");
+    csv.write_record(["frame", "e0", "e1", "e2", "timestamp", "x", "y", "occluded", "blank", "class"])
+        .expect("in memory");
     let header = ["frame", "cov_0_0", "cov_0_1", "cov_0_2", "cov_1_1", "cov_1_2", "cov_2_2"];
     let mut cr = csv::Writer::from_writer(Vec::new());
     cr.write_record(header).expect("in memory");
@@ -231,8 +240,19 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
         let name = format!("frames/{:06}.png", m.k);
         let p = &poses[m.k];
         let (occluded, blank) = (m.content.occluded, m.content.blank);
-        csv.write_record([name.clone(), f(e[0]), f(e[1]), f(e[2]), f(m.k as f64 / cfg.rate), f(p.x), f(p.y), f(occluded), f(blank), m.content.class().into()])
-            .expect("in memory");
+        csv.write_record([
+            name.clone(),
+            f(e[0]),
+            f(e[1]),
+            f(e[2]),
+            f(m.k as f64 / cfg.rate),
+            f(p.x),
+            f(p.y),
+            f(occluded),
+            f(blank),
+            m.content.class().into(),
+        ])
+        .expect("in memory");
         let c = &m.cramer_rao;
         let upper = [c[(0, 0)], c[(0, 1)], c[(0, 2)], c[(1, 1)], c[(1, 2)], c[(2, 2)]].map(f);
         cr.write_record(std::iter::once(name).chain(upper.iter().cloned())).expect("in memory");

@@ -42,7 +42,10 @@ impl Pose {
 
 /// A random value in [−1, 1] for a lattice point (splitmix64 of its coordinates).
 fn lattice(seed: u64, octave: u64, ix: i64, iy: i64) -> f64 {
-    let mut z = seed ^ octave.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (ix as u64).wrapping_mul(0xbf58_476d_1ce4_e5b9) ^ (iy as u64).wrapping_mul(0x94d0_49bb_1331_11eb);
+    let mut z = seed
+        ^ octave.wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        ^ (ix as u64).wrapping_mul(0xbf58_476d_1ce4_e5b9)
+        ^ (iy as u64).wrapping_mul(0x94d0_49bb_1331_11eb);
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     z ^= z >> 31;
@@ -294,7 +297,11 @@ pub fn occluders(n: usize, width: usize, height: usize, boxes: bool, rng: &mut C
             to: (cx + off_x + reach * b.cos(), cy + off_y + reach * b.sin()),
             // A person faces where they walk; a box turns as it goes.
             angle: if boxes { rng.random_range(0.0..std::f64::consts::TAU) } else { a + std::f64::consts::FRAC_PI_2 },
-            spin: if boxes { rng.random_range(0.04..0.08) * if rng.random_bool(0.5) { 1.0 } else { -1.0 } } else { 0.0 },
+            spin: if boxes {
+                rng.random_range(0.04..0.08) * if rng.random_bool(0.5) { 1.0 } else { -1.0 }
+            } else {
+                0.0
+            },
             look,
         });
         k += duration + rng.random_range(100..220);
@@ -366,12 +373,18 @@ impl Scene {
         let (c0, c1) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
         let (s, c) = pose.theta.sin_cos();
         let phase = (self.seed % 1000) as f64;
-        let gain = 1.0 + 0.04 * (std::f64::consts::TAU * k as f64 / 173.0 + phase).sin() + 0.02 * (std::f64::consts::TAU * k as f64 / 41.0 + 2.0 * phase).sin();
+        let gain = 1.0
+            + 0.04 * (std::f64::consts::TAU * k as f64 / 173.0 + phase).sin()
+            + 0.02 * (std::f64::consts::TAU * k as f64 / 41.0 + 2.0 * phase).sin();
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_mul(0x2545_f491_4f6c_dd1d).wrapping_add(k as u64));
         let normal = Normal::new(0.0, camera.noise).expect("finite noise");
         let half_diagonal2 = c0 * c0 + c1 * c1;
         // Height, and so metres per pixel, bounce with two incommensurate periods.
-        let scale = camera.gsd * (1.0 + camera.bounce * (0.7 * (std::f64::consts::TAU * k as f64 / 37.0 + phase).sin() + 0.3 * (std::f64::consts::TAU * k as f64 / 11.0).sin()));
+        let scale = camera.gsd
+            * (1.0
+                + camera.bounce
+                    * (0.7 * (std::f64::consts::TAU * k as f64 / 37.0 + phase).sin()
+                        + 0.3 * (std::f64::consts::TAU * k as f64 / 11.0).sin()));
         let (mut occluded, mut blank) = (0usize, 0usize);
         let mut data = Vec::with_capacity(w * h);
         for y in 0..h {
@@ -414,7 +427,11 @@ mod tests {
         let b = Pose { x: 1.3, y: -1.8, theta: -3.1 };
         let m = a.relative(&b);
         let back = a.compose(&m);
-        assert!((back.x - b.x).abs() < 1e-12 && (back.y - b.y).abs() < 1e-12 && wrap_angle(back.theta - b.theta).abs() < 1e-12);
+        assert!(
+            (back.x - b.x).abs() < 1e-12
+                && (back.y - b.y).abs() < 1e-12
+                && wrap_angle(back.theta - b.theta).abs() < 1e-12
+        );
         assert!(m[2].abs() < 0.2, "the turn wraps through ±π: {}", m[2]);
     }
 
