@@ -2,7 +2,8 @@
 //! Burn nor a file format: the covariance maths in `f64` ([`covariance`]: the
 //! LDL parameterisation of the paper's Eq. 10–12 both ways, log-determinants,
 //! the KL divergence of Eq. 5, the Gaussian log-likelihood, R ⊔ C), planar
-//! poses ([`se2`]: one `wrap_angle`, ⊕ and ⊖), and the error type of every
+//! poses ([`se2`]: one `wrap_angle`, ⊕ and ⊖), the names of a run directory's
+//! model files ([`layout`]), and the error type of every
 //! file reader and writer ([`FileError`]: the path, the line, what was expected).
 //!
 //! It depends on nalgebra and thiserror only, so a program that consumes
@@ -10,6 +11,7 @@
 
 pub mod covariance;
 mod error;
+pub mod layout;
 pub mod se2;
 
 pub use error::FileError;

@@ -2,7 +2,9 @@
 //! (`labels.csv` + frames) and TUM-style sequences (association by timestamp,
 //! frame-to-frame relative-motion errors), image preprocessing (greyscale,
 //! resize, [0, 1]), frames decoded in parallel once per run, the deterministic
-//! train/validation split, the batcher that feeds Burn, and atomic file writes.
+//! train/validation split, the batcher that feeds Burn, the covariance CSV, the
+//! run directory (its manifest, lock, JSON files and `metrics.csv`), and atomic
+//! file writes: every file a user scripts against is read and written here.
 //!
 //! Every error names the file, and where there is one the line, that caused it.
 
@@ -11,6 +13,7 @@ pub mod batcher;
 pub mod covcsv;
 pub mod dataset;
 pub mod frames;
+pub mod run;
 pub mod split;
 pub mod tum;
 

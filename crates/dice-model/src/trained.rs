@@ -11,7 +11,8 @@
 //! (a geometric or harmonic mean would let one over-confident member narrow it).
 //! Monte-Carlo dropout (`mc_dropout_samples`) treats each dropout draw as a member.
 
-use std::path::{Path, PathBuf};
+pub use dice_core::layout::{member_dir, meta_path, weights_path};
+use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::Device;
@@ -97,20 +98,6 @@ pub struct TrainedModel {
     /// The ensemble's networks, laid out for prediction on the CPU; the first
     /// also gives the familiarity guard's features.
     fast: Vec<FastNet>,
-}
-
-/// The metadata file of a model directory.
-pub fn meta_path(dir: &Path) -> PathBuf {
-    dir.join("model.json")
-}
-/// The weights file of a model directory.
-pub fn weights_path(dir: &Path) -> PathBuf {
-    dir.join("model.bpk")
-}
-/// The directory of ensemble member `m` (1-based): the model directory itself for
-/// the first, `member-m/` inside it for the others.
-pub fn member_dir(dir: &Path, m: usize) -> PathBuf {
-    if m <= 1 { dir.to_path_buf() } else { dir.join(format!("member-{m}")) }
 }
 
 impl TrainedModel {

@@ -6,11 +6,13 @@
 //! - [`nees_histogram`]: the histogram of eᵀR⁻¹e against the χ²_p density it should follow;
 //! - [`ellipses`]: 1-σ covariance ellipses at sample positions, p = 2 (Fig. 1/3/4);
 //! - [`training_curves`]: NLL and KLD per epoch from `metrics.csv` (Fig. 3);
-//! - [`trajectories`]: loop-closed trajectories over the ground truth (Fig. 7).
+//! - [`trajectories`]: loop-closed trajectories over the ground truth (Fig. 7);
+//! - [`evaluation_figures`]: the first three for a data set and several methods at once.
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+use dice_core::covariance::log_likelihood_and_mahalanobis;
 use nalgebra::DMatrix;
 use plotters::prelude::*;
 use statrs::distribution::{ChiSquared, Continuous};
@@ -359,6 +361,67 @@ pub fn trajectories(
         }
         draw_legend(&mut chart)
     })
+}
+
+/// The figures of `dice eval --plots DIR` for the errors e_i (and, for p = 2, the
+/// samples' positions where known) and each method's covariances R_i: `trace.png`,
+/// `nees-METHOD.png` for each method, and `ellipses.png` for p = 2.
+pub fn evaluation_figures(
+    dir: &Path,
+    errors: &[Vec<f64>],
+    positions: &[Option<(f64, f64)>],
+    methods: &[(String, Vec<DMatrix<f64>>)],
+    truth: Option<&[DMatrix<f64>]>,
+) -> Result<(), PlotError> {
+    std::fs::create_dir_all(dir).map_err(|e| PlotError { path: dir.to_path_buf(), message: e.to_string() })?;
+    let p = errors.first().map_or(0, Vec::len);
+    let err_sq: Vec<f64> = errors.iter().map(|e| e.iter().map(|e| e * e).sum()).collect();
+    let traces: Vec<(String, Vec<f64>)> =
+        methods.iter().map(|(n, c)| (n.clone(), c.iter().map(|r| r.trace()).collect())).collect();
+    trace_vs_error(&dir.join("trace.png"), &traces, &err_sq)?;
+    for (name, covs) in methods {
+        let nees: Vec<f64> = errors
+            .iter()
+            .zip(covs)
+            .map(|(e, r)| log_likelihood_and_mahalanobis(e, r).map_or(f64::NAN, |v| v.1))
+            .collect();
+        nees_histogram(&dir.join(format!("nees-{}.png", slug(name))), name, &nees, p)?;
+    }
+    if p == 2 {
+        let picks: Vec<usize> = (0..12.min(errors.len())).map(|k| k * errors.len() / 12.min(errors.len())).collect();
+        let mut named: Vec<(String, &[DMatrix<f64>])> =
+            methods.iter().map(|(n, c)| (n.clone(), c.as_slice())).collect();
+        if let Some(t) = truth.filter(|_| !methods.iter().any(|m| m.0 == "oracle")) {
+            named.push(("true".into(), t));
+        }
+        let sigma = picks.iter().flat_map(|&i| named.iter().map(move |(_, c)| c[i].trace().sqrt())).fold(0.0, f64::max);
+        // Positions from the data's x, y columns; otherwise a 4-wide grid.
+        let centers: Vec<(f64, f64)> = picks
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| positions[i].unwrap_or(((k % 4) as f64 * 4.0 * sigma, (k / 4) as f64 * 4.0 * sigma)))
+            .collect();
+        let (x0, x1) = centers.iter().fold((f64::MAX, f64::MIN), |a, c| (a.0.min(c.0), a.1.max(c.0)));
+        let (y0, y1) = centers.iter().fold((f64::MAX, f64::MIN), |a, c| (a.0.min(c.1), a.1.max(c.1)));
+        let extent = (x1 - x0).max(y1 - y0);
+        // Enlarge so that the largest ellipse spans about 6 % of the picture.
+        let scale = if extent > 0.0 && sigma > 0.0 { (0.06 * extent / sigma).max(1.0).round() } else { 1.0 };
+        let samples: Vec<EllipseSample> = picks
+            .iter()
+            .zip(&centers)
+            .map(|(&i, &center)| EllipseSample {
+                center,
+                covs: named.iter().map(|(n, c)| (n.clone(), c[i].clone())).collect(),
+            })
+            .collect();
+        ellipses(&dir.join("ellipses.png"), &samples, scale)?;
+    }
+    Ok(())
+}
+
+/// A file-name-safe form of a method name.
+fn slug(name: &str) -> String {
+    name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect()
 }
 
 #[cfg(test)]

@@ -32,27 +32,11 @@ use dice_data::split::epoch_order;
 use dice_model::DiceNet;
 use dice_model::ldl::{ldl_nll, ldl_nll_loss};
 use nalgebra::DMatrix;
-use serde::{Deserialize, Serialize};
 
 use crate::config::MirrorSigns;
-use crate::run::{RunDir, TrainState};
+use crate::run::{Checkpoints, TrainState};
 use crate::{TrainConfig, TrainError};
-
-/// One row of `metrics.csv`. NLLs are per sample, in nats, in the data's units
-/// with the ½p ln 2π constant included (so −NLL is the LL that `dice eval` reports).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct MetricsRow {
-    /// 1-based epoch.
-    pub epoch: usize,
-    /// Mean training loss over the epoch's batches (dropout active).
-    pub train_nll: f64,
-    /// Validation NLL (no dropout), where there is a validation split.
-    pub val_nll: Option<f64>,
-    /// Validation KL divergence to the true covariance (Eq. 5), where known.
-    pub val_kld: Option<f64>,
-    /// Wall-clock seconds of the epoch.
-    pub seconds: f64,
-}
+use dice_data::run::{MetricsRow, RunDir};
 
 /// Progress reported to the caller.
 pub enum Event<'a> {

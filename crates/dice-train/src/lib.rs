@@ -44,10 +44,10 @@ pub mod predictor;
 pub mod run;
 
 pub use config::{GuardConfig, LearningRateSchedule, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
-pub use fit::{Event, MetricsRow, fit};
+pub use dice_data::run::{MetricsRow, RunDir};
+pub use fit::{Event, fit};
 pub use pipeline::{MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
 pub use predictor::{Calibration, Covariances, Predictor};
-pub use run::RunDir;
 
 /// What can go wrong training.
 #[derive(Debug, thiserror::Error)]

@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::fit::{Event, FitData};
 use crate::predictor::{Calibration, DEFAULT_BATCH, frame_features, load_cello};
-use crate::run::TrainState;
+use crate::run::{Checkpoints, TrainState};
 use crate::{GuardConfig, RunDir, TrainConfig, TrainError, ValidationSplit};
 
 /// What training reports as it goes.
@@ -397,7 +397,7 @@ fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<(), 
         scales.insert("oracle".to_string(), fit_scale(errors, t)?);
     }
     let calibration = Calibration { split: prep.holdout_name.to_string(), n: errors.len(), scales };
-    run.write_json("calibration.json", &calibration)
+    Ok(run.write_json("calibration.json", &calibration)?)
 }
 
 /// The familiarity guard's summary (`familiarity.json`): reference features from up to
@@ -427,7 +427,7 @@ fn summarise_training_set(
     let blocks = model.meta.network.guard_feature_blocks();
     let guard =
         Familiarity::fit(&reference, &calibration, &blocks, split, cfg.neighbours, cfg.quantile, cfg.reference_frames)?;
-    run.write_json("familiarity.json", &guard)
+    Ok(run.write_json("familiarity.json", &guard)?)
 }
 
 /// A fresh network for ensemble member `m`: the pre-trained one's weights (its member

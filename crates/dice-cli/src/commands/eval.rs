@@ -7,7 +7,6 @@ use dice_eval::metrics::{MethodScores, score_methods};
 use dice_train::Calibration;
 use serde::Serialize;
 
-use super::plots;
 use crate::cli::{Compute, Eval};
 
 #[derive(Serialize)]
@@ -46,7 +45,9 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let scales = calibration.as_ref().map(|c| &c.scales);
     let rows = score_methods(&errors, truth.as_deref(), &all, scales, &classes)?;
     if let Some(dir) = &args.plots {
-        plots::draw(dir, &data, &all, truth.as_deref())?;
+        let positions: Vec<Option<(f64, f64)>> = data.samples.iter().map(|s| s.position).collect();
+        dice_plot::evaluation_figures(dir, &errors, &positions, &all, truth.as_deref())?;
+        eprintln!("figures written to {}", dir.display());
     }
     if args.json {
         let report = Report {

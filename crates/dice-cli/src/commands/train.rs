@@ -5,15 +5,15 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use dice_train::{Progress, ResumeOverrides, TrainConfig, TrainOutcome};
+use dice_train::{ResumeOverrides, TrainConfig, TrainOutcome};
 
 use crate::backend;
 use crate::cli::{Compute, FineTune, Train, TrainFlags};
-use crate::progress;
+use crate::progress::TrainingProgress;
 
 pub fn train(args: Train, compute: &Compute) -> Result<()> {
     let device = backend::device(compute.backend, compute.threads)?;
-    let mut observer = Observer::default();
+    let mut observer = TrainingProgress::default();
     let outcome = if let Some(dir) = &args.resume {
         let f = &args.flags;
         // Only what does not change the data or the batches may differ from the original run.
@@ -38,7 +38,7 @@ pub fn fine_tune(args: FineTune, compute: &Compute) -> Result<()> {
     let cfg = load_config(&args.config, &args.flags)?;
     let data = super::read_dataset(cfg.data.as_deref().expect("load_config sets it"), &args.flags.data_options)?;
     let tum = super::tum_options(&args.flags.data_options);
-    let mut observer = Observer::default();
+    let mut observer = TrainingProgress::default();
     let outcome = dice_train::fine_tune(&args.model, &cfg, &data, &tum, &args.out, &device, &mut |p| observer.on(p))?;
     report(&outcome);
     Ok(())
@@ -68,68 +68,6 @@ fn load_config(path: &Path, flags: &TrainFlags) -> Result<TrainConfig> {
     }
     cfg.validate().map_err(|m| anyhow::anyhow!("{}: {m}", path.display()))?;
     Ok(cfg)
-}
-
-/// Draws training's progress: a bar per decoding and per epoch, a line per epoch.
-#[derive(Default)]
-struct Observer {
-    bar: Option<indicatif::ProgressBar>,
-    /// The epoch's loss so far: sum and batches.
-    running: (f64, usize),
-}
-
-impl Observer {
-    fn on(&mut self, progress: Progress<'_>) {
-        match progress {
-            Progress::Decoding { frames } => self.bar = Some(progress::bar(frames as u64, "decoding")),
-            Progress::Decoded => self.clear(),
-            Progress::CelloFitted { cello, split } => println!(
-                "CELLO: k = {}, h = {}, w0 = {} ({split} LL {:.4})",
-                cello.k,
-                cello.bandwidth,
-                cello.prior_weight,
-                cello.validation_ll().unwrap_or(f64::NAN)
-            ),
-            Progress::Starting { samples, validation, source } => {
-                eprintln!("training on {samples} samples ({validation} for validation) from {}", source.display())
-            }
-            Progress::Resuming { run } => eprintln!("resuming {}", run.display()),
-            Progress::Member { member, of, seed, resumed_after } => match resumed_after {
-                Some(done) if of > 1 => eprintln!("member {member} of {of}: resuming after epoch {done}"),
-                None if member > 1 => eprintln!("member {member} of {of} (seed {seed})"),
-                _ => {}
-            },
-            Progress::Fit(dice_train::Event::EpochStart { epoch, epochs, batches }) => {
-                self.bar = Some(progress::bar(batches as u64, &format!("epoch {epoch}/{epochs}")));
-                self.running = (0.0, 0);
-            }
-            Progress::Fit(dice_train::Event::Batch { loss }) => {
-                self.running = (self.running.0 + loss, self.running.1 + 1);
-                if let Some(pb) = &self.bar {
-                    pb.set_message(format!("loss {:.4}", self.running.0 / self.running.1 as f64));
-                    pb.inc(1);
-                }
-            }
-            Progress::Fit(dice_train::Event::EpochEnd(row)) => {
-                self.clear();
-                let opt = |v: Option<f64>| v.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
-                eprintln!(
-                    "epoch {:>4}  train NLL {:.4}  val NLL {}  val KLD {}  {:.1} s",
-                    row.epoch,
-                    row.train_nll,
-                    opt(row.val_nll),
-                    opt(row.val_kld),
-                    row.seconds
-                );
-            }
-        }
-    }
-
-    fn clear(&mut self) {
-        if let Some(pb) = self.bar.take() {
-            pb.finish_and_clear();
-        }
-    }
 }
 
 /// The run's outcome, on stdout.
