@@ -75,6 +75,9 @@ ORACLE
 done
 python3 - "$work" "$out" "$out2" "$out3" "$figs" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))" <<'PY'
 import json, os, sys
+def cpu():
+    name = next((l.split(':', 1)[1].strip() for l in open('/proc/cpuinfo') if l.startswith('model name')), 'an unknown CPU')
+    return f"{os.cpu_count()} cores, {name}"
 work, out, out2, out3, figs, n_train, n_test, t_sim, t_train = sys.argv[1:10]
 sets = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic", "Unseen-Dynamic")]
 names = {"dice": "dice", "constant": "constant", "cello": "CELLO"}
@@ -99,7 +102,7 @@ def table(key, fmt, extra=()):
 lines = [
     "# Table I on the simulated visual-odometry sensor",
     "",
-    f"Produced by `scripts/reproduce-paper.sh` on this machine: {n_train} measurements each of the",
+    f"Produced by `scripts/reproduce-paper.sh` on {cpu()}: {n_train} measurements each of the",
     f"static, white-wall and two dynamic sets to train on, {n_test} per test set; one floor.",
     f"Simulation took {t_sim} s, training (configs/vo.json) {t_train} s.",
     "",

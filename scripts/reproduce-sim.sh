@@ -25,7 +25,10 @@ end=$(date +%s.%N)
 mkdir -p results/sim-light-figures
 cp "$work"/plots/*.png results/sim-light-figures/
 python3 - "$work" "$start" "$end" <<'PY'
-import csv, json, sys
+import csv, json, os, sys
+def cpu():
+    name = next((l.split(':', 1)[1].strip() for l in open('/proc/cpuinfo') if l.startswith('model name')), 'an unknown CPU')
+    return f"{os.cpu_count()} cores, {name}"
 work, start, end = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 m = {r["method"]: r for r in json.load(open(f"{work}/eval.json"))["methods"]}
 d, c, o, ce = m["dice"], m["constant"], m["oracle"], m["cello"]
@@ -36,7 +39,7 @@ kld = [float(r["val_kld"]) for r in rows]
 lines = [
     "# Simulated light sensor (Sec. IV): 4000 training, 1000 test samples",
     "",
-    "Produced by `scripts/reproduce-sim.sh` on this machine.",
+    f"Produced by `scripts/reproduce-sim.sh` on {cpu()}.",
     "",
     "```",
     open(f"{work}/table.txt").read().rstrip(),

@@ -37,6 +37,11 @@
 //! # }
 //! ```
 
+/// The README's Rust example, compiled by `cargo test --doc`.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+pub struct ReadmeExamples;
+
 pub mod config;
 pub mod fit;
 pub mod pipeline;

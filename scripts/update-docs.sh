@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Splices generated output into README.md and docs/*.md between their markers,
+# so that no number in the docs is typed by hand. Each marker may stand in any
+# of those files; a marker whose source does not exist is left as it is.
+#   <!-- demo-table -->   from demo/table.txt (scripts/demo.sh)
+#   <!-- sim-results -->  from results/sim-light.md (scripts/reproduce-sim.sh)
+#   <!-- bench-cello -->  from results/bench-cello.txt (scripts/bench-cello.sh)
+#   <!-- bench -->        from results/bench.txt (scripts/bench.sh)
+#   <!-- memory -->       from results/memory.txt (scripts/bench-memory.sh)
+#   <!-- table1 -->, <!-- table2 -->, <!-- table3 -->
+#                         from results/tableN.md, else tableN-quick.md (scripts/reproduce-paper.sh)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python3 - <<'PY'
+import pathlib, re
+
+def code(path):
+    return "```text\n" + path.read_text().rstrip() + "\n```"
+
+def without_title(path):
+    return "\n".join(path.read_text().splitlines()[2:])
+
+sources = {"demo-table": (pathlib.Path("demo/table.txt"), code),
+           "sim-results": (pathlib.Path("results/sim-light.md"), without_title)}
+for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("memory", "memory.txt")]:
+    sources[tag] = (pathlib.Path("results") / name, code)
+for tag in ["table1", "table2", "table3"]:
+    full = pathlib.Path(f"results/{tag}.md")
+    sources[tag] = (full if full.exists() else pathlib.Path(f"results/{tag}-quick.md"), without_title)
+
+found = set()
+for doc in [pathlib.Path("README.md"), *sorted(pathlib.Path("docs").glob("*.md"))]:
+    text = doc.read_text()
+    for tag, (path, body) in sources.items():
+        pattern = re.compile(rf"(<!-- {tag} -->\n).*?(<!-- /{tag} -->)", re.S)
+        if pattern.search(text):
+            found.add(tag)
+            if path.exists():
+                text = pattern.sub(lambda m: m.group(1) + body(path).rstrip() + "\n" + m.group(2), text)
+    doc.write_text(text)
+missing = sorted(set(sources) - found)
+if missing:
+    raise SystemExit(f"no <!-- TAG --> markers for {', '.join(missing)} in README.md or docs/")
+PY
