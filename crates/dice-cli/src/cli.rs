@@ -187,18 +187,8 @@ pub struct FineTune {
 
 #[derive(Args, Debug)]
 pub struct Eval {
-    /// Run directory of the trained model.
-    #[arg(long)]
-    pub model: PathBuf,
-    /// Data set to score on.
-    #[arg(long)]
-    pub data: PathBuf,
-    /// Baselines, comma-separated: constant, cello, oracle, file:PATH.
-    #[arg(long, value_delimiter = ',')]
-    pub baseline: Vec<String>,
-    /// Print JSON instead of the table.
-    #[arg(long)]
-    pub json: bool,
+    #[command(flatten)]
+    pub scoring: Scoring,
     /// Also report each method's LL after scaling its covariances by the one factor
     /// that maximises the LL on the run's validation split (fitted at training time).
     #[arg(long)]
@@ -207,11 +197,6 @@ pub struct Eval {
     /// histograms, and covariance ellipses for p = 2.
     #[arg(long)]
     pub plots: Option<PathBuf>,
-    /// Also apply the familiarity guard: frames unlike the training set (in the
-    /// network's features, calibrated on the validation split) get covariances
-    /// widened toward the constant one; reported as the method `dice+guard`.
-    #[arg(long)]
-    pub guard: bool,
     /// Also score each class of frames on its own: the classes are the values of
     /// this column of labels.csv (`dice simulate vo` writes `class`: clean, blank, occluded).
     #[arg(long, value_name = "COLUMN")]
@@ -220,39 +205,20 @@ pub struct Eval {
     /// `dice#1` … `dice#M`: what the ensemble gains over its members.
     #[arg(long)]
     pub each_member: bool,
-    /// Frames per network batch.
-    #[arg(long, default_value_t = 256)]
-    pub batch_size: usize,
     #[command(flatten)]
     pub data_options: DataOptions,
 }
 
 #[derive(Args, Debug)]
 pub struct Trajectory {
-    /// Run directory of the trained model.
-    #[arg(long)]
-    pub model: PathBuf,
-    /// A TUM sequence (rgb.txt, groundtruth.txt, estimate.txt) whose estimate is the
-    /// chained odometry; `dice simulate vo` writes one in OUT/tum.
-    #[arg(long)]
-    pub data: PathBuf,
-    /// Baselines, comma-separated: constant, cello, file:PATH (dice is always included).
-    #[arg(long, value_delimiter = ',')]
-    pub baseline: Vec<String>,
-    /// Also apply the familiarity guard: frames unlike the training set (in the
-    /// network's features, calibrated on the validation split) get covariances
-    /// widened toward the constant one; reported as the method `dice+guard`.
-    #[arg(long)]
-    pub guard: bool,
+    #[command(flatten)]
+    pub scoring: Scoring,
     /// Standard deviation of the loop closure's position, metres (S = diag(σ², σ², σ_yaw²)).
     #[arg(long, default_value_t = 0.001)]
     pub closure_sigma: f64,
     /// Standard deviation of the loop closure's yaw, radians.
     #[arg(long, default_value_t = 0.001)]
     pub closure_sigma_yaw: f64,
-    /// Print JSON instead of the table.
-    #[arg(long)]
-    pub json: bool,
     /// Draw the loop-closed trajectories over the ground truth into this PNG (Fig. 7).
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -260,9 +226,6 @@ pub struct Trajectory {
     /// (METHOD.txt) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Frames per network batch.
-    #[arg(long, default_value_t = 256)]
-    pub batch_size: usize,
     /// Largest timestamp difference for an association, seconds.
     #[arg(long, default_value_t = 0.02)]
     pub max_time_difference: f64,
@@ -273,23 +236,51 @@ pub struct Trajectory {
 
 #[derive(Args, Debug)]
 pub struct Predict {
-    /// Run directory of the trained model.
-    #[arg(long)]
-    pub model: PathBuf,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// Data sets (labels.csv or rgb.txt), folders (every image under them) or image files.
     #[arg(required = true)]
     pub paths: Vec<PathBuf>,
     /// Write the CSV to this file (atomically) instead of stdout.
     #[arg(long, short)]
     pub output: Option<PathBuf>,
-    /// Apply the familiarity guard: frames unlike the training set get covariances
-    /// widened toward the constant one, and a `familiarity` column φ is written
+    #[command(flatten)]
+    pub data_options: DataOptions,
+}
+
+/// The trained run that `eval`, `trajectory` and `predict` predict with.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Run directory of the trained model.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Apply the familiarity guard: frames unlike the training set (in the
+    /// network's features, calibrated on the validation split) get covariances
+    /// widened toward the constant one. `eval` and `trajectory` report them as the
+    /// method `dice+guard`; `predict` writes them with a `familiarity` column φ
     /// (φ ≥ 1: as the network predicts; fully the fallback at φ ≤ 0.5).
     #[arg(long)]
     pub guard: bool,
     /// Frames per network batch.
     #[arg(long, default_value_t = 256)]
     pub batch_size: usize,
+}
+
+/// What `eval` and `trajectory` score: a run's covariances and the baselines' on one data set.
+#[derive(Args, Debug)]
+pub struct Scoring {
     #[command(flatten)]
-    pub data_options: DataOptions,
+    pub run: RunArgs,
+    /// The data set to score on (`trajectory`: a TUM sequence, rgb.txt, groundtruth.txt
+    /// and estimate.txt, whose estimate is the chained odometry; `dice simulate vo`
+    /// writes one in OUT/tum).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Baselines beside dice, comma-separated: constant, cello, oracle (where the
+    /// data has true covariances), file:PATH (a covariance CSV).
+    #[arg(long, value_delimiter = ',')]
+    pub baseline: Vec<String>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }

@@ -34,7 +34,7 @@ use dice_model::ldl::{ldl_nll, ldl_nll_loss};
 use nalgebra::DMatrix;
 
 use crate::config::MirrorSigns;
-use crate::run::{Checkpoints, TrainState};
+use crate::run::{TrainState, save_checkpoint};
 use crate::{TrainConfig, TrainError};
 use dice_data::run::{MetricsRow, RunDir};
 
@@ -208,7 +208,7 @@ pub fn fit(
         let row = MetricsRow { epoch, train_nll, val_nll, val_kld, seconds: started.elapsed().as_secs_f64() };
         state.rows.push(row.clone());
         state.epochs_done = epoch;
-        run.save_checkpoint(&net, &optim, &mut state, improved)?;
+        save_checkpoint(run, &net, &optim, &mut state, improved)?;
         run.write_metrics(&state.rows)?;
         on(Event::EpochEnd(&row));
     }

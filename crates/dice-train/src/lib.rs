@@ -20,14 +20,15 @@
 //! # let out = tempfile::tempdir()?;
 //! use burn::tensor::Device;
 //! use dice_data::{dataset::read_dataset, tum::TumOptions};
-//! use dice_train::{Predictor, TrainConfig};
+//! use dice_train::{Job, Predictor, TrainConfig};
 //!
 //! let device = Device::flex();
 //! let mut config = TrainConfig::load(&root.join("configs/light.json"))?;
 //! config.epochs = 2;
 //! let data = read_dataset(&root.join("data-fixtures/light-train"), &TumOptions::default())?;
 //! let run = out.path().join("run");
-//! dice_train::train(&config, &data, &TumOptions::default(), &run, &device, &mut |_progress| {})?;
+//! let job = Job { config: &config, data: &data, tum: &TumOptions::default(), out: &run };
+//! dice_train::train(job, &device, &mut |_progress| {})?;
 //!
 //! let predictor = Predictor::open(&run, &device)?.with_guard()?;
 //! let r = predictor.predict_file(&root.join("data-fixtures/light-test/frames/000000.png"))?;
@@ -51,7 +52,7 @@ pub mod run;
 pub use config::{GuardConfig, LearningRateSchedule, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
 pub use dice_data::run::{MetricsRow, RunDir};
 pub use fit::{Event, fit};
-pub use pipeline::{MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
+pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
 pub use predictor::{Calibration, Covariances, Predictor};
 
 /// What can go wrong training.

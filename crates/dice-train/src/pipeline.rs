@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::fit::{Event, FitData};
 use crate::predictor::{Calibration, DEFAULT_BATCH, frame_features, load_cello};
-use crate::run::{Checkpoints, TrainState};
+use crate::run::{TrainState, load_checkpoint};
 use crate::{GuardConfig, RunDir, TrainConfig, TrainError, ValidationSplit};
 
 /// What training reports as it goes.
@@ -153,33 +153,33 @@ pub struct ResumeOverrides {
 /// The callback training reports to.
 pub type Observer<'o> = &'o mut dyn FnMut(Progress<'_>);
 
-/// Trains `cfg` on `data` (read from `cfg.data` with `tum`) into the new run directory `out`.
-pub fn train(
-    cfg: &TrainConfig,
-    data: &Dataset,
-    tum: &TumOptions,
-    out: &Path,
-    device: &Device,
-    observe: Observer,
-) -> Result<TrainOutcome, TrainError> {
+/// What a new run is made from.
+#[derive(Clone, Copy)]
+pub struct Job<'a> {
+    /// The training config; its `data` names where `data` was read from (for `--resume`).
+    pub config: &'a TrainConfig,
+    /// The data set.
+    pub data: &'a Dataset,
+    /// How a TUM sequence was read (kept in `run.json`).
+    pub tum: &'a TumOptions,
+    /// The new run directory.
+    pub out: &'a Path,
+}
+
+/// Trains `job.config` on `job.data` into the new run directory `job.out`.
+pub fn train(job: Job, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
+    let Job { config: cfg, data, tum, out } = job;
     let (train_idx, _) = cfg.member_split(1, data.len());
     let meta = ModelMeta::new(cfg.network.clone(), error_scale(data, &train_idx))
-        .map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("training on it: {e}"))))?;
+        .map_err(|e| FileError::File(data.source.clone(), format!("training on it: {e}")))?;
     start_run(cfg, data, meta, out, RunInfo::new(tum, None), None, device, observe)
 }
 
-/// Trains on `data` from the weights of the run `pretrained` into the new run
-/// `out`: the pre-trained run fixes the architecture and the error scaling, and
+/// Trains on `job.data` from the weights of the run `pretrained` into the new run
+/// `job.out`: the pre-trained run fixes the architecture and the error scaling, and
 /// stays untouched.
-pub fn fine_tune(
-    pretrained: &Path,
-    cfg: &TrainConfig,
-    data: &Dataset,
-    tum: &TumOptions,
-    out: &Path,
-    device: &Device,
-    observe: Observer,
-) -> Result<TrainOutcome, TrainError> {
+pub fn fine_tune(pretrained: &Path, job: Job, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
+    let Job { config: cfg, data, tum, out } = job;
     let old = RunDir::open(pretrained)?;
     let model = TrainedModel::load(&old.path, device)?;
     if data.p != model.meta.p {
@@ -482,7 +482,7 @@ fn train_members(
         let member = run.member(m);
         let optim = cfg.optimizer.build(cfg.gradient_clip_norm);
         let (net, optim, state) = if member.file("checkpoint.json").exists() {
-            let (net, optim, state) = member.load_checkpoint(DiceNet::new(&meta.network, meta.p, &ad), optim)?;
+            let (net, optim, state) = load_checkpoint(&member, DiceNet::new(&meta.network, meta.p, &ad), optim)?;
             let resumed_after = Some(state.epochs_done);
             observe(Progress::Member { member: m, of: cfg.ensemble, seed: member_cfg.seed, resumed_after });
             (net, optim, state)

@@ -1,7 +1,7 @@
 //! Checkpoints of a run directory ([`dice_data::run::RunDir`]): the state after
 //! each complete epoch (`checkpoint.json`, [`TrainState`]), the network's and
 //! optimiser's weights beside it, and the publication of the best model, in an
-//! order that survives a kill at any moment ([`Checkpoints::save_checkpoint`]).
+//! order that survives a kill at any moment ([`save_checkpoint`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -43,103 +43,80 @@ impl TrainState {
     }
 }
 
-/// A run directory's checkpoints.
-pub trait Checkpoints {
-    /// Saves the checkpoint of the epoch just completed, then publishes its best model
-    /// (the order is in the implementation's docs).
-    fn save_checkpoint(
-        &self,
-        net: &DiceNet,
-        optim: &ModuleOptimizer,
-        state: &mut TrainState,
-        improved: bool,
-    ) -> Result<(), TrainError>;
-
-    /// Loads the last checkpoint into `net` and `optim` and repairs what a kill
-    /// after it left unfinished.
-    fn load_checkpoint(
-        &self,
-        net: DiceNet,
-        optim: ModuleOptimizer,
-    ) -> Result<(DiceNet, ModuleOptimizer, TrainState), TrainError>;
-}
-
-impl Checkpoints for RunDir {
-    /// Saves the checkpoint of the epoch just completed, then publishes its best model.
-    ///
-    /// Order (each step atomic, so a kill between any two leaves a consistent run):
-    /// 1. `checkpoint-NNNNNN/` gets `weights.bpk`, `optimizer.bpk` and `best.bpk` (the
-    ///    best weights so far: `net` if this epoch `improved`, else the previous
-    ///    checkpoint's, hard-linked);
-    /// 2. `checkpoint.json` is renamed into place: the commit point;
-    /// 3. `model.bpk` is made a copy of `best.bpk` and recorded in the manifest
-    ///    ([`publish_best`], repeated on resume should a kill interrupt it);
-    /// 4. older checkpoint directories are removed.
-    ///
-    /// `metrics.csv` is rewritten after it (and again on resume).
-    ///
-    /// A failed write (a full disk) removes the half-made directory and leaves the
-    /// previous checkpoint and model as they were.
-    fn save_checkpoint(
-        &self,
-        net: &DiceNet,
-        optim: &ModuleOptimizer,
-        state: &mut TrainState,
-        improved: bool,
-    ) -> Result<(), TrainError> {
-        let name = format!("checkpoint-{:06}", state.epochs_done);
-        let dir = self.file(&name);
-        let previous_best = state.checkpoint_dir.as_ref().map(|d| self.file(d).join("best.bpk"));
-        let written = write_checkpoint_files(&dir, net, optim, improved, previous_best.as_deref());
-        let digests = match written {
-            Ok(d) => d,
-            Err(e) => {
-                let _ = std::fs::remove_dir_all(&dir);
-                return Err(e);
-            }
-        };
-        let mut next = state.clone();
-        next.checkpoint_dir = Some(name);
-        next.checkpoint_sha256 = digests;
-        self.write_json_unrecorded("checkpoint.json", &next)?;
-        *state = next;
-        crash_point("checkpoint:committed");
-        publish_best(self, state)?;
-        remove_stale_files(self, state);
-        Ok(())
-    }
-
-    /// Loads the last checkpoint into `net` and `optim` and repairs what a kill
-    /// after it left unfinished (publishing its best model, rewriting
-    /// `metrics.csv`, removing stale files).
-    fn load_checkpoint(
-        &self,
-        net: DiceNet,
-        optim: ModuleOptimizer,
-    ) -> Result<(DiceNet, ModuleOptimizer, TrainState), TrainError> {
-        let state: TrainState = self.read_json("checkpoint.json")?;
-        let dir = self.file(state.checkpoint_dir.as_deref().unwrap_or_default());
-        for (f, sha) in &state.checkpoint_sha256 {
-            if file_digest(&dir.join(f))?.0 != *sha {
-                return Err(TrainError::File(FileError::File(
-                    dir.join(f),
-                    "checksum mismatch with checkpoint.json: the checkpoint is corrupt".into(),
-                )));
-            }
+/// Saves the checkpoint of the epoch just completed, then publishes its best model.
+///
+/// Order (each step atomic, so a kill between any two leaves a consistent run):
+/// 1. `checkpoint-NNNNNN/` gets `weights.bpk`, `optimizer.bpk` and `best.bpk` (the
+///    best weights so far: `net` if this epoch `improved`, else the previous
+///    checkpoint's, hard-linked);
+/// 2. `checkpoint.json` is renamed into place: the commit point;
+/// 3. `model.bpk` is made a copy of `best.bpk` and recorded in the manifest
+///    ([`publish_best`], repeated on resume should a kill interrupt it);
+/// 4. older checkpoint directories are removed.
+///
+/// `metrics.csv` is rewritten after it (and again on resume).
+///
+/// A failed write (a full disk) removes the half-made directory and leaves the
+/// previous checkpoint and model as they were.
+pub fn save_checkpoint(
+    run: &RunDir,
+    net: &DiceNet,
+    optim: &ModuleOptimizer,
+    state: &mut TrainState,
+    improved: bool,
+) -> Result<(), TrainError> {
+    let name = format!("checkpoint-{:06}", state.epochs_done);
+    let dir = run.file(&name);
+    let previous_best = state.checkpoint_dir.as_ref().map(|d| run.file(d).join("best.bpk"));
+    let written = write_checkpoint_files(&dir, net, optim, improved, previous_best.as_deref());
+    let digests = match written {
+        Ok(d) => d,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&dir);
+            return Err(e);
         }
-        let net = load_weights(net, &dir.join("weights.bpk"))?;
-        let opt_path = dir.join("optimizer.bpk");
-        let optim = optim.load(&opt_path).map_err(|e| {
-            TrainError::File(FileError::File(opt_path.clone(), format!("cannot load the optimiser state: {e:?}")))
-        })?;
-        publish_best(self, &state)?;
-        self.write_metrics(&state.rows)?;
-        remove_stale_files(self, &state);
-        Ok((net, optim, state))
-    }
+    };
+    let mut next = state.clone();
+    next.checkpoint_dir = Some(name);
+    next.checkpoint_sha256 = digests;
+    run.write_json_unrecorded("checkpoint.json", &next)?;
+    *state = next;
+    crash_point("checkpoint:committed");
+    publish_best(run, state)?;
+    remove_stale_files(run, state);
+    Ok(())
 }
 
-/// Step 1 of [`Checkpoints::save_checkpoint`]: the checkpoint's files and their SHA-256.
+/// Loads the last checkpoint into `net` and `optim` and repairs what a kill
+/// after it left unfinished (publishing its best model, rewriting
+/// `metrics.csv`, removing stale files).
+pub fn load_checkpoint(
+    run: &RunDir,
+    net: DiceNet,
+    optim: ModuleOptimizer,
+) -> Result<(DiceNet, ModuleOptimizer, TrainState), TrainError> {
+    let state: TrainState = run.read_json("checkpoint.json")?;
+    let dir = run.file(state.checkpoint_dir.as_deref().unwrap_or_default());
+    for (f, sha) in &state.checkpoint_sha256 {
+        if file_digest(&dir.join(f))?.0 != *sha {
+            return Err(TrainError::File(FileError::File(
+                dir.join(f),
+                "checksum mismatch with checkpoint.json: the checkpoint is corrupt".into(),
+            )));
+        }
+    }
+    let net = load_weights(net, &dir.join("weights.bpk"))?;
+    let opt_path = dir.join("optimizer.bpk");
+    let optim = optim.load(&opt_path).map_err(|e| {
+        TrainError::File(FileError::File(opt_path.clone(), format!("cannot load the optimiser state: {e:?}")))
+    })?;
+    publish_best(run, &state)?;
+    run.write_metrics(&state.rows)?;
+    remove_stale_files(run, &state);
+    Ok((net, optim, state))
+}
+
+/// Step 1 of [`save_checkpoint`]: the checkpoint's files and their SHA-256.
 fn write_checkpoint_files(
     dir: &Path,
     net: &DiceNet,

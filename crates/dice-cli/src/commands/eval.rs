@@ -18,9 +18,9 @@ struct Report {
 }
 
 pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
-    let methods = super::parse_methods(&args.baseline)?;
-    let predictor = super::open_predictor(&args.model, args.guard, compute)?;
-    let data = super::read_dataset(&args.data, &args.data_options)?;
+    let methods = super::parse_methods(&args.scoring.baseline)?;
+    let predictor = super::open_predictor(&args.scoring.run, compute)?;
+    let data = super::read_dataset(&args.scoring.data, &args.data_options)?;
     predictor.check_dimension(&data)?;
     let truth = data.true_covariances();
     let errors = data.errors();
@@ -32,11 +32,11 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
         }
     }
 
-    let mut all = predictor.method_covariances(&data, &methods, args.batch_size)?;
+    let mut all = predictor.method_covariances(&data, &methods, args.scoring.run.batch_size)?;
     if args.each_member {
         for m in 1..=predictor.model().meta.ensemble {
             let member = predictor.member(m).expect("m is a member");
-            let (_, covs) = member.method_covariances(&data, &[], args.batch_size)?.swap_remove(0);
+            let (_, covs) = member.method_covariances(&data, &[], args.scoring.run.batch_size)?.swap_remove(0);
             all.push((format!("dice#{m}"), covs));
         }
     }
@@ -49,7 +49,7 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
         dice_plot::evaluation_figures(dir, &errors, &positions, &all, truth.as_deref())?;
         eprintln!("figures written to {}", dir.display());
     }
-    if args.json {
+    if args.scoring.json {
         let report = Report {
             model: predictor.run().path.display().to_string(),
             data: data.source.display().to_string(),

@@ -17,7 +17,7 @@ use dice_eval::baseline::Method;
 use dice_train::Predictor;
 
 use crate::backend;
-use crate::cli::{Cli, Command, Compute, DataOptions, Simulate};
+use crate::cli::{Cli, Command, Compute, DataOptions, RunArgs, Simulate};
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -47,10 +47,10 @@ fn read_dataset(path: &Path, o: &DataOptions) -> Result<Dataset> {
     Ok(dice_data::dataset::read_dataset(path, &tum_options(o))?)
 }
 
-/// Opens the run `model` on the flags' device, with its guard when `guard`.
-fn open_predictor(model: &Path, guard: bool, compute: &Compute) -> Result<Predictor> {
+/// Opens the run `--model` on the flags' device, with its guard with `--guard`.
+fn open_predictor(run: &RunArgs, compute: &Compute) -> Result<Predictor> {
     let device = backend::device(compute.backend, compute.threads)?;
-    Ok(Predictor::open(model, &device)?.with_guard_if(guard)?)
+    Ok(Predictor::open(&run.model, &device)?.with_guard_if(run.guard)?)
 }
 
 /// The baselines named by `--baseline` (empty names skipped).

@@ -36,7 +36,7 @@ fn frames_of(path: &Path, args: &Predict) -> Result<Dataset> {
 }
 
 pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
-    let predictor = super::open_predictor(&args.model, args.guard, compute)?;
+    let predictor = super::open_predictor(&args.run, compute)?;
     let sets = args.paths.iter().map(|p| frames_of(p, &args)).collect::<Result<Vec<_>>>()?;
     let total: usize = sets.iter().map(Dataset::len).sum();
     let write_all = |out: &mut dyn Write| -> Result<()> {
@@ -44,7 +44,7 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
         let mut csv = CovarianceWriter::with_extra(out, predictor.p(), extra)?;
         let pb = progress::bar(total as u64, "predicting");
         for set in &sets {
-            predict_into(&predictor, set, args.batch_size, &mut csv, &pb)?;
+            predict_into(&predictor, set, args.run.batch_size, &mut csv, &pb)?;
         }
         pb.finish_and_clear();
         csv.finish()?;

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use dice_train::{ResumeOverrides, TrainConfig, TrainOutcome};
+use dice_train::{Job, ResumeOverrides, TrainConfig, TrainOutcome};
 
 use crate::backend;
 use crate::cli::{Compute, FineTune, Train, TrainFlags};
@@ -27,7 +27,8 @@ pub fn train(args: Train, compute: &Compute) -> Result<()> {
         let cfg = load_config(config, &args.flags)?;
         let data = super::read_dataset(cfg.data.as_deref().expect("load_config sets it"), &args.flags.data_options)?;
         let tum = super::tum_options(&args.flags.data_options);
-        dice_train::train(&cfg, &data, &tum, &args.out, &device, &mut |p| observer.on(p))?
+        let job = Job { config: &cfg, data: &data, tum: &tum, out: &args.out };
+        dice_train::train(job, &device, &mut |p| observer.on(p))?
     };
     report(&outcome);
     Ok(())
@@ -39,7 +40,8 @@ pub fn fine_tune(args: FineTune, compute: &Compute) -> Result<()> {
     let data = super::read_dataset(cfg.data.as_deref().expect("load_config sets it"), &args.flags.data_options)?;
     let tum = super::tum_options(&args.flags.data_options);
     let mut observer = TrainingProgress::default();
-    let outcome = dice_train::fine_tune(&args.model, &cfg, &data, &tum, &args.out, &device, &mut |p| observer.on(p))?;
+    let job = Job { config: &cfg, data: &data, tum: &tum, out: &args.out };
+    let outcome = dice_train::fine_tune(&args.model, job, &device, &mut |p| observer.on(p))?;
     report(&outcome);
     Ok(())
 }

@@ -34,15 +34,15 @@ struct Report<'a> {
 }
 
 pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
-    let methods = super::parse_methods(&args.baseline)?;
+    let methods = super::parse_methods(&args.scoring.baseline)?;
     if !(args.closure_sigma > 0.0 && args.closure_sigma_yaw > 0.0) {
         bail!("--closure-sigma and --closure-sigma-yaw must be positive");
     }
-    let predictor = super::open_predictor(&args.model, args.guard, compute)?;
-    if !args.data.join("rgb.txt").is_file() {
+    let predictor = super::open_predictor(&args.scoring.run, compute)?;
+    if !args.scoring.data.join("rgb.txt").is_file() {
         bail!(
             "{}: no rgb.txt; `dice trajectory` needs a TUM sequence (rgb.txt, groundtruth.txt, estimate.txt), as `dice simulate vo` writes in OUT/tum",
-            args.data.display()
+            args.scoring.data.display()
         );
     }
     let options = TumOptions {
@@ -50,9 +50,9 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
         motion: MotionError::Planar,
         estimate: args.estimate.clone(),
     };
-    let track = read_planar_track(&args.data, &options)?;
+    let track = read_planar_track(&args.scoring.data, &options)?;
     predictor.check_dimension(&track.data)?;
-    let covs = predictor.method_covariances(&track.data, &methods, args.batch_size)?;
+    let covs = predictor.method_covariances(&track.data, &methods, args.scoring.run.batch_size)?;
     let sigma = [args.closure_sigma, args.closure_sigma, args.closure_sigma_yaw];
     let (closure, loops) = close_loops(&track.truth, &track.estimate, sigma, &covs)?;
 
@@ -62,12 +62,12 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     if let Some(path) = &args.plot {
         let xy = |poses: &[Pose2]| poses.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
         let series: Vec<(String, Vec<(f64, f64)>)> = loops.iter().map(|l| (l.method.clone(), xy(&l.poses))).collect();
-        let title = format!("Loop-closed trajectories, {}", args.data.display());
+        let title = format!("Loop-closed trajectories, {}", args.scoring.data.display());
         dice_plot::trajectories(path, &title, &xy(&track.truth), &series)?;
     }
     let rows: Vec<Row> =
         loops.iter().map(|l| Row { method: &l.method, errors: &l.errors, iterations: l.iterations }).collect();
-    if args.json {
+    if args.scoring.json {
         let report = Report {
             model: predictor.run().path.display().to_string(),
             data: track.data.source.display().to_string(),
