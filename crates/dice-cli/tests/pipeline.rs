@@ -462,6 +462,45 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     assert!(err.contains("no rgb.txt") && err.contains("OUT/tum"), "{err}");
 }
 
+#[test]
+fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("vo");
+    ok(&["simulate", "vo", "--out", s(&data), "--scenario", "white-wall", "--n", "60", "--seed", "5"]);
+    // No validation split: the training split is the whole data set, so the factor is
+    // c = (1/Np) Σ eᵀR⁻¹e over it, which the raw bound's NEES gives independently.
+    let cfg = tiny_config(tmp.path(), 1);
+    let text =
+        std::fs::read_to_string(&cfg).unwrap().replace("\"validation_fraction\": 0.2", "\"validation_fraction\": 0.0");
+    std::fs::write(&cfg, text).unwrap();
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&run)]);
+    let raw = format!("file:{}", s(&data.join("cramer-rao.csv")));
+    let json =
+        ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", &format!("{raw},cramer-rao"), "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let (raw, scaled) = (&report["methods"][1], &report["methods"][2]);
+    assert_eq!(scaled["method"], "cramer-rao");
+    let factor: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("cramer-rao.json")).unwrap()).unwrap();
+    let c = factor["scale"].as_f64().unwrap();
+    let (nees, ll) = (raw["nees"].as_f64().unwrap(), raw["ll"].as_f64().unwrap());
+    assert!((c - nees / 3.0).abs() < 1e-9 * c, "c = {c}, raw NEES / p = {}", nees / 3.0);
+    assert!(c > 1.0, "the bound is a lower bound: {c}");
+    // Under c·R: NEES = p, and LL = LL_raw − ½p ln c + ½ NEES_raw (1 − 1/c).
+    assert!((scaled["nees"].as_f64().unwrap() - 3.0).abs() < 1e-9);
+    let want = ll - 1.5 * c.ln() + 0.5 * nees * (1.0 - 1.0 / c);
+    assert!((scaled["ll"].as_f64().unwrap() - want).abs() < 1e-9 * want.abs(), "{} vs {want}", scaled["ll"]);
+    // A run whose training data had no bound says so.
+    let (bound, aside) = (data.join("cramer-rao.csv"), tmp.path().join("cramer-rao.csv"));
+    std::fs::rename(&bound, &aside).unwrap();
+    let plain = tmp.path().join("plain");
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&plain)]);
+    std::fs::rename(&aside, &bound).unwrap();
+    let err = fails(&["eval", "--model", s(&plain), "--data", s(&data), "--baseline", "cramer-rao"]);
+    assert!(err.contains("no cramer-rao.json"), "{err}");
+}
+
 /// The familiarity column and covariances of `dice predict --guard` output, by frame.
 fn guarded_rows(csv: &str) -> std::collections::BTreeMap<String, (Vec<f64>, f64)> {
     assert_eq!(csv.lines().next().unwrap(), "frame,cov_0_0,cov_0_1,cov_1_1,familiarity");

@@ -6,6 +6,10 @@
 //! - `cello`: CELLO's kernel estimate over the training errors ([`crate::cello`]),
 //!   fitted at training time and kept in the run directory;
 //! - `oracle`: the labels' true covariance (simulation only), the upper bound;
+//! - `cramer-rao`: the sensor's own Cramér–Rao bound (the data set's
+//!   `cramer-rao.csv`) times the one factor fitted on the training split (the
+//!   paper's "empirically determined factor": the bound is a lower bound), kept
+//!   in the run directory as `cramer-rao.json`;
 //! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
 
 use std::path::PathBuf;
@@ -28,6 +32,8 @@ pub enum Method {
     Cello,
     /// The true covariance of the labels.
     Oracle,
+    /// The data set's own Cramér–Rao covariances times the run's fitted factor.
+    CramerRao,
     /// Covariances read from a CSV file.
     File(PathBuf),
 }
@@ -39,9 +45,10 @@ impl Method {
             "constant" => Ok(Method::Constant),
             "oracle" => Ok(Method::Oracle),
             "cello" => Ok(Method::Cello),
+            "cramer-rao" => Ok(Method::CramerRao),
             t => match t.strip_prefix("file:") {
                 Some(p) if !p.is_empty() => Ok(Method::File(PathBuf::from(p))),
-                _ => Err(format!("unknown baseline `{t}`: expected constant, cello, oracle or file:PATH")),
+                _ => Err(format!("unknown baseline `{t}`: expected constant, cello, oracle, cramer-rao or file:PATH")),
             },
         }
     }
@@ -52,6 +59,7 @@ impl Method {
             Method::Constant => "constant".into(),
             Method::Cello => "cello".into(),
             Method::Oracle => "oracle".into(),
+            Method::CramerRao => "cramer-rao".into(),
             Method::File(p) => format!("file:{}", p.display()),
         }
     }
@@ -92,6 +100,18 @@ impl ConstantBaseline {
     pub fn matrix(&self) -> DMatrix<f64> {
         from_upper_triangle(&self.cov, self.p)
     }
+}
+
+/// The factor applied to a sensor's Cramér–Rao covariances, as stored in
+/// `cramer-rao.json`: c = [`fit_scale`] of the training split's errors under
+/// their bounds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CramerRaoScale {
+    /// The factor c.
+    pub scale: f64,
+    /// The training samples it was fitted on.
+    pub n: usize,
 }
 
 /// The scalar c that maximises the mean log-likelihood of `errors` under the

@@ -7,7 +7,8 @@
 //!   at 0.68, 0.95 and 0.99 (equal to those levels for a calibrated model);
 //! - worst-decile LL: the mean of the lowest tenth of the per-sample LLs, where
 //!   over-confidence shows;
-//! - Spearman: the rank correlation of tr R_i with ‖e_i‖² (Fig. 6: do larger
+//! - Spearman: the rank correlation of ln|R_i| with e_iᵀM⁻¹e_i, M = (1/n) Σ e eᵀ the
+//!   errors' second moment, both free of units (Fig. 6: do larger
 //!   predicted covariances go with larger errors?), undefined for a constant.
 
 use std::collections::BTreeMap;
@@ -36,7 +37,8 @@ pub struct Scores {
     pub coverage: [f64; 3],
     /// Mean LL of the worst tenth of the samples (at least one).
     pub ll_worst_decile: f64,
-    /// Spearman's rank correlation of tr R_i with ‖e_i‖²; `None` where either is constant.
+    /// Spearman's rank correlation of ln|R_i| with e_iᵀM⁻¹e_i (M the errors' second
+    /// moment): unit-free; `None` where either is constant.
     pub spearman: Option<f64>,
     /// Number of samples.
     pub n: usize,
@@ -82,17 +84,49 @@ pub fn score(
     let ll = lls.iter().sum::<f64>() / n as f64;
     lls.sort_by(f64::total_cmp);
     let worst = n.div_ceil(10);
-    let traces: Vec<f64> = covs.iter().map(|r| r.trace()).collect();
-    let squared: Vec<f64> = errors.iter().map(|e| e.iter().map(|v| v * v).sum()).collect();
+    let log_dets: Vec<f64> = log_determinants(covs);
+    let sizes = whitened_sizes(errors);
     Ok(Scores {
         ll,
         kld,
         nees: nees / n as f64,
         coverage: inside.map(|c| c as f64 / n as f64),
         ll_worst_decile: lls[..worst].iter().sum::<f64>() / worst as f64,
-        spearman: spearman(&traces, &squared),
+        spearman: sizes.and_then(|m| spearman(&log_dets, &m)),
         n,
     })
+}
+
+/// ln|R_i| of each covariance (by Cholesky; NaN where not positive definite,
+/// which [`score`] has refused before).
+fn log_determinants(covs: &[DMatrix<f64>]) -> Vec<f64> {
+    covs.iter()
+        .map(|r| {
+            r.clone().cholesky().map_or(f64::NAN, |c| 2.0 * c.l_dirty().diagonal().iter().map(|v| v.ln()).sum::<f64>())
+        })
+        .collect()
+}
+
+/// e_iᵀ M⁻¹ e_i with M = (1/n) Σ e eᵀ, the second moment of the errors scored: the
+/// size of each error free of units (the same for any rescaling of a component).
+/// `None` when M is singular (a component that is always zero).
+fn whitened_sizes(errors: &[Vec<f64>]) -> Option<Vec<f64>> {
+    let p = errors.first()?.len();
+    let mut m = DMatrix::zeros(p, p);
+    for e in errors {
+        let v = nalgebra::DVector::from_row_slice(e);
+        m += &v * v.transpose();
+    }
+    let ch = (m / errors.len() as f64).cholesky()?;
+    Some(
+        errors
+            .iter()
+            .map(|e| {
+                let v = nalgebra::DVector::from_row_slice(e);
+                v.dot(&ch.solve(&v))
+            })
+            .collect(),
+    )
 }
 
 /// Ranks 1..n of `v`, ties given their mean rank.
@@ -215,6 +249,48 @@ mod tests {
             assert!((c - l).abs() < 0.01, "{c} vs {l}");
         }
         assert!(s.kld.unwrap().abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_rank_correlation_is_free_of_units_and_matches_dense_formulas() {
+        // Covariances whose size and shape vary, errors drawn from them.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let n = 300;
+        let (mut errors, mut covs) = (Vec::new(), Vec::new());
+        for i in 0..n {
+            let a = 1.0 + (i % 17) as f64;
+            // Size a, and a shape that turns with i.
+            let c = 0.8 * ((i % 5) as f64 / 4.0 - 0.5);
+            let r = DMatrix::from_row_slice(2, 2, &[a * 1e-6, a * c * 2e-5, a * c * 2e-5, a * 4e-4]);
+            let l = r.clone().cholesky().unwrap().l();
+            let z = nalgebra::DVector::from_fn(2, |_, _| StandardNormal.sample(&mut rng));
+            errors.push((&l * z).as_slice().to_vec());
+            covs.push(r);
+        }
+        let rho = score(&errors, &covs, None).unwrap().spearman.unwrap();
+        // Independently: dense determinants and the dense inverse of the second moment.
+        let m = errors.iter().fold(DMatrix::zeros(2, 2), |m, e| {
+            let v = nalgebra::DVector::from_row_slice(e);
+            m + &v * v.transpose()
+        }) / n as f64;
+        let m_inv = m.try_inverse().unwrap();
+        let sizes: Vec<f64> = errors
+            .iter()
+            .map(|e| {
+                let v = nalgebra::DVector::from_row_slice(e);
+                (v.transpose() * &m_inv * &v)[(0, 0)]
+            })
+            .collect();
+        let dets: Vec<f64> = covs.iter().map(|r| r.determinant().ln()).collect();
+        assert!((rho - spearman(&dets, &sizes).unwrap()).abs() < 1e-12);
+        // Millimetres instead of metres in the first component: the same statistic.
+        let k = 1000.0;
+        let s = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![k, 1.0]));
+        let errors_mm: Vec<Vec<f64>> = errors.iter().map(|e| vec![e[0] * k, e[1]]).collect();
+        let covs_mm: Vec<DMatrix<f64>> = covs.iter().map(|r| &s * r * &s).collect();
+        let rho_mm = score(&errors_mm, &covs_mm, None).unwrap().spearman.unwrap();
+        assert!((rho - rho_mm).abs() < 1e-9, "{rho} vs {rho_mm}");
+        assert!(rho > 0.2, "larger covariances go with larger errors here: {rho}");
     }
 
     #[test]

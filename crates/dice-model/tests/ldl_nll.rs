@@ -83,6 +83,41 @@ fn ldl_nll_gradient_matches_finite_differences() {
 }
 
 #[test]
+fn beta_nll_is_the_weighted_nll_with_a_frozen_weight() {
+    // Value: mean_i |R_i|^{β/p} · ½(ln|R_i| + e_iᵀR_i⁻¹e_i), |R_i| a dense determinant.
+    // Gradient: the same weights held fixed, by finite differences of that dense sum.
+    let device = Device::flex().autodiff();
+    let (p, batch, beta) = (3, 4, 0.5);
+    let q = n_params(p);
+    let alpha = pseudo_random(batch * q, 11, 0.9);
+    let e = pseudo_random(batch * p, 12, 1.5);
+    let weight = |a: &[f64]| alpha_to_cov(a, p).determinant().powf(beta / p as f64);
+    let frozen: Vec<f64> = (0..batch).map(|b| weight(&alpha[b * q..(b + 1) * q])).collect();
+    let dense = |al: &[f64]| {
+        (0..batch).map(|b| frozen[b] * dense_half_nll(&al[b * q..(b + 1) * q], &e[b * p..(b + 1) * p])).sum::<f64>()
+            / batch as f64
+    };
+    let a = to_tensor(&alpha, batch, q, &device).require_grad();
+    let loss = dice_model::ldl::beta_nll_loss(a.clone(), to_tensor(&e, batch, p, &device), beta);
+    let value = loss.clone().into_scalar::<f32>() as f64;
+    assert!((value - dense(&alpha)).abs() < 1e-3 * dense(&alpha).abs().max(1.0), "{value} vs {}", dense(&alpha));
+    let g = a.grad(&loss.backward()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let h = 1e-5;
+    for k in 0..batch * q {
+        let (mut up, mut down) = (alpha.clone(), alpha.clone());
+        up[k] += h;
+        down[k] -= h;
+        let fd = (dense(&up) - dense(&down)) / (2.0 * h);
+        assert!((g[k] as f64 - fd).abs() < 2e-3 * fd.abs().max(1.0), "dα_{k}: autodiff {} vs {fd}", g[k]);
+    }
+    // β = 0 is Eq. 13.
+    let a0 = to_tensor(&alpha, batch, q, &device);
+    let e0 = to_tensor(&e, batch, p, &device);
+    let zero = dice_model::ldl::beta_nll_loss(a0.clone(), e0.clone(), 0.0).into_scalar::<f32>();
+    assert_eq!(zero, dice_model::ldl::ldl_nll_loss(a0, e0).into_scalar::<f32>());
+}
+
+#[test]
 fn predicted_covariances_are_positive_definite_for_extreme_inputs() {
     let device = Device::flex();
     let network = NetworkConfig {

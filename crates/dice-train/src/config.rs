@@ -244,6 +244,22 @@ impl Default for GuardConfig {
     }
 }
 
+/// The training loss.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Loss {
+    /// The Gaussian negative log-likelihood of Eq. 13 (the paper).
+    #[default]
+    Nll,
+    /// β-NLL (Seitzer et al., ICLR 2022): each sample's NLL weighted by the
+    /// stop-gradient |R|^{β/p}, so that samples the network already calls noisy
+    /// do not dominate the fit of the others ([`dice_model::ldl::beta_nll_loss`]).
+    BetaNll {
+        /// β in [0, 1]: 0 is Eq. 13.
+        beta: f64,
+    },
+}
+
 /// Everything `dice train` needs besides the data.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -256,6 +272,8 @@ pub struct TrainConfig {
     pub optimizer: OptimizerConfig,
     /// How the optimiser's step size changes over the epochs.
     pub learning_rate_schedule: LearningRateSchedule,
+    /// The loss minimised (validation, early stopping and the best model always use Eq. 13's NLL).
+    pub loss: Loss,
     /// Mini-batch size (the paper: 500).
     pub batch_size: usize,
     /// Number of passes over the training set.
@@ -299,6 +317,7 @@ impl Default for TrainConfig {
             network: NetworkConfig::default(),
             optimizer: OptimizerConfig::default(),
             learning_rate_schedule: LearningRateSchedule::Constant,
+            loss: Loss::Nll,
             batch_size: 500,
             epochs: 100,
             patience: None,
@@ -350,6 +369,11 @@ impl TrainConfig {
         }
         if !(0.0..1.0).contains(&self.validation_fraction) {
             return Err(format!("validation_fraction must be in [0, 1), got {}", self.validation_fraction));
+        }
+        if let Loss::BetaNll { beta } = self.loss
+            && !(0.0..=1.0).contains(&beta)
+        {
+            return Err(format!("loss.beta must be in [0, 1], got {beta}"));
         }
         if self.validation_block == 0 {
             return Err("validation_block must be at least 1".into());

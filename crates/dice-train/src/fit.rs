@@ -30,10 +30,10 @@ use dice_data::atomic::crash_point;
 use dice_data::batcher::{Batch, TensorBatcher};
 use dice_data::split::epoch_order;
 use dice_model::DiceNet;
-use dice_model::ldl::{ldl_nll, ldl_nll_loss};
+use dice_model::ldl::{beta_nll_loss, ldl_nll, ldl_nll_loss};
 use nalgebra::DMatrix;
 
-use crate::config::MirrorSigns;
+use crate::config::{Loss, MirrorSigns};
 use crate::run::{TrainState, save_checkpoint};
 use crate::{TrainConfig, TrainError};
 use dice_data::run::{MetricsRow, RunDir};
@@ -177,7 +177,11 @@ pub fn fit(
                 Some(m) => mirrored(batch, m, mix(cfg.seed, epoch, b)),
                 None => (batch.images, batch.errors),
             };
-            let loss = ldl_nll_loss(net.forward(images), errors);
+            let alpha = net.forward(images);
+            let loss = match cfg.loss {
+                Loss::Nll => ldl_nll_loss(alpha, errors),
+                Loss::BetaNll { beta } => beta_nll_loss(alpha, errors, beta),
+            };
             let value = loss.clone().into_scalar::<f32>() as f64;
             if !value.is_finite() {
                 return Err(TrainError::NonFinite { epoch, batch: b + 1, loss: value });

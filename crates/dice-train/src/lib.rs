@@ -49,7 +49,7 @@ pub mod pipeline;
 pub mod predictor;
 pub mod run;
 
-pub use config::{GuardConfig, LearningRateSchedule, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
+pub use config::{GuardConfig, LearningRateSchedule, Loss, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
 pub use dice_data::run::{MetricsRow, RunDir};
 pub use fit::{Event, fit};
 pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};

@@ -21,7 +21,7 @@ use dice_core::covariance::cov_to_alpha;
 use dice_data::Dataset;
 use dice_data::batcher::TensorBatcher;
 use dice_data::tum::{MotionError, TumOptions};
-use dice_eval::baseline::{ConstantBaseline, fit_scale};
+use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
 use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
@@ -29,7 +29,9 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::fit::{Event, FitData};
-use crate::predictor::{Calibration, DEFAULT_BATCH, frame_features, load_cello};
+use crate::predictor::{
+    CRAMER_RAO_FILE, CRAMER_RAO_SCALE, Calibration, DEFAULT_BATCH, file_covariances, frame_features, load_cello,
+};
 use crate::run::{TrainState, load_checkpoint};
 use crate::{GuardConfig, RunDir, TrainConfig, TrainError, ValidationSplit};
 
@@ -370,6 +372,19 @@ fn decode_split(
     Ok((fit, train, valid))
 }
 
+/// The factor c of the data set's own Cramér–Rao covariances (its `cramer-rao.csv`,
+/// if it has one), fitted on the training split `train`: the c maximising the LL of
+/// c·R_CR there, c = (1/Np) Σ eᵀR_CR⁻¹e ([`fit_scale`]).
+fn fit_cramer_rao(data: &Dataset, train: &[usize]) -> Result<Option<CramerRaoScale>, TrainError> {
+    let path = data.root.join(CRAMER_RAO_FILE);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let split = data.subset(train);
+    let bounds = file_covariances(&path, &split)?;
+    Ok(Some(CramerRaoScale { scale: fit_scale(&split.errors(), &bounds)?, n: split.len() }))
+}
+
 /// Fits CELLO on the training split, choosing k, h and w₀ on the holdout split.
 fn fit_cello(prep: &Prepared) -> Result<Cello, TrainError> {
     Ok(Cello::fit(
@@ -538,6 +553,9 @@ fn start_run(
     run.write_json("run.json", &info)?;
     run.write_json("model.json", &meta)?;
     run.write_json("constant.json", &prep.constant)?;
+    if let Some(factor) = fit_cramer_rao(data, &cfg.member_split(1, data.len()).0)? {
+        run.write_json(CRAMER_RAO_SCALE, &factor)?;
+    }
     let cello = fit_cello(&prep)?;
     observe(Progress::CelloFitted { cello: &cello, split: prep.holdout_name });
     run.write_json("cello.json", &cello)?;

@@ -23,7 +23,7 @@ use burn::tensor::Device;
 use dice_core::covariance::alpha_to_cov;
 use dice_data::covcsv::{match_frames, read_covariances};
 use dice_data::{DataError, Dataset};
-use dice_eval::baseline::{ConstantBaseline, Labelled, Method};
+use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
 use dice_model::familiarity::guarded_covariance;
 use dice_model::{Familiarity, TrainedModel};
@@ -32,6 +32,12 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::{RunDir, TrainError};
+
+/// A data set's own Cramér–Rao covariances (a covariance CSV beside its labels).
+pub const CRAMER_RAO_FILE: &str = "cramer-rao.csv";
+
+/// The run's factor for them ([`CramerRaoScale`]).
+pub const CRAMER_RAO_SCALE: &str = "cramer-rao.json";
 
 /// Frames decoded and predicted at a time: bounds memory on any data set size.
 pub const PREDICT_CHUNK: usize = 4096;
@@ -261,6 +267,17 @@ impl Predictor {
                     data.samples.iter().map(|s| s.true_cov.clone().expect("checked")).collect()
                 }
                 Method::File(path) => file_covariances(path, data)?,
+                Method::CramerRao => {
+                    if !self.run.file(CRAMER_RAO_SCALE).exists() {
+                        return Err(TrainError::Mismatch(format!(
+                            "{}: no {CRAMER_RAO_SCALE}: the run's training data had no cramer-rao.csv to fit the factor on",
+                            self.run.path.display()
+                        )));
+                    }
+                    let factor: CramerRaoScale = self.run.read_json(CRAMER_RAO_SCALE)?;
+                    let bounds = file_covariances(&data.root.join(CRAMER_RAO_FILE), data)?;
+                    bounds.into_iter().map(|r| r * factor.scale).collect()
+                }
             };
             all.push((m.label(), covs));
         }
@@ -269,7 +286,7 @@ impl Predictor {
 }
 
 /// The covariances of a covariance CSV for the samples of `data`, matched by frame path.
-fn file_covariances(path: &Path, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+pub(crate) fn file_covariances(path: &Path, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
     let (p, map) = read_covariances(path)?;
     if p != data.p {
         return Err(TrainError::Mismatch(format!(

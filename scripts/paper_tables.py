@@ -1,0 +1,219 @@
+"""Tables I–III and the per-loop listing of scripts/reproduce-paper.sh, from the
+JSON that scripts/score-loops.sh wrote for every tuning and test loop.
+
+Usage: python3 scripts/paper_tables.py WORK SUFFIX N_TRAIN N_TEST T_SIM T_TRAIN
+(SUFFIX is "" or "-quick"; results go to results/table1SUFFIX.md and so on).
+Plain Python: no third-party package is needed.
+"""
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+
+work, suffix, n_train, n_test, t_sim, t_train = sys.argv[1:7]
+work = Path(work)
+scenarios = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic", "Unseen-Dynamic")]
+
+
+def cpu():
+    name = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "an unknown CPU")
+    return f"{os.cpu_count()} cores, {name}"
+
+
+def label(method):
+    if method.startswith("dice#"):
+        return f"dice, network {method[5:]} alone"
+    if method.endswith("class-oracle.csv"):
+        return "class oracle"
+    if method.startswith("file:"):
+        return "Cramér–Rao (raw bound)"
+    return {"cramer-rao": "Cramér–Rao (scaled)", "cello": "CELLO"}.get(method, method)
+
+
+def loops(kind):
+    """Per scenario, each loop's (name, eval methods by label, trajectory methods by label)."""
+    out = {s: [] for s, _ in scenarios}
+    for d in sorted((work / kind).iterdir()):
+        if not d.is_dir():
+            continue
+        scenario, seed, floor = d.name.rsplit("-", 2)
+        ev = {label(m["method"]): m for m in json.load(open(d / "eval.json"))["methods"]}
+        tr = {label(m["method"]): m for m in json.load(open(d / "trajectory.json"))["methods"]}
+        out[scenario].append((f"seed {seed}, floor {floor}", ev, tr, d))
+    return out
+
+
+def markdown(header, rows):
+    return ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"] + [
+        "| " + " | ".join(r) + " |" for r in rows]
+
+
+def summary(values, fmt):
+    """mean (min..max) of a list."""
+    return f"{fmt.format(sum(values) / len(values))} ({fmt.format(min(values))}..{fmt.format(max(values))})"
+
+
+def per_scenario(results, methods, key, fmt, better, where="ev"):
+    """One row per method, one column per scenario: mean (min..max) over the loops and,
+    but for the constant, on how many loops it beats the constant."""
+    rows = []
+    for m in methods:
+        cells = [m]
+        for s, _ in scenarios:
+            ls = results[s]
+            pick = (lambda l: l[1]) if where == "ev" else (lambda l: l[2])
+            vals = [pick(l)[m][key] for l in ls if m in pick(l) and pick(l)[m][key] is not None]
+            if not vals:
+                cells.append("-")
+                continue
+            cell = summary(vals, fmt)
+            if m != "constant":
+                wins = sum(better(pick(l)[m][key], pick(l)["constant"][key]) for l in ls)
+                cell += f", {wins}/{len(ls)}"
+            cells.append(cell)
+        rows.append(cells)
+    return markdown(["method"] + [t for _, t in scenarios], rows)
+
+
+test, tuning = loops("test"), loops("tuning")
+any_loop = next(iter(test["dynamic"]))
+members = sorted(m for m in any_loop[1] if m.startswith("dice, network"))
+order = ["constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "CELLO", "dice", "dice+guard"]
+n_test_loops = {s: len(test[s]) for s, _ in scenarios}
+higher = lambda a, b: a > b
+lower = lambda a, b: a < b
+factor = json.load(open(work / "run" / "cramer-rao.json"))
+
+lines = [
+    "# Table I on the simulated visual-odometry sensor",
+    "",
+    f"Produced by `scripts/reproduce-paper.sh` on {cpu()}: {n_train} measurements each of the",
+    f"static, white-wall and two dynamic sets to train on (floor 7), {n_test} per loop.",
+    f"Simulation of the training sets took {t_sim} s, training (configs/vo.json) {t_train} s.",
+    f"Test loops per scenario: {', '.join(f'{t} {n_test_loops[s]}' for s, t in scenarios)} (half on floor 7,",
+    "half on floor 9, which no training set shows); they were drawn apart from the tuning loops and no",
+    "choice was made on them. Each cell: the mean over the test loops (min..max), then on how many",
+    "loops the method beats the constant covariance.",
+    "",
+    "The training sets' errors, as `dice simulate vo` reported them (clean: no occluder, under 5 % blank):",
+    "",
+    "```text",
+    open(work / "sensor.txt").read().rstrip(),
+    "```",
+    "",
+    f"Mean log-likelihood of the test errors (nats; higher is better). dice is the ensemble of {len(members)}",
+    "networks that configs/vo.json trains; the last rows score each network alone. Cramér–Rao (raw",
+    "bound) is the alignment's own σ̂²(JᵀJ)⁻¹; Cramér–Rao (scaled) is the bound times the one factor",
+    f"c = {factor['scale']:.3f} fitted on the {factor['n']} training samples (the paper's empirical factor):",
+    "",
+    *per_scenario(test, order + members, "ll", "{:.2f}", higher),
+    "",
+    "Mean LL of the worst tenth of the test errors:",
+    "",
+    *per_scenario(test, order, "ll_worst_decile", "{:.2f}", higher),
+    "",
+    "Spearman's rank correlation of ln|R| with eᵀM⁻¹e, M the loop's second moment of the error",
+    "(unit-free; \"-\": a constant; the count is of loops where it is positive):",
+    "",
+]
+spearman_rows = []
+for m in order[1:]:
+    cells = [m]
+    for s, _ in scenarios:
+        vals = [l[1][m]["spearman"] for l in test[s] if m in l[1] and l[1][m]["spearman"] is not None]
+        cells.append(summary(vals, "{:.3f}") + f", {sum(v > 0 for v in vals)}/{len(vals)}" if vals else "-")
+    spearman_rows.append(cells)
+lines += markdown(["method"] + [t for _, t in scenarios], spearman_rows)
+Path(f"results/table1{suffix}.md").write_text("\n".join(lines) + "\n")
+print("\n".join(lines))
+
+traj_order = ["odometry", "constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "CELLO", "dice", "class oracle"]
+figs = Path("results") if not suffix else work
+for s, _ in scenarios:
+    first = test[s][0][3] / "fig7.png"
+    if first.exists():
+        shutil.copy(first, figs / f"fig7-{s}.png")
+ratio_rows = []
+for m in traj_order[2:6]:
+    cells = [m]
+    for s, _ in scenarios:
+        rs = [l[2][m]["ape_mean"] / l[2]["constant"]["ape_mean"] for l in test[s]]
+        cells.append(summary(rs, "{:.2f}") + f", {sum(r < 1 for r in rs)}/{len(rs)} below 1")
+    ratio_rows.append(cells)
+lines = [
+    "# Table II on the simulated visual-odometry sensor",
+    "",
+    "Produced by `scripts/reproduce-paper.sh` with the model of table 1: each test loop's odometry",
+    "closed onto the true motion from its first frame to its last (σ = 1 mm, 1 mrad) with each",
+    "method's covariances (Eq. 17, `dice trajectory`); odometry is the dead-reckoned chain. The class",
+    "oracle is not a method: each frame gets its class's (clean, blank, occluded) second moment of the",
+    "error measured on the loop itself. The spread is over loops (the poses of one loop are correlated,",
+    "so their standard error would overstate what one loop says).",
+    "",
+    "Absolute position error over the test loops, metres: mean (min..max), then on how many loops the",
+    "method's is below the constant's:",
+    "",
+    *per_scenario(test, traj_order, "ape_mean", "{:.4f}", lower, where="tr"),
+    "",
+    "The ratio of each method's APE to the constant's, loop by loop: mean (min..max):",
+    "",
+    *markdown(["method"] + [t for _, t in scenarios], ratio_rows),
+    "",
+    "Mean absolute yaw error over the test loops (degrees):",
+    "",
+]
+yaw = []
+for m in traj_order:
+    cells = [m]
+    for s, _ in scenarios:
+        cells.append(summary([l[2][m]["rotation_mean"] * 57.29577951308232 for l in test[s]], "{:.3f}"))
+    yaw.append(cells)
+lines += markdown(["method"] + [t for _, t in scenarios], yaw)
+lines += ["", "Trajectories of the first test loop of each scenario: " + ", ".join(
+    f"[{t}]({os.path.relpath(figs / f'fig7-{s}.png', 'results')})" for s, t in scenarios) + "."]
+Path(f"results/table2{suffix}.md").write_text("\n".join(lines) + "\n")
+print("\n".join(lines))
+
+guard = json.load(open(work / "run" / "familiarity.json"))
+classes = ["clean", "blank", "occluded"]
+lines = [
+    "# The familiarity guard on the simulated visual-odometry sensor",
+    "",
+    "Produced by `scripts/reproduce-paper.sh` with the model of table 1. The guard's threshold τ is the",
+    f"{guard['quantile']} quantile of the novelty over the {guard['calibration_split']} split ({guard['calibration_n']} frames),",
+    f"with k = {guard['neighbours']} neighbours among {len(guard['reference'])} training frames. `dice+guard` is",
+    "`dice eval --guard`; classes are labels.csv's `class` column (clean: no occluder and under 5 % blank).",
+    "",
+    "Mean LL per class of frames over the test loops (nats; mean of the loops' class means; frames counted over all loops):",
+]
+for s, t in scenarios:
+    rows = []
+    n = {c: sum(l[1]["dice"]["classes"].get(c, {}).get("n", 0) for l in test[s]) for c in classes}
+    for m in ["constant", "dice", "dice+guard"]:
+        cells = [m, "{:.3f}".format(sum(l[1][m]["ll"] for l in test[s]) / len(test[s]))]
+        for c in classes:
+            vals = [l[1][m]["classes"][c]["ll"] for l in test[s] if c in l[1][m]["classes"]]
+            cells.append("{:.3f}".format(sum(vals) / len(vals)) if vals else "-")
+        rows.append(cells)
+    lines += ["", f"{t}:", "", *markdown(["method", "all"] + [f"{c} (n = {n[c]})" for c in classes], rows)]
+Path(f"results/table3{suffix}.md").write_text("\n".join(lines) + "\n")
+print("\n".join(lines))
+
+lines = [
+    "# Every loop of scripts/reproduce-paper.sh",
+    "",
+    "Mean LL (nats) of the constant, CELLO and dice, dice's worst-decile LL against the constant's,",
+    "and the APE ratio dice/constant. Tuning loops are where choices are made; test loops are reported.",
+]
+for kind, results in [("tuning", tuning), ("test", test)]:
+    rows = []
+    for s, t in scenarios:
+        for name, ev, tr, _ in results[s]:
+            rows.append([t, name, f"{ev['constant']['ll']:.2f}", f"{ev['CELLO']['ll']:.2f}", f"{ev['dice']['ll']:.2f}",
+                         f"{ev['dice']['ll_worst_decile']:.2f} / {ev['constant']['ll_worst_decile']:.2f}",
+                         f"{tr['dice']['ape_mean'] / tr['constant']['ape_mean']:.2f}"])
+    lines += ["", f"{kind.capitalize()} loops:", "", *markdown(
+        ["scenario", "loop", "LL constant", "LL CELLO", "LL dice", "worst decile dice / constant", "APE dice / constant"], rows)]
+Path(f"results/loops{suffix}.md").write_text("\n".join(lines) + "\n")
+print("\n".join(lines))
