@@ -6,7 +6,8 @@
 #   bounds, trained with configs/vo.json;
 # - TUNING loops, on which every choice of config, epochs and features is made:
 #   per scenario (dynamic, white-wall, unseen-dynamic) seed 201–203 on floor 7 (the
-#   loops earlier choices were judged on) and seed 211–213 on floor 8;
+#   loops earlier choices were judged on), seed 211–213 on floor 8, seed 221–223 on
+#   floor 10 and a fourth Dynamic loop, seed 224 on floor 11;
 # - TEST loops, drawn apart and reported, never looked at for a choice: per
 #   scenario four, seeds 301–312, two on floor 7 and two on floor 9.
 # Each loop is scored by scripts/score-loops.sh (`dice eval`, `dice trajectory`).
@@ -21,7 +22,8 @@ if [[ "${1:-}" == "--quick" ]]; then quick=1; shift; fi
 work=${1:-$( ((quick)) && echo runs/paper-quick || echo runs/paper )}
 if (( quick )); then n_train=300; n_test=200; epochs=20; suffix=-quick
 else n_train=1500; n_test=500; epochs=100; suffix=; fi
-tuning="dynamic:201:7 white-wall:202:7 unseen-dynamic:203:7 dynamic:211:8 white-wall:212:8 unseen-dynamic:213:8"
+tuning="dynamic:201:7 white-wall:202:7 unseen-dynamic:203:7 dynamic:211:8 white-wall:212:8 unseen-dynamic:213:8
+        dynamic:221:10 white-wall:222:10 unseen-dynamic:223:10 dynamic:224:11"
 testing="dynamic:301:7 dynamic:302:7 dynamic:303:9 dynamic:304:9
          white-wall:305:7 white-wall:306:7 white-wall:307:9 white-wall:308:9
          unseen-dynamic:309:7 unseen-dynamic:310:7 unseen-dynamic:311:9 unseen-dynamic:312:9"

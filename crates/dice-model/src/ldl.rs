@@ -40,7 +40,7 @@ pub fn ldl_nll_loss(alpha: Tensor<2>, e: Tensor<2>) -> Tensor<1> {
 /// β-NLL (Seitzer et al., ICLR 2022) for a full covariance: the mean over the
 /// batch of w_i · ½(log|R_i| + e_iᵀR_i⁻¹e_i) with w_i = |R_i|^{β/p} = exp((β/p) Σ_k d_k),
 /// the weight held constant in the gradient (stop-gradient). β = 0 is Eq. 13;
-/// β = 1 gives each sample's mean a gradient free of its predicted scale.
+/// β > 0 gives the samples with a larger predicted covariance more weight.
 pub fn beta_nll_loss(alpha: Tensor<2>, e: Tensor<2>, beta: f64) -> Tensor<1> {
     let [batch, p] = e.dims();
     let d_sum = alpha.clone().narrow(1, n_lower(p), p).sum_dim(1).reshape([batch]);

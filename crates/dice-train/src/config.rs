@@ -252,8 +252,9 @@ pub enum Loss {
     #[default]
     Nll,
     /// β-NLL (Seitzer et al., ICLR 2022): each sample's NLL weighted by the
-    /// stop-gradient |R|^{β/p}, so that samples the network already calls noisy
-    /// do not dominate the fit of the others ([`dice_model::ldl::beta_nll_loss`]).
+    /// stop-gradient |R|^{β/p}, so that the samples predicted to be noisy (the rare,
+    /// badly measured ones) weigh more in the fit than under Eq. 13
+    /// ([`dice_model::ldl::beta_nll_loss`]).
     BetaNll {
         /// β in [0, 1]: 0 is Eq. 13.
         beta: f64,

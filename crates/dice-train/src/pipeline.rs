@@ -30,7 +30,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::fit::{Event, FitData};
 use crate::predictor::{
-    CRAMER_RAO_FILE, CRAMER_RAO_SCALE, Calibration, DEFAULT_BATCH, file_covariances, frame_features, load_cello,
+    CRAMER_RAO_FILE, CRAMER_RAO_SCALE, Calibration, DEFAULT_BATCH, check_dimension, file_covariances, frame_features,
+    load_cello,
 };
 use crate::run::{TrainState, load_checkpoint};
 use crate::{GuardConfig, RunDir, TrainConfig, TrainError, ValidationSplit};
@@ -184,15 +185,7 @@ pub fn fine_tune(pretrained: &Path, job: Job, device: &Device, observe: Observer
     let Job { config: cfg, data, tum, out } = job;
     let old = RunDir::open(pretrained)?;
     let model = TrainedModel::load(&old.path, device)?;
-    if data.p != model.meta.p {
-        let p = model.meta.p;
-        return Err(TrainError::Mismatch(format!(
-            "{} has {}-dimensional errors but the model in {} predicts {p}x{p} covariances",
-            data.source.display(),
-            data.p,
-            old.path.display(),
-        )));
-    }
+    check_dimension(data, model.meta.p, &old.path)?;
     let absolute = |p: &Path| std::path::absolute(p).map_err(|e| TrainError::File(FileError::Io(p.to_path_buf(), e)));
     if absolute(out)? == absolute(&old.path)? {
         return Err(TrainError::Mismatch(

@@ -209,16 +209,7 @@ impl Predictor {
 
     /// Fails unless the data's error dimension is the model's.
     pub fn check_dimension(&self, data: &Dataset) -> Result<(), TrainError> {
-        if data.p != self.p() {
-            let p = self.p();
-            return Err(TrainError::Mismatch(format!(
-                "{} has {}-dimensional errors but the model in {} predicts {p}x{p} covariances",
-                data.source.display(),
-                data.p,
-                self.run.path.display(),
-            )));
-        }
-        Ok(())
+        check_dimension(data, self.p(), &self.run.path)
     }
 
     /// The run's CELLO model (`cello.json`), ready to query.
@@ -297,6 +288,19 @@ pub(crate) fn file_covariances(path: &Path, data: &Dataset) -> Result<Vec<DMatri
     }
     let frames: Vec<String> = (0..data.len()).map(|i| frame_key(data, i)).collect();
     Ok(match_frames(path, &map, &frames)?)
+}
+
+/// Fails unless `data`'s errors are p-dimensional, as the model in `run` predicts.
+pub(crate) fn check_dimension(data: &Dataset, p: usize, run: &Path) -> Result<(), TrainError> {
+    if data.p != p {
+        return Err(TrainError::Mismatch(format!(
+            "{} has {}-dimensional errors but the model in {} predicts {p}x{p} covariances",
+            data.source.display(),
+            data.p,
+            run.display(),
+        )));
+    }
+    Ok(())
 }
 
 /// The key that matches a sample's frame to a covariance CSV row: its path as written.

@@ -1,0 +1,87 @@
+//! The library's entry points: a run trained by `dice_train::train` predicts the
+//! same covariance for a frame given as a file, as a decoded image, as a grey
+//! buffer of another size, and through the data-set path that `dice predict`
+//! streams; the guard only ever widens; a corrupt run is refused.
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Device;
+use dice_data::dataset::{image_folder, read_dataset};
+use dice_data::tum::TumOptions;
+use dice_train::{Job, Predictor, Progress, TrainConfig, TrainOutcome};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn trained_run(dir: &Path) -> PathBuf {
+    let mut config = TrainConfig::load(&root().join("configs/light.json")).unwrap();
+    config.epochs = 2;
+    let data = read_dataset(&root().join("data-fixtures/light-train"), &TumOptions::default()).unwrap();
+    let run = dir.join("run");
+    let mut epochs = 0;
+    let job = Job { config: &config, data: &data, tum: &TumOptions::default(), out: &run };
+    let outcome = dice_train::train(job, &Device::flex(), &mut |p| {
+        if let Progress::Fit(dice_train::Event::EpochEnd(_)) = p {
+            epochs += 1;
+        }
+    })
+    .unwrap();
+    assert_eq!(epochs, 2, "the observer sees every epoch");
+    assert!(
+        matches!(outcome, TrainOutcome::Trained { ref members, .. } if members.len() == 1 && members[0].epochs == 2)
+    );
+    run
+}
+
+#[test]
+fn a_frame_gets_one_covariance_whatever_form_it_comes_in() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_run(tmp.path());
+    let predictor = Predictor::open(&run, &Device::flex()).unwrap();
+    assert_eq!((predictor.p(), predictor.input_shape()), (2, (48, 64)));
+    // A 160×120 frame, larger than the network's 64×48 input.
+    let frame = root().join("data-fixtures/tum-fr1-xyz-37/rgb/1305031102.175304.png");
+    let from_file = predictor.predict_file(&frame).unwrap();
+    let image = image::open(&frame).unwrap();
+    assert_eq!(predictor.predict_image(&image).unwrap(), from_file);
+    let grey = image.to_luma32f();
+    let from_buffer = predictor.predict_grey(grey.as_raw(), 160, 120).unwrap();
+    assert_eq!(from_buffer, from_file);
+    // The streaming path of `dice predict` and `dice eval`.
+    let folder = image_folder(&root().join("data-fixtures/tum-fr1-xyz-37/rgb")).unwrap();
+    let mut first = None;
+    predictor
+        .for_each_chunk(&folder, 7, |start, _, covs| {
+            if start == 0 {
+                first = Some(covs.dice[0].clone());
+            }
+            Ok::<(), dice_train::TrainError>(())
+        })
+        .unwrap();
+    let streamed = first.unwrap();
+    let gap = (&streamed - &from_file).abs().max() / from_file.abs().max();
+    assert!(gap <= 1e-5, "batches of 7 and of 1 agree to f32 precision: {gap}\n{streamed}{from_file}");
+    assert!(from_file.clone().cholesky().is_some());
+    // A buffer that is not width × height is an error, not a panic.
+    assert!(predictor.predict_grey(&[0.5; 10], 4, 4).unwrap_err().to_string().contains("10 values for 4x4"));
+
+    // With the guard, R is never narrower: (1 − w) R + w (R ⊔ C) ⪰ R.
+    let guarded = Predictor::open(&run, &Device::flex()).unwrap().with_guard().unwrap();
+    let wide = guarded.predict_file(&frame).unwrap();
+    let lowest = nalgebra::SymmetricEigen::new(&wide - &from_file).eigenvalues.min();
+    assert!(lowest >= -1e-12 * from_file.norm(), "{lowest}");
+}
+
+#[test]
+fn a_corrupt_run_is_refused_by_name() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_run(tmp.path());
+    let weights = run.join("model.bpk");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0xff;
+    std::fs::write(&weights, bytes).unwrap();
+    let err = Predictor::open(&run, &Device::flex()).err().expect("refused").to_string();
+    assert!(err.contains("model.bpk") && err.contains("checksum"), "{err}");
+}
