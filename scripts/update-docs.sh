@@ -7,6 +7,7 @@
 #   <!-- bench-cello -->  from results/bench-cello.txt (scripts/bench-cello.sh)
 #   <!-- bench -->        from results/bench.txt (scripts/bench.sh)
 #   <!-- memory -->       from results/memory.txt (scripts/bench-memory.sh)
+#   <!-- tuning -->       from results/tuning.md (scripts/tune.sh)
 #   <!-- table1 -->, <!-- table2 -->, <!-- table3 -->, <!-- loops -->
 #                         from results/NAME.md, else NAME-quick.md (scripts/reproduce-paper.sh)
 set -euo pipefail
@@ -24,6 +25,7 @@ sources = {"demo-table": (pathlib.Path("demo/table.txt"), code),
            "sim-results": (pathlib.Path("results/sim-light.md"), without_title)}
 for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("memory", "memory.txt")]:
     sources[tag] = (pathlib.Path("results") / name, code)
+sources["tuning"] = (pathlib.Path("results/tuning.md"), without_title)
 for tag in ["table1", "table2", "table3", "loops"]:
     full = pathlib.Path(f"results/{tag}.md")
     sources[tag] = (full if full.exists() else pathlib.Path(f"results/{tag}-quick.md"), without_title)
