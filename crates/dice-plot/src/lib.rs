@@ -77,6 +77,26 @@ fn chart_on<'a, 'b, DB: DrawingBackend>(
     b
 }
 
+/// The axes, grid and axis titles of `chart`, in the figures' style.
+fn draw_mesh<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    x_desc: impl Into<String>,
+    y_desc: impl Into<String>,
+) -> Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged + plotters::coord::ranged1d::ValueFormatter<X::ValueType>,
+    Y: Ranged + plotters::coord::ranged1d::ValueFormatter<Y::ValueType>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 16))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 /// The legend box, the same on every figure.
 fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
@@ -165,13 +185,7 @@ pub fn nees_histogram(path: &Path, method: &str, nees: &[f64], p: usize) -> Resu
         let mut chart = chart_on(root, &format!("NEES of {method} against the chi-squared density, p = {p}"), 26)
             .build_cartesian_2d(0.0..top, 0.0..ymax.max(1e-9))
             .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("eᵀR⁻¹e")
-            .y_desc("density")
-            .label_style(("sans-serif", 16))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        draw_mesh(&mut chart, "eᵀR⁻¹e", "density")?;
         chart
             .draw_series(density.iter().enumerate().map(|(b, &d)| {
                 Rectangle::new([(b as f64 * width, 0.0), ((b + 1) as f64 * width, d)], BLUE.mix(0.4).filled())
@@ -229,13 +243,7 @@ pub fn ellipses(path: &Path, samples: &[EllipseSample], scale: f64) -> Result<()
         let mut chart = chart_on(root, &format!("1-sigma covariance ellipses, enlarged {scale}x"), 26)
             .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
             .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("x (data units)")
-            .y_desc("y (data units)")
-            .label_style(("sans-serif", 16))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        draw_mesh(&mut chart, "x (data units)", "y (data units)")?;
         let names: Vec<String> =
             samples.first().map(|s| s.covs.iter().map(|c| c.0.clone()).collect()).unwrap_or_default();
         for (k, name) in names.iter().enumerate() {
@@ -277,13 +285,7 @@ pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError
         let mut chart = chart_on(&panels[0], "Negative log-likelihood per epoch", 22)
             .build_cartesian_2d(1..last.max(2), (lo - pad)..(hi + pad))
             .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("epoch")
-            .y_desc("NLL (nats per sample)")
-            .label_style(("sans-serif", 16))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        draw_mesh(&mut chart, "epoch", "NLL (nats per sample)")?;
         chart
             .draw_series(LineSeries::new(rows.iter().map(|r| (r.epoch, r.train_nll)), BLUE.stroke_width(2)))
             .map_err(|e| e.to_string())?
@@ -300,13 +302,7 @@ pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError
             let mut chart = chart_on(&panels[1], "Validation KL divergence per epoch", 22)
                 .build_cartesian_2d(1..last.max(2), 0.0..khi * 1.05)
                 .map_err(|e| e.to_string())?;
-            chart
-                .configure_mesh()
-                .x_desc("epoch")
-                .y_desc("KLD (nats)")
-                .label_style(("sans-serif", 16))
-                .draw()
-                .map_err(|e| e.to_string())?;
+            draw_mesh(&mut chart, "epoch", "KLD (nats)")?;
             chart
                 .draw_series(LineSeries::new(
                     rows.iter().filter_map(|r| Some((r.epoch, r.val_kld?))),
@@ -339,13 +335,7 @@ pub fn trajectories(
         let mut chart = chart_on(root, title, 24)
             .build_cartesian_2d((cx - half)..(cx + half), (cy - half)..(cy + half))
             .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("x (m)")
-            .y_desc("y (m)")
-            .label_style(("sans-serif", 16))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        draw_mesh(&mut chart, "x (m)", "y (m)")?;
         chart
             .draw_series(LineSeries::new(truth.iter().copied(), BLACK.stroke_width(3)))
             .map_err(|e| e.to_string())?
