@@ -3,7 +3,9 @@
 # config given on the training set that scripts/reproduce-paper.sh made, scores it
 # on the same tuning loops (scripts/score-loops.sh), and writes results/tuning.md
 # comparing it with configs/vo.json's run there: per scenario the mean LL, the
-# worst-decile LL and the APE ratio to the constant over the tuning loops.
+# worst-decile LL and the APE ratio to the constant over the tuning loops. The
+# table lists every variant measured so far in WORKDIR (with no VARIANT given,
+# it is only rewritten).
 # A variant may add training sets: CONFIG+SCENARIO:SEED,SCENARIO:SEED trains on
 # reproduce-paper's training set plus those sets (floor 7, as the others).
 # Usage: scripts/tune.sh [WORKDIR] VARIANT...   (WORKDIR: reproduce-paper's, default runs/paper)
@@ -43,15 +45,12 @@ for variant in "$@"; do
     # shellcheck disable=SC2086
     bash scripts/score-loops.sh "$work/tune-$name/run" "$work/tune-$name/tuning" "$n_test" $specs
 done
-python3 - "$work" "$@" <<'PY'
+python3 - "$work" <<'PY'
 import json, sys
 from pathlib import Path
-work, configs = Path(sys.argv[1]), sys.argv[2:]
-def run_dir(variant):
-    cfg, _, extra = variant.partition("+")
-    name = Path(cfg).stem + (("+" + extra.replace(":", "-").replace(",", "-")) if extra else "")
-    return work / f"tune-{name}" / "tuning"
-runs = [("configs/vo.json", work / "tuning")] + [(c, run_dir(c)) for c in configs]
+work = Path(sys.argv[1])
+variants = sorted(d.name[len("tune-"):] for d in work.glob("tune-*") if (d / "tuning").is_dir())
+runs = [("configs/vo.json", work / "tuning")] + [(v, work / f"tune-{v}" / "tuning") for v in variants]
 scenarios = ["dynamic", "white-wall", "unseen-dynamic"]
 def stats(d):
     out = {s: [] for s in scenarios}
@@ -75,6 +74,8 @@ for cfg, d in runs:
         ll = [x[0] for x in v]; wd = [x[1] for x in v]; ape = [x[2] for x in v]
         cells.append(f"LL {sum(ll)/len(ll):+.2f} ({min(ll):+.2f}); worst10 {sum(wd)/len(wd):+.2f} ({min(wd):+.2f}); APE {sum(ape)/len(ape):.2f} ({max(ape):.2f})")
     lines.append(f"| `{cfg}` | " + " | ".join(cells) + " |")
+lines += ["", "Variant names: `vo-beta-nll`, `vo-ensemble-5` are `configs/tuning/NAME.json`; `vo+SCENARIO-SEED-…`",
+          "is `configs/vo.json` trained with those training sets added."]
 Path("results/tuning.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY
