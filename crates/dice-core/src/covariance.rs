@@ -173,6 +173,11 @@ fn cholesky_log_det(r: &DMatrix<f64>) -> Option<(nalgebra::Cholesky<f64, nalgebr
     Some((ch, log_det))
 }
 
+/// ln|R| = 2 Σ ln L_kk from the Cholesky factor L. `None` if R is not positive definite.
+pub fn log_det(r: &DMatrix<f64>) -> Option<f64> {
+    cholesky_log_det(r).map(|(_, d)| d)
+}
+
 /// KL(N(0, R̂) ‖ N(0, R*)) = ½(tr(R*⁻¹R̂) − p + ln|R*| − ln|R̂|), the direction of Eq. 5.
 /// `None` when either matrix is not positive definite.
 pub fn kl_divergence(r_hat: &DMatrix<f64>, r_true: &DMatrix<f64>) -> Option<f64> {

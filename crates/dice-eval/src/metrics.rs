@@ -13,7 +13,7 @@
 
 use std::collections::BTreeMap;
 
-use dice_core::covariance::{kl_divergence, log_likelihood_and_mahalanobis};
+use dice_core::covariance::{kl_divergence, log_det, log_likelihood_and_mahalanobis};
 use nalgebra::DMatrix;
 use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
@@ -84,7 +84,8 @@ pub fn score(
     let ll = lls.iter().sum::<f64>() / n as f64;
     lls.sort_by(f64::total_cmp);
     let worst = n.div_ceil(10);
-    let log_dets: Vec<f64> = log_determinants(covs);
+    // Every R was factorised above, so no NaN is left here.
+    let log_dets: Vec<f64> = covs.iter().map(|r| log_det(r).unwrap_or(f64::NAN)).collect();
     let sizes = whitened_sizes(errors);
     Ok(Scores {
         ll,
@@ -95,16 +96,6 @@ pub fn score(
         spearman: sizes.and_then(|m| spearman(&log_dets, &m)),
         n,
     })
-}
-
-/// ln|R_i| of each covariance (by Cholesky; NaN where not positive definite,
-/// which [`score`] has refused before).
-fn log_determinants(covs: &[DMatrix<f64>]) -> Vec<f64> {
-    covs.iter()
-        .map(|r| {
-            r.clone().cholesky().map_or(f64::NAN, |c| 2.0 * c.l_dirty().diagonal().iter().map(|v| v.ln()).sum::<f64>())
-        })
-        .collect()
 }
 
 /// e_iᵀ M⁻¹ e_i with M = (1/n) Σ e eᵀ, the second moment of the errors scored: the

@@ -270,6 +270,8 @@ struct Prepared {
     constant: ConstantBaseline,
     /// The training split (CELLO's neighbours).
     train: Split,
+    /// Its samples' indices in the data set.
+    train_indices: Vec<usize>,
     /// The validation split (CELLO's search and the scale fit), or the training
     /// split again when there is no validation split.
     holdout: Split,
@@ -316,7 +318,7 @@ fn prepare(
         })?;
     let (fit, train, valid) = decode_split(data, meta, &train_idx, &valid_idx, device, observe)?;
     let (holdout, holdout_name) = if fit.valid.is_some() { (valid, "validation") } else { (train.clone(), "training") };
-    Ok(Prepared { fit, constant, train, holdout, holdout_name })
+    Ok(Prepared { fit, constant, train, train_indices: train_idx, holdout, holdout_name })
 }
 
 /// The tensors of the split (`train_idx`, `valid_idx`) of `data` and both splits'
@@ -546,7 +548,7 @@ fn start_run(
     run.write_json("run.json", &info)?;
     run.write_json("model.json", &meta)?;
     run.write_json("constant.json", &prep.constant)?;
-    if let Some(factor) = fit_cramer_rao(data, &cfg.member_split(1, data.len()).0)? {
+    if let Some(factor) = fit_cramer_rao(data, &prep.train_indices)? {
         run.write_json(CRAMER_RAO_SCALE, &factor)?;
     }
     let cello = fit_cello(&prep)?;
