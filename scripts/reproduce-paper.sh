@@ -45,8 +45,8 @@ head -1 "$work/train/static/labels.csv" > "$work/train/labels.csv"
 head -1 "$work/train/static/cramer-rao.csv" > "$work/train/cramer-rao.csv"
 for t in $train_sets; do
     name=${t%%:*}
-    tail -n +2 "$work/train/$name/labels.csv" | sed "s|^frames/|$name/frames/|" >> "$work/train/labels.csv"
-    tail -n +2 "$work/train/$name/cramer-rao.csv" | sed "s|^frames/|$name/frames/|" >> "$work/train/cramer-rao.csv"
+    tail -n +2 "$work/train/$name/labels.csv" | sed "s|frames/|$name/frames/|g" >> "$work/train/labels.csv"
+    tail -n +2 "$work/train/$name/cramer-rao.csv" | sed "s|frames/|$name/frames/|g" >> "$work/train/cramer-rao.csv"
 done
 simulated=$(date +%s)
 "$dice" train --config configs/vo.json --data "$work/train" --out "$work/run" --epochs "$epochs"

@@ -33,8 +33,8 @@ for variant in "$@"; do
         for set in ${extra//,/ }; do
             IFS=: read -r scenario seed <<< "$set"
             "$dice" simulate vo --out "$train/extra-$seed" --scenario "$scenario" --n "$n_train" --seed "$seed" > /dev/null
-            tail -n +2 "$train/extra-$seed/labels.csv" | sed "s|^frames/|extra-$seed/frames/|" >> "$train/labels.csv.new"
-            tail -n +2 "$train/extra-$seed/cramer-rao.csv" | sed "s|^frames/|extra-$seed/frames/|" >> "$train/cramer-rao.csv.new"
+            tail -n +2 "$train/extra-$seed/labels.csv" | sed "s|frames/|extra-$seed/frames/|g" >> "$train/labels.csv.new"
+            tail -n +2 "$train/extra-$seed/cramer-rao.csv" | sed "s|frames/|extra-$seed/frames/|g" >> "$train/cramer-rao.csv.new"
         done
         # Append to copies, never to the hard-linked originals.
         cat "$work/train/labels.csv" "$train/labels.csv.new" > "$train/labels.tmp" && mv "$train/labels.tmp" "$train/labels.csv"

@@ -4,7 +4,7 @@
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
-/// A batch of images `[b, 1, h, w]` and errors `[b, p]`.
+/// A batch of images `[b, c, h, w]` (c = 1, or 2 for a pair) and errors `[b, p]`.
 pub struct Batch {
     /// The images.
     pub images: Tensor<4>,
@@ -21,13 +21,20 @@ pub struct TensorBatcher {
 }
 
 impl TensorBatcher {
-    /// Moves `n` frames (`images`, `[n, h, w]` row-major) and their errors
-    /// (`[n, p]` row-major) onto `device`.
-    pub fn new(images: Vec<f32>, height: usize, width: usize, errors: Vec<f32>, p: usize, device: &Device) -> Self {
+    /// Moves `n` samples (`images`, `[n, channels, h, w]` row-major, as
+    /// [`crate::frames::load_frames`] decodes them) and their errors (`[n, p]`
+    /// row-major) onto `device`.
+    pub fn new(
+        images: Vec<f32>,
+        [channels, height, width]: [usize; 3],
+        errors: Vec<f32>,
+        p: usize,
+        device: &Device,
+    ) -> Self {
         let n = errors.len() / p;
-        assert_eq!(images.len(), n * height * width, "one frame per error row");
+        assert_eq!(images.len(), n * channels * height * width, "one sample per error row");
         Self {
-            images: Tensor::from_data(TensorData::new(images, [n, 1, height, width]), device),
+            images: Tensor::from_data(TensorData::new(images, [n, channels, height, width]), device),
             errors: Tensor::from_data(TensorData::new(errors, [n, p]), device),
             len: n,
         }
@@ -51,7 +58,7 @@ impl TensorBatcher {
         Batch { images: self.images.clone().select(0, idx.clone()), errors: self.errors.clone().select(0, idx) }
     }
 
-    /// The frames at `indices`, in that order, `[len, h, w]` row-major (a copy).
+    /// The samples' frames at `indices`, in that order, `[len, c, h, w]` row-major (a copy).
     pub fn frames(&self, indices: &[usize]) -> Vec<f32> {
         self.batch(indices).images.into_data().try_to_vec::<f32>().expect("frames are f32")
     }
@@ -77,7 +84,7 @@ mod tests {
         let device = Device::flex();
         let images: Vec<f32> = (0..4 * 2 * 3).map(|v| v as f32).collect();
         let errors = vec![0.0, 1.0, 10.0, 11.0, 20.0, 21.0, 30.0, 31.0];
-        let b = TensorBatcher::new(images, 2, 3, errors, 2, &device);
+        let b = TensorBatcher::new(images, [1, 2, 3], errors, 2, &device);
         let batch = b.batch(&[3, 1]);
         assert_eq!(batch.errors.into_data().try_to_vec::<f32>().unwrap(), vec![30.0, 31.0, 10.0, 11.0]);
         assert_eq!(batch.images.dims(), [2, 1, 2, 3]);

@@ -4,7 +4,9 @@
 //! `labels.csv` has a header row; `frame` (a path relative to the directory)
 //! and `e0` … `e{p-1}` are required, `timestamp` and the true covariance's
 //! upper triangle `cov_i_j` (i ≤ j) are optional, and so are `x` and `y` (a
-//! position, used only to place figures); other columns are ignored.
+//! position, used only to place figures) and `previous` (the frame the
+//! measured motion starts from, for networks that read the pair; without the
+//! column, the row before's frame); other columns are ignored.
 
 use std::collections::HashMap;
 use std::path::{Component, Path, PathBuf};
@@ -20,6 +22,10 @@ use crate::FileError;
 pub struct Sample {
     /// The frame's path relative to the dataset directory.
     pub frame: PathBuf,
+    /// The frame the measured motion starts from (the odometry's other image),
+    /// relative to the dataset directory; `None` where there is none (the first
+    /// frame of a sequence), and a pair-input network then sees `frame` twice.
+    pub previous: Option<PathBuf>,
     /// The error e = z − z* (p components).
     pub error: Vec<f64>,
     /// Seconds, where given.
@@ -30,6 +36,13 @@ pub struct Sample {
     pub position: Option<(f64, f64)>,
     /// The line of the file this sample came from (for error messages); 0 for none.
     pub line: u64,
+}
+
+impl Sample {
+    /// The sample of `frame` (whose motion starts at `previous`) without error or annotations, for prediction.
+    pub fn unlabelled(frame: PathBuf, previous: Option<PathBuf>) -> Self {
+        Sample { frame, previous, error: Vec::new(), timestamp: None, true_cov: None, position: None, line: 0 }
+    }
 }
 
 /// A set of labelled samples whose frames live under `root`.
@@ -76,6 +89,11 @@ impl Dataset {
         self.root.join(&self.samples[i].frame)
     }
 
+    /// The full path of the frame the motion starts from (the frame itself where there is none).
+    pub fn previous_path(&self, i: usize) -> PathBuf {
+        self.root.join(self.samples[i].previous.as_ref().unwrap_or(&self.samples[i].frame))
+    }
+
     /// The samples at `indices`, as a dataset of their own.
     pub fn subset(&self, indices: &[usize]) -> Dataset {
         Dataset {
@@ -111,10 +129,9 @@ pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
     if frames.is_empty() {
         return Err(FileError::File(dir.to_path_buf(), "no png or jpeg images in this folder".into()).into());
     }
-    let samples = frames
-        .into_iter()
-        .map(|frame| Sample { frame, error: Vec::new(), timestamp: None, true_cov: None, position: None, line: 0 })
-        .collect();
+    let previous = std::iter::once(None).chain(frames.iter().cloned().map(Some));
+    let samples =
+        frames.iter().zip(previous).map(|(frame, previous)| Sample::unlabelled(frame.clone(), previous)).collect();
     Ok(Dataset { root: dir.to_path_buf(), source: dir.to_path_buf(), p: 0, samples })
 }
 
@@ -189,6 +206,7 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     };
     let ts_col = col.get("timestamp").copied();
     let xy_cols = col.get("x").copied().zip(col.get("y").copied());
+    let previous_col = col.get("previous").copied();
 
     let mut samples = Vec::new();
     for record in reader.records() {
@@ -226,7 +244,12 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
             }
         };
         let position = xy_cols.and_then(|(x, y)| Some((record[x].parse().ok()?, record[y].parse().ok()?)));
-        samples.push(Sample { frame, error, timestamp, true_cov, position, line });
+        let previous = match previous_col {
+            Some(c) if record[c].is_empty() => None,
+            Some(c) => Some(check_relative_path(&record[c]).map_err(|m| line_err(format!("column `previous`: {m}")))?),
+            None => samples.last().map(|s: &Sample| s.frame.clone()),
+        };
+        samples.push(Sample { frame, previous, error, timestamp, true_cov, position, line });
     }
     if samples.is_empty() {
         return Err(file_err("no data rows after the header".into()));
@@ -297,6 +320,25 @@ mod tests {
         let data = read_labelled(dir.path()).unwrap();
         let err = read_column(&data, "class").unwrap_err().to_string();
         assert!(err.contains("line 3") && err.contains("`class` is empty"), "{err}");
+    }
+
+    #[test]
+    fn the_previous_frame_comes_from_its_column_or_else_the_row_before() {
+        let dir = tempfile::tempdir().unwrap();
+        write(dir.path(), "frame,e0\na.png,1\nb.png,2\n");
+        let data = read_labelled(dir.path()).unwrap();
+        assert_eq!(data.samples[0].previous, None);
+        assert_eq!(data.samples[1].previous, Some(PathBuf::from("a.png")));
+        // Without a previous frame a sample's pair is the frame twice.
+        assert_eq!(data.previous_path(0), dir.path().join("a.png"));
+        // The column wins over the order of the rows; an empty cell is "none"; subsets keep it.
+        write(dir.path(), "frame,e0,previous\nb.png,1,a.png\nc.png,2,\n");
+        let data = read_labelled(dir.path()).unwrap().subset(&[1, 0]);
+        assert_eq!(data.previous_path(0), dir.path().join("c.png"));
+        assert_eq!(data.previous_path(1), dir.path().join("a.png"));
+        write(dir.path(), "frame,e0,previous\nb.png,1,a.png\nc.png,2,../b.png\n");
+        let err = read_labelled(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("line 3") && err.contains("column `previous`") && err.contains(".."), "{err}");
     }
 
     fn write(dir: &Path, text: &str) -> PathBuf {

@@ -1,7 +1,7 @@
 //! Image preprocessing (Sec. V-A/V-C): decode, convert to greyscale (Rec. 709
 //! luma), resize to the model's input with a triangle (bilinear, area-aware
 //! when shrinking) filter, and scale to [0, 1]. Frames are decoded in parallel,
-//! once per run, into one contiguous `[n, height, width]` buffer.
+//! once per run, into one contiguous `[n, frames, height, width]` buffer.
 
 use std::cell::RefCell;
 use std::path::Path;
@@ -154,13 +154,17 @@ fn check_inside(root: &Path, path: &Path) -> Result<(), String> {
     }
 }
 
-/// Decodes every frame of `dataset` in parallel into a `[n, height, width]` buffer.
+/// Decodes every sample of `dataset` in parallel into an `[n, frames, height, width]`
+/// buffer: with `frames` = 1 its frame, with 2 its frame and then the frame its
+/// motion starts from ([`Dataset::previous_path`]), the input of a pair network.
 /// The first failure is reported with the line of the file that named the frame.
-pub fn load_frames(dataset: &Dataset, height: usize, width: usize) -> Result<Vec<f32>, DataError> {
+pub fn load_frames(dataset: &Dataset, frames: usize, height: usize, width: usize) -> Result<Vec<f32>, DataError> {
+    assert!((1..=2).contains(&frames), "a sample is one frame or a pair");
     let frame = height * width;
-    let mut out = vec![0.0_f32; dataset.len() * frame];
-    out.par_chunks_mut(frame).enumerate().try_for_each(|(i, dst)| {
-        let path = dataset.frame_path(i);
+    let mut out = vec![0.0_f32; dataset.len() * frames * frame];
+    out.par_chunks_mut(frame).enumerate().try_for_each(|(k, dst)| {
+        let i = k / frames;
+        let path = if k % frames == 0 { dataset.frame_path(i) } else { dataset.previous_path(i) };
         check_inside(&dataset.root, &path).and_then(|()| load_frame_into(&path, height, width, dst)).map_err(
             |message| DataError::Frame {
                 labels: dataset.source.clone(),
@@ -279,6 +283,20 @@ mod tests {
     }
 
     #[test]
+    fn a_pair_is_the_frame_then_the_one_its_motion_starts_from() {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, v) in [("a.png", 10u8), ("b.png", 200), ("c.png", 90)] {
+            image::GrayImage::from_pixel(3, 2, image::Luma([v])).save(dir.path().join(name)).unwrap();
+        }
+        std::fs::write(dir.path().join("labels.csv"), "frame,e0,previous\nb.png,1,a.png\nc.png,1,\n").unwrap();
+        let ds = crate::dataset::read_labelled(dir.path()).unwrap();
+        let pairs = load_frames(&ds, 2, 2, 3).unwrap();
+        let value = |v: u8| vec![v as f32 / 255.0; 6];
+        assert_eq!(pairs, [value(200), value(10), value(90), value(90)].concat());
+        assert_eq!(load_frames(&ds, 1, 2, 3).unwrap(), [value(200), value(90)].concat());
+    }
+
+    #[test]
     fn a_symbolic_link_out_of_the_dataset_is_refused() {
         let outside = tempfile::tempdir().unwrap();
         let secret = outside.path().join("secret.png");
@@ -288,11 +306,11 @@ mod tests {
         image::GrayImage::new(4, 4).save(dir.path().join("ok.png")).unwrap();
         std::fs::write(dir.path().join("labels.csv"), "frame,e0\nok.png,1\nlink.png,1\n").unwrap();
         let ds = crate::dataset::read_labelled(dir.path()).unwrap();
-        let err = load_frames(&ds, 4, 4).unwrap_err().to_string();
+        let err = load_frames(&ds, 1, 4, 4).unwrap_err().to_string();
         assert!(err.contains("line 3") && err.contains("leaves the dataset directory"), "{err}");
         // A link that stays inside is fine.
         std::fs::remove_file(dir.path().join("link.png")).unwrap();
         std::os::unix::fs::symlink(dir.path().join("ok.png"), dir.path().join("link.png")).unwrap();
-        assert!(load_frames(&ds, 4, 4).is_ok());
+        assert!(load_frames(&ds, 1, 4, 4).is_ok());
     }
 }

@@ -260,10 +260,11 @@ fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset 
         .matched
         .windows(2)
         .map(|w| {
-            let (_, g0, e0) = w[0];
+            let (i0, g0, e0) = w[0];
             let (i, g1, e1) = w[1];
             Sample {
                 frame: a.frames[i].2.clone(),
+                previous: Some(a.frames[i0].2.clone()),
                 error: relative_motion_error(&a.est[e0].pose, &a.est[e1].pose, &a.gt[g0].pose, &a.gt[g1].pose, motion),
                 timestamp: Some(a.frames[i].1),
                 true_cov: None,

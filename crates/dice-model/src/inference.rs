@@ -51,6 +51,8 @@ pub struct FastNet {
     p: usize,
     d_limits: (f32, f32),
     input_offset: f32,
+    /// Images per sample (the first convolution's input channels).
+    channels: usize,
 }
 
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
@@ -122,7 +124,7 @@ impl FastNet {
             convs.push(ConvBlock { weights, bias, c_in, c_out, h, w });
             (h, w) = (h / 2, w / 2);
         }
-        let c = convs.last().map_or(1, |b| b.c_out);
+        let c = convs.last().map_or(config.input_frames, |b| b.c_out);
         let dense = |(weight, bias): (Tensor<2>, Option<Tensor<1>>)| {
             let [d_in, d_out] = weight.dims();
             let weights = values(weight);
@@ -159,10 +161,11 @@ impl FastNet {
             p,
             d_limits: (lo.max(-1e30) as f32, hi.min(1e30) as f32),
             input_offset: parts.input_offset as f32,
+            channels: config.input_frames,
         }
     }
 
-    /// α for `n` images (`[n, h, w]` row-major), and if `channel_means`, the guard's
+    /// α for `n` samples (`[n, c, h, w]` row-major), and if `channel_means`, the guard's
     /// features per image (each block's channel means, then the penultimate layer).
     pub fn forward(&self, images: &[f32], n: usize, channel_means: bool) -> (Vec<f32>, Vec<Vec<f32>>) {
         let (mut alpha, means) = self.forward_sampled(images, n, channel_means, None);
@@ -178,7 +181,18 @@ impl FastNet {
         channel_means: bool,
         mc: Option<(usize, f32)>,
     ) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
-        let mut x: Vec<f32> = images.iter().map(|v| v - self.input_offset).collect();
+        let mut x: Vec<f32> = if self.channels == 1 {
+            images.iter().map(|v| v - self.input_offset).collect()
+        } else {
+            // A pair's (c, y, x) planes, interleaved channels-last.
+            let c = self.channels;
+            let hw = images.len() / (n * c);
+            images
+                .chunks(c * hw)
+                .flat_map(|s| (0..hw).flat_map(move |i| (0..c).map(move |ch| s[ch * hw + i])))
+                .map(|v| v - self.input_offset)
+                .collect()
+        };
         let mut means: Vec<Vec<f32>> = vec![Vec::new(); if channel_means { n } else { 0 }];
         for block in &self.convs {
             x = self.conv_block(block, &x, n);
@@ -201,14 +215,10 @@ impl FastNet {
         if channel_means {
             let r = x.len() / n;
             for (m, f) in means.iter_mut().zip(x.chunks(r)) {
-                match (&self.hidden, self.convs.last()) {
-                    // Without a hidden layer the features are the maps, in Burn's (c, y, x) order.
-                    (None, Some(b)) => {
-                        let (hw, c) = ((b.h / 2) * (b.w / 2), b.c_out);
-                        m.extend((0..c).flat_map(|ch| (0..hw).map(move |i| f[i * c + ch])));
-                    }
-                    _ => m.extend_from_slice(f),
-                }
+                // Without a hidden layer the features are the maps (or the input), in Burn's (c, y, x) order.
+                let c = if self.hidden.is_some() { 1 } else { self.convs.last().map_or(self.channels, |b| b.c_out) };
+                let hw = f.len() / c;
+                m.extend((0..c).flat_map(|ch| (0..hw).map(move |i| f[i * c + ch])));
             }
         }
         let alpha = self.head(&x, n);
@@ -391,16 +401,32 @@ mod tests {
                 input_offset: 0.5,
                 ..Default::default()
             },
+            // Pairs of frames: two input channels, with and without convolutions.
+            NetworkConfig {
+                input_height: 10,
+                input_width: 12,
+                conv_channels: vec![4, 3],
+                hidden: 5,
+                input_frames: 2,
+                ..Default::default()
+            },
+            NetworkConfig {
+                input_height: 6,
+                input_width: 5,
+                conv_channels: vec![],
+                hidden: 0,
+                input_frames: 2,
+                ..Default::default()
+            },
         ];
         for (i, cfg) in cases.iter().enumerate() {
             let p = 3;
             let net = DiceNet::new(cfg, p, &device).valid();
             let fast = FastNet::from_net(&net, cfg, p);
             let n = 5;
-            let frame = cfg.input_height * cfg.input_width;
-            let images = pseudo_random(n * frame, i as u64 + 1);
+            let images = pseudo_random(n * cfg.input_len(), i as u64 + 1);
             let x = Tensor::<4>::from_data(
-                TensorData::new(images.clone(), [n, 1, cfg.input_height, cfg.input_width]),
+                TensorData::new(images.clone(), [n, cfg.input_frames, cfg.input_height, cfg.input_width]),
                 &device,
             );
             let (pen, mut means) = net.features_and_channel_means(x.clone(), true);

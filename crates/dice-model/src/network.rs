@@ -48,10 +48,20 @@ pub struct NetworkConfig {
     /// models stay readable by versions without it.
     #[serde(skip_serializing_if = "is_zero")]
     pub input_offset: f64,
+    /// Images per sample, the input's channels: 1, the frame the measurement
+    /// ends at (the paper); 2, that frame and the one its motion starts from, the
+    /// pair the odometry aligned (an occluded or blank frame shows in either).
+    /// Left out of model.json when 1.
+    #[serde(skip_serializing_if = "is_one")]
+    pub input_frames: usize,
 }
 
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }
 
 impl Default for NetworkConfig {
@@ -66,6 +76,7 @@ impl Default for NetworkConfig {
             leaky_slope: 0.01,
             log_variance_range: None,
             input_offset: 0.0,
+            input_frames: 1,
         }
     }
 }
@@ -99,6 +110,9 @@ impl NetworkConfig {
         if !self.input_offset.is_finite() {
             return Err(format!("input_offset must be finite, got {}", self.input_offset));
         }
+        if !(1..=2).contains(&self.input_frames) {
+            return Err(format!("input_frames must be 1 (the frame) or 2 (the pair), got {}", self.input_frames));
+        }
         if !(0.0..1.0).contains(&self.dropout) {
             return Err(format!("dropout must be in [0, 1), got {}", self.dropout));
         }
@@ -114,7 +128,12 @@ impl NetworkConfig {
     /// Length r of the vectorised features f_k(ξ) (Eq. 4).
     pub fn n_features(&self) -> usize {
         let (h, w) = self.feature_map_size();
-        h * w * self.conv_channels.last().copied().unwrap_or(1)
+        h * w * self.conv_channels.last().copied().unwrap_or(self.input_frames)
+    }
+
+    /// Values of one sample's input: `input_frames` frames of `input_height × input_width`.
+    pub fn input_len(&self) -> usize {
+        self.input_frames * self.input_height * self.input_width
     }
 
     /// Length of the penultimate features ([`DiceNet::features`]).
@@ -167,7 +186,7 @@ impl DiceNet {
     pub fn new(config: &NetworkConfig, p: usize, device: &Device) -> Self {
         let pad = config.kernel_size / 2;
         let mut convs = Vec::new();
-        let mut in_ch = 1;
+        let mut in_ch = config.input_frames;
         for &out_ch in &config.conv_channels {
             convs.push(
                 Conv2dConfig::new([in_ch, out_ch], [config.kernel_size, config.kernel_size])
@@ -209,12 +228,12 @@ impl DiceNet {
         self
     }
 
-    /// α = g_h(ξ) for images `[batch, 1, height, width]`, returns `[batch, q]`.
+    /// α = g_h(ξ) for images `[batch, input_frames, height, width]`, returns `[batch, q]`.
     pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
         self.head(self.features(images))
     }
 
-    /// The penultimate features of `[batch, 1, height, width]` images, `[batch, r']`:
+    /// The penultimate features of `[batch, input_frames, height, width]` images, `[batch, r']`:
     /// the fully connected layer's activations (or f_k(ξ) of Eq. 4 without one).
     pub fn features(&self, images: Tensor<4>) -> Tensor<2> {
         self.features_and_channel_means(images, false).0

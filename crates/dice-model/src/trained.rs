@@ -156,9 +156,8 @@ impl TrainedModel {
     }
 
     fn run(&self, images: &[f32], batch: usize, keep_features: bool) -> Result<Prediction, ModelError> {
-        let (h, w) = (self.meta.network.input_height, self.meta.network.input_width);
-        let frame = h * w;
-        assert_eq!(images.len() % frame, 0, "images must be whole {h}x{w} frames");
+        let frame = self.meta.network.input_len();
+        assert_eq!(images.len() % frame, 0, "images must be whole samples of {frame} values");
         let q = n_params(self.meta.p);
         let nl = q - self.meta.p;
         let mut out = Prediction { alpha: Vec::with_capacity(images.len() / frame), features: Vec::new() };

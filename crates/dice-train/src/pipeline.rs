@@ -332,20 +332,20 @@ fn decode_split(
     device: &Device,
     observe: Observer,
 ) -> Result<(FitData, Split, Split), TrainError> {
-    let (h, w) = (meta.network.input_height, meta.network.input_width);
+    let (c, h, w) = (meta.network.input_frames, meta.network.input_height, meta.network.input_width);
     let scale = &meta.error_scale;
     observe(Progress::Decoding { frames: data.len() });
     let split = |idx: &[usize]| -> Result<(Split, TensorBatcher), TrainError> {
-        let images = dice_data::frames::load_frames(&data.subset(idx), h, w)?;
+        let images = dice_data::frames::load_frames(&data.subset(idx), c, h, w)?;
         let split = Split {
             errors: idx.iter().map(|&i| data.samples[i].error.clone()).collect(),
-            cello_features: frame_features(&images, h, w),
+            cello_features: frame_features(&images, c, h, w),
             truth: data
                 .has_true_cov()
                 .then(|| idx.iter().map(|&i| data.samples[i].true_cov.clone().unwrap()).collect()),
         };
         let errors = split.errors.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
-        Ok((split, TensorBatcher::new(images, h, w, errors, data.p, device)))
+        Ok((split, TensorBatcher::new(images, [c, h, w], errors, data.p, device)))
     };
     let (train, train_frames) = split(train_idx)?;
     let (valid, valid_frames) = split(valid_idx)?;

@@ -142,8 +142,14 @@ impl Predictor {
         (self.model.meta.network.input_height, self.model.meta.network.input_width)
     }
 
-    /// The covariances of `images`, stored row-major as `[n, height, width]` at
-    /// [`Predictor::input_shape`] in [0, 1], `batch` frames at a time through the network.
+    /// Frames per sample: 1, or 2 for a network that reads the pair the odometry
+    /// aligned (the frame, then the one its motion starts from).
+    pub fn input_frames(&self) -> usize {
+        self.model.meta.network.input_frames
+    }
+
+    /// The covariances of `images`, stored row-major as `[n, input_frames, height, width]`
+    /// at [`Predictor::input_shape`] in [0, 1], `batch` samples at a time through the network.
     pub fn predict_input(&self, images: &[f32], batch: usize) -> Result<Covariances, TrainError> {
         let Some(guard) = &self.guard else {
             return Ok(Covariances { dice: self.model.predict_covariances(images, batch)?, guarded: None });
@@ -159,10 +165,46 @@ impl Predictor {
     /// The covariance of one grey frame, `width × height` row-major values in [0, 1]
     /// (guarded when the predictor has the guard).
     pub fn predict_grey(&self, pixels: &[f32], width: usize, height: usize) -> Result<DMatrix<f64>, TrainError> {
+        self.single_frame_input()?;
+        self.one(&self.resize(pixels, width, height)?)
+    }
+
+    /// For a pair network: the covariance of the motion from the grey frame
+    /// `previous` to `current`, both `width × height` row-major values in [0, 1].
+    pub fn predict_grey_pair(
+        &self,
+        current: &[f32],
+        previous: &[f32],
+        width: usize,
+        height: usize,
+    ) -> Result<DMatrix<f64>, TrainError> {
+        if self.input_frames() != 2 {
+            return Err(TrainError::Input(format!(
+                "the model in {} reads one frame, not a pair: use predict_grey",
+                self.run.path.display()
+            )));
+        }
+        let mut input = self.resize(current, width, height)?;
+        input.extend(self.resize(previous, width, height)?);
+        self.one(&input)
+    }
+
+    fn resize(&self, pixels: &[f32], width: usize, height: usize) -> Result<Vec<f32>, TrainError> {
         let (h, w) = self.input_shape();
-        let resized = dice_data::frames::resize_grey(pixels, width, height, w, h)
-            .map_err(|m| TrainError::Input(format!("a {width}x{height} grey frame: {m}")))?;
-        self.one(&resized)
+        dice_data::frames::resize_grey(pixels, width, height, w, h)
+            .map_err(|m| TrainError::Input(format!("a {width}x{height} grey frame: {m}")))
+    }
+
+    /// Fails for a pair network, which one image cannot feed.
+    fn single_frame_input(&self) -> Result<(), TrainError> {
+        if self.input_frames() == 1 {
+            return Ok(());
+        }
+        Err(TrainError::Input(format!(
+            "the model in {} reads the pair of frames the odometry aligned: \
+             give the previous frame too (predict_grey_pair, or a data set or folder of frames)",
+            self.run.path.display()
+        )))
     }
 
     /// The covariance of one decoded image, converted to grey (Rec. 709 luma) and resized.
@@ -173,6 +215,7 @@ impl Predictor {
 
     /// The covariance of the image file at `path`.
     pub fn predict_file(&self, path: &Path) -> Result<DMatrix<f64>, TrainError> {
+        self.single_frame_input()?;
         let (h, w) = self.input_shape();
         let frame = dice_data::frames::load_frame(path, h, w).map_err(|message| DataError::Frame {
             labels: path.to_path_buf(),
@@ -189,8 +232,8 @@ impl Predictor {
     }
 
     /// Decodes the frames of `data` [`PREDICT_CHUNK`] at a time and hands each
-    /// chunk's first index, its frames at the input size and their covariances to `each`:
-    /// memory stays bounded on any data set.
+    /// chunk's first index, its samples' frames at the input size (`[n, input_frames, h, w]`)
+    /// and their covariances to `each`: memory stays bounded on any data set.
     pub fn for_each_chunk<E: From<TrainError>>(
         &self,
         data: &Dataset,
@@ -200,7 +243,8 @@ impl Predictor {
         let (h, w) = self.input_shape();
         for start in (0..data.len()).step_by(PREDICT_CHUNK) {
             let idx: Vec<usize> = (start..(start + PREDICT_CHUNK).min(data.len())).collect();
-            let images = dice_data::frames::load_frames(&data.subset(&idx), h, w).map_err(TrainError::from)?;
+            let images = dice_data::frames::load_frames(&data.subset(&idx), self.input_frames(), h, w)
+                .map_err(TrainError::from)?;
             let covs = self.predict_input(&images, batch)?;
             each(start, &images, covs)?;
         }
@@ -233,7 +277,7 @@ impl Predictor {
             dice.extend(covs.dice);
             guarded.extend(covs.guarded.into_iter().flat_map(|(g, _)| g));
             if let Some(c) = &cello {
-                cello_covs.extend(frame_features(images, h, w).iter().map(|f| c.predict(f)));
+                cello_covs.extend(frame_features(images, self.input_frames(), h, w).iter().map(|f| c.predict(f)));
             }
             Ok(())
         })?;
@@ -308,9 +352,9 @@ pub fn frame_key(data: &Dataset, i: usize) -> String {
     data.samples[i].frame.to_string_lossy().into_owned()
 }
 
-/// CELLO's features of each `h × w` frame in `images`, in parallel.
-pub(crate) fn frame_features(images: &[f32], h: usize, w: usize) -> Vec<[f64; N_FEATURES]> {
-    images.par_chunks(h * w).map(|im| features(im, h, w)).collect()
+/// CELLO's features of each sample's `h × w` frame (the first of its `frames`) in `images`, in parallel.
+pub(crate) fn frame_features(images: &[f32], frames: usize, h: usize, w: usize) -> Vec<[f64; N_FEATURES]> {
+    images.par_chunks(frames * h * w).map(|im| features(&im[..h * w], h, w)).collect()
 }
 
 /// The run's CELLO model (`cello.json`), ready to query.

@@ -15,8 +15,14 @@ fn root() -> PathBuf {
 }
 
 fn trained_run(dir: &Path) -> PathBuf {
+    trained_run_of(dir, 1)
+}
+
+/// A run of configs/light.json trained two epochs on the light fixture, its network reading `frames` frames.
+fn trained_run_of(dir: &Path, frames: usize) -> PathBuf {
     let mut config = TrainConfig::load(&root().join("configs/light.json")).unwrap();
     config.epochs = 2;
+    config.network.input_frames = frames;
     let data = read_dataset(&root().join("data-fixtures/light-train"), &TumOptions::default()).unwrap();
     let run = dir.join("run");
     let mut epochs = 0;
@@ -71,6 +77,37 @@ fn a_frame_gets_one_covariance_whatever_form_it_comes_in() {
     let wide = guarded.predict_file(&frame).unwrap();
     let lowest = nalgebra::SymmetricEigen::new(&wide - &from_file).eigenvalues.min();
     assert!(lowest >= -1e-12 * from_file.norm(), "{lowest}");
+}
+
+#[test]
+fn a_pair_network_reads_the_previous_frame_too() {
+    let tmp = tempfile::tempdir().unwrap();
+    let predictor = Predictor::open(&trained_run_of(tmp.path(), 2), &Device::flex()).unwrap();
+    assert_eq!(predictor.input_frames(), 2);
+    let rgb = root().join("data-fixtures/tum-fr1-xyz-37/rgb");
+    let folder = image_folder(&rgb).unwrap();
+    let grey = |i: usize| image::open(folder.frame_path(i)).unwrap().to_luma32f().into_raw();
+    // One image cannot feed it: refused with the way out, never a silent guess.
+    let err = predictor.predict_file(&folder.frame_path(1)).unwrap_err().to_string();
+    assert!(err.contains("pair") && err.contains("predict_grey_pair"), "{err}");
+    assert!(predictor.predict_grey(&grey(1), 160, 120).is_err());
+    // A folder's frame k is paired with frame k − 1 (sorted by name), as the grey pair is.
+    let pair = predictor.predict_grey_pair(&grey(1), &grey(0), 160, 120).unwrap();
+    let mut streamed = None;
+    predictor
+        .for_each_chunk(&folder, 5, |start, images, covs| {
+            if start == 0 {
+                assert_eq!(images.len(), covs.dice.len() * 2 * 48 * 64, "two frames a sample");
+                streamed = Some(covs.dice[1].clone());
+            }
+            Ok::<(), dice_train::TrainError>(())
+        })
+        .unwrap();
+    let streamed = streamed.unwrap();
+    assert!((&streamed - &pair).abs().max() <= 1e-5 * pair.abs().max(), "{streamed}{pair}");
+    // The order of the pair matters: the second channel is read.
+    let swapped = predictor.predict_grey_pair(&grey(0), &grey(1), 160, 120).unwrap();
+    assert!((&swapped - &pair).abs().max() > 1e-6 * pair.abs().max(), "{swapped}{pair}");
 }
 
 #[test]

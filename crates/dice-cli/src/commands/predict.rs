@@ -14,21 +14,20 @@ use dice_train::predictor::frame_key;
 use crate::cli::{Compute, Predict};
 use crate::progress;
 
-/// The frames one PATH argument names: a data set, every image under a folder, or one image.
-fn frames_of(path: &Path, args: &Predict) -> Result<Dataset> {
+/// The frames one PATH argument names: a data set, every image under a folder, or one
+/// image (not for a network that reads pairs: one image has no previous frame).
+fn frames_of(path: &Path, args: &Predict, frames: usize) -> Result<Dataset> {
     if path.is_dir() && (path.join("labels.csv").exists() || path.join("rgb.txt").exists()) {
         super::read_dataset(path, &args.data_options)
     } else if path.is_dir() {
         Ok(image_folder(path)?)
+    } else if path.is_file() && frames > 1 {
+        anyhow::bail!(
+            "{}: the model reads the pair of frames the odometry aligned; give a folder of frames or a data set",
+            path.display()
+        )
     } else if path.is_file() {
-        let sample = Sample {
-            frame: path.to_path_buf(),
-            error: Vec::new(),
-            timestamp: None,
-            true_cov: None,
-            position: None,
-            line: 0,
-        };
+        let sample = Sample::unlabelled(path.to_path_buf(), None);
         Ok(Dataset { root: PathBuf::new(), source: path.to_path_buf(), p: 0, samples: vec![sample] })
     } else {
         anyhow::bail!("{}: no such file or directory", path.display())
@@ -37,7 +36,7 @@ fn frames_of(path: &Path, args: &Predict) -> Result<Dataset> {
 
 pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     let predictor = super::open_predictor(&args.run, compute)?;
-    let sets = args.paths.iter().map(|p| frames_of(p, &args)).collect::<Result<Vec<_>>>()?;
+    let sets = args.paths.iter().map(|p| frames_of(p, &args, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
     let total: usize = sets.iter().map(Dataset::len).sum();
     let write_all = |out: &mut dyn Write| -> Result<()> {
         let extra: &[&str] = if predictor.has_guard() { &["familiarity"] } else { &[] };

@@ -20,7 +20,8 @@
 //!                     frame k−1 to k (Δx, Δy in metres in frame k−1's axes, Δθ in
 //!                     radians), timestamp, the true position x, y, and the
 //!                     fractions of the frame `occluded` and `blank`, and its
-//!                     `class`: occluded, blank (≥ 5 %) or clean
+//!                     `class`: occluded, blank (≥ 5 %) or clean, and the
+//!                     `previous` frame k−1 (the pair the alignment read)
 //! cramer-rao.csv      the alignment's own covariance σ̂²(JᵀJ)⁻¹ (covariance CSV)
 //! tum/                the same sequence as TUM files: rgb.txt, rgb/ (hard links
 //!                     to frames/), groundtruth.txt, estimate.txt (the measured
@@ -228,7 +229,7 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
 
     let f = |v: f64| format!("{v:e}");
     let mut csv = csv::Writer::from_writer(Vec::new());
-    csv.write_record(["frame", "e0", "e1", "e2", "timestamp", "x", "y", "occluded", "blank", "class"])
+    csv.write_record(["frame", "e0", "e1", "e2", "timestamp", "x", "y", "occluded", "blank", "class", "previous"])
         .expect("in memory");
     let header = ["frame", "cov_0_0", "cov_0_1", "cov_0_2", "cov_1_1", "cov_1_2", "cov_2_2"];
     let mut cr = csv::Writer::from_writer(Vec::new());
@@ -251,6 +252,7 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
             f(occluded),
             f(blank),
             m.content.class().into(),
+            format!("frames/{:06}.png", m.k - 1),
         ])
         .expect("in memory");
         let c = &m.cramer_rao;
