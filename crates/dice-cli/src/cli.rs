@@ -22,8 +22,9 @@ pub struct Compute {
     /// CPU backend for the network.
     #[arg(long, global = true, value_enum, default_value = "flex")]
     pub backend: Backend,
-    /// Worker threads (0: one per core).
-    #[arg(long, global = true, default_value_t = 0)]
+    /// Worker threads (0: one per core; at most 1024, each thread costs memory).
+    #[arg(long, global = true, default_value_t = 0,
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..=1024))]
     pub threads: usize,
 }
 

@@ -18,7 +18,22 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() {
     let args = cli::Cli::parse();
+    // Ctrl-C or SIGTERM: remove the temporary files and the lock this process made
+    // (no output is left half-written; the previous file stays), then exit as
+    // interrupted. Training resumes from its last complete epoch, as after kill -9.
+    ctrlc::set_handler(|| {
+        dice_data::atomic::remove_unfinished();
+        std::process::exit(130);
+    })
+    .expect("the interrupt handler is installed once");
     if let Err(err) = commands::run(args) {
+        // A reader that went away (`dice predict … | head -1`) ends the output quietly.
+        if err
+            .chain()
+            .any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe))
+        {
+            std::process::exit(0);
+        }
         eprintln!("dice: error: {err}");
         for cause in err.chain().skip(1) {
             eprintln!("  caused by: {cause}");

@@ -70,7 +70,7 @@ fn bad_labels_and_frames_name_the_file_and_line() {
             &["labels.csv: line 3: column `e0`: expected a number, found `abc`"],
         ),
         ("non-finite", "frame,e0\ncam/a/0.png,NaN\n", &["labels.csv: line 2: column `e0`: expected a finite number"]),
-        ("no e0", "frame,e1\ncam/a/0.png,0.1\n", &["labels.csv", "no `e0` column"]),
+        ("no e0", "frame,e1\ncam/a/0.png,0.1\n", &["labels.csv", "`e0` is missing"]),
         (
             "leaves the dataset",
             "frame,e0\n../outside.png,0.1\n",

@@ -1,7 +1,8 @@
 //! The error every file reader and writer of dice returns: which file, which
 //! line where there is one, and what was expected.
 
-use std::path::PathBuf;
+use std::io::Read;
+use std::path::{Path, PathBuf};
 
 /// What can go wrong with a file. Line numbers are 1-based, header included.
 #[derive(Debug, thiserror::Error)]
@@ -22,4 +23,28 @@ pub enum FileError {
         /// What was expected and what was found.
         message: String,
     },
+}
+
+/// Opens `path` for reading if it is a regular file (or a link to one). A FIFO,
+/// socket or device is refused by name before it is opened: opening a FIFO
+/// would wait for a writer forever, and a device never ends.
+pub fn open_regular(path: &Path) -> Result<std::fs::File, FileError> {
+    let meta = std::fs::metadata(path).map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+    if meta.is_dir() {
+        return Err(FileError::File(path.to_path_buf(), "is a directory, not a file".into()));
+    }
+    if !meta.is_file() {
+        return Err(FileError::File(
+            path.to_path_buf(),
+            "is not a regular file (a FIFO, socket or device); dice reads regular files only".into(),
+        ));
+    }
+    std::fs::File::open(path).map_err(|e| FileError::Io(path.to_path_buf(), e))
+}
+
+/// The text of the regular file `path` ([`open_regular`]).
+pub fn read_regular_to_string(path: &Path) -> Result<String, FileError> {
+    let mut text = String::new();
+    open_regular(path)?.read_to_string(&mut text).map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+    Ok(text)
 }

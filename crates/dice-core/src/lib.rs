@@ -14,4 +14,4 @@ mod error;
 pub mod layout;
 pub mod se2;
 
-pub use error::FileError;
+pub use error::{FileError, open_regular, read_regular_to_string};

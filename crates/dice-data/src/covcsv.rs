@@ -55,7 +55,7 @@ impl<W: Write> CovarianceWriter<W> {
 /// Reads a covariance CSV into frame → covariance, checking every matrix is
 /// positive definite. p is taken from the header.
 pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f64>>), FileError> {
-    let file = std::fs::File::open(path).map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+    let file = dice_core::open_regular(path)?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
     let file_err = |m: String| FileError::File(path.to_path_buf(), m);
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();

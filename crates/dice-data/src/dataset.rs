@@ -106,26 +106,46 @@ impl Dataset {
 }
 
 /// Every image file (png, jpg, jpeg) under `dir`, sorted by relative path, as a
-/// dataset without errors (p = 0), for prediction.
+/// dataset without errors (p = 0), for prediction. Symbolic links to folders are
+/// not followed (as `find` and ripgrep do by default), so the walk cannot loop; a
+/// file reached under two names (a link to an image beside it) is listed once,
+/// under the first name in sorted order; an image name that is not a regular
+/// file (a FIFO, a device) is refused by name before it is opened.
 pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
-    fn walk(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), DataError> {
-        for entry in std::fs::read_dir(dir).map_err(|e| FileError::Io(dir.to_path_buf(), e))? {
-            let path = entry.map_err(|e| FileError::Io(dir.to_path_buf(), e))?.path();
-            if path.is_dir() {
+    use std::os::unix::fs::MetadataExt;
+    fn walk(root: &Path, dir: &Path, out: &mut Vec<(PathBuf, (u64, u64))>) -> Result<(), DataError> {
+        let io = |e| DataError::from(FileError::Io(dir.to_path_buf(), e));
+        for entry in std::fs::read_dir(dir).map_err(io)? {
+            let entry = entry.map_err(io)?;
+            let path = entry.path();
+            if entry.file_type().map_err(io)?.is_dir() {
                 walk(root, &path, out)?;
-            } else if path
+                continue;
+            }
+            let is_image = path
                 .extension()
                 .and_then(|e| e.to_str())
-                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
-            {
-                out.push(path.strip_prefix(root).expect("under root").to_path_buf());
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"));
+            if !is_image {
+                continue;
             }
+            // Follows a link to a file; a link to nothing or to a folder is not an image.
+            let Ok(meta) = std::fs::metadata(&path) else { continue };
+            if meta.is_dir() {
+                continue;
+            }
+            if !meta.is_file() {
+                return Err(FileError::File(path, "is not a regular file (a FIFO, socket or device)".into()).into());
+            }
+            out.push((path.strip_prefix(root).expect("under root").to_path_buf(), (meta.dev(), meta.ino())));
         }
         Ok(())
     }
-    let mut frames = Vec::new();
-    walk(dir, dir, &mut frames)?;
-    frames.sort();
+    let mut found = Vec::new();
+    walk(dir, dir, &mut found)?;
+    found.sort();
+    let mut seen = std::collections::HashSet::new();
+    let frames: Vec<PathBuf> = found.into_iter().filter(|(_, id)| seen.insert(*id)).map(|(path, _)| path).collect();
     if frames.is_empty() {
         return Err(FileError::File(dir.to_path_buf(), "no png or jpeg images in this folder".into()).into());
     }
@@ -171,26 +191,40 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     } else {
         (path.parent().map(Path::to_path_buf).unwrap_or_default(), path.to_path_buf())
     };
-    let file = std::fs::File::open(&labels).map_err(|e| FileError::Io(labels.clone(), e))?;
+    let file = dice_core::open_regular(&labels)?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(false).from_reader(file);
     let file_err = |m: String| DataError::from(FileError::File(labels.clone(), m));
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
-    let col: HashMap<&str, usize> = headers.iter().enumerate().map(|(i, h)| (h, i)).collect();
-    let frame_col = *col.get("frame").ok_or_else(|| file_err("no `frame` column in the header row".into()))?;
-    let mut e_cols = Vec::new();
-    while let Some(&c) = col.get(format!("e{}", e_cols.len()).as_str()) {
-        e_cols.push(c);
+    let mut col: HashMap<&str, usize> = HashMap::new();
+    for (i, h) in headers.iter().enumerate() {
+        if col.insert(h, i).is_some() && !h.is_empty() {
+            return Err(file_err(format!("column `{h}` appears twice in the header row")));
+        }
     }
-    let p = e_cols.len();
+    let frame_col = *col.get("frame").ok_or_else(|| file_err("no `frame` column in the header row".into()))?;
+    // Error columns e0 … e{p−1}, every one of them, none twice (checked above).
+    let mut indices: Vec<usize> = headers
+        .iter()
+        .filter_map(|h| h.strip_prefix('e').filter(|d| d.bytes().all(|b| b.is_ascii_digit())))
+        .filter(|d| *d == "0" || !(d.is_empty() || d.starts_with('0')))
+        .filter_map(|d| d.parse().ok())
+        .collect();
+    indices.sort_unstable();
+    let p = indices.len();
     if p == 0 {
         return Err(file_err("no `e0` column in the header row (errors are columns e0, e1, …)".into()));
+    }
+    if let Some(gap) = (0..p).find(|&k| indices[k] != k) {
+        let named: Vec<String> = indices.iter().map(|k| format!("e{k}")).collect();
+        return Err(file_err(format!(
+            "error columns {}: `e{gap}` is missing (errors are e0, e1, … without gaps)",
+            named.join(", ")
+        )));
     }
     if p > 6 {
         return Err(file_err(format!("{p} error columns e0…e{}; dice handles at most 6", p - 1)));
     }
-    if col.contains_key(format!("e{}", p + 1).as_str()) {
-        return Err(file_err(format!("column `e{}` is missing between e0 and e{}", p, p + 1)));
-    }
+    let e_cols: Vec<usize> = (0..p).map(|k| col[format!("e{k}").as_str()]).collect();
     let cov_names = cov_column_names(p);
     let cov_cols: Vec<Option<usize>> = cov_names.iter().map(|n| col.get(n.as_str()).copied()).collect();
     let cov_cols = if cov_cols.iter().all(Option::is_none) {
@@ -265,7 +299,7 @@ pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError>
     if path.extension().is_none_or(|e| e != "csv") {
         return Err(file_err(format!("column `{name}` is asked for, but this is not a labels.csv file")));
     }
-    let file = std::fs::File::open(path).map_err(|e| FileError::Io(path.clone(), e))?;
+    let file = dice_core::open_regular(path)?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
     let col = headers.iter().position(|h| h == name).ok_or_else(|| {
@@ -323,6 +357,25 @@ mod tests {
     }
 
     #[test]
+    fn repeated_or_skipped_error_columns_are_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        for (header, want) in [
+            ("frame,e0,e1,e0", "column `e0` appears twice"),
+            ("frame,frame,e0", "column `frame` appears twice"),
+            ("frame,e0,e1,e4", "error columns e0, e1, e4: `e2` is missing"),
+            ("frame,e1,e2", "error columns e1, e2: `e0` is missing"),
+        ] {
+            let n = header.split(',').count();
+            write(dir.path(), &format!("{header}\na.png{}\n", ",1".repeat(n - 1)));
+            let err = read_labelled(dir.path()).unwrap_err().to_string();
+            assert!(err.contains(want) && err.contains("labels.csv"), "{header}: {err}");
+        }
+        // Leading zeros are not error columns (`e01` is ignored as any other column).
+        write(dir.path(), "frame,e0,e01\na.png,1,2\n");
+        assert_eq!(read_labelled(dir.path()).unwrap().p, 1);
+    }
+
+    #[test]
     fn the_previous_frame_comes_from_its_column_or_else_the_row_before() {
         let dir = tempfile::tempdir().unwrap();
         write(dir.path(), "frame,e0\na.png,1\nb.png,2\n");
@@ -364,10 +417,10 @@ mod tests {
         for (text, needle) in [
             ("frame,e0\na.png,1\nb.png,abc\n", "line 3: column `e0`: expected a number, found `abc`"),
             ("frame,e0\na.png,inf\n", "line 2: column `e0`: expected a finite number"),
-            ("frame,e1\na.png,1\n", "no `e0` column"),
+            ("frame,e1\na.png,1\n", "`e0` is missing"),
             ("frame,e0\n../x.png,1\n", "line 2: frame path `../x.png` leaves the dataset directory"),
             ("frame,e0\n/etc/x.png,1\n", "is absolute"),
-            ("frame,e0,e2\na.png,1,2\n", "column `e1` is missing"),
+            ("frame,e0,e2\na.png,1,2\n", "`e1` is missing"),
             ("frame,e0,cov_0_0\na.png,1,-1\n", "not positive definite"),
             ("frame,e0\n", "no data rows"),
             ("frame,e0,e1,cov_0_0\na.png,1,1,1\n", "column `cov_0_1` is missing"),

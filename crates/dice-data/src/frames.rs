@@ -21,6 +21,29 @@ pub fn load_frame(path: &Path, height: usize, width: usize) -> Result<Vec<f32>, 
     Ok(out)
 }
 
+/// Refuses a JPEG file (it starts FF D8 FF) that does not end with the end-of-image
+/// marker FF D9 (zero padding after it allowed): a truncated JPEG decodes without an
+/// error, its missing rows filled in, so it must be caught here. Leaves the file at its start.
+fn check_jpeg_complete(mut file: &std::fs::File) -> Result<(), String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let io = |e: std::io::Error| format!("cannot read: {e}");
+    let mut head = [0u8; 3];
+    let n = file.read(&mut head).map_err(io)?;
+    if n == 3 && head == [0xFF, 0xD8, 0xFF] {
+        let len = file.metadata().map_err(io)?.len();
+        let tail_len = len.min(4096);
+        file.seek(SeekFrom::Start(len - tail_len)).map_err(io)?;
+        let mut tail = vec![0u8; tail_len as usize];
+        file.read_exact(&mut tail).map_err(io)?;
+        let end = tail.iter().rposition(|&b| b != 0).map_or(0, |i| i + 1);
+        if end < 2 || tail[end - 2..end] != [0xFF, 0xD9] {
+            return Err("a truncated JPEG: the file does not end with the end-of-image marker (FF D9)".into());
+        }
+    }
+    file.seek(SeekFrom::Start(0)).map_err(io)?;
+    Ok(())
+}
+
 thread_local! {
     /// Each thread's decoded 8-bit pixels and resampling rows, reused from frame to frame
     /// (a fresh 640×480 buffer per frame costs more in page faults than the resize).
@@ -32,8 +55,13 @@ thread_local! {
 /// luma first. Either way the result is `image`'s `to_luma32f` and
 /// `resize(…, FilterType::Triangle)`, value for value.
 pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]) -> Result<(), String> {
-    let mut reader = ImageReader::open(path)
-        .map_err(|e| format!("cannot open: {e}"))?
+    let file = dice_core::open_regular(path).map_err(|e| match e {
+        dice_core::FileError::Io(_, e) => format!("cannot open: {e}"),
+        dice_core::FileError::File(_, m) => m,
+        other => other.to_string(),
+    })?;
+    check_jpeg_complete(&file)?;
+    let mut reader = ImageReader::new(std::io::BufReader::new(file))
         .with_guessed_format()
         .map_err(|e| format!("cannot read: {e}"))?;
     let mut limits = Limits::default();
@@ -256,6 +284,33 @@ mod tests {
         let bad = dir.path().join("bad.png");
         std::fs::write(&bad, b"\x89PNG\r\n\x1a\nnot really").unwrap();
         assert!(load_frame(&bad, 2, 2).unwrap_err().contains("cannot decode"));
+    }
+
+    #[test]
+    fn a_truncated_jpeg_is_refused_and_a_whole_one_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.jpg");
+        image::GrayImage::from_fn(64, 48, |x, y| image::Luma([(x * 3 + y * 5) as u8])).save(&path).unwrap();
+        let whole = std::fs::read(&path).unwrap();
+        assert!(load_frame(&path, 12, 16).is_ok());
+        // Zero padding after the end marker is allowed.
+        std::fs::write(&path, [whole.as_slice(), &[0u8; 7]].concat()).unwrap();
+        assert!(load_frame(&path, 12, 16).is_ok());
+        for cut in [whole.len() - 2, whole.len() * 2 / 3, whole.len() / 3] {
+            std::fs::write(&path, &whole[..cut]).unwrap();
+            let err = load_frame(&path, 12, 16).unwrap_err();
+            assert!(err.contains("truncated JPEG"), "cut at {cut}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_fifo_is_refused_before_it_is_opened() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.png");
+        assert!(std::process::Command::new("mkfifo").arg(&path).status().unwrap().success());
+        // Opening a FIFO for reading would wait for a writer forever.
+        let err = load_frame(&path, 2, 2).unwrap_err();
+        assert!(err.contains("not a regular file"), "{err}");
     }
 
     /// A PNG whose header claims `width × height` greyscale pixels, and no pixel data.

@@ -74,7 +74,9 @@ pub struct Manifest {
 
 /// The SHA-256 (hex) and size of a file.
 pub fn file_digest(path: &Path) -> Result<(String, u64), FileError> {
-    let bytes = std::fs::read(path).map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut dice_core::open_regular(path)?, &mut bytes)
+        .map_err(|e| FileError::Io(path.to_path_buf(), e))?;
     Ok((format!("{:x}", Sha256::digest(&bytes)), bytes.len() as u64))
 }
 
@@ -87,6 +89,7 @@ pub struct RunLock {
 impl Drop for RunLock {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.path);
+        crate::atomic::finished(&self.path);
     }
 }
 
@@ -99,9 +102,24 @@ pub struct RunDir {
 
 impl RunDir {
     /// Creates a new run directory; refuses one that already holds trained weights or a
-    /// checkpoint (a run that failed before its first epoch can be started again).
+    /// checkpoint (a run that failed before its first epoch can be started again), and
+    /// a folder that is not empty and not a run (no `manifest.json` or `lock` of dice's):
+    /// nothing in it is touched.
     pub fn create(path: &Path) -> Result<Self, FileError> {
         let run = Self { path: path.to_path_buf() };
+        if path.exists() {
+            let refuse = |m: &str| Err(FileError::File(path.to_path_buf(), m.into()));
+            if !path.is_dir() {
+                return refuse("exists and is not a directory; --out names the folder a run is written to");
+            }
+            let empty = std::fs::read_dir(path).map_err(|e| FileError::Io(path.to_path_buf(), e))?.next().is_none();
+            if !empty && !run.file("manifest.json").exists() && !run.file("lock").exists() {
+                return refuse(
+                    "is not empty and is not a dice run (no manifest.json): choose a new or empty folder; \
+                     nothing in it was touched",
+                );
+            }
+        }
         for existing in [weights_path(path), run.file("checkpoint.json")] {
             if existing.exists() {
                 return Err(FileError::File(
@@ -207,6 +225,7 @@ impl RunDir {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
                 Ok(mut f) => {
                     use std::io::Write;
+                    crate::atomic::unfinished_file(&path);
                     write!(f, "{}", std::process::id()).map_err(|e| FileError::Io(path.clone(), e))?;
                     return Ok(RunLock { path });
                 }
@@ -252,7 +271,7 @@ impl RunDir {
     /// Reads JSON from `name`.
     pub fn read_json<T: DeserializeOwned>(&self, name: &str) -> Result<T, FileError> {
         let path = self.file(name);
-        let text = std::fs::read_to_string(&path).map_err(|e| FileError::Io(path.clone(), e))?;
+        let text = dice_core::read_regular_to_string(&path)?;
         serde_json::from_str(&text).map_err(|e| FileError::File(path, format!("not valid: {e}")))
     }
 
@@ -279,7 +298,7 @@ impl RunDir {
     /// Reads `metrics.csv` (as [`RunDir::write_metrics`] writes it).
     pub fn read_metrics(&self) -> Result<Vec<MetricsRow>, FileError> {
         let path = self.file("metrics.csv");
-        let text = std::fs::read_to_string(&path).map_err(|e| FileError::Io(path.clone(), e))?;
+        let text = dice_core::read_regular_to_string(&path)?;
         let opt = |v: &str| if v.is_empty() { None } else { v.parse().ok() };
         text.lines()
             .enumerate()

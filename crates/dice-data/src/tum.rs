@@ -72,7 +72,7 @@ pub fn planar_pose_line(t: f64, x: f64, y: f64, yaw: f64) -> String {
 
 /// Lines that carry data: not blank, not `#` comments, with their 1-based numbers.
 fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+    let text = dice_core::read_regular_to_string(path)?;
     Ok(text
         .lines()
         .enumerate()

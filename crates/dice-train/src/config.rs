@@ -338,7 +338,7 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// Reads and checks a config file.
     pub fn load(path: &Path) -> Result<Self, TrainError> {
-        let text = std::fs::read_to_string(path).map_err(|e| TrainError::File(FileError::Io(path.to_path_buf(), e)))?;
+        let text = dice_core::read_regular_to_string(path).map_err(TrainError::File)?;
         let cfg: Self = serde_json::from_str(&text)
             .map_err(|e| TrainError::File(FileError::File(path.to_path_buf(), e.to_string())))?;
         cfg.validate().map_err(|m| TrainError::File(FileError::File(path.to_path_buf(), m)))?;

@@ -158,7 +158,7 @@ fn publish_best(run: &RunDir, state: &TrainState) -> Result<(), TrainError> {
     let model = weights_path(&run.path);
     if !model.exists() || file_digest(&model)?.0 != *sha {
         let best = run.file(dir).join("best.bpk");
-        write_atomic_with(&model, |tmp| std::fs::copy(&best, tmp).and_then(|_| std::fs::File::open(tmp)?.sync_all()))
+        write_atomic_with(&model, |f| std::io::copy(&mut std::fs::File::open(&best)?, f).map(drop))
             .map_err(|e| TrainError::File(FileError::Io(model.clone(), e)))?;
         crash_point("publish:model.bpk");
     }

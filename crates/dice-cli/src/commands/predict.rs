@@ -52,13 +52,13 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     match &args.output {
         Some(path) => {
             let mut failure = None;
-            dice_data::atomic::write_atomic_with(path, |tmp| {
-                let mut file = std::io::BufWriter::new(std::fs::File::create(tmp)?);
+            dice_data::atomic::write_atomic_with(path, |file| {
+                let mut file = std::io::BufWriter::new(file);
                 if let Err(e) = write_all(&mut file) {
                     failure = Some(e);
                     return Err(std::io::Error::other("prediction failed"));
                 }
-                file.into_inner().map_err(|e| e.into_error())?.sync_all()
+                file.flush()
             })
             .map_err(|e| failure.take().unwrap_or_else(|| anyhow::Error::new(e)))
             .with_context(|| format!("writing {}", path.display()))?;

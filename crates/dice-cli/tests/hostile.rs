@@ -1,0 +1,207 @@
+//! Hostile inputs through the binary, one test per class of protection
+//! (docs/internals.md, "Reliability"): nothing dice did not make is replaced or
+//! deleted, nothing hangs, a closed reader ends the output quietly.
+
+mod common;
+use std::os::unix::fs::FileTypeExt;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn trained_run(tmp: &Path) -> PathBuf {
+    let run = tmp.join("run");
+    let cfg = tiny_config(tmp, 1);
+    ok(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-test")), "--out", s(&run)]);
+    run
+}
+
+fn mkfifo(path: &Path) {
+    assert!(std::process::Command::new("mkfifo").arg(path).status().unwrap().success());
+}
+
+/// Every file under `dir` with its bytes (links and FIFOs by kind, never opened).
+fn snapshot(dir: &Path) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let path = e.unwrap().path();
+            let kind = std::fs::symlink_metadata(&path).unwrap().file_type();
+            let name = path.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
+            if kind.is_dir() {
+                stack.push(path);
+                out.push((name, "dir".into()));
+            } else if kind.is_file() {
+                out.push((name, String::from_utf8_lossy(&std::fs::read(&path).unwrap()).into_owned()));
+            } else {
+                out.push((name, format!("{kind:?}")));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Runs dice with `env`, killing it after `limit`; returns its output, or panics if it hung.
+fn dice_within(limit: Duration, args: &[&str], env: &[(&str, &str)]) -> std::process::Output {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dice"))
+        .args(args)
+        .envs(env.iter().copied())
+        .env("RAYON_NUM_THREADS", "2")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > limit {
+            child.kill().unwrap();
+            panic!("dice {args:?} still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn outputs_never_replace_what_dice_did_not_make() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_run(tmp.path());
+    let data = fixtures().join("light-test");
+    let want = ok(&["predict", "--model", s(&run), s(&data)]);
+    let out = tmp.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+
+    // A FIFO gets the CSV as a stream and stays a FIFO.
+    let fifo = out.join("covs.fifo");
+    mkfifo(&fifo);
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+    };
+    ok(&["predict", "--model", s(&run), s(&data), "-o", s(&fifo)]);
+    assert_eq!(reader.join().unwrap(), want);
+    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+
+    // A symbolic link is written through: its target gets the CSV, the link stays.
+    let target = out.join("target.csv");
+    std::fs::write(&target, "old").unwrap();
+    let link = out.join("link.csv");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    ok(&["predict", "--model", s(&run), s(&data), "-o", s(&link)]);
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), want);
+
+    // A directory is refused by name and left as it was.
+    let before = snapshot(&out);
+    let err = fails(&["predict", "--model", s(&run), s(&data), "-o", s(&out)]);
+    assert!(err.contains(s(&out)) && err.contains("is a directory"), "{err}");
+    assert_eq!(snapshot(&out), before);
+
+    // Interrupted (SIGINT, SIGTERM) with the output complete but not yet renamed:
+    // the temporary file is removed, the previous file stays.
+    let covs = out.join("covs.csv");
+    std::fs::write(&covs, "previous").unwrap();
+    let before = snapshot(&out);
+    for signal in ["INT", "TERM"] {
+        let args = ["predict", "--model", s(&run), s(&data), "-o", s(&covs)];
+        let env = [("DICE_CRASH_AT", "tmp:covs.csv"), ("DICE_CRASH_SIGNAL", signal)];
+        let result = dice_within(Duration::from_secs(60), &args, &env);
+        assert_eq!(result.status.code(), Some(130), "SIG{signal}: {}", String::from_utf8_lossy(&result.stderr));
+        assert_eq!(snapshot(&out), before, "SIG{signal} left a temporary file or replaced covs.csv");
+    }
+
+    // Interrupted training (before its first checkpoint) removes its lock and starts again.
+    let cfg = tiny_config(tmp.path(), 2);
+    let run2 = tmp.path().join("run2");
+    let args = ["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&run2)];
+    let result =
+        dice_within(Duration::from_secs(120), &args, &[("DICE_CRASH_AT", "batch#2"), ("DICE_CRASH_SIGNAL", "INT")]);
+    assert_eq!(result.status.code(), Some(130), "{}", String::from_utf8_lossy(&result.stderr));
+    assert!(!run2.join("lock").exists(), "the lock outlived the interrupted training");
+    ok(&args);
+}
+
+#[test]
+fn training_into_a_folder_of_the_users_is_refused_before_anything_is_touched() {
+    let tmp = tempfile::tempdir().unwrap();
+    let folder = tmp.path().join("mine");
+    std::fs::create_dir_all(folder.join("checkpoint-keep")).unwrap();
+    std::fs::write(folder.join("checkpoint-keep/notes.txt"), "mine").unwrap();
+    std::fs::write(folder.join(".draft.tmp-1"), "mine").unwrap();
+    std::fs::write(folder.join("metrics.csv"), "my,own,metrics\n").unwrap();
+    let before = snapshot(&folder);
+    let cfg = tiny_config(tmp.path(), 1);
+    let data = fixtures().join("light-test");
+    let err = fails(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&folder)]);
+    assert!(err.contains(s(&folder)) && err.contains("not a dice run"), "{err}");
+    assert_eq!(snapshot(&folder), before);
+    // An empty folder is fine.
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&empty)]);
+}
+
+#[test]
+fn inputs_that_are_not_regular_files_are_refused_without_hanging() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_run(tmp.path());
+    // A data set whose labels.csv is a FIFO (no writer: opening it would wait forever).
+    let data = tmp.path().join("data");
+    std::fs::create_dir(&data).unwrap();
+    mkfifo(&data.join("labels.csv"));
+    let limit = Duration::from_secs(30);
+    for args in [vec!["eval", "--model", s(&run), "--data", s(&data)], vec!["predict", "--model", s(&run), s(&data)]] {
+        let out = dice_within(limit, &args, &[]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains("labels.csv") && err.contains("not a regular file"), "{err}");
+    }
+    // A config that is a FIFO.
+    let cfg = tmp.path().join("config.json");
+    mkfifo(&cfg);
+    let out = dice_within(
+        limit,
+        &["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-test")), "--out", s(&tmp.path().join("r"))],
+        &[],
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a regular file"));
+    // A folder with links to its parent and to itself is listed once, each image once.
+    let frames = tmp.path().join("frames");
+    std::fs::create_dir_all(frames.join("sub")).unwrap();
+    image::GrayImage::new(16, 12).save(frames.join("a.png")).unwrap();
+    image::GrayImage::new(16, 12).save(frames.join("sub/b.png")).unwrap();
+    std::os::unix::fs::symlink(&frames, frames.join("sub/up")).unwrap();
+    std::os::unix::fs::symlink(frames.join("sub"), frames.join("sub/again")).unwrap();
+    std::os::unix::fs::symlink(frames.join("a.png"), frames.join("c.png")).unwrap();
+    let out = dice_within(limit, &["predict", "--model", s(&run), s(&frames)], &[]);
+    let csv = String::from_utf8_lossy(&out.stdout);
+    let names: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(names, ["a.png", "sub/b.png"], "{csv}");
+    // --threads is bounded.
+    let err = fails_usage(&["predict", "--threads", "100000", "--model", s(&run), s(&frames)]);
+    assert!(err.contains("--threads") && err.contains("1024"), "{err}");
+}
+
+#[test]
+fn a_reader_that_goes_away_ends_the_output_quietly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_run(tmp.path());
+    let script = format!(
+        "set -o pipefail; \"$0\" predict --model '{}' '{}' 2>'{}' | head -1 > /dev/null",
+        s(&run),
+        s(&fixtures().join("light-test")),
+        s(&tmp.path().join("stderr"))
+    );
+    let status =
+        std::process::Command::new("bash").arg("-c").arg(script).arg(env!("CARGO_BIN_EXE_dice")).status().unwrap();
+    assert!(status.success(), "{status:?}");
+    assert_eq!(std::fs::read_to_string(tmp.path().join("stderr")).unwrap(), "");
+}
+
+/// Runs dice expecting a usage error (status 2); returns stderr.
+fn fails_usage(args: &[&str]) -> String {
+    let out = dice(args);
+    assert_eq!(out.status.code(), Some(2), "{args:?}");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
