@@ -97,7 +97,7 @@ pub struct SimulateVo {
     pub floor_seed: u64,
     /// Radial lens distortion k the alignment does not model: a pixel at a fraction ρ
     /// of the half-diagonal sees the floor (1 + k ρ²) times farther out (a bias).
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.02, value_parser = finite)]
     pub lens_distortion: f64,
 }
 
@@ -127,7 +127,7 @@ pub struct DataOptions {
     #[arg(long)]
     pub full_motion: bool,
     /// For TUM sequences: largest timestamp difference for an association, seconds.
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.02, value_parser = finite)]
     pub max_time_difference: f64,
     /// For TUM sequences: the estimated trajectory (default: estimate.txt, or the one estimate*.txt).
     #[arg(long)]
@@ -150,7 +150,7 @@ pub struct TrainFlags {
     #[arg(long)]
     pub batch_size: Option<usize>,
     /// Learning rate (overrides the config).
-    #[arg(long)]
+    #[arg(long, value_parser = finite)]
     pub learning_rate: Option<f64>,
     #[command(flatten)]
     pub data_options: DataOptions,
@@ -215,10 +215,10 @@ pub struct Trajectory {
     #[command(flatten)]
     pub scoring: Scoring,
     /// Standard deviation of the loop closure's position, metres (S = diag(σ², σ², σ_yaw²)).
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = 0.001, value_parser = finite)]
     pub closure_sigma: f64,
     /// Standard deviation of the loop closure's yaw, radians.
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = 0.001, value_parser = finite)]
     pub closure_sigma_yaw: f64,
     /// Draw the loop-closed trajectories over the ground truth into this PNG (Fig. 7).
     #[arg(long)]
@@ -228,7 +228,7 @@ pub struct Trajectory {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Largest timestamp difference for an association, seconds.
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.02, value_parser = finite)]
     pub max_time_difference: f64,
     /// The estimated trajectory (default: estimate.txt, or the one estimate*.txt).
     #[arg(long)]
@@ -284,4 +284,13 @@ pub struct Scoring {
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// A flag's number: finite (NaN and infinities are refused by clap with the flag named).
+fn finite(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("expected a finite number, got {v}")),
+        Err(e) => Err(e.to_string()),
+    }
 }

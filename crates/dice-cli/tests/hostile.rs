@@ -205,3 +205,42 @@ fn fails_usage(args: &[&str]) -> String {
     assert_eq!(out.status.code(), Some(2), "{args:?}");
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
+
+#[test]
+fn values_out_of_range_are_refused_before_anything_is_made_or_changed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = fixtures().join("light-test");
+    for (name, fields, want) in [
+        ("zero-epochs", r#""epochs": 0"#, "epochs must be at least 1"),
+        ("beta1", r#""optimizer": {"kind": "adam", "learning_rate": 0.001, "beta1": 1.0}"#, "optimizer.beta1"),
+        ("epsilon", r#""optimizer": {"kind": "adam", "learning_rate": 0.001, "epsilon": 0}"#, "optimizer.epsilon"),
+        ("momentum", r#""optimizer": {"kind": "sgd", "learning_rate": 0.001, "momentum": -0.5}"#, "optimizer.momentum"),
+        ("decay", r#""optimizer": {"kind": "sgd", "learning_rate": 0.001, "weight_decay": -1}"#, "weight_decay"),
+        ("huge", r#""network": {"conv_channels": [100000, 100000]}"#, "weights"),
+    ] {
+        // tiny_config_with puts the fields first; serde keeps the last of a repeated key, so
+        // the tiny config's own optimizer or network would win: write these configs whole.
+        let cfg = tmp.path().join(format!("{name}.json"));
+        std::fs::write(&cfg, format!("{{{fields}}}")).unwrap();
+        let out = tmp.path().join(name);
+        let err = fails(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&out)]);
+        assert!(err.contains(want), "{name}: {err}");
+        assert!(!out.exists(), "{name}: a run directory was made");
+    }
+    // A non-finite flag is refused by name.
+    let out = tmp.path().join("sim");
+    let err = fails_usage(&["simulate", "vo", "--out", s(&out), "--lens-distortion", "NaN"]);
+    assert!(err.contains("--lens-distortion") && err.contains("finite"), "{err}");
+    assert!(!out.exists());
+    // On resume the overrides are checked as on a first train, and a refused resume changes nothing.
+    let run = trained_run(tmp.path());
+    let before = snapshot(&run);
+    for lr in ["NaN", "inf", "-1", "0"] {
+        let flag = format!("--learning-rate={lr}");
+        let args = ["train", "--resume", s(&run), "--epochs", "3", &flag];
+        let err = if lr.parse::<f64>().unwrap().is_finite() { fails(&args) } else { fails_usage(&args) };
+        assert!(err.contains("learning_rate must be positive") || err.contains("finite"), "{lr}: {err}");
+        assert_eq!(snapshot(&run), before, "--learning-rate {lr}: the run changed");
+    }
+    ok(&["train", "--resume", s(&run), "--epochs", "2"]);
+}

@@ -56,6 +56,9 @@ pub struct NetworkConfig {
     pub input_frames: usize,
 }
 
+/// Most weights a network may have (1 GiB of f32): a larger one is refused before allocation.
+const MAX_WEIGHTS: u128 = 1 << 28;
+
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
 }
@@ -100,6 +103,24 @@ impl NetworkConfig {
                 self.conv_channels.len(),
                 self.input_height,
                 self.input_width
+            ));
+        }
+        // Weights: k²·c_in·c_out per convolution, r·hidden for the dense layer (the output
+        // layer's q is at most 21). Counted in u128 so that no size overflows.
+        let mut weights: u128 = 0;
+        let mut c_in = self.input_frames as u128;
+        for &c in &self.conv_channels {
+            weights += (self.kernel_size as u128).pow(2) * c_in * c as u128;
+            c_in = c as u128;
+        }
+        let (fh, fw) = self.feature_map_size();
+        let features = fh as u128 * fw as u128 * c_in;
+        weights += features * self.hidden.max(21) as u128;
+        if weights > MAX_WEIGHTS {
+            return Err(format!(
+                "the network would have {weights} weights ({:.1} GiB of f32, with as much again for the \
+                 optimiser); at most {MAX_WEIGHTS}: reduce conv_channels, hidden or the input size",
+                weights as f64 * 4.0 / (1u64 << 30) as f64
             ));
         }
         if let Some([lo, hi]) = self.log_variance_range
@@ -323,6 +344,10 @@ mod tests {
         assert_ne!(alpha(&net, images.clone()), alpha(&plain, images));
         let bad = NetworkConfig { input_offset: f64::NAN, ..Default::default() };
         assert!(bad.validate().unwrap_err().contains("input_offset"));
+        // A network too large to allocate is refused by its size, before any allocation.
+        let huge = NetworkConfig { conv_channels: vec![100_000, 100_000], ..Default::default() };
+        assert!(huge.validate().unwrap_err().contains("weights"), "{:?}", huge.validate());
+        assert!(NetworkConfig::default().validate().is_ok());
         // model.json: absent at 0 (readable by versions without it), kept otherwise.
         assert!(!serde_json::to_string(&NetworkConfig::default()).unwrap().contains("input_offset"));
         let back: NetworkConfig = serde_json::from_str(&serde_json::to_string(&cfg).unwrap()).unwrap();

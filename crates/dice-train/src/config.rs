@@ -48,6 +48,37 @@ pub enum OptimizerConfig {
     },
 }
 
+impl OptimizerConfig {
+    /// Checks the optimiser's values, naming the field that is out of range.
+    fn validate(&self) -> Result<(), String> {
+        let in_unit = |name: &str, v: f64| {
+            if (0.0..1.0).contains(&v) { Ok(()) } else { Err(format!("optimizer.{name} must be in [0, 1), got {v}")) }
+        };
+        let lr = self.learning_rate();
+        if !(lr > 0.0 && lr.is_finite()) {
+            return Err(format!("optimizer.learning_rate must be positive, got {lr}"));
+        }
+        let weight_decay = match *self {
+            OptimizerConfig::Sgd { momentum, weight_decay, .. } => {
+                in_unit("momentum", momentum)?;
+                weight_decay
+            }
+            OptimizerConfig::Adam { beta1, beta2, epsilon, weight_decay, .. } => {
+                in_unit("beta1", beta1)?;
+                in_unit("beta2", beta2)?;
+                if !(epsilon > 0.0 && epsilon.is_finite()) {
+                    return Err(format!("optimizer.epsilon must be positive, got {epsilon}"));
+                }
+                weight_decay
+            }
+        };
+        if !(weight_decay >= 0.0 && weight_decay.is_finite()) {
+            return Err(format!("optimizer.weight_decay must be at least 0, got {weight_decay}"));
+        }
+        Ok(())
+    }
+}
+
 fn default_momentum() -> f64 {
     0.9
 }
@@ -403,10 +434,10 @@ impl TrainConfig {
         if !(g.quantile > 0.0 && g.quantile <= 1.0) {
             return Err(format!("guard.quantile must be in (0, 1], got {}", g.quantile));
         }
-        let lr = self.optimizer.learning_rate();
-        if !(lr > 0.0 && lr.is_finite()) {
-            return Err(format!("optimizer.learning_rate must be positive, got {lr}"));
+        if self.epochs == 0 {
+            return Err("epochs must be at least 1".into());
         }
+        self.optimizer.validate()?;
         self.learning_rate_schedule.validate()?;
         Ok(())
     }

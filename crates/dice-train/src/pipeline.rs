@@ -219,6 +219,8 @@ pub fn resume(
     if let Some(lr) = overrides.learning_rate {
         cfg.optimizer.set_learning_rate(lr);
     }
+    // The overrides are checked as a first `train` checks its config, before anything is written.
+    cfg.validate().map_err(|m| TrainError::File(FileError::File(dir.to_path_buf(), format!("--resume: {m}"))))?;
     let info: RunInfo = run.read_json("run.json")?;
     let meta: ModelMeta = run.read_json("model.json")?;
     let Some(source) = cfg.data.as_deref() else {
