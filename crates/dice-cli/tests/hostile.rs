@@ -73,6 +73,20 @@ fn outputs_never_replace_what_dice_did_not_make() {
     let out = tmp.path().join("out");
     std::fs::create_dir(&out).unwrap();
 
+    // The data set's labels file names the same frames as its folder (as `eval --data` takes it).
+    assert_eq!(ok(&["predict", "--model", s(&run), s(&data.join("labels.csv"))]), want);
+
+    // Two folders holding the same relative path would give two rows one name: refused.
+    for d in ["a", "b"] {
+        std::fs::create_dir_all(out.join(d)).unwrap();
+        image::GrayImage::new(16, 12).save(out.join(d).join("x.png")).unwrap();
+    }
+    let err = fails(&["predict", "--model", s(&run), s(&out.join("a")), s(&out.join("b"))]);
+    assert!(err.contains("both hold a frame named `x.png`"), "{err}");
+    for d in ["a", "b"] {
+        std::fs::remove_dir_all(out.join(d)).unwrap();
+    }
+
     // A FIFO gets the CSV as a stream and stays a FIFO.
     let fifo = out.join("covs.fifo");
     mkfifo(&fifo);

@@ -14,10 +14,12 @@ use dice_train::predictor::frame_key;
 use crate::cli::{Compute, Predict};
 use crate::progress;
 
-/// The frames one PATH argument names: a data set, every image under a folder, or one
+/// The frames one PATH argument names: a data set (its folder or its labels file, as
+/// `eval --data` takes), every image under a folder, or one
 /// image (not for a network that reads pairs: one image has no previous frame).
 fn frames_of(path: &Path, args: &Predict, frames: usize) -> Result<Dataset> {
-    if path.is_dir() && (path.join("labels.csv").exists() || path.join("rgb.txt").exists()) {
+    let labels_file = path.is_file() && path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if labels_file || path.is_dir() && (path.join("labels.csv").exists() || path.join("rgb.txt").exists()) {
         super::read_dataset(path, &args.data_options)
     } else if path.is_dir() {
         Ok(image_folder(path)?)
@@ -37,6 +39,7 @@ fn frames_of(path: &Path, args: &Predict, frames: usize) -> Result<Dataset> {
 pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     let predictor = super::open_predictor(&args.run, compute)?;
     let sets = args.paths.iter().map(|p| frames_of(p, &args, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
+    refuse_shared_names(&sets, &args.paths)?;
     let total: usize = sets.iter().map(Dataset::len).sum();
     let write_all = |out: &mut dyn Write| -> Result<()> {
         let extra: &[&str] = if predictor.has_guard() { &["familiarity"] } else { &[] };
@@ -85,4 +88,26 @@ fn predict_into(
         pb.inc(covs.len() as u64);
         Ok(())
     })
+}
+
+/// Fails if two of the PATHs give a frame the same name in the CSV (two folders
+/// that hold the same relative path): the rows could not be told apart.
+fn refuse_shared_names(sets: &[Dataset], paths: &[PathBuf]) -> Result<()> {
+    let mut seen = std::collections::HashMap::new();
+    for (set, path) in sets.iter().zip(paths) {
+        for i in 0..set.len() {
+            if let Some(first) = seen.insert(frame_key(set, i), path)
+                && first != path
+            {
+                anyhow::bail!(
+                    "{} and {} both hold a frame named `{}`: the CSV's rows could not be told apart; \
+                     predict them into separate files",
+                    first.display(),
+                    path.display(),
+                    frame_key(set, i)
+                );
+            }
+        }
+    }
+    Ok(())
 }

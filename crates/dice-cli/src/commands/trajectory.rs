@@ -113,25 +113,44 @@ fn table(rows: &[Row]) -> String {
 /// Each trajectory as a TUM file `DIR/NAME.txt` (yaw about z), written atomically.
 fn write_tum(dir: &Path, timestamps: &[f64], loops: &[ClosedLoop]) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    for l in loops {
+    let names = distinct_file_names(loops.iter().map(|l| l.method.as_str()));
+    for (l, name) in loops.iter().zip(names) {
         let mut text = String::from(TRAJECTORY_HEADER);
         for (&t, p) in timestamps.iter().zip(&l.poses) {
             text += &planar_pose_line(t, p[0], p[1], p[2]);
         }
-        let path = dir.join(format!("{}.txt", file_name(&l.method)));
+        let path = dir.join(format!("{name}.txt"));
         dice_data::atomic::write_atomic(&path, text.as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
 
-/// A file name for a method label: `file:dir/cramer-rao.csv` becomes `file-cramer-rao`.
-fn file_name(method: &str) -> String {
-    match method.strip_prefix("file:") {
-        Some(path) => format!(
-            "file-{}",
-            Path::new(path).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
-        ),
-        None => method.to_string(),
+/// A file name for each method label, distinct: `file:dir/covs.csv` becomes
+/// `file-covs`, and a second `file:` baseline of that file name `file-covs-2`.
+fn distinct_file_names<'m>(methods: impl Iterator<Item = &'m str>) -> Vec<String> {
+    let mut used = std::collections::HashSet::new();
+    methods
+        .map(|m| {
+            let base = match m.strip_prefix("file:") {
+                Some(path) => format!("file-{}", Path::new(path).file_stem().unwrap_or_default().to_string_lossy()),
+                None => m.to_string(),
+            };
+            (1..).map(|k| if k == 1 { base.clone() } else { format!("{base}-{k}") }).find(|n| used.insert(n.clone()))
+        })
+        .map(|n| n.expect("an unused name"))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_baselines_of_one_file_name_get_two_trajectory_files() {
+        let names = distinct_file_names(
+            ["dice", "file:a/covs.csv", "file:b/covs.csv", "file:c/covs-2.csv", "file:covs.csv"].into_iter(),
+        );
+        assert_eq!(names, ["dice", "file-covs", "file-covs-2", "file-covs-2-2", "file-covs-3"]);
     }
 }
