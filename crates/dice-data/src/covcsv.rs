@@ -83,11 +83,7 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
         let line_err = |message: String| FileError::Line { path: path.to_path_buf(), line, message };
         let mut upper = Vec::with_capacity(q);
         for (k, name) in want.iter().enumerate() {
-            let text = &record[k + 1];
-            match text.parse::<f64>() {
-                Ok(v) if v.is_finite() => upper.push(v),
-                _ => return Err(line_err(format!("column `{name}`: expected a finite number, found `{text}`"))),
-            }
+            upper.push(crate::dataset::parse_in_range(&record[k + 1], &format!("column `{name}`")).map_err(line_err)?);
         }
         let r = from_upper_triangle(&upper, p);
         if r.clone().cholesky().is_none() {

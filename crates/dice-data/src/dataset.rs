@@ -176,6 +176,27 @@ pub fn check_relative_path(frame: &str) -> Result<PathBuf, String> {
 }
 
 /// Parses a finite number, or says what was found.
+/// Largest magnitude of an error or covariance value, and the smallest non-zero
+/// one: past them a square, a product of two or a 6×6 determinant leaves f64's
+/// range (about 1e±308), and a score would be ±∞ or NaN.
+const MAGNITUDE: (f64, f64) = (1e-100, 1e100);
+
+/// [`parse_finite`], and within [`MAGNITUDE`] (or zero): a value whose square would
+/// overflow or underflow f64 is refused, naming `what`, rather than scored as ∞ or NaN.
+pub(crate) fn parse_in_range(text: &str, what: &str) -> Result<f64, String> {
+    let v = parse_finite(text, what)?;
+    let (lo, hi) = MAGNITUDE;
+    match v.abs() {
+        a if a > hi => {
+            Err(format!("{what}: {v:e} is too large (its square overflows); rescale the column below {hi:e}"))
+        }
+        a if a > 0.0 && a < lo => {
+            Err(format!("{what}: {v:e} is too small (its square underflows); rescale the column above {lo:e}"))
+        }
+        _ => Ok(v),
+    }
+}
+
 pub(crate) fn parse_finite(text: &str, what: &str) -> Result<f64, String> {
     match text.trim().parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
@@ -254,7 +275,7 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
         let error = e_cols
             .iter()
             .enumerate()
-            .map(|(k, &c)| parse_finite(&record[c], &format!("column `e{k}`")))
+            .map(|(k, &c)| parse_in_range(&record[c], &format!("column `e{k}`")))
             .collect::<Result<Vec<_>, _>>()
             .map_err(line_err)?;
         let timestamp = match ts_col {
@@ -267,7 +288,7 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
                 let upper = cols
                     .iter()
                     .zip(&cov_names)
-                    .map(|(&c, name)| parse_finite(&record[c], &format!("column `{name}`")))
+                    .map(|(&c, name)| parse_in_range(&record[c], &format!("column `{name}`")))
                     .collect::<Result<Vec<_>, _>>()
                     .map_err(line_err)?;
                 let r = from_upper_triangle(&upper, p);
@@ -354,6 +375,24 @@ mod tests {
         let data = read_labelled(dir.path()).unwrap();
         let err = read_column(&data, "class").unwrap_err().to_string();
         assert!(err.contains("line 3") && err.contains("`class` is empty"), "{err}");
+    }
+
+    #[test]
+    fn values_whose_squares_leave_f64_are_refused_by_column() {
+        let dir = tempfile::tempdir().unwrap();
+        for (row, want) in [
+            ("a.png,1e200,1", "line 2: column `e0`: 1e200 is too large"),
+            ("a.png,1,-1e-320", "line 2: column `e1`: -1e-320 is too small"),
+        ] {
+            write(dir.path(), &format!("frame,e0,e1\n{row}\n"));
+            let err = read_labelled(dir.path()).unwrap_err().to_string();
+            assert!(err.contains(want), "{row}: {err}");
+        }
+        write(dir.path(), "frame,e0,cov_0_0\na.png,1,1e250\n");
+        assert!(read_labelled(dir.path()).unwrap_err().to_string().contains("column `cov_0_0`: 1e250 is too large"));
+        // Zero, 1e±30 (the scaling test's) are fine.
+        write(dir.path(), "frame,e0,e1\na.png,0,1e30\nb.png,1e-30,-1e30\n");
+        assert_eq!(read_labelled(dir.path()).unwrap().len(), 2);
     }
 
     #[test]
