@@ -110,8 +110,17 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>
         .map_err(|e| e.to_string())
 }
 
-fn range_of(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    values.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)))
+/// Whether a value can be placed on an axis: finite, and small enough that the
+/// axis's span (and plotters' tick arithmetic) stays finite.
+fn plottable(v: f64) -> bool {
+    v.is_finite() && v.abs() < 1e150
+}
+
+/// The smallest and largest [`plottable`] values; an error when there is none (an
+/// empty or infinite range would leave plotters searching for ticks forever).
+fn range_of(values: impl Iterator<Item = f64>) -> Result<(f64, f64), String> {
+    let (lo, hi) = values.filter(|&v| plottable(v)).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if lo > hi { Err("no finite values to plot".into()) } else { Ok((lo, hi)) }
 }
 
 /// Predicted trace of each method and the squared error norm, per sample in data order,
@@ -120,7 +129,7 @@ pub fn trace_vs_error(path: &Path, methods: &[(String, Vec<f64>)], err_sq: &[f64
     png(path, |root| {
         let floor = 1e-300;
         let all = methods.iter().flat_map(|m| m.1.iter().copied()).chain(err_sq.iter().copied()).filter(|v| *v > floor);
-        let (lo, hi) = range_of(all);
+        let (lo, hi) = range_of(all)?;
         let (lo, hi) = (lo.max(hi * 1e-8), hi * 2.0);
         let mut chart = chart_on(root, "Predicted covariance trace and squared error per sample", 26)
             .build_cartesian_2d(0..err_sq.len(), (lo..hi).log_scale())
@@ -237,8 +246,8 @@ pub fn ellipses(path: &Path, samples: &[EllipseSample], scale: f64) -> Result<()
             .iter()
             .map(|s| s.covs.iter().map(|(n, r)| (n.clone(), ellipse_points(r, s.center, scale))).collect())
             .collect();
-        let (x0, x1) = range_of(pts.iter().flatten().flat_map(|e| e.1.iter().map(|p| p.0)));
-        let (y0, y1) = range_of(pts.iter().flatten().flat_map(|e| e.1.iter().map(|p| p.1)));
+        let (x0, x1) = range_of(pts.iter().flatten().flat_map(|e| e.1.iter().map(|p| p.0)))?;
+        let (y0, y1) = range_of(pts.iter().flatten().flat_map(|e| e.1.iter().map(|p| p.1)))?;
         let pad = 0.05 * (x1 - x0).max(y1 - y0).max(1e-12);
         let mut chart = chart_on(root, &format!("1-sigma covariance ellipses, enlarged {scale}x"), 26)
             .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
@@ -277,35 +286,41 @@ pub struct EpochPoint {
 /// NLL (training and validation) per epoch, and validation KLD where known, side by side.
 pub fn training_curves(path: &Path, rows: &[EpochPoint]) -> Result<(), PlotError> {
     png(path, |root| {
-        let has_kld = rows.iter().any(|r| r.val_kld.is_some());
+        let has_kld = rows.iter().any(|r| r.val_kld.is_some_and(plottable));
         let panels = if has_kld { root.split_evenly((1, 2)) } else { vec![root.clone()] };
         let last = rows.last().map_or(1, |r| r.epoch);
-        let (lo, hi) = range_of(rows.iter().flat_map(|r| std::iter::once(r.train_nll).chain(r.val_nll)));
+        let (lo, hi) = range_of(rows.iter().flat_map(|r| std::iter::once(r.train_nll).chain(r.val_nll)))?;
         let pad = 0.05 * (hi - lo).max(1e-9);
         let mut chart = chart_on(&panels[0], "Negative log-likelihood per epoch", 22)
             .build_cartesian_2d(1..last.max(2), (lo - pad)..(hi + pad))
             .map_err(|e| e.to_string())?;
         draw_mesh(&mut chart, "epoch", "NLL (nats per sample)")?;
         chart
-            .draw_series(LineSeries::new(rows.iter().map(|r| (r.epoch, r.train_nll)), BLUE.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                rows.iter().filter(|r| plottable(r.train_nll)).map(|r| (r.epoch, r.train_nll)),
+                BLUE.stroke_width(2),
+            ))
             .map_err(|e| e.to_string())?
             .label("training")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
         chart
-            .draw_series(LineSeries::new(rows.iter().filter_map(|r| Some((r.epoch, r.val_nll?))), RED.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                rows.iter().filter_map(|r| Some((r.epoch, r.val_nll.filter(|&v| plottable(v))?))),
+                RED.stroke_width(2),
+            ))
             .map_err(|e| e.to_string())?
             .label("validation")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
         draw_legend(&mut chart)?;
         if has_kld {
-            let (_, khi) = range_of(rows.iter().filter_map(|r| r.val_kld));
+            let (_, khi) = range_of(rows.iter().filter_map(|r| r.val_kld))?;
             let mut chart = chart_on(&panels[1], "Validation KL divergence per epoch", 22)
                 .build_cartesian_2d(1..last.max(2), 0.0..khi * 1.05)
                 .map_err(|e| e.to_string())?;
             draw_mesh(&mut chart, "epoch", "KLD (nats)")?;
             chart
                 .draw_series(LineSeries::new(
-                    rows.iter().filter_map(|r| Some((r.epoch, r.val_kld?))),
+                    rows.iter().filter_map(|r| Some((r.epoch, r.val_kld.filter(|&v| plottable(v))?))),
                     RGBColor(0, 150, 0).stroke_width(2),
                 ))
                 .map_err(|e| e.to_string())?
@@ -327,8 +342,8 @@ pub fn trajectories(
 ) -> Result<(), PlotError> {
     png_sized(path, (900, 900), |root| {
         let all = || truth.iter().chain(series.iter().flat_map(|s| s.1.iter()));
-        let (x0, x1) = range_of(all().map(|p| p.0));
-        let (y0, y1) = range_of(all().map(|p| p.1));
+        let (x0, x1) = range_of(all().map(|p| p.0))?;
+        let (y0, y1) = range_of(all().map(|p| p.1))?;
         // Equal scales: both axes span the larger extent, padded.
         let half = 0.55 * (x1 - x0).max(y1 - y0).max(1e-9);
         let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
@@ -417,6 +432,27 @@ fn slug(name: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn training_curves_with_nan_infinite_or_huge_values_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.png");
+        let point = |epoch, train_nll, val_nll, val_kld| EpochPoint { epoch, train_nll, val_nll, val_kld };
+        // Each of these once sent plotters' tick search into an endless loop.
+        let cases = [
+            vec![point(1, f64::NAN, Some(f64::NEG_INFINITY), None), point(2, f64::NAN, Some(f64::NAN), None)],
+            vec![point(1, 1e308, Some(-1e308), Some(f64::INFINITY)), point(2, 1.0, Some(1.0), Some(f64::NAN))],
+            vec![point(1, -3.0, Some(f64::NAN), Some(0.5)), point(2, -4.0, None, Some(1e300))],
+        ];
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let results: Vec<bool> = cases.iter().map(|rows| training_curves(&path, rows).is_ok()).collect();
+            tx.send(results).unwrap();
+        });
+        let results = rx.recv_timeout(std::time::Duration::from_secs(60)).expect("training_curves returned");
+        // No finite NLL at all is an error; otherwise the plottable points are drawn.
+        assert_eq!(results, [false, true, true]);
+    }
 
     #[test]
     fn ellipse_of_a_diagonal_covariance_has_its_standard_deviations_as_axes() {
