@@ -1,5 +1,6 @@
 """Tables I–III and the per-loop listing of scripts/reproduce-paper.sh, from the
-JSON that scripts/score-loops.sh wrote for every tuning and test loop.
+JSON that scripts/score-loops.sh wrote for every tuning and test loop (and, where
+WORK/final holds some, the final loops drawn once after every choice was frozen).
 
 Usage: python3 scripts/paper_tables.py WORK SUFFIX N_TRAIN N_TEST T_SIM T_TRAIN
 (SUFFIX is "" or "-quick"; results go to results/table1SUFFIX.md and so on).
@@ -206,14 +207,17 @@ lines = [
     "Mean LL (nats) of the constant, CELLO and dice, dice's worst-decile LL against the constant's,",
     "and the APE ratio dice/constant. Tuning loops are where choices are made; test loops are reported.",
 ]
-for kind, results in [("tuning", tuning), ("test", test)]:
+groups = [("Tuning", tuning), ("Test", test)]
+if (work / "final").is_dir():  # scripts/score-loops.sh RUN WORK/final … after every choice was frozen
+    groups.append(("Final (drawn once after every choice was frozen, on floors no other loop shows)", loops("final")))
+for kind, results in groups:
     rows = []
     for s, t in scenarios:
         for name, ev, tr, _ in results[s]:
             rows.append([t, name, f"{ev['constant']['ll']:.2f}", f"{ev['CELLO']['ll']:.2f}", f"{ev['dice']['ll']:.2f}",
                          f"{ev['dice']['ll_worst_decile']:.2f} / {ev['constant']['ll_worst_decile']:.2f}",
                          f"{tr['dice']['ape_mean'] / tr['constant']['ape_mean']:.2f}"])
-    lines += ["", f"{kind.capitalize()} loops:", "", *markdown(
+    lines += ["", f"{kind} loops:", "", *markdown(
         ["scenario", "loop", "LL constant", "LL CELLO", "LL dice", "worst decile dice / constant", "APE dice / constant"], rows)]
 Path(f"results/loops{suffix}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

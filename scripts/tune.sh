@@ -6,8 +6,9 @@
 # worst-decile LL and the APE ratio to the constant over the tuning loops. The
 # table lists every variant measured so far in WORKDIR (with no VARIANT given,
 # it is only rewritten).
-# A variant may add training sets: CONFIG+SCENARIO:SEED,SCENARIO:SEED trains on
-# reproduce-paper's training set plus those sets (floor 7, as the others).
+# A variant may add training sets: CONFIG+SCENARIO:SEED[:FLOOR],… trains on
+# reproduce-paper's training set plus those sets (on floor 7, as the others, unless
+# FLOOR is given).
 # Usage: scripts/tune.sh [WORKDIR] VARIANT...   (WORKDIR: reproduce-paper's, default runs/paper)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -31,8 +32,9 @@ for variant in "$@"; do
         mkdir -p "$train"
         cp -al "$work/train/." "$train/"  # hard links: the frames stay inside the data set
         for set in ${extra//,/ }; do
-            IFS=: read -r scenario seed <<< "$set"
-            "$dice" simulate vo --out "$train/extra-$seed" --scenario "$scenario" --n "$n_train" --seed "$seed" > /dev/null
+            IFS=: read -r scenario seed floor <<< "$set"
+            "$dice" simulate vo --out "$train/extra-$seed" --scenario "$scenario" --n "$n_train" --seed "$seed" \
+                --floor-seed "${floor:-7}" > /dev/null
             tail -n +2 "$train/extra-$seed/labels.csv" | sed "s|frames/|extra-$seed/frames/|g" >> "$train/labels.csv.new"
             tail -n +2 "$train/extra-$seed/cramer-rao.csv" | sed "s|frames/|extra-$seed/frames/|g" >> "$train/cramer-rao.csv.new"
         done
@@ -74,8 +76,9 @@ for cfg, d in runs:
         ll = [x[0] for x in v]; wd = [x[1] for x in v]; ape = [x[2] for x in v]
         cells.append(f"LL {sum(ll)/len(ll):+.2f} ({min(ll):+.2f}); worst10 {sum(wd)/len(wd):+.2f} ({min(wd):+.2f}); APE {sum(ape)/len(ape):.2f} ({max(ape):.2f})")
     lines.append(f"| `{cfg}` | " + " | ".join(cells) + " |")
-lines += ["", "Variant names: `vo-beta-nll`, `vo-ensemble-5` are `configs/tuning/NAME.json`; `vo+SCENARIO-SEED-…`",
-          "is `configs/vo.json` trained with those training sets added."]
+lines += ["", "Variant names: `NAME` is `configs/tuning/NAME.json`; `NAME+SCENARIO-SEED[-FLOOR]-…` is that config",
+          "trained with those training sets added (floor 7 where none is named); `vo+…` was trained with the",
+          "`configs/vo.json` of the time, three networks, now `configs/tuning/vo-ensemble-3.json`."]
 Path("results/tuning.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY

@@ -73,8 +73,13 @@ fn train_eval_predict_fine_tune_on_fixtures() {
     ]);
     assert_eq!(std::fs::read(run.join("model.bpk")).unwrap(), old_model);
     assert!(tuned.join("model.bpk").exists());
-    let err = fails(&["fine-tune", "--model", s(&run), "--config", s(&cfg), "--data", s(&test), "--out", s(&run)]);
-    assert!(err.contains("--out must differ") || err.contains("already holds a run"), "{err}");
+    // Into the pre-trained run, or a folder inside it (RUN/member-2, RUN/sub/../x), is refused.
+    for inside in [run.clone(), run.join("member-2"), run.join("sub/../x")] {
+        let args = ["fine-tune", "--model", s(&run), "--config", s(&cfg), "--data", s(&test), "--out", s(&inside)];
+        let err = fails(&args);
+        assert!(err.contains("lies inside --model"), "{}: {err}", inside.display());
+    }
+    assert_eq!(std::fs::read(run.join("model.bpk")).unwrap(), old_model);
 }
 
 #[test]

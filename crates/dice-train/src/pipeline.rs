@@ -178,6 +178,17 @@ pub fn train(job: Job, device: &Device, observe: Observer) -> Result<TrainOutcom
     start_run(cfg, data, meta, out, RunInfo::new(tum, None), None, device, observe)
 }
 
+/// `path` with every link and `..` resolved, for the part of it that exists (the rest appended).
+fn resolved(path: &Path) -> Result<std::path::PathBuf, TrainError> {
+    let absolute = std::path::absolute(path).map_err(|e| TrainError::File(FileError::Io(path.to_path_buf(), e)))?;
+    let parts: Vec<_> = absolute.components().collect();
+    // The longest leading part of the path that exists (the root always does).
+    let n = (1..=parts.len()).rev().find(|&n| parts[..n].iter().collect::<std::path::PathBuf>().exists()).unwrap_or(1);
+    let existing: std::path::PathBuf = parts[..n].iter().collect();
+    let real = existing.canonicalize().map_err(|e| TrainError::File(FileError::Io(existing.clone(), e)))?;
+    Ok(parts[n..].iter().fold(real, |p, c| p.join(c)))
+}
+
 /// Trains on `job.data` from the weights of the run `pretrained` into the new run
 /// `job.out`: the pre-trained run fixes the architecture and the error scaling, and
 /// stays untouched.
@@ -186,14 +197,17 @@ pub fn fine_tune(pretrained: &Path, job: Job, device: &Device, observe: Observer
     let old = RunDir::open(pretrained)?;
     let model = TrainedModel::load(&old.path, device)?;
     check_dimension(data, model.meta.p, &old.path)?;
-    let absolute = |p: &Path| std::path::absolute(p).map_err(|e| TrainError::File(FileError::Io(p.to_path_buf(), e)));
-    if absolute(out)? == absolute(&old.path)? {
-        return Err(TrainError::Mismatch(
-            "--out must differ from --model: fine-tuning leaves the pre-trained run untouched".into(),
-        ));
+    let old_real = resolved(&old.path)?;
+    if resolved(out)?.starts_with(&old_real) {
+        return Err(TrainError::Mismatch(format!(
+            "--out {} lies inside --model {}: fine-tuning leaves the pre-trained run untouched, \
+             so the new run goes elsewhere",
+            out.display(),
+            old.path.display()
+        )));
     }
     let cfg = TrainConfig { network: model.meta.network.clone(), ..cfg.clone() };
-    let info = RunInfo::new(tum, Some(absolute(&old.path)?));
+    let info = RunInfo::new(tum, Some(old_real));
     start_run(&cfg, data, model.meta.clone(), out, info, Some(&old.path), device, observe)
 }
 
