@@ -28,10 +28,7 @@ fn main() {
     .expect("the interrupt handler is installed once");
     if let Err(err) = commands::run(args) {
         // A reader that went away (`dice predict … | head -1`) ends the output quietly.
-        if err
-            .chain()
-            .any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe))
-        {
+        if is_broken_pipe(&err) {
             std::process::exit(0);
         }
         eprintln!("dice: error: {err}");
@@ -40,4 +37,14 @@ fn main() {
         }
         std::process::exit(1);
     }
+}
+
+/// Whether `err` comes from writing to a pipe whose reader has gone (directly, or
+/// through the CSV writer, whose error hides its cause from the chain).
+fn is_broken_pipe(err: &anyhow::Error) -> bool {
+    let broken = |e: &std::io::Error| e.kind() == std::io::ErrorKind::BrokenPipe;
+    err.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>().is_some_and(broken)
+            || c.downcast_ref::<csv::Error>().is_some_and(|e| matches!(e.kind(), csv::ErrorKind::Io(io) if broken(io)))
+    })
 }

@@ -207,10 +207,13 @@ fn a_reader_that_goes_away_ends_the_output_quietly() {
         s(&fixtures().join("light-test")),
         s(&tmp.path().join("stderr"))
     );
-    let status =
-        std::process::Command::new("bash").arg("-c").arg(script).arg(env!("CARGO_BIN_EXE_dice")).status().unwrap();
-    assert!(status.success(), "{status:?}");
-    assert_eq!(std::fs::read_to_string(tmp.path().join("stderr")).unwrap(), "");
+    // Where the write fails (a row, or the flush at the end) depends on when head exits: try it often.
+    for _ in 0..20 {
+        let status =
+            std::process::Command::new("bash").arg("-c").arg(&script).arg(env!("CARGO_BIN_EXE_dice")).status().unwrap();
+        let stderr = std::fs::read_to_string(tmp.path().join("stderr")).unwrap();
+        assert!(status.success() && stderr.is_empty(), "{status:?}: {stderr}");
+    }
 }
 
 /// Runs dice expecting a usage error (status 2); returns stderr.
@@ -256,5 +259,24 @@ fn values_out_of_range_are_refused_before_anything_is_made_or_changed() {
         assert!(err.contains("learning_rate must be positive") || err.contains("finite"), "{lr}: {err}");
         assert_eq!(snapshot(&run), before, "--learning-rate {lr}: the run changed");
     }
+    // A config.json edited by hand, or data changed, since the run began: refused, nothing changed.
+    let config = std::fs::read_to_string(run.join("config.json")).unwrap();
+    std::fs::write(run.join("config.json"), config.replace("\"batch_size\": 64", "\"batch_size\": 65")).unwrap();
+    let edited = snapshot(&run);
+    let err = fails(&["train", "--resume", s(&run), "--epochs", "2"]);
+    assert!(err.contains("config.json") && err.contains("edited since the run began"), "{err}");
+    assert_eq!(snapshot(&run), edited);
+    std::fs::write(run.join("config.json"), &config).unwrap();
     ok(&["train", "--resume", s(&run), "--epochs", "2"]);
+    let copy = tmp.path().join("data-copy");
+    assert!(std::process::Command::new("cp").arg("-r").arg(&data).arg(&copy).status().unwrap().success());
+    let cfg = tiny_config(tmp.path(), 1);
+    let run2 = tmp.path().join("run-copy");
+    ok(&["train", "--config", s(&cfg), "--data", s(&copy), "--out", s(&run2)]);
+    let labels = std::fs::read_to_string(copy.join("labels.csv")).unwrap();
+    // One row changed (its position x, from 4.26 to 4.27).
+    std::fs::write(copy.join("labels.csv"), labels.replacen(",4.26,", ",4.27,", 1)).unwrap();
+    assert_ne!(std::fs::read_to_string(copy.join("labels.csv")).unwrap(), labels);
+    let err = fails(&["train", "--resume", s(&run2), "--epochs", "2"]);
+    assert!(err.contains("labels.csv") && err.contains("changed since the run began"), "{err}");
 }

@@ -20,6 +20,7 @@ use burn::tensor::Device;
 use dice_core::covariance::cov_to_alpha;
 use dice_data::Dataset;
 use dice_data::batcher::TensorBatcher;
+use dice_data::run::file_digest;
 use dice_data::tum::{MotionError, TumOptions};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
@@ -121,6 +122,10 @@ pub struct RunInfo {
     pub estimate: Option<PathBuf>,
     /// The run this one was fine-tuned from.
     pub fine_tuned_from: Option<PathBuf>,
+    /// SHA-256 of the labels file the run was trained on (labels.csv, or a TUM
+    /// sequence's rgb.txt), which `--resume` checks; absent in runs made before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data_sha256: Option<String>,
 }
 
 impl RunInfo {
@@ -131,6 +136,7 @@ impl RunInfo {
             max_time_difference: tum.max_difference,
             estimate: tum.estimate.clone(),
             fine_tuned_from,
+            data_sha256: None,
         }
     }
 
@@ -241,6 +247,7 @@ pub fn resume(
         return Err(TrainError::File(FileError::File(run.file("config.json"), "config.json names no data".into())));
     };
     let data = dice_data::dataset::read_dataset(source, &info.tum_options())?;
+    check_unchanged_since_start(&run, &info, &data)?;
     if data.p != meta.p {
         return Err(TrainError::File(FileError::File(
             data.source.clone(),
@@ -253,6 +260,34 @@ pub fn resume(
     }
     observe(Progress::Resuming { run: dir });
     train_members(&prep, &data, &cfg, &meta, &run, info.fine_tuned_from.as_deref(), device, observe)
+}
+
+/// Refuses a resume whose `config.json` was edited since the run began (its checksum is
+/// not the one `manifest.json` records) or whose labels file changed (run.json's digest):
+/// the run would go on from weights trained on other data or another config.
+fn check_unchanged_since_start(run: &RunDir, info: &RunInfo, data: &Dataset) -> Result<(), TrainError> {
+    let config = run.file("config.json");
+    if let Some((sha, _)) = run.manifest()?.files.get("config.json")
+        && *sha != file_digest(&config)?.0
+    {
+        return Err(TrainError::File(FileError::File(
+            config,
+            "was edited since the run began (manifest.json records another checksum); resume changes only \
+             --epochs and --learning-rate: start a new run, or fine-tune from this one, for other changes"
+                .into(),
+        )));
+    }
+    if let Some(sha) = &info.data_sha256
+        && file_digest(&data.source)?.0 != *sha
+    {
+        return Err(TrainError::File(FileError::File(
+            data.source.clone(),
+            "changed since the run began (run.json records another checksum): resuming would train on \
+             other data; start a new run, or fine-tune from this one"
+                .into(),
+        )));
+    }
+    Ok(())
 }
 
 /// s_k = sqrt(mean e_k²) over the training errors, computed as
@@ -561,6 +596,7 @@ fn start_run(
     let run = RunDir::create(out)?;
     let _lock = run.lock()?;
     run.write_json("config.json", cfg)?;
+    let info = RunInfo { data_sha256: Some(file_digest(&data.source)?.0), ..info };
     run.write_json("run.json", &info)?;
     run.write_json("model.json", &meta)?;
     run.write_json("constant.json", &prep.constant)?;
