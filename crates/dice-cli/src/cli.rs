@@ -262,8 +262,9 @@ pub struct RunArgs {
     /// (φ ≥ 1: as the network predicts; fully the fallback at φ ≤ 0.5).
     #[arg(long)]
     pub guard: bool,
-    /// Frames per network batch.
-    #[arg(long, default_value_t = 256)]
+    /// Frames per network batch (at least 1).
+    #[arg(long, default_value_t = 256,
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub batch_size: usize,
 }
 

@@ -32,8 +32,13 @@ fn main() {
             std::process::exit(0);
         }
         eprintln!("dice: error: {err}");
-        for cause in err.chain().skip(1) {
-            eprintln!("  caused by: {cause}");
+        // A cause the message above already quotes (a file error names its I/O error) is not repeated.
+        let mut shown = err.to_string();
+        for cause in err.chain().skip(1).map(|c| c.to_string()) {
+            if !shown.contains(&cause) {
+                eprintln!("  caused by: {cause}");
+                shown += &cause;
+            }
         }
         std::process::exit(1);
     }

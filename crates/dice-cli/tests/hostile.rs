@@ -111,6 +111,9 @@ fn outputs_never_replace_what_dice_did_not_make() {
     let before = snapshot(&out);
     let err = fails(&["predict", "--model", s(&run), s(&data), "-o", s(&out)]);
     assert!(err.contains(s(&out)) && err.contains("is a directory"), "{err}");
+    // Figures are outputs like any other.
+    let err = fails(&["plot-training", s(&run), "--out", s(&out)]);
+    assert!(err.contains("is a directory"), "{err}");
     assert_eq!(snapshot(&out), before);
 
     // Interrupted (SIGINT, SIGTERM) with the output complete but not yet renamed:

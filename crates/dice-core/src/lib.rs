@@ -3,12 +3,15 @@
 //! LDL parameterisation of the paper's Eq. 10–12 both ways, log-determinants,
 //! the KL divergence of Eq. 5, the Gaussian log-likelihood, R ⊔ C), planar
 //! poses ([`se2`]: one `wrap_angle`, ⊕ and ⊖), the names of a run directory's
-//! model files ([`layout`]), and the error type of every
-//! file reader and writer ([`FileError`]: the path, the line, what was expected).
+//! model files ([`layout`]), the error type of every
+//! file reader and writer ([`FileError`]: the path, the line, what was expected),
+//! and how every file is written ([`atomic`]: replaced whole, never over what dice
+//! did not make).
 //!
-//! It depends on nalgebra and thiserror only, so a program that consumes
+//! It depends on nalgebra, thiserror and libc only, so a program that consumes
 //! dice's covariances can use it without compiling a neural-network framework.
 
+pub mod atomic;
 pub mod covariance;
 mod error;
 pub mod layout;

@@ -55,8 +55,8 @@ impl<W: Write> CovarianceWriter<W> {
 /// Reads a covariance CSV into frame → covariance, checking every matrix is
 /// positive definite. p is taken from the header.
 pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f64>>), FileError> {
-    let file = dice_core::open_regular(path)?;
-    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
+    let text = crate::dataset::CsvText::read(path)?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(&text.bytes[..]);
     let file_err = |m: String| FileError::File(path.to_path_buf(), m);
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
     if headers.get(0) != Some("frame") {
@@ -76,10 +76,10 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
     for record in reader.records() {
         let record = record.map_err(|e| FileError::Line {
             path: path.to_path_buf(),
-            line: e.position().map(|p| p.line()).unwrap_or(0),
+            line: text.line(e.position()),
             message: format!("not a valid CSV row: {e}"),
         })?;
-        let line = record.position().map(|p| p.line()).unwrap_or(0);
+        let line = text.line(record.position());
         let line_err = |message: String| FileError::Line { path: path.to_path_buf(), line, message };
         let mut upper = Vec::with_capacity(q);
         for (k, name) in want.iter().enumerate() {

@@ -176,6 +176,38 @@ pub fn check_relative_path(frame: &str) -> Result<PathBuf, String> {
 }
 
 /// Parses a finite number, or says what was found.
+/// A CSV file's bytes with the line on which each record starts: the csv crate's
+/// own line count is one short on files with CRLF line endings, so the line an
+/// error names is counted here, from the `\n`s before the record.
+pub(crate) struct CsvText {
+    /// The file's bytes.
+    pub bytes: Vec<u8>,
+    newlines: Vec<u64>,
+}
+
+impl CsvText {
+    /// Reads the regular file `path`.
+    pub fn read(path: &Path) -> Result<Self, FileError> {
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut dice_core::open_regular(path)?, &mut bytes)
+            .map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+        let newlines = bytes.iter().enumerate().filter(|(_, b)| **b == b'\n').map(|(i, _)| i as u64).collect();
+        Ok(Self { bytes, newlines })
+    }
+
+    /// The 1-based line of the record at `position` (0 for none). After a CRLF the
+    /// csv crate places the next record at the line feed; line ends are skipped first.
+    pub fn line(&self, position: Option<&csv::Position>) -> u64 {
+        position.map_or(0, |p| {
+            let start = self.bytes[(p.byte() as usize).min(self.bytes.len())..]
+                .iter()
+                .position(|b| !matches!(b, b'\r' | b'\n'))
+                .map_or(self.bytes.len(), |k| k + p.byte() as usize);
+            1 + self.newlines.partition_point(|&n| n < start as u64) as u64
+        })
+    }
+}
+
 /// Largest magnitude of an error or covariance value, and the smallest non-zero
 /// one: past them a square, a product of two or a 6×6 determinant leaves f64's
 /// range (about 1e±308), and a score would be ±∞ or NaN.
@@ -212,8 +244,8 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     } else {
         (path.parent().map(Path::to_path_buf).unwrap_or_default(), path.to_path_buf())
     };
-    let file = dice_core::open_regular(&labels)?;
-    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(false).from_reader(file);
+    let text = CsvText::read(&labels)?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(false).from_reader(&text.bytes[..]);
     let file_err = |m: String| DataError::from(FileError::File(labels.clone(), m));
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
     let mut col: HashMap<&str, usize> = HashMap::new();
@@ -266,10 +298,10 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     let mut samples = Vec::new();
     for record in reader.records() {
         let record = record.map_err(|e| {
-            let line = e.position().map(|p| p.line()).unwrap_or(0);
+            let line = text.line(e.position());
             FileError::Line { path: labels.clone(), line, message: format!("not a valid CSV row: {e}") }
         })?;
-        let line = record.position().map(|p| p.line()).unwrap_or(0);
+        let line = text.line(record.position());
         let line_err = |message: String| DataError::from(FileError::Line { path: labels.clone(), line, message });
         let frame = check_relative_path(&record[frame_col]).map_err(line_err)?;
         let error = e_cols
@@ -320,8 +352,8 @@ pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError>
     if path.extension().is_none_or(|e| e != "csv") {
         return Err(file_err(format!("column `{name}` is asked for, but this is not a labels.csv file")));
     }
-    let file = dice_core::open_regular(path)?;
-    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
+    let text = CsvText::read(path)?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(&text.bytes[..]);
     let headers = reader.headers().map_err(|e| file_err(format!("cannot read the header row: {e}")))?.clone();
     let col = headers.iter().position(|h| h == name).ok_or_else(|| {
         file_err(format!("no `{name}` column in the header row ({})", headers.iter().collect::<Vec<_>>().join(", ")))
@@ -329,7 +361,7 @@ pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError>
     let mut by_line = HashMap::new();
     for record in reader.records() {
         let record = record.map_err(|e| file_err(format!("not a valid CSV file: {e}")))?;
-        by_line.insert(record.position().map_or(0, |p| p.line()), record[col].to_string());
+        by_line.insert(text.line(record.position()), record[col].to_string());
     }
     data.samples
         .iter()
@@ -455,6 +487,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         for (text, needle) in [
             ("frame,e0\na.png,1\nb.png,abc\n", "line 3: column `e0`: expected a number, found `abc`"),
+            // CRLF line endings (the csv crate's own count is one short on them), and a BOM.
+            ("frame,e0\r\na.png,1\r\nb.png,2\r\nc.png,abc\r\n", "line 4: column `e0`: expected a number"),
+            ("\u{feff}frame,e0\r\na.png,1\r\nb.png,abc\r\n", "line 3: column `e0`: expected a number"),
             ("frame,e0\na.png,inf\n", "line 2: column `e0`: expected a finite number"),
             ("frame,e1\na.png,1\n", "`e0` is missing"),
             ("frame,e0\n../x.png,1\n", "line 2: frame path `../x.png` leaves the dataset directory"),

@@ -3,12 +3,12 @@
 //! frame-to-frame relative-motion errors), image preprocessing (greyscale,
 //! resize, [0, 1]), frames decoded in parallel once per run, the deterministic
 //! train/validation split, the batcher that feeds Burn, the covariance CSV, the
-//! run directory (its manifest, lock, JSON files and `metrics.csv`), and atomic
-//! file writes: every file a user scripts against is read and written here.
+//! run directory (its manifest, lock, JSON files and `metrics.csv`): every file
+//! a user scripts against is read and written here (through `dice-core`'s atomic
+//! writes, re-exported as [`atomic`]).
 //!
 //! Every error names the file, and where there is one the line, that caused it.
 
-pub mod atomic;
 pub mod batcher;
 pub mod covcsv;
 pub mod dataset;
@@ -22,6 +22,7 @@ pub use dataset::{Dataset, Sample};
 use std::path::PathBuf;
 
 pub use dice_core::FileError;
+pub use dice_core::atomic;
 
 /// What can go wrong reading a dataset: a file (which one, which line, what was
 /// expected), or a frame image it names.

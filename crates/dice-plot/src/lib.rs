@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use dice_core::covariance::log_likelihood_and_mahalanobis;
+use image::ImageEncoder;
 use nalgebra::DMatrix;
 use plotters::prelude::*;
 use statrs::distribution::{ChiSquared, Continuous};
@@ -46,7 +47,7 @@ fn err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
     move |message| PlotError { path: path.to_path_buf(), message }
 }
 
-/// Runs `draw` on a fresh PNG at `path` and saves it.
+/// Runs `draw` on a fresh figure and saves it as a PNG at `path`.
 fn png(
     path: &Path,
     draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>,
@@ -60,10 +61,20 @@ fn png_sized(
     draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>,
 ) -> Result<(), PlotError> {
     register_font();
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path)(e.to_string()))?;
-    draw(&root).map_err(err(path))?;
-    root.present().map_err(|e| err(path)(e.to_string()))
+    // Drawn in memory, encoded, then written atomically (dice_core::atomic): a failed
+    // figure leaves the previous file, and a link, device or folder is treated as any output.
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(path)(e.to_string()))?;
+        draw(&root).map_err(err(path))?;
+        root.present().map_err(|e| err(path)(e.to_string()))?;
+    }
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(&rgb, size.0, size.1, image::ExtendedColorType::Rgb8)
+        .map_err(|e| err(path)(e.to_string()))?;
+    dice_core::atomic::write_atomic(path, &bytes).map_err(|e| err(path)(e.to_string()))
 }
 
 /// A chart with the figures' common caption, margins and label areas.
