@@ -87,6 +87,11 @@ impl ConstantBaseline {
             c += &v * v.transpose();
         }
         c /= errors.len() as f64;
+        if c.iter().any(|v| !v.is_finite()) {
+            return Err(EvalError::Invalid(
+                "the training errors' second moment overflows f64 (errors of 1e154 or more): rescale them".into(),
+            ));
+        }
         if c.clone().cholesky().is_none() {
             return Err(EvalError::Invalid(
                 "the training errors' covariance is singular (a component is always zero, or two are proportional)"
@@ -135,6 +140,14 @@ mod tests {
         // Σ e eᵀ / 3 by hand: xx = (1+1+9)/3, xy = (2+0−6)/3, yy = (4+0+4)/3.
         let want = DMatrix::from_row_slice(2, 2, &[11.0 / 3.0, -4.0 / 3.0, -4.0 / 3.0, 8.0 / 3.0]);
         assert!((c - want).abs().max() < 1e-12);
+    }
+
+    #[test]
+    fn an_overflowing_second_moment_is_called_overflow_and_a_degenerate_one_singular() {
+        let err = ConstantBaseline::fit(&[vec![1e200, 1.0], vec![1.0, 2.0]]).unwrap_err().to_string();
+        assert!(err.contains("overflows"), "{err}");
+        let err = ConstantBaseline::fit(&[vec![1.0, 0.0], vec![2.0, 0.0]]).unwrap_err().to_string();
+        assert!(err.contains("singular"), "{err}");
     }
 
     #[test]
