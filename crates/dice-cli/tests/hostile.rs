@@ -247,6 +247,15 @@ fn values_out_of_range_are_refused_before_anything_is_made_or_changed() {
         assert!(err.contains(want), "{name}: {err}");
         assert!(!out.exists(), "{name}: a run directory was made");
     }
+    // A training set too small for the guard is refused before training, not after a model is written.
+    let small = tmp.path().join("small");
+    assert!(std::process::Command::new("cp").arg("-r").arg(&data).arg(&small).status().unwrap().success());
+    let labels = std::fs::read_to_string(small.join("labels.csv")).unwrap();
+    std::fs::write(small.join("labels.csv"), labels.lines().take(5).collect::<Vec<_>>().join("\n") + "\n").unwrap();
+    let out = tmp.path().join("small-run");
+    let err = fails(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&small), "--out", s(&out)]);
+    assert!(err.contains("too few samples for the familiarity guard"), "{err}");
+    assert!(!out.exists(), "a run directory was made");
     // A non-finite flag is refused by name.
     let out = tmp.path().join("sim");
     let err = fails_usage(&["simulate", "vo", "--out", s(&out), "--lens-distortion", "NaN"]);

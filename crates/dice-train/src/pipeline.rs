@@ -473,22 +473,47 @@ fn summarise_training_set(
     let features = |set: &TensorBatcher, idx: &[usize]| {
         over_frames(set, idx, |images| Ok(model.predict_with_features(images, DEFAULT_BATCH)?.features))
     };
-    let n = prep.fit.train.len();
+    let (reference, odd) = guard_frames(prep, cfg);
     let (reference, calibration, split) = if let Some(valid) = &prep.fit.valid {
-        let stride = n.div_ceil(cfg.reference_frames);
-        let reference: Vec<usize> = (0..n).step_by(stride).collect();
         let all: Vec<usize> = (0..valid.len()).collect();
         (features(&prep.fit.train, &reference)?, features(valid, &all)?, "validation")
     } else {
-        let stride = 2 * n.div_ceil(2 * cfg.reference_frames);
-        let even: Vec<usize> = (0..n).step_by(stride).collect();
-        let odd: Vec<usize> = (1..n).step_by(2).collect();
-        (features(&prep.fit.train, &even)?, features(&prep.fit.train, &odd)?, "training (odd frames)")
+        (features(&prep.fit.train, &reference)?, features(&prep.fit.train, &odd)?, "training (odd frames)")
     };
     let blocks = model.meta.network.guard_feature_blocks();
     let guard =
         Familiarity::fit(&reference, &calibration, &blocks, split, cfg.neighbours, cfg.quantile, cfg.reference_frames)?;
     Ok(run.write_json("familiarity.json", &guard)?)
+}
+
+/// The guard's reference frames (training indices, at most `reference_frames`,
+/// evenly spread) and, without a validation split, its calibration frames (the
+/// odd training frames; the reference then takes only even ones).
+fn guard_frames(prep: &Prepared, cfg: &GuardConfig) -> (Vec<usize>, Vec<usize>) {
+    let n = prep.fit.train.len();
+    if prep.fit.valid.is_some() {
+        ((0..n).step_by(n.div_ceil(cfg.reference_frames).max(1)).collect(), Vec::new())
+    } else {
+        ((0..n).step_by(2 * n.div_ceil(2 * cfg.reference_frames).max(1)).collect(), (1..n).step_by(2).collect())
+    }
+}
+
+/// Fails, before anything is written, where the guard could not be fitted after training.
+fn check_guard_fits(prep: &Prepared, cfg: &GuardConfig, data: &Dataset) -> Result<(), TrainError> {
+    let (reference, odd) = guard_frames(prep, cfg);
+    let calibration = prep.fit.valid.as_ref().map_or(odd.len(), |v| v.len());
+    if reference.len() < cfg.neighbours || calibration == 0 {
+        return Err(TrainError::File(FileError::File(
+            data.source.clone(),
+            format!(
+                "too few samples for the familiarity guard: it needs at least guard.neighbours = {} reference \
+                 frames and 1 calibration frame, and this split gives {} and {calibration}",
+                cfg.neighbours,
+                reference.len()
+            ),
+        )));
+    }
+    Ok(())
 }
 
 /// A fresh network for ensemble member `m`: the pre-trained one's weights (its member
@@ -593,6 +618,7 @@ fn start_run(
     }
     (meta.ensemble, meta.mc_dropout_samples) = (cfg.ensemble, cfg.mc_dropout_samples);
     let prep = prepare(cfg, data, &meta, device, observe)?;
+    check_guard_fits(&prep, &cfg.guard, data)?;
     let run = RunDir::create(out)?;
     let _lock = run.lock()?;
     run.write_json("config.json", cfg)?;
