@@ -4,7 +4,8 @@
 //! once per run, into one contiguous `[n, frames, height, width]` buffer.
 
 use std::cell::RefCell;
-use std::path::Path;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 
 use image::{ColorType, DynamicImage, ImageDecoder, ImageReader, Limits};
 use rayon::prelude::*;
@@ -185,23 +186,33 @@ fn check_inside(root: &Path, path: &Path) -> Result<(), String> {
 /// Decodes every sample of `dataset` in parallel into an `[n, frames, height, width]`
 /// buffer: with `frames` = 1 its frame, with 2 its frame and then the frame its
 /// motion starts from ([`Dataset::previous_path`]), the input of a pair network.
+/// Each file is decoded once (in a sequence a frame is also the next sample's
+/// previous frame) and copied where it is named again.
 /// The first failure is reported with the line of the file that named the frame.
 pub fn load_frames(dataset: &Dataset, frames: usize, height: usize, width: usize) -> Result<Vec<f32>, DataError> {
     assert!((1..=2).contains(&frames), "a sample is one frame or a pair");
     let frame = height * width;
-    let mut out = vec![0.0_f32; dataset.len() * frames * frame];
-    out.par_chunks_mut(frame).enumerate().try_for_each(|(k, dst)| {
-        let i = k / frames;
-        let path = if k % frames == 0 { dataset.frame_path(i) } else { dataset.previous_path(i) };
-        check_inside(&dataset.root, &path).and_then(|()| load_frame_into(&path, height, width, dst)).map_err(
-            |message| DataError::Frame {
+    let paths: Vec<PathBuf> = (0..dataset.len() * frames)
+        .map(|k| if k % frames == 0 { dataset.frame_path(k / frames) } else { dataset.previous_path(k / frames) })
+        .collect();
+    // The first slot that names each slot's file.
+    let mut first_of = HashMap::with_capacity(paths.len());
+    let source: Vec<usize> = paths.iter().enumerate().map(|(k, path)| *first_of.entry(path).or_insert(k)).collect();
+    let mut out = vec![0.0_f32; paths.len() * frame];
+    out.par_chunks_mut(frame).enumerate().filter(|&(k, _)| source[k] == k).try_for_each(|(k, dst)| {
+        let (i, path) = (k / frames, &paths[k]);
+        check_inside(&dataset.root, path).and_then(|()| load_frame_into(path, height, width, dst)).map_err(|message| {
+            DataError::Frame {
                 labels: dataset.source.clone(),
                 line: (dataset.samples[i].line > 0).then_some(dataset.samples[i].line),
                 frame: path.clone(),
                 message,
-            },
-        )
+            }
+        })
     })?;
+    for (k, &from) in source.iter().enumerate().filter(|&(k, &from)| from != k) {
+        out.copy_within(from * frame..(from + 1) * frame, k * frame);
+    }
     Ok(out)
 }
 
@@ -349,6 +360,12 @@ mod tests {
         let value = |v: u8| vec![v as f32 / 255.0; 6];
         assert_eq!(pairs, [value(200), value(10), value(90), value(90)].concat());
         assert_eq!(load_frames(&ds, 1, 2, 3).unwrap(), [value(200), value(90)].concat());
+        // A frame that is also another sample's previous frame (decoded once, copied) reads the same.
+        std::fs::write(dir.path().join("labels.csv"), "frame,e0,previous\na.png,1,\nb.png,1,a.png\nc.png,1,b.png\n")
+            .unwrap();
+        let ds = crate::dataset::read_labelled(dir.path()).unwrap();
+        let want = [value(10), value(10), value(200), value(10), value(90), value(200)].concat();
+        assert_eq!(load_frames(&ds, 2, 2, 3).unwrap(), want);
     }
 
     #[test]
