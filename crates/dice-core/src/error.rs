@@ -42,6 +42,13 @@ pub fn open_regular(path: &Path) -> Result<std::fs::File, FileError> {
     std::fs::File::open(path).map_err(|e| FileError::Io(path.to_path_buf(), e))
 }
 
+/// The bytes of the regular file `path` ([`open_regular`]).
+pub fn read_regular(path: &Path) -> Result<Vec<u8>, FileError> {
+    let mut bytes = Vec::new();
+    open_regular(path)?.read_to_end(&mut bytes).map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+    Ok(bytes)
+}
+
 /// The text of the regular file `path` ([`open_regular`]).
 pub fn read_regular_to_string(path: &Path) -> Result<String, FileError> {
     let mut text = String::new();

@@ -17,4 +17,4 @@ mod error;
 pub mod layout;
 pub mod se2;
 
-pub use error::{FileError, open_regular, read_regular_to_string};
+pub use error::{FileError, open_regular, read_regular, read_regular_to_string};

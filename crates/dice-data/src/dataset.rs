@@ -188,9 +188,7 @@ pub(crate) struct CsvText {
 impl CsvText {
     /// Reads the regular file `path`.
     pub fn read(path: &Path) -> Result<Self, FileError> {
-        let mut bytes = Vec::new();
-        std::io::Read::read_to_end(&mut dice_core::open_regular(path)?, &mut bytes)
-            .map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+        let bytes = dice_core::read_regular(path)?;
         let newlines = bytes.iter().enumerate().filter(|(_, b)| **b == b'\n').map(|(i, _)| i as u64).collect();
         Ok(Self { bytes, newlines })
     }

@@ -74,9 +74,7 @@ pub struct Manifest {
 
 /// The SHA-256 (hex) and size of a file.
 pub fn file_digest(path: &Path) -> Result<(String, u64), FileError> {
-    let mut bytes = Vec::new();
-    std::io::Read::read_to_end(&mut dice_core::open_regular(path)?, &mut bytes)
-        .map_err(|e| FileError::Io(path.to_path_buf(), e))?;
+    let bytes = dice_core::read_regular(path)?;
     Ok((format!("{:x}", Sha256::digest(&bytes)), bytes.len() as u64))
 }
 
