@@ -25,13 +25,6 @@ fn foreign_dataset(dir: &Path, n: usize) {
     std::fs::write(dir.join("labels.csv"), labels).unwrap();
 }
 
-fn trained_run(tmp: &Path) -> std::path::PathBuf {
-    let run = tmp.join("run");
-    let cfg = tiny_config(tmp, 1);
-    ok(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-test")), "--out", s(&run)]);
-    run
-}
-
 #[test]
 fn a_dataset_dice_did_not_make_works_end_to_end() {
     let tmp = tempfile::tempdir().unwrap();
@@ -337,25 +330,6 @@ fn dice_with_disk_limit(kib: u64, args: &[&str]) -> String {
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
     err
-}
-
-fn snapshot(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
-    let mut files = std::collections::BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let path = e.unwrap().path();
-            if path.is_dir() {
-                stack.push(path);
-            } else {
-                files.insert(
-                    path.strip_prefix(dir).unwrap().to_string_lossy().into_owned(),
-                    std::fs::read(&path).unwrap(),
-                );
-            }
-        }
-    }
-    files
 }
 
 #[test]

@@ -4,43 +4,13 @@
 
 mod common;
 use std::os::unix::fs::FileTypeExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use common::*;
 
-fn trained_run(tmp: &Path) -> PathBuf {
-    let run = tmp.join("run");
-    let cfg = tiny_config(tmp, 1);
-    ok(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-test")), "--out", s(&run)]);
-    run
-}
-
 fn mkfifo(path: &Path) {
     assert!(std::process::Command::new("mkfifo").arg(path).status().unwrap().success());
-}
-
-/// Every file under `dir` with its bytes (links and FIFOs by kind, never opened).
-fn snapshot(dir: &Path) -> Vec<(String, String)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let path = e.unwrap().path();
-            let kind = std::fs::symlink_metadata(&path).unwrap().file_type();
-            let name = path.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
-            if kind.is_dir() {
-                stack.push(path);
-                out.push((name, "dir".into()));
-            } else if kind.is_file() {
-                out.push((name, String::from_utf8_lossy(&std::fs::read(&path).unwrap()).into_owned()));
-            } else {
-                out.push((name, format!("{kind:?}")));
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 /// Runs dice with `env`, killing it after `limit`; returns its output, or panics if it hung.

@@ -59,3 +59,34 @@ pub fn tiny_config_with(dir: &Path, epochs: usize, name: &str, fields: &str) -> 
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
+
+/// A run of configs like [`tiny_config`], one epoch on the light test fixture, in `tmp/run`.
+pub fn trained_run(tmp: &Path) -> PathBuf {
+    let run = tmp.join("run");
+    let cfg = tiny_config(tmp, 1);
+    ok(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-test")), "--out", s(&run)]);
+    run
+}
+
+/// Every file under `dir` (links not followed) with its bytes; a folder, link, FIFO
+/// or other special file by its kind, never opened.
+pub fn snapshot(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let path = e.unwrap().path();
+            let kind = std::fs::symlink_metadata(&path).unwrap().file_type();
+            let name = path.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
+            if kind.is_dir() {
+                stack.push(path);
+                files.insert(name, b"<dir>".to_vec());
+            } else if kind.is_file() {
+                files.insert(name, std::fs::read(&path).unwrap());
+            } else {
+                files.insert(name, format!("<{kind:?}>").into_bytes());
+            }
+        }
+    }
+    files
+}
