@@ -17,6 +17,7 @@
 # Usage: scripts/reproduce-paper.sh [--quick] [WORKDIR]   (default: runs/paper, runs/paper-quick)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/training-sets.sh
 quick=0
 if [[ "${1:-}" == "--quick" ]]; then quick=1; shift; fi
 work=${1:-$( ((quick)) && echo runs/paper-quick || echo runs/paper )}
@@ -44,9 +45,7 @@ done
 head -1 "$work/train/static/labels.csv" > "$work/train/labels.csv"
 head -1 "$work/train/static/cramer-rao.csv" > "$work/train/cramer-rao.csv"
 for t in $train_sets; do
-    name=${t%%:*}
-    tail -n +2 "$work/train/$name/labels.csv" | sed "s|frames/|$name/frames/|g" >> "$work/train/labels.csv"
-    tail -n +2 "$work/train/$name/cramer-rao.csv" | sed "s|frames/|$name/frames/|g" >> "$work/train/cramer-rao.csv"
+    append_set "$work/train/${t%%:*}" "${t%%:*}" "$work/train"
 done
 simulated=$(date +%s)
 "$dice" train --config configs/vo.json --data "$work/train" --out "$work/run" --epochs "$epochs"

@@ -12,6 +12,7 @@
 # Usage: scripts/tune.sh [WORKDIR] VARIANT...   (WORKDIR: reproduce-paper's, default runs/paper)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/training-sets.sh
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/tuning" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
@@ -31,17 +32,15 @@ for variant in "$@"; do
         train="$work/tune-$name/train"
         mkdir -p "$train"
         cp -al "$work/train/." "$train/"  # hard links: the frames stay inside the data set
+        # The two files appended to are copies, never the hard-linked originals.
+        rm "$train/labels.csv" "$train/cramer-rao.csv"
+        cp "$work/train/labels.csv" "$work/train/cramer-rao.csv" "$train/"
         for set in ${extra//,/ }; do
             IFS=: read -r scenario seed floor <<< "$set"
             "$dice" simulate vo --out "$train/extra-$seed" --scenario "$scenario" --n "$n_train" --seed "$seed" \
                 --floor-seed "${floor:-7}" > /dev/null
-            tail -n +2 "$train/extra-$seed/labels.csv" | sed "s|frames/|extra-$seed/frames/|g" >> "$train/labels.csv.new"
-            tail -n +2 "$train/extra-$seed/cramer-rao.csv" | sed "s|frames/|extra-$seed/frames/|g" >> "$train/cramer-rao.csv.new"
+            append_set "$train/extra-$seed" "extra-$seed" "$train"
         done
-        # Append to copies, never to the hard-linked originals.
-        cat "$work/train/labels.csv" "$train/labels.csv.new" > "$train/labels.tmp" && mv "$train/labels.tmp" "$train/labels.csv"
-        cat "$work/train/cramer-rao.csv" "$train/cramer-rao.csv.new" > "$train/cr.tmp" && mv "$train/cr.tmp" "$train/cramer-rao.csv"
-        rm "$train/labels.csv.new" "$train/cramer-rao.csv.new"
     fi
     "$dice" train --config "$cfg" --data "$train" --out "$work/tune-$name/run"
     # shellcheck disable=SC2086
