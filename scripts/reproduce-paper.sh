@@ -3,7 +3,10 @@
 # sensor, under a protocol that cannot tune on its test data:
 # - training sets of the static, white-wall and dynamic (two) scenarios, one floor
 #   (seeds 101–104, floor 7), merged into one labelled data set with its Cramér–Rao
-#   bounds, trained with configs/vo.json;
+#   bounds, trained with configs/vo.json; with --crowded, a lever measured on the
+#   tuning loops and not kept: the static and white-wall sets and four dynamic ones of
+#   two thirds the size with a crossing every 20–60 frames (seeds 103–106, floors 7,
+#   21, 22, 23), about 50 crossings over four floors instead of 18 on one;
 # - TUNING loops, on which every choice of config, epochs and features is made:
 #   per scenario (dynamic, white-wall, unseen-dynamic) seed 201–203 on floor 7 (the
 #   loops earlier choices were judged on), seed 211–213 on floor 8, seed 221–223 on
@@ -14,13 +17,15 @@
 # Tables I–III (results/table1.md …) report, per scenario, the mean over the test
 # loops, the spread (min..max) and on how many loops each method beats the
 # constant; results/loops.md lists every loop, tuning and test.
-# Usage: scripts/reproduce-paper.sh [--quick] [WORKDIR]   (default: runs/paper, runs/paper-quick)
+# Usage: scripts/reproduce-paper.sh [--quick] [--crowded] [WORKDIR]   (default: runs/paper,
+#        runs/paper-quick; with --crowded, runs/crowded, and results/ is not written)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
-quick=0
+quick=0 crowded=0
 if [[ "${1:-}" == "--quick" ]]; then quick=1; shift; fi
-work=${1:-$( ((quick)) && echo runs/paper-quick || echo runs/paper )}
+if [[ "${1:-}" == "--crowded" ]]; then crowded=1; shift; fi
+work=${1:-$( ((crowded)) && echo runs/crowded || { ((quick)) && echo runs/paper-quick || echo runs/paper; } )}
 if (( quick )); then n_train=300; n_test=200; epochs=20; suffix=-quick
 else n_train=1500; n_test=500; epochs=100; suffix=; fi
 tuning="dynamic:201:7 white-wall:202:7 unseen-dynamic:203:7 dynamic:211:8 white-wall:212:8 unseen-dynamic:213:8
@@ -34,12 +39,23 @@ rm -rf "$work"
 mkdir -p "$work/train" results
 : > "$work/sensor.txt"
 start=$(date +%s)
-# Two dynamic sets (two paths): people are the rarest lesson, a few crossings per set.
-train_sets="static:static:101 white-wall:white-wall:102 dynamic:dynamic:103 dynamic-2:dynamic:104"
+# People are the rarest lesson: two dynamic sets (two paths) at the default gap give 18
+# crossings. --crowded: four dynamic sets, each on its own floor (7, 21, 22, 23: no
+# tuning or test loop's), a crossing every 20–60 frames instead of 100–220.
+n_dynamic=$((2 * n_train / 3))
+if (( crowded )); then
+    train_sets="static:static:101:7:$n_train:100..220 white-wall:white-wall:102:7:$n_train:100..220
+                dynamic:dynamic:103:7:$n_dynamic:20..60 dynamic-2:dynamic:104:21:$n_dynamic:20..60
+                dynamic-3:dynamic:105:22:$n_dynamic:20..60 dynamic-4:dynamic:106:23:$n_dynamic:20..60"
+else
+    train_sets="static:static:101:7:$n_train:100..220 white-wall:white-wall:102:7:$n_train:100..220
+                dynamic:dynamic:103:7:$n_train:100..220 dynamic-2:dynamic:104:7:$n_train:100..220"
+fi
 for t in $train_sets; do
-    IFS=: read -r name scenario seed <<< "$t"
-    echo "training set $name:" >> "$work/sensor.txt"
-    "$dice" simulate vo --out "$work/train/$name" --scenario "$scenario" --n "$n_train" --seed "$seed" | tee -a "$work/sensor.txt"
+    IFS=: read -r name scenario seed floor n gap <<< "$t"
+    echo "training set $name (floor $floor, crossing gap $gap):" >> "$work/sensor.txt"
+    "$dice" simulate vo --out "$work/train/$name" --scenario "$scenario" --n "$n" --seed "$seed" \
+        --floor-seed "$floor" --crossing-gap "$gap" | tee -a "$work/sensor.txt"
 done
 # One labelled data set of them all, frames named relative to it, with its Cramér–Rao bounds.
 head -1 "$work/train/static/labels.csv" > "$work/train/labels.csv"
@@ -52,6 +68,8 @@ simulated=$(date +%s)
 trained=$(date +%s)
 # shellcheck disable=SC2086 # the loop lists are words
 bash scripts/score-loops.sh "$work/run" "$work/tuning" "$n_test" $tuning
+# A lever measured on the tuning loops (results/tuning.md), not kept: its test loops are not drawn.
+if (( crowded )); then exit 0; fi
 # shellcheck disable=SC2086
 bash scripts/score-loops.sh "$work/run" "$work/test" "$n_test" $testing
 python3 scripts/paper_tables.py "$work" "$suffix" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))"

@@ -46,38 +46,9 @@ for variant in "$@"; do
     # shellcheck disable=SC2086
     bash scripts/score-loops.sh "$work/tune-$name/run" "$work/tune-$name/tuning" "$n_test" $specs
 done
-python3 - "$work" <<'PY'
-import json, sys
-from pathlib import Path
-work = Path(sys.argv[1])
-variants = sorted(d.name[len("tune-"):] for d in work.glob("tune-*") if (d / "tuning").is_dir())
-runs = [("configs/vo.json", work / "tuning")] + [(v, work / f"tune-{v}" / "tuning") for v in variants]
-scenarios = ["dynamic", "white-wall", "unseen-dynamic"]
-def stats(d):
-    out = {s: [] for s in scenarios}
-    for loop in sorted(d.iterdir()):
-        ev = {m["method"]: m for m in json.load(open(loop / "eval.json"))["methods"]}
-        tr = {m["method"]: m for m in json.load(open(loop / "trajectory.json"))["methods"]}
-        s = loop.name.rsplit("-", 2)[0]
-        out[s].append((ev["dice"]["ll"] - ev["constant"]["ll"], ev["dice"]["ll_worst_decile"] - ev["constant"]["ll_worst_decile"],
-                       tr["dice"]["ape_mean"] / tr["constant"]["ape_mean"]))
-    return out
-lines = ["# Levers measured on the tuning loops", "",
-         "Produced by `scripts/tune.sh`: each config trained on reproduce-paper's training set and scored on its",
-         "tuning loops only. Per scenario, over the tuning loops: dice's mean LL minus the constant's (mean, worst",
-         "loop), the same for the worst-decile LL, and the APE ratio dice/constant (mean, worst loop).", "",
-         "| config | " + " | ".join(scenarios) + " |", "|---" * (len(scenarios) + 1) + "|"]
-for cfg, d in runs:
-    st = stats(d)
-    cells = []
-    for s in scenarios:
-        v = st[s]
-        ll = [x[0] for x in v]; wd = [x[1] for x in v]; ape = [x[2] for x in v]
-        cells.append(f"LL {sum(ll)/len(ll):+.2f} ({min(ll):+.2f}); worst10 {sum(wd)/len(wd):+.2f} ({min(wd):+.2f}); APE {sum(ape)/len(ape):.2f} ({max(ape):.2f})")
-    lines.append(f"| `{cfg}` | " + " | ".join(cells) + " |")
-lines += ["", "Variant names: `NAME` is `configs/tuning/NAME.json`; `NAME+SCENARIO-SEED[-FLOOR]-…` is that config",
-          "trained with those training sets added (floor 7 where none is named); `vo+…` was trained with the",
-          "`configs/vo.json` of the time, three networks, now `configs/tuning/vo-ensemble-3.json`."]
-Path("results/tuning.md").write_text("\n".join(lines) + "\n")
-print("\n".join(lines))
-PY
+# The table: configs/vo.json's run, then every variant measured so far in WORKDIR.
+rows=("\`configs/vo.json\`=$work/tuning")
+for d in "$work"/tune-*/tuning; do
+    if [[ -d "$d" ]]; then rows+=("\`$(basename "$(dirname "$d")" | sed 's/^tune-//')\`=$d"); fi
+done
+python3 scripts/tuning_table.py results/tuning.md "Levers measured on the tuning loops" "${rows[@]}"

@@ -8,6 +8,7 @@
 #   <!-- bench -->        from results/bench.txt (scripts/bench.sh)
 #   <!-- memory -->       from results/memory.txt (scripts/bench-memory.sh)
 #   <!-- tuning -->       from results/tuning.md (scripts/tune.sh)
+#   <!-- tuning-crowded --> from results/tuning-crowded.md (reproduce-paper.sh --crowded, tuning_table.py)
 #   <!-- table1 -->, <!-- table2 -->, <!-- table3 -->, <!-- loops -->
 #                         from results/NAME.md, else NAME-quick.md (scripts/reproduce-paper.sh)
 set -euo pipefail
@@ -26,6 +27,7 @@ sources = {"demo-table": (pathlib.Path("demo/table.txt"), code),
 for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("memory", "memory.txt")]:
     sources[tag] = (pathlib.Path("results") / name, code)
 sources["tuning"] = (pathlib.Path("results/tuning.md"), without_title)
+sources["tuning-crowded"] = (pathlib.Path("results/tuning-crowded.md"), without_title)
 for tag in ["table1", "table2", "table3", "loops"]:
     full = pathlib.Path(f"results/{tag}.md")
     sources[tag] = (full if full.exists() else pathlib.Path(f"results/{tag}-quick.md"), without_title)

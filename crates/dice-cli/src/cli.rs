@@ -46,6 +46,34 @@ pub enum Command {
     Trajectory(Trajectory),
     /// Draw a run's training curves (NLL and KLD per epoch) as a PNG.
     PlotTraining(PlotTraining),
+    /// Write the labels dice would train on (labels.csv: frame, previous, timestamp,
+    /// e0 …) for a labelled data set or a TUM sequence.
+    Labels(Labels),
+}
+
+#[derive(Args, Debug)]
+pub struct Labels {
+    /// The labelled data set, sequence (TUM, KITTI, EuRoC) or ROS 2 bag (an .mcap
+    /// file, or a rosbag2 directory holding one) to read.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Write the CSV to this file (atomically) instead of stdout. Frame paths are
+    /// relative to the data set, so `-o DATA/labels.csv` makes DATA a labelled data set.
+    /// For a bag it is required: the frames are written beside it, in `frames/`.
+    #[arg(long, short)]
+    pub output: Option<PathBuf>,
+    /// For a bag: the topic of the camera's images (sensor_msgs/msg/Image or CompressedImage).
+    #[arg(long)]
+    pub image_topic: Option<String>,
+    /// For a bag: the topic of the ground-truth poses (geometry_msgs/msg/PoseStamped,
+    /// nav_msgs/msg/Odometry or geometry_msgs/msg/TransformStamped).
+    #[arg(long)]
+    pub groundtruth_topic: Option<String>,
+    /// For a bag: the topic of the estimated poses (the same types).
+    #[arg(long)]
+    pub estimate_topic: Option<String>,
+    #[command(flatten)]
+    pub data_options: DataOptions,
 }
 
 #[derive(Args, Debug)]
@@ -99,6 +127,10 @@ pub struct SimulateVo {
     /// of the half-diagonal sees the floor (1 + k ρ²) times farther out (a bias).
     #[arg(long, default_value_t = 0.02, value_parser = finite)]
     pub lens_distortion: f64,
+    /// Frames between one occluder crossing and the next (`dynamic`, `unseen-dynamic`),
+    /// drawn uniformly from MIN..MAX (MAX excluded); a smaller gap gives more crossings.
+    #[arg(long, value_name = "MIN..MAX", default_value = "100..220", value_parser = frame_range)]
+    pub crossing_gap: std::ops::Range<usize>,
 }
 
 #[derive(Args, Debug)]
@@ -120,6 +152,24 @@ pub struct SimulateLight {
     pub map_size: usize,
 }
 
+/// A camera's mounting (`--camera-mount`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mount {
+    /// An optical camera looking ahead (TUM, KITTI, EuRoC).
+    Forward,
+    /// A camera looking down at the floor (`dice simulate vo`).
+    Down,
+}
+
+impl From<Mount> for dice_data::tum::CameraMount {
+    fn from(m: Mount) -> Self {
+        match m {
+            Mount::Forward => Self::Forward,
+            Mount::Down => Self::Down,
+        }
+    }
+}
+
 /// Options for reading a data set.
 #[derive(Args, Debug, Clone)]
 pub struct DataOptions {
@@ -132,6 +182,12 @@ pub struct DataOptions {
     /// For TUM sequences: the estimated trajectory (default: estimate.txt, or the one estimate*.txt).
     #[arg(long)]
     pub estimate: Option<PathBuf>,
+    /// For sequences (TUM, KITTI): how the camera is mounted, which says what planar motion is
+    /// (forward: an optical camera looking ahead, ground axes forward = z, left = −x,
+    /// up = −y; down: the camera's own x, y and the yaw about its z). Default: down for
+    /// the sequences `dice simulate vo` writes (marked in rgb.txt), else forward.
+    #[arg(long, value_enum)]
+    pub camera_mount: Option<Mount>,
 }
 
 /// Training flags shared by `train` and `fine-tune`.
@@ -233,6 +289,12 @@ pub struct Trajectory {
     /// The estimated trajectory (default: estimate.txt, or the one estimate*.txt).
     #[arg(long)]
     pub estimate: Option<PathBuf>,
+    /// How the camera is mounted, which says what planar motion is
+    /// (forward: an optical camera looking ahead, ground axes forward = z, left = −x,
+    /// up = −y; down: the camera's own x, y and the yaw about its z). Default: down for
+    /// the sequences `dice simulate vo` writes (marked in rgb.txt), else forward.
+    #[arg(long, value_enum)]
+    pub camera_mount: Option<Mount>,
 }
 
 #[derive(Args, Debug)]
@@ -285,6 +347,17 @@ pub struct Scoring {
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `MIN..MAX` with 0 ≤ MIN < MAX, a range of frame counts.
+fn frame_range(text: &str) -> Result<std::ops::Range<usize>, String> {
+    let (min, max) = text.split_once("..").ok_or_else(|| format!("expected MIN..MAX (e.g. 100..220), got {text:?}"))?;
+    let parse = |v: &str| v.trim().parse::<usize>().map_err(|e| format!("{v:?} in {text:?}: {e}"));
+    let (min, max) = (parse(min)?, parse(max)?);
+    if min >= max {
+        return Err(format!("expected MIN < MAX, got {text:?}"));
+    }
+    Ok(min..max)
 }
 
 /// A flag's number: finite (NaN and infinities are refused by clap with the flag named).

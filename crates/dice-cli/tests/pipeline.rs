@@ -463,6 +463,23 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
             assert!(end < 0.005, "{name} ends {end} m from the truth");
         }
     }
+    // As evo_ape scores them: each file's poses paired by stamp with groundtruth.txt (frames
+    // 1 … N), the mean and largest position error, which must be the JSON's.
+    let written_truth = read(s(&poses.join("groundtruth.txt")));
+    assert_eq!(written_truth.len(), 60, "frame 0, held at the truth by every method, is left out");
+    for (row, name) in rows.iter().zip(["odometry", "dice", "constant", "file-cramer-rao"]) {
+        let p = read(s(&poses.join(format!("{name}.txt"))));
+        let d: Vec<f64> = written_truth
+            .iter()
+            .map(|t| {
+                let e = p.iter().find(|e| (e[0] - t[0]).abs() < 1e-9).expect("a pose at every stamp");
+                (t[1] - e[1]).hypot(t[2] - e[2])
+            })
+            .collect();
+        let (mean, max) = (d.iter().sum::<f64>() / d.len() as f64, d.iter().copied().fold(0.0, f64::max));
+        let (want_mean, want_max) = (row["ape_mean"].as_f64().unwrap(), row["ape_max"].as_f64().unwrap());
+        assert!((mean - want_mean).abs() < 1e-8 && (max - want_max).abs() < 1e-8, "{name}: {mean} {max} vs {row}");
+    }
     let err = fails(&["trajectory", "--model", s(&run), "--data", s(&data)]);
     assert!(err.contains("no rgb.txt") && err.contains("OUT/tum"), "{err}");
 }
@@ -682,4 +699,56 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
     std::fs::write(straight.join("member-2/model.bpk"), b"broken").unwrap();
     let err = fails(&["predict", "--model", s(&straight), s(&data)]);
     assert!(err.contains("member-2") && err.contains("model.bpk"), "{err}");
+}
+
+#[test]
+fn labels_of_a_simulated_sequence_read_through_tum_equal_the_simulators() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = tmp.path().join("sim");
+    ok(&[
+        "simulate",
+        "vo",
+        "--out",
+        s(&sim),
+        "--scenario",
+        "dynamic",
+        "--n",
+        "40",
+        "--seed",
+        "5",
+        "--crossing-gap",
+        "3..6",
+    ]);
+    // The simulator's own errors z − z*, against those dice reads back from its TUM files
+    // (trajectories written to 1e-9 m and 1e-12 in the quaternion).
+    let rows = |csv: &str| -> Vec<(String, Vec<f64>)> {
+        let mut reader = ::csv::Reader::from_reader(csv.as_bytes());
+        let header = reader.headers().unwrap().clone();
+        let col = |n: &str| header.iter().position(|h| h == n).unwrap();
+        let (frame, e) = (col("frame"), [col("e0"), col("e1"), col("e2")]);
+        reader
+            .records()
+            .map(|r| {
+                let r = r.unwrap();
+                (r[frame].replace("frames/", "rgb/"), e.iter().map(|&i| r[i].parse().unwrap()).collect())
+            })
+            .collect()
+    };
+    let simulated = rows(&std::fs::read_to_string(sim.join("labels.csv")).unwrap());
+    let out = tmp.path().join("labels.csv");
+    ok(&["labels", "--data", s(&sim.join("tum")), "-o", s(&out)]);
+    let read = rows(&std::fs::read_to_string(&out).unwrap());
+    assert_eq!(read.len(), 40);
+    for ((f, e), (g, want)) in read.iter().zip(&simulated) {
+        assert_eq!(f, g);
+        assert!(e.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-8), "{f}: {e:?} vs {want:?}");
+    }
+    // Read as a forward camera (which it is not), the same files give other labels.
+    let forward = rows(&ok(&["labels", "--data", s(&sim.join("tum")), "--camera-mount", "forward"]));
+    assert!(forward.iter().zip(&simulated).any(|(a, b)| (a.1[0] - b.1[0]).abs() > 1e-5), "the mount is not read");
+    // Written into the data set, the labels make a labelled data set that reads to the same errors.
+    let back = sim.join("tum/labels.csv");
+    std::fs::copy(&out, &back).unwrap();
+    let again = rows(&ok(&["labels", "--data", s(&sim.join("tum"))]));
+    assert_eq!(again, read);
 }

@@ -374,10 +374,60 @@ pub fn read_column(data: &Dataset, name: &str) -> Result<Vec<String>, DataError>
         .collect()
 }
 
+/// `ds` as a labels.csv that [`read_labelled`] reads back to the same samples: the
+/// columns `frame`, `previous`, `timestamp`, e0 … e{p−1}, `x`, `y` and the true
+/// covariance's cov_i_j, each where any sample has it; frame paths as the data set
+/// names them (relative to its root), numbers in Rust's shortest exact form.
+pub fn labels_csv(ds: &Dataset) -> Vec<u8> {
+    let any = |f: fn(&Sample) -> bool| ds.samples.iter().any(f);
+    let (previous, timestamp) = (any(|s| s.previous.is_some()), any(|s| s.timestamp.is_some()));
+    let (position, cov) = (any(|s| s.position.is_some()), any(|s| s.true_cov.is_some()));
+    let mut header = vec!["frame".to_string()];
+    header.extend(previous.then(|| "previous".to_string()));
+    header.extend(timestamp.then(|| "timestamp".to_string()));
+    header.extend((0..ds.p).map(|k| format!("e{k}")));
+    if position {
+        header.extend(["x".to_string(), "y".to_string()]);
+    }
+    if cov {
+        header.extend(cov_column_names(ds.p));
+    }
+    let mut csv = csv::Writer::from_writer(Vec::new());
+    csv.write_record(&header).expect("in memory");
+    let path = |p: &Path| p.to_string_lossy().into_owned();
+    let number = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    for s in &ds.samples {
+        let mut row = vec![path(&s.frame)];
+        row.extend(previous.then(|| s.previous.as_deref().map(path).unwrap_or_default()));
+        row.extend(timestamp.then(|| number(s.timestamp)));
+        row.extend(s.error.iter().map(|e| e.to_string()));
+        if position {
+            row.extend([number(s.position.map(|p| p.0)), number(s.position.map(|p| p.1))]);
+        }
+        if cov {
+            match &s.true_cov {
+                Some(r) => row.extend(dice_core::covariance::upper_triangle(r).iter().map(|v| v.to_string())),
+                None => row.extend(std::iter::repeat_n(String::new(), cov_column_names(ds.p).len())),
+            }
+        }
+        csv.write_record(&row).expect("in memory");
+    }
+    csv.into_inner().expect("in memory")
+}
+
 /// Reads a dataset directory: a labelled dataset when it has `labels.csv`, else a
-/// TUM-style sequence (`rgb.txt`) with planar errors.
+/// sequence (TUM's `rgb.txt` or KITTI's `times.txt` and `poses.txt`) read with `tum`.
 pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset, DataError> {
-    if path.is_dir() && !path.join("labels.csv").exists() && path.join("rgb.txt").exists() {
+    if crate::bag::is_bag(path) {
+        return Err(FileError::File(
+            path.to_path_buf(),
+            "a ROS 2 bag: make a labelled data set of it first, `dice labels --data BAG --image-topic … \
+             --groundtruth-topic … --estimate-topic … -o DIR/labels.csv`"
+                .into(),
+        )
+        .into());
+    }
+    if path.is_dir() && !path.join("labels.csv").exists() && crate::tum::is_sequence(path) {
         crate::tum::read_sequence(path, tum)
     } else if path.is_dir() || path.is_file() {
         read_labelled(path)

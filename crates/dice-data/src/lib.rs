@@ -1,6 +1,7 @@
 //! `dice-data` owns the data a model learns from: labelled datasets
-//! (`labels.csv` + frames) and TUM-style sequences (association by timestamp,
-//! frame-to-frame relative-motion errors), image preprocessing (greyscale,
+//! (`labels.csv` + frames) and recorded sequences in evo's formats, TUM, KITTI
+//! and EuRoC (association by timestamp, frame-to-frame relative-motion errors
+//! for the camera's mounting), image preprocessing (greyscale,
 //! resize, [0, 1]), frames decoded in parallel once per run, the deterministic
 //! train/validation split, the batcher that feeds Burn, the covariance CSV, the
 //! run directory (its manifest, lock, JSON files and `metrics.csv`): every file
@@ -9,10 +10,13 @@
 //!
 //! Every error names the file, and where there is one the line, that caused it.
 
+pub mod bag;
 pub mod batcher;
 pub mod covcsv;
 pub mod dataset;
+pub mod euroc;
 pub mod frames;
+pub mod kitti;
 pub mod run;
 pub mod split;
 pub mod tum;

@@ -1,23 +1,27 @@
 //! TUM RGB-D style sequences (Sturm et al., IROS 2012): `rgb.txt`
 //! (`timestamp path`), `groundtruth.txt` and an estimate file (`timestamp tx ty
-//! tz qx qy qz qw`), `#` comments. Frames are associated with poses by nearest
-//! timestamp as TUM's `associate.py` does (every pair within the maximum
-//! difference is a candidate, the closest pairs are taken first, each
-//! timestamp is used once), and each frame is labelled with the error of the
-//! motion from the previous associated frame:
+//! tz qx qy qz qw`), `#` comments. Frames are sorted by time, then associated
+//! with poses by nearest timestamp as TUM's `associate.py` does (every pair
+//! within the maximum difference is a candidate, the closest pairs are taken
+//! first, each timestamp is used once), and each frame is labelled with the
+//! error of the motion from the previous associated frame:
 //!
-//! - relative motions T_rel = T_{i−1}⁻¹ T_i of the estimate and of the ground truth;
-//! - planar (p = 3): e = (Δx_est − Δx_gt, Δy_est − Δy_gt, wrap(Δψ_est − Δψ_gt)),
-//!   the translation in the previous pose's frame and ψ the rotation about its z axis;
-//! - full (p = 6): e = (t_est − t_gt, log(R_gtᵀ R_est)), the translation difference
-//!   and the rotation vector of the rotation error.
+//! - planar (p = 3): the estimate's planar motion minus the truth's, yaw wrapped,
+//!   e = (Δx_est − Δx_gt, Δy_est − Δy_gt, wrap(Δψ_est − Δψ_gt)). The planar motion
+//!   of poses a → b (world from camera, R, t) is taken in the ground frame of the
+//!   camera's mounting ([`CameraMount`], matrix M from camera to ground axes):
+//!   (Δx, Δy) the first two components of M R_aᵀ (t_b − t_a), and
+//!   Δψ = atan2(G₁₀, G₀₀) with G = M R_aᵀ R_b Mᵀ;
+//! - full (p = 6): with T_rel = T_{i−1}⁻¹ T_i of each trajectory,
+//!   e = (t_est − t_gt, log(R_gtᵀ R_est)), the translation difference and the
+//!   rotation vector of the rotation error, in the camera's own axes.
 //!
 //! The frame of sample i is the later image, the one the motion ends at (Sec. V-A:
 //! the latest image predicts the error).
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use dice_core::se2::wrap_angle;
 
@@ -34,6 +38,32 @@ pub enum MotionError {
     Full,
 }
 
+/// How the camera sits on a ground robot, which says what its planar motion is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraMount {
+    /// An optical camera (x right, y down, z forward) looking ahead: the ground
+    /// axes are forward = z, left = −x, up = −y. The TUM, KITTI and EuRoC convention.
+    Forward,
+    /// A camera looking down at the floor: the ground axes are the camera's own
+    /// x, y, z (the simulator's camera, `dice simulate vo`).
+    Down,
+}
+
+impl CameraMount {
+    /// The marker `dice simulate vo` writes in rgb.txt's comments for a downward camera.
+    pub const DOWN_MARKER: &'static str = "# camera-mount: down";
+
+    /// M, the rotation from camera axes to ground axes (forward, left, up): its rows
+    /// are the ground axes in camera coordinates.
+    pub fn ground_from_camera(self) -> Matrix3<f64> {
+        match self {
+            CameraMount::Forward => Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0),
+            CameraMount::Down => Matrix3::identity(),
+        }
+    }
+}
+
 /// How a TUM sequence is read.
 #[derive(Clone, Debug)]
 pub struct TumOptions {
@@ -43,12 +73,25 @@ pub struct TumOptions {
     pub motion: MotionError,
     /// The estimate file; `None` looks for `estimate.txt`, else the one `estimate*.txt`.
     pub estimate: Option<PathBuf>,
+    /// The camera's mounting for planar errors; `None`: `down` where rgb.txt carries
+    /// [`CameraMount::DOWN_MARKER`] (sequences of `dice simulate vo`), else `forward`.
+    pub mount: Option<CameraMount>,
 }
 
 impl Default for TumOptions {
     fn default() -> Self {
-        Self { max_difference: 0.02, motion: MotionError::Planar, estimate: None }
+        Self { max_difference: 0.02, motion: MotionError::Planar, estimate: None, mount: None }
     }
+}
+
+/// The planar motion of poses a → b (world from camera) in the ground frame of
+/// `mount` (see the module docs): (Δx, Δy, Δψ).
+pub fn planar_motion(a: &Isometry3<f64>, b: &Isometry3<f64>, mount: CameraMount) -> [f64; 3] {
+    let m = mount.ground_from_camera();
+    let ra_t = a.rotation.to_rotation_matrix().into_inner().transpose();
+    let t = m * ra_t * (b.translation.vector - a.translation.vector);
+    let g = m * ra_t * b.rotation.to_rotation_matrix().into_inner() * m.transpose();
+    [t.x, t.y, g[(1, 0)].atan2(g[(0, 0)])]
 }
 
 /// A timestamped pose.
@@ -71,7 +114,7 @@ pub fn planar_pose_line(t: f64, x: f64, y: f64, yaw: f64) -> String {
 }
 
 /// Lines that carry data: not blank, not `#` comments, with their 1-based numbers.
-fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
+pub(crate) fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
     let text = dice_core::read_regular_to_string(path)?;
     Ok(text
         .lines()
@@ -81,7 +124,12 @@ fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
         .collect())
 }
 
-/// Reads `rgb.txt`: (line, timestamp, relative path).
+/// Whether rgb.txt's comments carry [`CameraMount::DOWN_MARKER`].
+fn has_down_marker(rgb: &Path) -> Result<bool, DataError> {
+    Ok(dice_core::read_regular_to_string(rgb)?.lines().any(|l| l.trim() == CameraMount::DOWN_MARKER))
+}
+
+/// Reads `rgb.txt`: (line, timestamp, relative path), in the file's order.
 pub fn read_frame_list(path: &Path) -> Result<Vec<(u64, f64, PathBuf)>, DataError> {
     data_lines(path)?
         .into_iter()
@@ -163,21 +211,17 @@ pub fn relative_motion_error(
     gt_prev: &Isometry3<f64>,
     gt: &Isometry3<f64>,
     motion: MotionError,
+    mount: CameraMount,
 ) -> Vec<f64> {
-    let rel_e = est_prev.inverse() * est;
-    let rel_g = gt_prev.inverse() * gt;
-    let (te, tg) = (rel_e.translation.vector, rel_g.translation.vector);
     match motion {
         MotionError::Planar => {
-            let yaw = |q: &UnitQuaternion<f64>| {
-                let m = q.to_rotation_matrix();
-                m[(1, 0)].atan2(m[(0, 0)])
-            };
-            vec![te.x - tg.x, te.y - tg.y, wrap_angle(yaw(&rel_e.rotation) - yaw(&rel_g.rotation))]
+            let (e, g) = (planar_motion(est_prev, est, mount), planar_motion(gt_prev, gt, mount));
+            vec![e[0] - g[0], e[1] - g[1], wrap_angle(e[2] - g[2])]
         }
         MotionError::Full => {
+            let (rel_e, rel_g) = (est_prev.inverse() * est, gt_prev.inverse() * gt);
             let dr: Vector3<f64> = (rel_g.rotation.inverse() * rel_e.rotation).scaled_axis();
-            let dt = te - tg;
+            let dt = rel_e.translation.vector - rel_g.translation.vector;
             vec![dt.x, dt.y, dt.z, dr.x, dr.y, dr.z]
         }
     }
@@ -216,11 +260,23 @@ struct Associated {
     frames: Vec<(u64, f64, PathBuf)>,
     gt: Vec<StampedPose>,
     est: Vec<StampedPose>,
-    /// (frame, ground-truth pose, estimated pose) indices, in frame order.
+    /// (frame, ground-truth pose, estimated pose) indices, in time order.
     matched: Vec<(usize, usize, usize)>,
+    /// The mounting planar errors are taken for.
+    mount: CameraMount,
 }
 
-fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, DataError> {
+/// Whether `dir` is a sequence dice reads: TUM (`rgb.txt`), KITTI (`times.txt`,
+/// `poses.txt`) or EuRoC (`mav0/cam0/data.csv`).
+pub fn is_sequence(dir: &Path) -> bool {
+    dir.join("rgb.txt").is_file() || crate::kitti::is_kitti(dir) || crate::euroc::mav0(dir).is_some()
+}
+
+/// A TUM sequence's files: (rgb.txt, estimate file, frames, truth, estimate, whether
+/// rgb.txt carries the downward-camera mark).
+type SequenceFiles = (PathBuf, PathBuf, Vec<(u64, f64, PathBuf)>, Vec<StampedPose>, Vec<StampedPose>, bool);
+
+fn read_tum_files(dir: &Path, options: &TumOptions) -> Result<SequenceFiles, DataError> {
     let rgb_path = dir.join("rgb.txt");
     let frames = read_frame_list(&rgb_path)?;
     let gt = read_trajectory(&dir.join("groundtruth.txt"))?;
@@ -229,6 +285,39 @@ fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, Da
         None => find_estimate(dir)?,
     };
     let est = read_trajectory(&est_path)?;
+    let marked = has_down_marker(&rgb_path)?;
+    Ok((rgb_path, est_path, frames, gt, est, marked))
+}
+
+fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, DataError> {
+    let files = if dir.join("rgb.txt").is_file() {
+        read_tum_files(dir, options)?
+    } else if crate::kitti::is_kitti(dir) {
+        let k = crate::kitti::read_kitti(dir, options.estimate.as_deref())?;
+        (k.times_path, k.estimate_path, k.frames, k.truth, k.estimate, false)
+    } else if crate::euroc::mav0(dir).is_some() {
+        let e = crate::euroc::read_euroc(dir, options.estimate.as_deref())?;
+        (e.frames_path, e.estimate_path, e.frames, e.truth, e.estimate, false)
+    } else {
+        return Err(FileError::File(
+            dir.to_path_buf(),
+            "not a sequence: no rgb.txt (TUM), times.txt and poses.txt (KITTI) or mav0/cam0/data.csv (EuRoC)".into(),
+        )
+        .into());
+    };
+    associate_files(files, options)
+}
+
+/// Associates a sequence's frames with both trajectories (see the module docs).
+fn associate_files(files: SequenceFiles, options: &TumOptions) -> Result<Associated, DataError> {
+    let (rgb_path, est_path, mut frames, gt, est, marked_down) = files;
+    // In time order whatever the file's order (a stable sort: equal stamps keep theirs).
+    frames.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mount = match options.mount {
+        Some(m) => m,
+        None if marked_down => CameraMount::Down,
+        None => CameraMount::Forward,
+    };
     let ft: Vec<f64> = frames.iter().map(|f| f.1).collect();
     let to_gt: std::collections::HashMap<usize, usize> =
         associate(&ft, &gt.iter().map(|p| p.t).collect::<Vec<_>>(), options.max_difference).into_iter().collect();
@@ -240,14 +329,29 @@ fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, Da
         return Err(FileError::File(
             rgb_path,
             format!(
-                "fewer than two frames associate with both groundtruth.txt and {} within {} s",
+                "fewer than two frames associate with both the ground truth and {} within {} s",
                 est_path.display(),
                 options.max_difference
             ),
         )
         .into());
     }
-    Ok(Associated { rgb_path, est_path, frames, gt, est, matched })
+    Ok(Associated { rgb_path, est_path, frames, gt, est, matched, mount })
+}
+
+/// Reads a ROS 2 bag ([`crate::bag`]) into a labelled data set rooted at `out`: its
+/// frames are written into `frames_dir` (which `out/frames` is to become), its poses
+/// associated and labelled as a TUM sequence's.
+pub fn read_bag_sequence(
+    bag: &Path,
+    topics: &crate::bag::BagTopics,
+    out: &Path,
+    frames_dir: &Path,
+    options: &TumOptions,
+) -> Result<Dataset, DataError> {
+    let b = crate::bag::read_bag(bag, topics, frames_dir)?;
+    let files = (b.path.clone(), b.path, b.frames, b.truth, b.estimate, false);
+    Ok(sequence_dataset(out, &associate_files(files, options)?, options.motion))
 }
 
 /// Reads a TUM-style sequence directory into a labelled dataset.
@@ -265,7 +369,14 @@ fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset 
             Sample {
                 frame: a.frames[i].2.clone(),
                 previous: Some(a.frames[i0].2.clone()),
-                error: relative_motion_error(&a.est[e0].pose, &a.est[e1].pose, &a.gt[g0].pose, &a.gt[g1].pose, motion),
+                error: relative_motion_error(
+                    &a.est[e0].pose,
+                    &a.est[e1].pose,
+                    &a.gt[g0].pose,
+                    &a.gt[g1].pose,
+                    motion,
+                    a.mount,
+                ),
                 timestamp: Some(a.frames[i].1),
                 true_cov: None,
                 position: Some((a.gt[g1].pose.translation.x, a.gt[g1].pose.translation.y)),
@@ -283,13 +394,15 @@ fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset 
 /// A sequence read for the loop-closure experiment: the planar data set (sample
 /// i is the motion from associated frame i to frame i + 1, labelled with its
 /// frame i + 1) and, for every associated frame, its timestamp and its true and
-/// estimated planar poses (x, y, yaw about z).
+/// estimated planar poses (x, y, yaw).
 #[derive(Clone, Debug)]
 pub struct PlanarTrack {
     /// The labelled motions, as [`read_sequence`] reads them with planar errors.
     pub data: Dataset,
     /// The estimate file read.
     pub estimate_path: PathBuf,
+    /// The mounting the planar poses are taken for.
+    pub mount: CameraMount,
     /// Timestamps of the associated frames, seconds.
     pub timestamps: Vec<f64>,
     /// Ground-truth poses of the associated frames.
@@ -298,18 +411,42 @@ pub struct PlanarTrack {
     pub estimate: Vec<[f64; 3]>,
 }
 
-/// Reads a TUM-style sequence as a [`PlanarTrack`].
+/// Reads a TUM-style sequence as a [`PlanarTrack`]. For a downward camera the
+/// poses are the world's x, y and the yaw about its z. For a forward camera the
+/// truth is each pose's planar motion from the first associated one (the ground
+/// frame the robot starts in), and the estimate chains its planar motions from
+/// there, so that consecutive estimated poses differ by exactly the motions the
+/// labels are taken of.
 pub fn read_planar_track(dir: &Path, options: &TumOptions) -> Result<PlanarTrack, DataError> {
     let a = associate_sequence(dir, options)?;
-    let planar = |p: &Isometry3<f64>| {
-        let m = p.rotation.to_rotation_matrix();
-        [p.translation.x, p.translation.y, m[(1, 0)].atan2(m[(0, 0)])]
+    let (truth, estimate) = match a.mount {
+        CameraMount::Down => {
+            let planar = |p: &Isometry3<f64>| {
+                let m = p.rotation.to_rotation_matrix();
+                [p.translation.x, p.translation.y, m[(1, 0)].atan2(m[(0, 0)])]
+            };
+            (
+                a.matched.iter().map(|&(_, g, _)| planar(&a.gt[g].pose)).collect(),
+                a.matched.iter().map(|&(_, _, e)| planar(&a.est[e].pose)).collect(),
+            )
+        }
+        CameraMount::Forward => {
+            let g0 = a.matched[0].1;
+            let truth = a.matched.iter().map(|&(_, g, _)| planar_motion(&a.gt[g0].pose, &a.gt[g].pose, a.mount));
+            let motions: Vec<[f64; 3]> = a
+                .matched
+                .windows(2)
+                .map(|w| planar_motion(&a.est[w[0].2].pose, &a.est[w[1].2].pose, a.mount))
+                .collect();
+            (truth.collect(), dice_core::se2::dead_reckon(&[0.0; 3], &motions))
+        }
     };
     Ok(PlanarTrack {
         data: sequence_dataset(dir, &a, MotionError::Planar),
         timestamps: a.matched.iter().map(|&(i, _, _)| a.frames[i].1).collect(),
-        truth: a.matched.iter().map(|&(_, g, _)| planar(&a.gt[g].pose)).collect(),
-        estimate: a.matched.iter().map(|&(_, _, e)| planar(&a.est[e].pose)).collect(),
+        truth,
+        estimate,
         estimate_path: a.est_path.clone(),
+        mount: a.mount,
     })
 }

@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 
 use dice_data::tum::{
-    MotionError, TumOptions, associate, read_frame_list, read_sequence, read_trajectory, relative_motion_error,
+    CameraMount, MotionError, TumOptions, associate, read_frame_list, read_planar_track, read_sequence,
+    read_trajectory, relative_motion_error,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -33,15 +34,49 @@ fn planar_error_by_hand() {
     for prev in [planar(0.0, 0.0, 0.0), planar(5.0, -3.0, std::f64::consts::FRAC_PI_2)] {
         let est = prev * planar(1.0, 0.0, 0.1);
         let gt = prev * planar(0.9, 0.05, 0.08);
-        let e = relative_motion_error(&prev, &est, &prev, &gt, MotionError::Planar);
+        let e = relative_motion_error(&prev, &est, &prev, &gt, MotionError::Planar, CameraMount::Down);
         for (got, want) in e.iter().zip([0.1, -0.05, 0.02]) {
             assert!((got - want).abs() < 1e-12, "{e:?}");
         }
     }
     // Yaw errors wrap: 3.1 − (−3.1) is −0.0832, not 6.2.
     let id = planar(0.0, 0.0, 0.0);
-    let e = relative_motion_error(&id, &planar(0.0, 0.0, 3.1), &id, &planar(0.0, 0.0, -3.1), MotionError::Planar);
+    let (est, gt) = (planar(0.0, 0.0, 3.1), planar(0.0, 0.0, -3.1));
+    let e = relative_motion_error(&id, &est, &id, &gt, MotionError::Planar, CameraMount::Down);
     assert!((e[2] - (6.2 - std::f64::consts::TAU)).abs() < 1e-12, "{e:?}");
+}
+
+/// The pose of an optical camera (x right, y down, z forward) on a robot at ground
+/// pose (x, y, yaw), `height` above the floor: world from camera is
+/// [Rz(yaw) · C, (x, y, height)], C's columns the camera axes in ground axes.
+fn forward_camera(x: f64, y: f64, yaw: f64, height: f64) -> Isometry3<f64> {
+    let c = nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+    let r = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, yaw) * nalgebra::Rotation3::from_matrix_unchecked(c);
+    Isometry3::from_parts(Translation3::new(x, y, height), UnitQuaternion::from_rotation_matrix(&r))
+}
+
+#[test]
+fn forward_camera_planar_error_by_hand() {
+    // The robot drives 1 m forward turning 0.1 rad, measured as (0.9, 0.05) turning 0.08: the
+    // error is (0.1, −0.05, 0.02) in the robot's ground axes, wherever it starts.
+    for (x, y, yaw) in [(0.0, 0.0, 0.0), (5.0, -3.0, std::f64::consts::FRAC_PI_2), (1.0, 2.0, -2.5)] {
+        let ground = |dx: f64, dy: f64, dyaw: f64| {
+            let (s, c) = yaw.sin_cos();
+            forward_camera(x + c * dx - s * dy, y + s * dx + c * dy, yaw + dyaw, 0.4)
+        };
+        let prev = ground(0.0, 0.0, 0.0);
+        let (est, gt) = (ground(1.0, 0.0, 0.1), ground(0.9, 0.05, 0.08));
+        let e = relative_motion_error(&prev, &est, &prev, &gt, MotionError::Planar, CameraMount::Forward);
+        for (got, want) in e.iter().zip([0.1, -0.05, 0.02]) {
+            assert!((got - want).abs() < 1e-12, "{e:?}");
+        }
+        // Read as a downward camera, the forward error lies along the camera's z, which is
+        // dropped; the leftward −0.05 shows on the camera's x (right) as +0.05, the turn not at all.
+        let down = relative_motion_error(&prev, &est, &prev, &gt, MotionError::Planar, CameraMount::Down);
+        for (got, want) in down.iter().zip([0.05, 0.0, 0.0]) {
+            assert!((got - want).abs() < 1e-12, "{down:?}");
+        }
+    }
 }
 
 #[test]
@@ -52,7 +87,7 @@ fn full_error_by_hand() {
         UnitQuaternion::from_scaled_axis(Vector3::new(0.03, 0.0, 0.0)),
     );
     let gt = Isometry3::from_parts(Translation3::new(0.1, 0.25, 0.3), UnitQuaternion::identity());
-    let e = relative_motion_error(&id, &est, &id, &gt, MotionError::Full);
+    let e = relative_motion_error(&id, &est, &id, &gt, MotionError::Full, CameraMount::Forward);
     for (got, want) in e.iter().zip([0.0, -0.05, 0.0, 0.03, 0.0, 0.0]) {
         assert!((got - want).abs() < 1e-12, "{e:?}");
     }
@@ -68,18 +103,23 @@ fn rot(q: [f64; 4]) -> [[f64; 3]; 3] {
     ]
 }
 
-/// Relative planar motion (Δx, Δy, Δψ) from pose a to pose b, each `[tx ty tz qx qy qz qw]`.
+/// Relative planar motion (Δx, Δy, Δψ) from pose a to pose b, each `[tx ty tz qx qy qz qw]`,
+/// of a forward-looking optical camera: with M the rows (0,0,1), (−1,0,0), (0,−1,0),
+/// t = M Raᵀ (tb − ta) and Δψ = atan2(G₁₀, G₀₀), G = M Raᵀ Rb Mᵀ, all by dense sums.
 fn rel_planar(a: &[f64], b: &[f64]) -> [f64; 3] {
     let norm = |v: &[f64]| {
         let n = (v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]).sqrt();
         [v[3] / n, v[4] / n, v[5] / n, v[6] / n]
     };
+    let m = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]];
     let (ra, rb) = (rot(norm(a)), rot(norm(b)));
     let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-    // Raᵀ d and Raᵀ Rb.
-    let t: Vec<f64> = (0..3).map(|i| (0..3).map(|k| ra[k][i] * d[k]).sum()).collect();
-    let m = |i: usize, j: usize| (0..3).map(|k| ra[k][i] * rb[k][j]).sum::<f64>();
-    [t[0], t[1], m(1, 0).atan2(m(0, 0))]
+    // A = M Raᵀ, then t = A d and G = A Rb Mᵀ.
+    let am = |i: usize, j: usize| (0..3).map(|k| m[i][k] * ra[j][k]).sum::<f64>();
+    let t: Vec<f64> = (0..3).map(|i| (0..3).map(|k| am(i, k) * d[k]).sum()).collect();
+    let g =
+        |i: usize, j: usize| (0..3).map(|k| (0..3).map(|l| am(i, k) * rb[k][l] * m[j][l]).sum::<f64>()).sum::<f64>();
+    [t[0], t[1], g(1, 0).atan2(g(0, 0))]
 }
 
 fn numbers(line: &str) -> Vec<f64> {
@@ -135,7 +175,8 @@ fn real_slice_associates_and_its_errors_match_an_independent_computation() {
         assert_eq!(s.frame, frames[i1].2);
         let re = rel_planar(&est[ae[i0].unwrap()][1..], &est[ae[i1].unwrap()][1..]);
         let rg = rel_planar(&gt[ag[i0].unwrap()][1..], &gt[ag[i1].unwrap()][1..]);
-        let want = [re[0] - rg[0], re[1] - rg[1], re[2] - rg[2]];
+        let wrap = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let want = [re[0] - rg[0], re[1] - rg[1], wrap(re[2] - rg[2])];
         for (got, want) in s.error.iter().zip(want) {
             assert!((got - want).abs() < 1e-9, "frame {}: {:?} vs {want}", s.frame.display(), s.error);
         }
@@ -145,6 +186,64 @@ fn real_slice_associates_and_its_errors_match_an_independent_computation() {
     let full = read_sequence(&dir, &TumOptions { motion: MotionError::Full, ..Default::default() }).unwrap();
     assert_eq!(full.p, 6);
     assert_eq!(full.len(), data.len());
+}
+
+/// A copy of the real slice whose rgb.txt is `rgb`'s lines (frames hard-linked).
+fn slice_with_rgb(rgb: impl FnOnce(Vec<String>) -> Vec<String>) -> tempfile::TempDir {
+    let tmp = tempfile::tempdir().unwrap();
+    for name in ["groundtruth.txt", "estimate-rgbdslam.txt"] {
+        std::fs::copy(slice().join(name), tmp.path().join(name)).unwrap();
+    }
+    let lines = std::fs::read_to_string(slice().join("rgb.txt")).unwrap().lines().map(String::from).collect();
+    std::fs::write(tmp.path().join("rgb.txt"), rgb(lines).join("\n") + "\n").unwrap();
+    tmp
+}
+
+#[test]
+fn a_forward_camera_on_the_real_slice_moves_as_a_hand_held_one() {
+    // fr1/xyz: a hand-held Kinect moved slowly along its axes; the slice keeps one frame in
+    // a few, so the truth's planar steps are millimetres to centimetres (22 mm at most)
+    // and at most a degree or so (0.023 rad), and the ground-frame path stays within 0.4 m (0.37 m
+    // forward, along the view, the motion a downward reading would drop).
+    let track = read_planar_track(&slice(), &TumOptions::default()).unwrap();
+    assert_eq!(track.mount, CameraMount::Forward, "a TUM sequence without the mark is a forward camera");
+    let steps: Vec<[f64; 3]> = track.truth.windows(2).map(|w| dice_core::se2::relative(&w[0], &w[1])).collect();
+    let longest = steps.iter().map(|s| s[0].hypot(s[1])).fold(0.0, f64::max);
+    let turn = steps.iter().map(|s| s[2].abs()).fold(0.0, f64::max);
+    assert!((0.005..0.05).contains(&longest) && turn < 0.05, "longest step {longest} m, largest turn {turn} rad");
+    assert!(track.truth.iter().all(|p| p[0].hypot(p[1]) < 0.4), "{:?}", track.truth);
+}
+
+#[test]
+fn a_shuffled_rgb_txt_gives_the_sorted_ones_labels() {
+    let sorted = read_sequence(&slice(), &TumOptions::default()).unwrap();
+    let shuffled = slice_with_rgb(|mut lines| {
+        let (comments, mut data): (Vec<String>, Vec<String>) = lines.drain(..).partition(|l| l.starts_with('#'));
+        // A fixed permutation: every 7th line first, then the rest reversed.
+        data.reverse();
+        data.rotate_left(7);
+        comments.into_iter().chain(data).collect()
+    });
+    let read = read_sequence(shuffled.path(), &TumOptions::default()).unwrap();
+    assert_eq!(read.len(), sorted.len());
+    for (a, b) in read.samples.iter().zip(&sorted.samples) {
+        assert_eq!((&a.frame, &a.previous, a.timestamp, &a.error), (&b.frame, &b.previous, b.timestamp, &b.error));
+    }
+}
+
+#[test]
+fn the_down_marker_and_the_flag_choose_the_mounting() {
+    let marked = slice_with_rgb(|mut lines| {
+        lines.insert(0, CameraMount::DOWN_MARKER.to_string());
+        lines
+    });
+    let read = |dir: &std::path::Path, mount| read_sequence(dir, &TumOptions { mount, ..Default::default() }).unwrap();
+    let errors = |d: &dice_data::Dataset| d.samples.iter().map(|s| s.error.clone()).collect::<Vec<_>>();
+    let down = errors(&read(&slice(), Some(CameraMount::Down)));
+    let forward = errors(&read(&slice(), Some(CameraMount::Forward)));
+    assert_ne!(down, forward);
+    assert_eq!(errors(&read(marked.path(), None)), down, "the mark reads as a downward camera");
+    assert_eq!(errors(&read(marked.path(), Some(CameraMount::Forward))), forward, "the flag wins");
 }
 
 #[test]

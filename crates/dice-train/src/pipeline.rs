@@ -21,7 +21,7 @@ use dice_core::covariance::cov_to_alpha;
 use dice_data::Dataset;
 use dice_data::batcher::TensorBatcher;
 use dice_data::run::file_digest;
-use dice_data::tum::{MotionError, TumOptions};
+use dice_data::tum::{CameraMount, MotionError, TumOptions};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
 use dice_model::trained::{load_weights, member_dir, weights_path};
@@ -126,6 +126,9 @@ pub struct RunInfo {
     /// sequence's rgb.txt), which `--resume` checks; absent in runs made before it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub data_sha256: Option<String>,
+    /// `--camera-mount` as given (`forward`, `down`); absent: the sequence's default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_mount: Option<CameraMount>,
 }
 
 impl RunInfo {
@@ -137,6 +140,7 @@ impl RunInfo {
             estimate: tum.estimate.clone(),
             fine_tuned_from,
             data_sha256: None,
+            camera_mount: tum.mount,
         }
     }
 
@@ -146,6 +150,7 @@ impl RunInfo {
             max_difference: self.max_time_difference,
             motion: if self.full_motion { MotionError::Full } else { MotionError::Planar },
             estimate: self.estimate.clone(),
+            mount: self.camera_mount,
         }
     }
 }

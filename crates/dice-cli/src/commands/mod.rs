@@ -2,6 +2,7 @@
 //! opening runs with the flags' options.
 
 mod eval;
+mod labels;
 mod plots;
 mod predict;
 mod simulate;
@@ -30,6 +31,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Predict(args) => predict::predict(args, &cli.compute),
         Command::Trajectory(args) => trajectory::trajectory(args, &cli.compute),
         Command::PlotTraining(args) => plots::plot_training(args),
+        Command::Labels(args) => labels::labels(args),
     }
 }
 
@@ -39,6 +41,7 @@ fn tum_options(o: &DataOptions) -> TumOptions {
         max_difference: o.max_time_difference,
         motion: if o.full_motion { MotionError::Full } else { MotionError::Planar },
         estimate: o.estimate.clone(),
+        mount: o.camera_mount.map(Into::into),
     }
 }
 

@@ -19,7 +19,7 @@ use crate::progress;
 /// image (not for a network that reads pairs: one image has no previous frame).
 fn frames_of(path: &Path, args: &Predict, frames: usize) -> Result<Dataset> {
     let labels_file = path.is_file() && path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-    if labels_file || path.is_dir() && (path.join("labels.csv").exists() || path.join("rgb.txt").exists()) {
+    if labels_file || path.is_dir() && (path.join("labels.csv").exists() || dice_data::tum::is_sequence(path)) {
         super::read_dataset(path, &args.data_options)
     } else if path.is_dir() {
         Ok(image_folder(path)?)

@@ -33,7 +33,15 @@ pub fn vo(args: SimulateVo) -> Result<()> {
     };
     let defaults = VoConfig::default();
     let camera = dice_sim::vo::Camera { distortion: args.lens_distortion, ..defaults.camera };
-    let cfg = VoConfig { n: args.n, seed: args.seed, floor_seed: args.floor_seed, scenario, camera, ..defaults };
+    let cfg = VoConfig {
+        n: args.n,
+        seed: args.seed,
+        floor_seed: args.floor_seed,
+        scenario,
+        camera,
+        crossing_gap: args.crossing_gap,
+        ..defaults
+    };
     let s = simulate_vo(&cfg, &args.out)?;
     let mm = |v: [f64; 3]| format!("{:.3} mm, {:.3} mm, {:.3} mrad", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3);
     println!(

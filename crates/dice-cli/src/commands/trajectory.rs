@@ -39,9 +39,9 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
         bail!("--closure-sigma and --closure-sigma-yaw must be positive");
     }
     let predictor = super::open_predictor(&args.scoring.run, compute)?;
-    if !args.scoring.data.join("rgb.txt").is_file() {
+    if !dice_data::tum::is_sequence(&args.scoring.data) {
         bail!(
-            "{}: no rgb.txt; `dice trajectory` needs a TUM sequence (rgb.txt, groundtruth.txt, estimate.txt), as `dice simulate vo` writes in OUT/tum",
+            "{}: no rgb.txt (nor KITTI's times.txt and poses.txt); `dice trajectory` needs a sequence: TUM (rgb.txt, groundtruth.txt, estimate.txt, as `dice simulate vo` writes in OUT/tum) or KITTI",
             args.scoring.data.display()
         );
     }
@@ -49,6 +49,7 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
         max_difference: args.max_time_difference,
         motion: MotionError::Planar,
         estimate: args.estimate.clone(),
+        mount: args.camera_mount.map(Into::into),
     };
     let track = read_planar_track(&args.scoring.data, &options)?;
     predictor.check_dimension(&track.data)?;
@@ -57,7 +58,7 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     let (closure, loops) = close_loops(&track.truth, &track.estimate, sigma, &covs)?;
 
     if let Some(dir) = &args.out {
-        write_tum(dir, &track.timestamps, &loops)?;
+        write_tum(dir, &track.timestamps, &track.truth, &loops)?;
     }
     if let Some(path) = &args.plot {
         let xy = |poses: &[Pose2]| poses.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
@@ -110,20 +111,25 @@ fn table(rows: &[Row]) -> String {
     out
 }
 
-/// Each trajectory as a TUM file `DIR/NAME.txt` (yaw about z), written atomically.
-fn write_tum(dir: &Path, timestamps: &[f64], loops: &[ClosedLoop]) -> Result<()> {
+/// Each trajectory as a TUM file `DIR/NAME.txt` (planar poses, the yaw as a rotation
+/// about z), and the truth as `DIR/groundtruth.txt` at the stamps of frames 1 … N,
+/// without frame 0, which every method holds at the truth: `evo_ape`, which pairs
+/// poses by stamp, then scores the N poses dice's APE scores. Written atomically.
+fn write_tum(dir: &Path, timestamps: &[f64], truth: &[Pose2], loops: &[ClosedLoop]) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let names = distinct_file_names(loops.iter().map(|l| l.method.as_str()));
-    for (l, name) in loops.iter().zip(names) {
+    let write = |name: &str, stamps: &[f64], poses: &[Pose2]| -> Result<()> {
         let mut text = String::from(TRAJECTORY_HEADER);
-        for (&t, p) in timestamps.iter().zip(&l.poses) {
+        for (&t, p) in stamps.iter().zip(poses) {
             text += &planar_pose_line(t, p[0], p[1], p[2]);
         }
         let path = dir.join(format!("{name}.txt"));
-        dice_data::atomic::write_atomic(&path, text.as_bytes())
-            .with_context(|| format!("writing {}", path.display()))?;
+        dice_data::atomic::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+    };
+    for (l, name) in loops.iter().zip(names) {
+        write(&name, timestamps, &l.poses)?;
     }
-    Ok(())
+    write("groundtruth", &timestamps[1..], &truth[1..])
 }
 
 /// A file name for each method label, distinct: `file:dir/covs.csv` becomes

@@ -40,7 +40,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use dice_core::se2::wrap_angle;
-pub use world::{BlankPatch, Camera, Floor, FrameContent, Look, Occluder, Pose, Scene, closed_loop, occluders};
+pub use world::{
+    BlankPatch, CROSSING_GAP, Camera, Floor, FrameContent, Look, Occluder, Pose, Scene, closed_loop, occluders,
+};
 
 use crate::SimError;
 
@@ -74,6 +76,8 @@ pub struct VoConfig {
     pub step: f64,
     /// Frames per second (for timestamps).
     pub rate: f64,
+    /// Frames between occluder crossings (`dynamic`, `unseen-dynamic`), drawn uniformly.
+    pub crossing_gap: std::ops::Range<usize>,
 }
 
 impl Default for VoConfig {
@@ -86,6 +90,7 @@ impl Default for VoConfig {
             camera: Camera { width: 320, height: 240, gsd: 0.0025, noise: 0.01, distortion: 0.02, bounce: 0.004 },
             step: 0.02,
             rate: 30.0,
+            crossing_gap: CROSSING_GAP,
         }
     }
 }
@@ -155,8 +160,8 @@ pub fn measure(
         Vec::new()
     };
     let occ = match cfg.scenario {
-        Scenario::Dynamic => occluders(cfg.n, cam.width, cam.height, false, &mut rng),
-        Scenario::UnseenDynamic => occluders(cfg.n, cam.width, cam.height, true, &mut rng),
+        Scenario::Dynamic => occluders(cfg.n, cam.width, cam.height, false, cfg.crossing_gap.clone(), &mut rng),
+        Scenario::UnseenDynamic => occluders(cfg.n, cam.width, cam.height, true, cfg.crossing_gap.clone(), &mut rng),
         _ => Vec::new(),
     };
     let scene = Scene { floor, patches, occluders: occ, seed: cfg.seed };
@@ -267,7 +272,8 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
     // TUM files: poses with yaw about z, and the measured motions chained from the first true pose.
     let tum_pose = |t: f64, p: &Pose| planar_pose_line(t, p.x, p.y, p.theta);
     let stamp = |k: usize| k as f64 / cfg.rate;
-    let mut rgb = String::from("# timestamp filename\n");
+    // Marked as a downward camera, so that its planar motion is read in the camera's own axes.
+    let mut rgb = format!("# timestamp filename\n{}\n", dice_data::tum::CameraMount::DOWN_MARKER);
     let mut truth = String::from(TRAJECTORY_HEADER);
     let mut estimate = truth.clone();
     let mut chained = poses[0];

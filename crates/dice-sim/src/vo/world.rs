@@ -272,10 +272,21 @@ impl Occluder {
     }
 }
 
-/// Occluders for frames 0..=n: crossings every 100–220 frames, each lasting
-/// 25–45 frames (a person) or 15–30 (a box), entering at a random side and
-/// leaving by the opposite one.
-pub fn occluders(n: usize, width: usize, height: usize, boxes: bool, rng: &mut ChaCha8Rng) -> Vec<Occluder> {
+/// The frames between one crossing's end and the next one's start, drawn
+/// uniformly from `min..max` (`dice simulate vo`'s default: 100..220).
+pub const CROSSING_GAP: std::ops::Range<usize> = 100..220;
+
+/// Occluders for frames 0..=n: a crossing after every gap drawn from `gap`
+/// (frames), each lasting 25–45 frames (a person) or 15–30 (a box), entering at
+/// a random side and leaving by the opposite one.
+pub fn occluders(
+    n: usize,
+    width: usize,
+    height: usize,
+    boxes: bool,
+    gap: std::ops::Range<usize>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Occluder> {
     let (cx, cy) = (width as f64 / 2.0, height as f64 / 2.0);
     let reach = 0.5 * ((width * width + height * height) as f64).sqrt() + 90.0;
     let mut out = Vec::new();
@@ -304,7 +315,7 @@ pub fn occluders(n: usize, width: usize, height: usize, boxes: bool, rng: &mut C
             },
             look,
         });
-        k += duration + rng.random_range(100..220);
+        k += duration + rng.random_range(gap.clone());
     }
     out
 }
@@ -474,5 +485,24 @@ mod tests {
         let patches = [BlankPatch { centre: (0.0, 0.0), radius: 0.5 }];
         assert!((contrast(&patches, 0.1, 0.0) - BLANK_CONTRAST).abs() < 1e-12);
         assert_eq!(contrast(&patches, 1.0, 0.0), 1.0);
+    }
+
+    #[test]
+    fn crossings_follow_their_gaps() {
+        for (gap, boxes) in [(CROSSING_GAP, false), (20..60, false), (5..6, true)] {
+            let crossings = occluders(3000, 320, 240, boxes, gap.clone(), &mut ChaCha8Rng::seed_from_u64(4));
+            for pair in crossings.windows(2) {
+                let between = pair[1].start - (pair[0].start + pair[0].duration);
+                assert!(gap.contains(&between), "a gap of {between} frames, not in {gap:?}");
+            }
+            // Crossings, each with its gap, fill the frames: n / (mean duration + mean gap), within 25 %.
+            let duration = if boxes { 22.0 } else { 35.0 };
+            let expected = 3000.0 / (duration + (gap.start + gap.end - 1) as f64 / 2.0);
+            let count = crossings.len() as f64;
+            assert!(
+                (count - expected).abs() < 0.25 * expected,
+                "{count} crossings with gaps {gap:?}, expected {expected}"
+            );
+        }
     }
 }

@@ -1,0 +1,350 @@
+//! ROS 2 bags in MCAP storage (the default since ROS 2 Iron), read as a stream
+//! (records in file order, chunks decompressed one at a time, never the whole
+//! bag in memory), for `dice labels`: the frames of an image topic written as
+//! PNG files into a data set directory, and two pose topics, the ground truth
+//! and the estimate, which are then associated and labelled as a TUM
+//! sequence's ([`crate::tum`]; the default mount is `forward`).
+//!
+//! Messages are CDR-encoded (`ros2msg` schemas, `cdr` message encoding):
+//! - images: `sensor_msgs/msg/Image` (mono8, mono16, rgb8, bgr8, rgba8, bgra8)
+//!   or `sensor_msgs/msg/CompressedImage` (jpeg, png; its bytes are kept as they are);
+//! - poses: `geometry_msgs/msg/PoseStamped`, `nav_msgs/msg/Odometry` (its pose) or
+//!   `geometry_msgs/msg/TransformStamped` (parent from child);
+//!
+//! each stamped with its header's stamp.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+
+use crate::tum::StampedPose;
+use crate::{DataError, FileError};
+
+/// The three topics a bag is read with.
+#[derive(Clone, Debug)]
+pub struct BagTopics {
+    /// The camera's images.
+    pub image: String,
+    /// The ground-truth poses.
+    pub groundtruth: String,
+    /// The estimated poses.
+    pub estimate: String,
+}
+
+/// Image message types dice reads.
+const IMAGE_TYPES: [&str; 2] = ["sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"];
+/// Pose message types dice reads.
+const POSE_TYPES: [&str; 3] =
+    ["geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped"];
+
+/// Whether `path` is a bag: an `.mcap` file, or a rosbag2 directory (metadata.yaml) holding one.
+pub fn is_bag(path: &Path) -> bool {
+    mcap_file(path).is_ok()
+}
+
+/// The MCAP file of `path`: itself, or the one `*.mcap` of a rosbag2 directory.
+fn mcap_file(path: &Path) -> Result<PathBuf, FileError> {
+    let is_mcap = |p: &Path| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if path.is_file() && is_mcap(path) {
+        return Ok(path.to_path_buf());
+    }
+    if path.is_dir() && path.join("metadata.yaml").is_file() {
+        let mut found: Vec<PathBuf> = std::fs::read_dir(path)
+            .map_err(|e| FileError::Io(path.to_path_buf(), e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| is_mcap(p))
+            .collect();
+        found.sort();
+        return match found.len() {
+            1 => Ok(found.remove(0)),
+            0 => Err(FileError::File(path.to_path_buf(), "a rosbag2 directory without an .mcap file".into())),
+            n => Err(FileError::File(path.to_path_buf(), format!("{n} .mcap files; dice reads a bag of one"))),
+        };
+    }
+    Err(FileError::File(path.to_path_buf(), "not a bag (an .mcap file or a rosbag2 directory holding one)".into()))
+}
+
+/// A bag's frames, written as files, and its two trajectories.
+pub struct BagFiles {
+    /// The MCAP file read.
+    pub path: PathBuf,
+    /// (message number, header stamp in seconds, frame path relative to the output directory).
+    pub frames: Vec<(u64, f64, PathBuf)>,
+    /// The ground truth.
+    pub truth: Vec<StampedPose>,
+    /// The estimate.
+    pub estimate: Vec<StampedPose>,
+}
+
+/// A little CDR reader: primitives aligned to their size from the payload's start.
+struct Cdr<'a> {
+    data: &'a [u8],
+    pos: usize,
+    little: bool,
+}
+
+impl<'a> Cdr<'a> {
+    fn new(data: &'a [u8]) -> Result<Self, String> {
+        match data {
+            [0, 0, _, _, ..] => Ok(Cdr { data: &data[4..], pos: 0, little: false }),
+            [0, 1, _, _, ..] => Ok(Cdr { data: &data[4..], pos: 0, little: true }),
+            _ => Err("not a CDR message (its encapsulation header is not CDR_LE or CDR_BE)".into()),
+        }
+    }
+
+    fn take(&mut self, n: usize, align: usize) -> Result<&'a [u8], String> {
+        self.pos = self.pos.div_ceil(align) * align;
+        let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
+        let end = end.ok_or_else(|| format!("the message ends early ({} bytes)", self.data.len() + 4))?;
+        let bytes = &self.data[self.pos..end];
+        self.pos = end;
+        Ok(bytes)
+    }
+
+    fn u32(&mut self) -> Result<u32, String> {
+        let b: [u8; 4] = self.take(4, 4)?.try_into().expect("4 bytes");
+        Ok(if self.little { u32::from_le_bytes(b) } else { u32::from_be_bytes(b) })
+    }
+
+    fn u8(&mut self) -> Result<u8, String> {
+        Ok(self.take(1, 1)?[0])
+    }
+
+    fn f64(&mut self) -> Result<f64, String> {
+        let b: [u8; 8] = self.take(8, 8)?.try_into().expect("8 bytes");
+        Ok(if self.little { f64::from_le_bytes(b) } else { f64::from_be_bytes(b) })
+    }
+
+    /// A sequence of bytes: its length, then the bytes.
+    fn bytes(&mut self) -> Result<&'a [u8], String> {
+        let n = self.u32()? as usize;
+        self.take(n, 1)
+    }
+
+    /// A string: its length with the closing NUL, then the bytes.
+    fn string(&mut self) -> Result<String, String> {
+        let b = self.bytes()?;
+        Ok(String::from_utf8_lossy(b.strip_suffix(&[0]).unwrap_or(b)).into_owned())
+    }
+
+    /// std_msgs/Header: the stamp (int32 sec, uint32 nanosec) in seconds; the frame id skipped.
+    fn header(&mut self) -> Result<f64, String> {
+        let sec = self.u32()? as i32;
+        let nanosec = self.u32()?;
+        self.string()?;
+        Ok(f64::from(sec) + f64::from(nanosec) * 1e-9)
+    }
+
+    /// geometry_msgs/Point or Vector3 then Quaternion (x, y, z, w): a pose.
+    fn pose(&mut self) -> Result<Isometry3<f64>, String> {
+        let t = Translation3::new(self.f64()?, self.f64()?, self.f64()?);
+        let (x, y, z, w) = (self.f64()?, self.f64()?, self.f64()?, self.f64()?);
+        let q = Quaternion::new(w, x, y, z);
+        if !q.norm().is_finite() || q.norm() < 1e-6 {
+            return Err("its quaternion is zero or not finite".into());
+        }
+        if !t.vector.iter().all(|v| v.is_finite()) {
+            return Err("its position is not finite".into());
+        }
+        Ok(Isometry3::from_parts(t, UnitQuaternion::from_quaternion(q)))
+    }
+}
+
+/// A stamped pose from a pose message of `schema`.
+fn decode_pose(schema: &str, data: &[u8]) -> Result<StampedPose, String> {
+    let mut c = Cdr::new(data)?;
+    let t = c.header()?;
+    if schema != "geometry_msgs/msg/PoseStamped" {
+        c.string()?; // Odometry's and TransformStamped's child_frame_id
+    }
+    Ok(StampedPose { t, pose: c.pose()? })
+}
+
+/// A frame from an image message of `schema`: its stamp, the file's extension and bytes.
+fn decode_image(schema: &str, data: &[u8]) -> Result<(f64, &'static str, Vec<u8>), String> {
+    let mut c = Cdr::new(data)?;
+    let t = c.header()?;
+    if schema == "sensor_msgs/msg/CompressedImage" {
+        let format = c.string()?;
+        let bytes = c.bytes()?.to_vec();
+        let f = format.to_ascii_lowercase();
+        let ext = if f.contains("png") {
+            "png"
+        } else if f.contains("jpeg") || f.contains("jpg") {
+            "jpg"
+        } else {
+            return Err(format!("compressed image format `{format}`: dice reads jpeg and png"));
+        };
+        return Ok((t, ext, bytes));
+    }
+    let (height, width) = (c.u32()? as usize, c.u32()? as usize);
+    let encoding = c.string()?;
+    let big_endian = c.u8()? != 0;
+    let step = c.u32()? as usize;
+    let pixels = c.bytes()?;
+    let channels = match encoding.as_str() {
+        "mono8" => 1,
+        "mono16" => 2,
+        "rgb8" | "bgr8" => 3,
+        "rgba8" | "bgra8" => 4,
+        other => return Err(format!("image encoding `{other}`: dice reads mono8, mono16, rgb8, bgr8, rgba8, bgra8")),
+    };
+    let row = width * channels;
+    if width == 0 || height == 0 || step < row || pixels.len() < step * (height - 1) + row {
+        return Err(format!("a {width}×{height} {encoding} image with step {step} and {} bytes", pixels.len()));
+    }
+    let mut packed = Vec::with_capacity(row * height);
+    for y in 0..height {
+        packed.extend_from_slice(&pixels[y * step..y * step + row]);
+    }
+    let (w, h) = (width as u32, height as u32);
+    let image = match encoding.as_str() {
+        "mono8" => image::DynamicImage::ImageLuma8(image::GrayImage::from_raw(w, h, packed).expect("sized")),
+        "mono16" => {
+            let v = packed
+                .chunks_exact(2)
+                .map(|b| if big_endian { u16::from_be_bytes([b[0], b[1]]) } else { u16::from_le_bytes([b[0], b[1]]) });
+            image::DynamicImage::ImageLuma16(image::ImageBuffer::from_raw(w, h, v.collect()).expect("sized"))
+        }
+        "rgb8" | "bgr8" | "rgba8" | "bgra8" => {
+            if encoding.starts_with("bgr") {
+                packed.chunks_exact_mut(channels).for_each(|p| p.swap(0, 2));
+            }
+            if channels == 3 {
+                image::DynamicImage::ImageRgb8(image::RgbImage::from_raw(w, h, packed).expect("sized"))
+            } else {
+                image::DynamicImage::ImageRgba8(image::RgbaImage::from_raw(w, h, packed).expect("sized"))
+            }
+        }
+        _ => unreachable!("checked above"),
+    };
+    let mut png = Vec::new();
+    image.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| e.to_string())?;
+    Ok((t, "png", png))
+}
+
+/// What a topic of the bag is: its message type, and how many messages it has.
+struct Topic {
+    schema: String,
+    messages: u64,
+}
+
+/// Streams the MCAP file `path`, calling `on_message(topic, schema, n, data)` for the
+/// n-th message (from 1) of each topic in `wanted`; returns every topic with its type
+/// and message count, in the order the bag declares them.
+fn stream(
+    path: &Path,
+    wanted: &[&str],
+    mut on_message: impl FnMut(&str, &str, u64, &[u8]) -> Result<(), DataError>,
+) -> Result<Vec<(String, Topic)>, DataError> {
+    let mut file = dice_core::open_regular(path)?;
+    let err = |m: String| DataError::from(FileError::File(path.to_path_buf(), m));
+    let mut reader = LinearReader::new();
+    let mut schemas: HashMap<u16, String> = HashMap::new();
+    // Channel id → index into `seen`.
+    let mut channels: HashMap<u16, usize> = HashMap::new();
+    let mut seen: Vec<(String, Topic)> = Vec::new();
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| err(format!("not a readable MCAP file (truncated?): {e}")))? {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = file
+                    .read(reader.insert(need))
+                    .map_err(|e| DataError::from(FileError::Io(path.to_path_buf(), e)))?;
+                reader.notify_read(n);
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                match mcap::parse_record(opcode, data).map_err(|e| err(format!("a malformed record: {e}")))? {
+                    mcap::records::Record::Schema { header, .. } => {
+                        schemas.insert(header.id, header.name);
+                    }
+                    mcap::records::Record::Channel(c) => {
+                        let k = match seen.iter().position(|(t, _)| *t == c.topic) {
+                            Some(k) => k,
+                            None => {
+                                let schema = schemas.get(&c.schema_id).cloned().unwrap_or_else(|| "(no schema)".into());
+                                seen.push((c.topic.clone(), Topic { schema, messages: 0 }));
+                                seen.len() - 1
+                            }
+                        };
+                        channels.insert(c.id, k);
+                    }
+                    mcap::records::Record::Message { header, data } => {
+                        let Some(&k) = channels.get(&header.channel_id) else { continue };
+                        let (topic, info) = &mut seen[k];
+                        info.messages += 1;
+                        if wanted.contains(&topic.as_str()) {
+                            on_message(topic, &info.schema, info.messages, &data)?;
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    Ok(seen)
+}
+
+/// The topics of the bag at `path`, as `name (type, N messages)`.
+pub fn topic_listing(path: &Path) -> Result<String, DataError> {
+    Ok(seen_list(&stream(&mcap_file(path)?, &[], |_, _, _, _| Ok(()))?))
+}
+
+/// Streams the bag at `path`, writing each frame of `topics.image` as
+/// `frames_dir/NNNNNN.EXT` (named `frames/NNNNNN.EXT` in the result), and collects
+/// both pose topics. A topic that is missing, of another type or empty is refused
+/// with the bag's topics listed.
+pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<BagFiles, DataError> {
+    let file_path = mcap_file(path)?;
+    let err = |m: String| DataError::from(FileError::File(file_path.clone(), m));
+    let (mut frames, mut truth, mut estimate) = (Vec::new(), Vec::new(), Vec::new());
+    let wanted = [topics.image.as_str(), topics.groundtruth.as_str(), topics.estimate.as_str()];
+    let seen = stream(&file_path, &wanted, |topic, schema, number, data| {
+        let at = |m: String| err(format!("topic {topic}, message {number}: {m}"));
+        // A topic of another type is skipped here and refused below, with the bag's topics.
+        if topic == topics.image && IMAGE_TYPES.contains(&schema) {
+            let (t, ext, bytes) = decode_image(schema, data).map_err(at)?;
+            let name = format!("{:06}.{ext}", frames.len());
+            let file = frames_dir.join(&name);
+            crate::atomic::write_atomic(&file, &bytes).map_err(|e| DataError::from(FileError::Io(file, e)))?;
+            frames.push((number, t, PathBuf::from("frames").join(name)));
+        } else if POSE_TYPES.contains(&schema) {
+            let pose = decode_pose(schema, data).map_err(at)?;
+            if topic == topics.groundtruth {
+                truth.push(pose.clone());
+            }
+            if topic == topics.estimate {
+                estimate.push(pose);
+            }
+        }
+        Ok(())
+    })?;
+    let checks = [
+        (&topics.image, "image", &IMAGE_TYPES[..]),
+        (&topics.groundtruth, "ground-truth", &POSE_TYPES[..]),
+        (&topics.estimate, "estimate", &POSE_TYPES[..]),
+    ];
+    for (wanted, what, types) in checks {
+        let problem = match seen.iter().find(|(t, _)| t == wanted) {
+            None => format!("no {what} topic `{wanted}`"),
+            Some((_, t)) if !types.contains(&t.schema.as_str()) => {
+                format!("the {what} topic `{wanted}` is of type {}, not one of {}", t.schema, types.join(", "))
+            }
+            Some((_, t)) if t.messages == 0 => format!("the {what} topic `{wanted}` has no messages"),
+            Some(_) => continue,
+        };
+        return Err(err(format!("{problem}; the bag has {}", seen_list(&seen))));
+    }
+    Ok(BagFiles { path: file_path, frames, truth, estimate })
+}
+
+/// The bag's topics as `name (type, N messages)`, for error messages.
+fn seen_list(seen: &[(String, Topic)]) -> String {
+    if seen.is_empty() {
+        return "no topics".into();
+    }
+    let items: Vec<String> = seen.iter().map(|(t, i)| format!("{t} ({}, {} messages)", i.schema, i.messages)).collect();
+    items.join(", ")
+}
