@@ -7,6 +7,7 @@
 #   <!-- bench-cello -->  from results/bench-cello.txt (scripts/bench-cello.sh)
 #   <!-- bench -->        from results/bench.txt (scripts/bench.sh)
 #   <!-- memory -->       from results/memory.txt (scripts/bench-memory.sh)
+#   <!-- bag-memory -->   from results/bag-memory.txt (scripts/bench-bag.sh)
 #   <!-- tuning -->       from results/tuning.md (scripts/tune.sh)
 #   <!-- tuning-crowded --> from results/tuning-crowded.md (reproduce-paper.sh --crowded, tuning_table.py)
 #   <!-- table1 -->, <!-- table2 -->, <!-- table3 -->, <!-- loops -->
@@ -24,7 +25,8 @@ def without_title(path):
 
 sources = {"demo-table": (pathlib.Path("demo/table.txt"), code),
            "sim-results": (pathlib.Path("results/sim-light.md"), without_title)}
-for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("memory", "memory.txt")]:
+for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("memory", "memory.txt"),
+                  ("bag-memory", "bag-memory.txt")]:
     sources[tag] = (pathlib.Path("results") / name, code)
 sources["tuning"] = (pathlib.Path("results/tuning.md"), without_title)
 sources["tuning-crowded"] = (pathlib.Path("results/tuning-crowded.md"), without_title)

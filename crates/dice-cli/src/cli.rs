@@ -283,6 +283,11 @@ pub struct Trajectory {
     /// (METHOD.txt) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write each method's problem (Eq. 17) as a g2o pose graph, METHOD.g2o (the names
+    /// `--out` uses), into this directory: the dead-reckoned chain as initial values,
+    /// the information matrices for g2o's between-factor residual.
+    #[arg(long)]
+    pub g2o: Option<PathBuf>,
     /// Largest timestamp difference for an association, seconds.
     #[arg(long, default_value_t = 0.02, value_parser = finite)]
     pub max_time_difference: f64,

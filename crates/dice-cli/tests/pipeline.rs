@@ -433,7 +433,8 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     let (plot, poses) = (tmp.path().join("fig7.png"), tmp.path().join("poses"));
     let tum_cr = format!("constant,file:{}", s(&tum.join("cramer-rao.csv")));
     let args = ["trajectory", "--model", s(&run), "--data", s(&tum), "--baseline", &tum_cr];
-    let table = ok(&[&args[..], &["--plot", s(&plot), "--out", s(&poses)]].concat());
+    let graphs = tmp.path().join("g2o");
+    let table = ok(&[&args[..], &["--plot", s(&plot), "--out", s(&poses), "--g2o", s(&graphs)]].concat());
     assert!(table.contains("APE mean (m)") && table.contains("odometry"), "{table}");
     assert_eq!(&std::fs::read(&plot).unwrap()[1..4], b"PNG");
     let report: serde_json::Value = serde_json::from_str(&ok(&[&args[..], &["--json"]].concat())).unwrap();
@@ -480,6 +481,17 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
         let (want_mean, want_max) = (row["ape_mean"].as_f64().unwrap(), row["ape_max"].as_f64().unwrap());
         assert!((mean - want_mean).abs() < 1e-8 && (max - want_max).abs() < 1e-8, "{name}: {mean} {max} vs {row}");
     }
+    // Each g2o graph, solved here by a dense Gauss–Newton on g2o's own EDGE_SE2 residual,
+    // has dice's loop-closed trajectory as its optimum.
+    for name in ["dice", "constant", "file-cramer-rao"] {
+        let solved = solve_g2o(&std::fs::read_to_string(graphs.join(format!("{name}.g2o"))).unwrap());
+        let p = read(s(&poses.join(format!("{name}.txt"))));
+        assert_eq!(solved.len(), p.len(), "{name}");
+        for (x, q) in solved.iter().zip(&p) {
+            assert!((x[0] - q[1]).hypot(x[1] - q[2]) < 1e-7, "{name}: {x:?} vs {q:?}");
+        }
+    }
+    assert!(!graphs.join("odometry.g2o").exists(), "the dead-reckoned chain has no graph");
     let err = fails(&["trajectory", "--model", s(&run), "--data", s(&data)]);
     assert!(err.contains("no rgb.txt") && err.contains("OUT/tum"), "{err}");
 }
@@ -751,4 +763,67 @@ fn labels_of_a_simulated_sequence_read_through_tum_equal_the_simulators() {
     std::fs::copy(&out, &back).unwrap();
     let again = rows(&ok(&["labels", "--data", s(&sim.join("tum"))]));
     assert_eq!(again, read);
+}
+
+/// The optimum of a g2o file of VERTEX_SE2, FIX and EDGE_SE2 lines, by Gauss–Newton
+/// from its vertices with numerical Jacobians of g2o's residual toVector(z⁻¹ · xᵢ⁻¹ xⱼ),
+/// computed with homogeneous matrices (an implementation of its own, not dice's).
+fn solve_g2o(text: &str) -> Vec<[f64; 3]> {
+    use nalgebra::{DMatrix, DVector, Matrix3};
+    let se2 = |p: &[f64]| {
+        let (s, c) = p[2].sin_cos();
+        Matrix3::new(c, -s, p[0], s, c, p[1], 0.0, 0.0, 1.0)
+    };
+    let mut x: Vec<[f64; 3]> = Vec::new();
+    let mut fixed = Vec::new();
+    let mut edges: Vec<(usize, usize, [f64; 3], Matrix3<f64>)> = Vec::new();
+    for line in text.lines() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let num = |k: usize| f[k].parse::<f64>().unwrap();
+        match f[0] {
+            "VERTEX_SE2" => x.push([num(2), num(3), num(4)]),
+            "FIX" => fixed.push(f[1].parse::<usize>().unwrap()),
+            "EDGE_SE2" => {
+                let u = [num(6), num(7), num(8), num(9), num(10), num(11)];
+                let info = Matrix3::new(u[0], u[1], u[2], u[1], u[3], u[4], u[2], u[4], u[5]);
+                edges.push((f[1].parse().unwrap(), f[2].parse().unwrap(), [num(3), num(4), num(5)], info));
+            }
+            other => panic!("unexpected line kind {other}"),
+        }
+    }
+    assert_eq!(fixed, [0]);
+    let residual = |x: &[[f64; 3]], (i, j, z, _): &(usize, usize, [f64; 3], Matrix3<f64>)| {
+        let m = se2(z).try_inverse().unwrap() * se2(&x[*i]).try_inverse().unwrap() * se2(&x[*j]);
+        nalgebra::Vector3::new(m[(0, 2)], m[(1, 2)], m[(1, 0)].atan2(m[(0, 0)]))
+    };
+    let n = x.len() - 1;
+    for _ in 0..20 {
+        let (mut h, mut g) = (DMatrix::<f64>::zeros(3 * n, 3 * n), DVector::<f64>::zeros(3 * n));
+        for e in &edges {
+            let r = residual(&x, e);
+            let mut jac = DMatrix::<f64>::zeros(3, 3 * n);
+            for v in [e.0, e.1].into_iter().filter(|&v| v > 0) {
+                for k in 0..3 {
+                    let (mut plus, mut minus) = (x.clone(), x.clone());
+                    plus[v][k] += 1e-7;
+                    minus[v][k] -= 1e-7;
+                    let d = (residual(&plus, e) - residual(&minus, e)) / 2e-7;
+                    jac.view_mut((0, 3 * (v - 1) + k), (3, 1)).copy_from(&d);
+                }
+            }
+            let info = DMatrix::from_iterator(3, 3, e.3.iter().copied());
+            h += jac.transpose() * &info * &jac;
+            g += jac.transpose() * &info * DVector::from_iterator(3, r.iter().copied());
+        }
+        let step = h.cholesky().expect("positive definite").solve(&(-g));
+        for v in 1..=n {
+            for k in 0..3 {
+                x[v][k] += step[3 * (v - 1) + k];
+            }
+        }
+        if step.amax() < 1e-12 {
+            break;
+        }
+    }
+    x
 }

@@ -348,3 +348,100 @@ fn seen_list(seen: &[(String, Topic)]) -> String {
     let items: Vec<String> = seen.iter().map(|(t, i)| format!("{t} ({}, {} messages)", i.schema, i.messages)).collect();
     items.join(", ")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A little-endian CDR message: header (stamp 12.5 s, frame "cam"), then `body`.
+    fn message(body: impl FnOnce(&mut Vec<u8>)) -> Vec<u8> {
+        let mut m = vec![0, 1, 0, 0];
+        m.extend(12u32.to_le_bytes());
+        m.extend(500_000_000u32.to_le_bytes());
+        m.extend(4u32.to_le_bytes());
+        m.extend(b"cam\0");
+        body(&mut m);
+        m
+    }
+
+    fn image(encoding: &str, width: u32, step: u32, pixels: &[u8], big_endian: bool) -> Vec<u8> {
+        message(|m| {
+            m.extend(1u32.to_le_bytes()); // height
+            m.extend(width.to_le_bytes());
+            m.extend((encoding.len() as u32 + 1).to_le_bytes());
+            m.extend(encoding.as_bytes());
+            m.push(0);
+            m.push(u8::from(big_endian));
+            while (m.len() - 4) % 4 != 0 {
+                m.push(0);
+            }
+            m.extend(step.to_le_bytes());
+            m.extend((pixels.len() as u32).to_le_bytes());
+            m.extend(pixels);
+        })
+    }
+
+    fn decoded(msg: &[u8]) -> image::DynamicImage {
+        let (t, ext, png) = decode_image("sensor_msgs/msg/Image", msg).unwrap();
+        assert_eq!((t, ext), (12.5, "png"));
+        image::load_from_memory(&png).unwrap()
+    }
+
+    #[test]
+    fn every_listed_image_encoding_decodes_to_its_pixels() {
+        // One row of two pixels, red then green, with a padded step.
+        let rgb = decoded(&image("rgb8", 2, 8, &[255, 0, 0, 0, 255, 0, 9, 9], false)).to_rgb8();
+        let bgr = decoded(&image("bgr8", 2, 6, &[0, 0, 255, 0, 255, 0], false)).to_rgb8();
+        let bgra = decoded(&image("bgra8", 2, 8, &[0, 0, 255, 7, 0, 255, 0, 7], false)).to_rgb8();
+        assert_eq!(rgb.as_raw(), &[255, 0, 0, 0, 255, 0]);
+        assert_eq!(bgr.as_raw(), rgb.as_raw());
+        assert_eq!(bgra.as_raw(), rgb.as_raw());
+        let rgba = decoded(&image("rgba8", 2, 8, &[255, 0, 0, 7, 0, 255, 0, 7], false)).to_rgba8();
+        assert_eq!(rgba.as_raw(), &[255, 0, 0, 7, 0, 255, 0, 7]);
+        assert_eq!(decoded(&image("mono8", 2, 2, &[3, 200], false)).to_luma8().as_raw(), &[3, 200]);
+        let le = decoded(&image("mono16", 2, 4, &[0x34, 0x12, 0xff, 0x00], false)).to_luma16();
+        let be = decoded(&image("mono16", 2, 4, &[0x12, 0x34, 0x00, 0xff], true)).to_luma16();
+        assert_eq!((le.as_raw(), be.as_raw()), (&vec![0x1234, 0x00ff], &vec![0x1234, 0x00ff]));
+        // Too few bytes for the size, and an encoding not listed, are named.
+        let short = decode_image("sensor_msgs/msg/Image", &image("rgb8", 2, 6, &[1, 2, 3], false)).unwrap_err();
+        assert!(short.contains("a 2×1 rgb8 image with step 6 and 3 bytes"), "{short}");
+        let odd = decode_image("sensor_msgs/msg/Image", &image("bayer_rggb8", 2, 2, &[1, 2], false)).unwrap_err();
+        assert!(odd.contains("`bayer_rggb8`"), "{odd}");
+    }
+
+    #[test]
+    fn compressed_images_keep_their_bytes_and_poses_their_values() {
+        let compressed = |format: &str, bytes: &[u8]| {
+            message(|m| {
+                m.extend((format.len() as u32 + 1).to_le_bytes());
+                m.extend(format.as_bytes());
+                m.push(0);
+                while (m.len() - 4) % 4 != 0 {
+                    m.push(0);
+                }
+                m.extend((bytes.len() as u32).to_le_bytes());
+                m.extend(bytes);
+            })
+        };
+        let schema = "sensor_msgs/msg/CompressedImage";
+        assert_eq!(decode_image(schema, &compressed("png", b"PNGDATA")).unwrap(), (12.5, "png", b"PNGDATA".to_vec()));
+        let jpeg = decode_image(schema, &compressed("rgb8; jpeg compressed bgr8", b"JF")).unwrap();
+        assert_eq!((jpeg.1, jpeg.2), ("jpg", b"JF".to_vec()));
+        assert!(decode_image(schema, &compressed("theora", b"x")).unwrap_err().contains("`theora`"));
+        // A PoseStamped: position (1, 2, 3), a quarter turn about z.
+        let pose = message(|m| {
+            while (m.len() - 4) % 8 != 0 {
+                m.push(0);
+            }
+            let h = std::f64::consts::FRAC_1_SQRT_2;
+            for v in [1.0, 2.0, 3.0, 0.0, 0.0, h, h] {
+                m.extend(f64::to_le_bytes(v));
+            }
+        });
+        let p = decode_pose("geometry_msgs/msg/PoseStamped", &pose).unwrap();
+        assert_eq!(p.t, 12.5);
+        assert!((p.pose.translation.vector - nalgebra::Vector3::new(1.0, 2.0, 3.0)).norm() < 1e-12);
+        assert!((p.pose.rotation.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!(decode_pose("geometry_msgs/msg/PoseStamped", &pose[..40]).unwrap_err().contains("ends early"));
+    }
+}

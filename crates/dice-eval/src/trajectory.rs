@@ -267,12 +267,56 @@ pub fn absolute_errors(estimate: &[Pose2], truth: &[Pose2]) -> Result<Trajectory
 pub struct ClosedLoop {
     /// The method's label (`odometry` for the dead-reckoned chain).
     pub method: String,
+    /// The problem solved (none for the dead-reckoned chain).
+    pub graph: Option<PoseGraph>,
     /// x_0 … x_N.
     pub poses: Vec<Pose2>,
     /// Their errors against the truth.
     pub errors: TrajectoryErrors,
     /// Gauss–Newton steps (0 for the dead-reckoned odometry).
     pub iterations: usize,
+}
+
+/// The covariance of g2o's and GTSAM's between-factor residual for a measurement z
+/// whose error in dice's residual h − z has covariance `r`. g2o's EDGE_SE2 residual is
+/// toVector(z⁻¹ · h) = (R(θ_z)ᵀ (t_h − t_z), θ_h − θ_z), exactly dice's residual with
+/// its translation turned into z's axes, J (h − z) with J = diag(R(θ_z)ᵀ, 1); its
+/// covariance is J R Jᵀ, and both objectives are then the same function of the
+/// poses. (GTSAM's Log(z⁻¹ · h) equals toVector to first order in the residual.)
+pub fn between_factor_covariance(z: &Pose2, r: &Matrix3<f64>) -> Matrix3<f64> {
+    let (sin, cos) = z[2].sin_cos();
+    let j = Matrix3::new(cos, sin, 0.0, -sin, cos, 0.0, 0.0, 0.0, 1.0);
+    j * r * j.transpose()
+}
+
+impl PoseGraph {
+    /// The problem in g2o's text format: `VERTEX_SE2` of the dead-reckoned chain
+    /// (the initial values), `FIX 0`, one `EDGE_SE2` per motion and one for the loop
+    /// closure from x_0 to x_N, each with its measurement and the upper triangle of
+    /// the information (J R Jᵀ)⁻¹ of [`between_factor_covariance`], row by row.
+    pub fn to_g2o(&self) -> Result<String, EvalError> {
+        let chain = dead_reckon(&self.start, &self.motions);
+        let mut out = String::new();
+        for (i, x) in chain.iter().enumerate() {
+            out += &format!("VERTEX_SE2 {i} {} {} {}\n", x[0], x[1], x[2]);
+        }
+        out += "FIX 0\n";
+        let mut edge = |from: usize, to: usize, z: &Pose2, r: &Matrix3<f64>| -> Result<(), EvalError> {
+            let info = between_factor_covariance(z, r).try_inverse().ok_or_else(|| {
+                EvalError::Invalid(format!("the covariance of the motion from pose {from} to {to} is singular"))
+            })?;
+            let upper = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)].map(|(a, b)| info[(a, b)].to_string());
+            out += &format!("EDGE_SE2 {from} {to} {} {} {} {}\n", z[0], z[1], z[2], upper.join(" "));
+            Ok(())
+        };
+        for (i, (z, r)) in self.motions.iter().zip(&self.covariances).enumerate() {
+            edge(i, i + 1, z, r)?;
+        }
+        if let Some(c) = &self.closure {
+            edge(0, self.motions.len(), &c.motion, &c.covariance)?;
+        }
+        Ok(out)
+    }
 }
 
 /// The experiment of Sec. V-F on one sequence: the odometry z_i = estimate_{i−1} ⊖
@@ -305,6 +349,7 @@ pub fn close_loops(
     let odometry = dead_reckon(&start, &motions);
     let mut out = vec![ClosedLoop {
         method: "odometry".into(),
+        graph: None,
         errors: absolute_errors(&odometry, truth)?,
         poses: odometry,
         iterations: 0,
@@ -326,6 +371,7 @@ pub fn close_loops(
             errors: absolute_errors(&solution.poses, truth)?,
             poses: solution.poses,
             iterations: solution.iterations,
+            graph: Some(graph),
         });
     }
     Ok((closure, out))
@@ -340,6 +386,33 @@ mod tests {
 
     fn diag(v: f64) -> Matrix3<f64> {
         Matrix3::from_diagonal_element(v)
+    }
+
+    /// The homogeneous matrix of a planar pose.
+    fn se2(p: &Pose2) -> Matrix3<f64> {
+        let (s, c) = p[2].sin_cos();
+        Matrix3::new(c, -s, p[0], s, c, p[1], 0.0, 0.0, 1.0)
+    }
+
+    #[test]
+    fn the_between_factor_objective_is_dices() {
+        // g2o's residual toVector(z⁻¹ · a⁻¹ b), by homogeneous matrices, against dice's h(a, b) − z:
+        // the same Mahalanobis distance under the turned covariance, for any poses.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..50 {
+            let mut pose = || [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(-3.0..3.0)];
+            let (a, b, z) = (pose(), pose(), pose());
+            let m = se2(&z).try_inverse().unwrap() * se2(&a).try_inverse().unwrap() * se2(&b);
+            let g2o = Vector3::new(m[(0, 2)], m[(1, 2)], m[(1, 0)].atan2(m[(0, 0)]));
+            let h = relative(&a, &b);
+            let dice = Vector3::new(h[0] - z[0], h[1] - z[1], wrap_angle(h[2] - z[2]));
+            let l = Matrix3::new(0.3, 0.0, 0.0, 0.1, 0.2, 0.0, -0.05, 0.02, 0.1);
+            let r = l * l.transpose();
+            let turned = between_factor_covariance(&z, &r);
+            let (d1, d2) =
+                (dice.dot(&(r.try_inverse().unwrap() * dice)), g2o.dot(&(turned.try_inverse().unwrap() * g2o)));
+            assert!((d1 - d2).abs() < 1e-9 * d1.max(1.0), "{d1} vs {d2}");
+        }
     }
 
     #[test]

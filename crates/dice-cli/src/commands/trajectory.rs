@@ -60,6 +60,9 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     if let Some(dir) = &args.out {
         write_tum(dir, &track.timestamps, &track.truth, &loops)?;
     }
+    if let Some(dir) = &args.g2o {
+        write_g2o(dir, &loops)?;
+    }
     if let Some(path) = &args.plot {
         let xy = |poses: &[Pose2]| poses.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
         let series: Vec<(String, Vec<(f64, f64)>)> = loops.iter().map(|l| (l.method.clone(), xy(&l.poses))).collect();
@@ -130,6 +133,19 @@ fn write_tum(dir: &Path, timestamps: &[f64], truth: &[Pose2], loops: &[ClosedLoo
         write(&name, timestamps, &l.poses)?;
     }
     write("groundtruth", &timestamps[1..], &truth[1..])
+}
+
+/// Each method's pose graph as `DIR/NAME.g2o`, with the names of [`write_tum`], written atomically.
+fn write_g2o(dir: &Path, loops: &[ClosedLoop]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let names = distinct_file_names(loops.iter().map(|l| l.method.as_str()));
+    for (l, name) in loops.iter().zip(names) {
+        let Some(graph) = &l.graph else { continue };
+        let path = dir.join(format!("{name}.g2o"));
+        dice_data::atomic::write_atomic(&path, graph.to_g2o()?.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// A file name for each method label, distinct: `file:dir/covs.csv` becomes
