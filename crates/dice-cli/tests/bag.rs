@@ -19,20 +19,6 @@ fn labels_args<'a>(data: &'a str, out: &'a str, topics: &[&'a str]) -> Vec<&'a s
     [&["labels", "--data", data, "-o", out][..], topics].concat()
 }
 
-fn rows(text: &str) -> Vec<(String, Vec<f64>)> {
-    let mut reader = ::csv::Reader::from_reader(text.as_bytes());
-    let header = reader.headers().unwrap().clone();
-    let col = |n: &str| header.iter().position(|h| h == n).unwrap();
-    let (frame, e) = (col("frame"), [col("e0"), col("e1"), col("e2")]);
-    reader
-        .records()
-        .map(|r| {
-            let r = r.unwrap();
-            (r[frame].to_string(), e.iter().map(|&i| r[i].parse().unwrap()).collect())
-        })
-        .collect()
-}
-
 /// Every entry under `dir`, for checking that nothing was written.
 fn entries(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> =
@@ -46,8 +32,8 @@ fn a_bag_from_an_independent_writer_reads_to_its_labels() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("set/labels.csv");
     ok(&labels_args(s(&bag()), s(&out), &TOPICS));
-    let expected = rows(&std::fs::read_to_string(fixtures().join("ros2-bag/expected-labels.csv")).unwrap());
-    let read = rows(&std::fs::read_to_string(&out).unwrap());
+    let expected = label_rows(&std::fs::read_to_string(fixtures().join("ros2-bag/expected-labels.csv")).unwrap());
+    let read = label_rows(&std::fs::read_to_string(&out).unwrap());
     assert_eq!(read.len(), expected.len());
     for ((f, e), (g, want)) in read.iter().zip(&expected) {
         assert_eq!(f, g);
@@ -60,7 +46,7 @@ fn a_bag_from_an_independent_writer_reads_to_its_labels() {
     assert_eq!((first.width(), first.height()), (32, 24));
     assert_eq!(entries(&tmp.path().join("set")), ["frames", "labels.csv"]);
     let again = ok(&["labels", "--data", s(&tmp.path().join("set"))]);
-    assert_eq!(rows(&again), read);
+    assert_eq!(label_rows(&again), read);
     // The .mcap file itself reads the same as its rosbag2 directory.
     let direct = tmp.path().join("direct/labels.csv");
     ok(&labels_args(s(&bag().join("bag.mcap")), s(&direct), &TOPICS));

@@ -99,30 +99,14 @@ impl Cdr {
 }
 
 fn errors(csv: &str) -> Vec<Vec<f64>> {
-    let mut reader = ::csv::Reader::from_reader(csv.as_bytes());
-    let header = reader.headers().unwrap().clone();
-    let cols: Vec<usize> = ["e0", "e1", "e2"].iter().map(|n| header.iter().position(|h| h == *n).unwrap()).collect();
-    reader.records().map(|r| cols.iter().map(|&i| r.as_ref().unwrap()[i].parse().unwrap()).collect()).collect()
+    label_rows(csv).into_iter().map(|r| r.1).collect()
 }
 
 #[test]
 fn one_sequence_in_four_encodings_gives_the_same_labels() {
     let tmp = tempfile::tempdir().unwrap();
     let sim = tmp.path().join("sim");
-    ok(&[
-        "simulate",
-        "vo",
-        "--out",
-        s(&sim),
-        "--scenario",
-        "dynamic",
-        "--n",
-        "30",
-        "--seed",
-        "9",
-        "--crossing-gap",
-        "3..6",
-    ]);
+    simulate_crowded_loop(&sim, 30, 9);
     let tum = sim.join("tum");
     let (truth, estimate) = (trajectory(&tum.join("groundtruth.txt")), trajectory(&tum.join("estimate.txt")));
     let stamps: Vec<f64> = truth.iter().map(|p| p.0).collect();

@@ -717,34 +717,11 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
 fn labels_of_a_simulated_sequence_read_through_tum_equal_the_simulators() {
     let tmp = tempfile::tempdir().unwrap();
     let sim = tmp.path().join("sim");
-    ok(&[
-        "simulate",
-        "vo",
-        "--out",
-        s(&sim),
-        "--scenario",
-        "dynamic",
-        "--n",
-        "40",
-        "--seed",
-        "5",
-        "--crossing-gap",
-        "3..6",
-    ]);
+    simulate_crowded_loop(&sim, 40, 5);
     // The simulator's own errors z − z*, against those dice reads back from its TUM files
     // (trajectories written to 1e-9 m and 1e-12 in the quaternion).
     let rows = |csv: &str| -> Vec<(String, Vec<f64>)> {
-        let mut reader = ::csv::Reader::from_reader(csv.as_bytes());
-        let header = reader.headers().unwrap().clone();
-        let col = |n: &str| header.iter().position(|h| h == n).unwrap();
-        let (frame, e) = (col("frame"), [col("e0"), col("e1"), col("e2")]);
-        reader
-            .records()
-            .map(|r| {
-                let r = r.unwrap();
-                (r[frame].replace("frames/", "rgb/"), e.iter().map(|&i| r[i].parse().unwrap()).collect())
-            })
-            .collect()
+        label_rows(csv).into_iter().map(|(f, e)| (f.replace("frames/", "rgb/"), e)).collect()
     };
     let simulated = rows(&std::fs::read_to_string(sim.join("labels.csv")).unwrap());
     let out = tmp.path().join("labels.csv");

@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
-use crate::tum::StampedPose;
+use crate::tum::{Recording, StampedPose};
 use crate::{DataError, FileError};
 
 /// The three topics a bag is read with.
@@ -65,18 +65,6 @@ fn mcap_file(path: &Path) -> Result<PathBuf, FileError> {
         };
     }
     Err(FileError::File(path.to_path_buf(), "not a bag (an .mcap file or a rosbag2 directory holding one)".into()))
-}
-
-/// A bag's frames, written as files, and its two trajectories.
-pub struct BagFiles {
-    /// The MCAP file read.
-    pub path: PathBuf,
-    /// (message number, header stamp in seconds, frame path relative to the output directory).
-    pub frames: Vec<(u64, f64, PathBuf)>,
-    /// The ground truth.
-    pub truth: Vec<StampedPose>,
-    /// The estimate.
-    pub estimate: Vec<StampedPose>,
 }
 
 /// A little CDR reader: primitives aligned to their size from the payload's start.
@@ -296,7 +284,7 @@ pub fn topic_listing(path: &Path) -> Result<String, DataError> {
 /// `frames_dir/NNNNNN.EXT` (named `frames/NNNNNN.EXT` in the result), and collects
 /// both pose topics. A topic that is missing, of another type or empty is refused
 /// with the bag's topics listed.
-pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<BagFiles, DataError> {
+pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Recording, DataError> {
     let file_path = mcap_file(path)?;
     let err = |m: String| DataError::from(FileError::File(file_path.clone(), m));
     let (mut frames, mut truth, mut estimate) = (Vec::new(), Vec::new(), Vec::new());
@@ -337,7 +325,7 @@ pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Ba
         };
         return Err(err(format!("{problem}; the bag has {}", seen_list(&seen))));
     }
-    Ok(BagFiles { path: file_path, frames, truth, estimate })
+    Ok(Recording { source: file_path.clone(), estimate_path: file_path, frames, truth, estimate, marked_down: false })
 }
 
 /// The bag's topics as `name (type, N messages)`, for error messages.

@@ -16,26 +16,12 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Quaternion, Rotation3, Translation3, UnitQuaternion};
 
 use crate::dataset::{check_relative_path, parse_finite};
-use crate::tum::{StampedPose, data_lines, read_trajectory};
+use crate::tum::{Recording, StampedPose, data_lines, read_trajectory};
 use crate::{DataError, FileError};
 
 /// The `mav0` folder of `dir`: `dir/mav0`, or `dir` itself when it holds `cam0/data.csv`.
 pub fn mav0(dir: &Path) -> Option<PathBuf> {
     [dir.join("mav0"), dir.to_path_buf()].into_iter().find(|m| m.join("cam0/data.csv").is_file())
-}
-
-/// A EuRoC sequence's files: frames (line, time, path), the truth and the estimate, at the camera.
-pub struct EurocFiles {
-    /// `cam0/data.csv`.
-    pub frames_path: PathBuf,
-    /// The estimate file read.
-    pub estimate_path: PathBuf,
-    /// (line of data.csv, seconds, frame path relative to `dir`).
-    pub frames: Vec<(u64, f64, PathBuf)>,
-    /// The ground truth, moved to the camera.
-    pub truth: Vec<StampedPose>,
-    /// The estimate, moved to the camera.
-    pub estimate: Vec<StampedPose>,
 }
 
 /// Comma-separated data rows of `path` (`#` header and blank lines skipped), each field trimmed.
@@ -124,7 +110,7 @@ fn find_estimate(dir: &Path) -> Result<PathBuf, FileError> {
 }
 
 /// Reads a EuRoC sequence's frames and both trajectories, moved to the camera.
-pub fn read_euroc(dir: &Path, estimate: Option<&Path>) -> Result<EurocFiles, DataError> {
+pub fn read_euroc(dir: &Path, estimate: Option<&Path>) -> Result<Recording, DataError> {
     let m = mav0(dir).ok_or_else(|| FileError::File(dir.to_path_buf(), "no mav0/cam0/data.csv".into()))?;
     let prefix = m.strip_prefix(dir).unwrap_or(Path::new("")).join("cam0/data");
     let frames_path = m.join("cam0/data.csv");
@@ -152,5 +138,12 @@ pub fn read_euroc(dir: &Path, estimate: Option<&Path>) -> Result<EurocFiles, Dat
     } else {
         read_trajectory(&estimate_path)?
     };
-    Ok(EurocFiles { frames_path, estimate_path, frames, truth, estimate: to_camera(estimate) })
+    Ok(Recording {
+        source: frames_path,
+        estimate_path,
+        frames,
+        truth,
+        estimate: to_camera(estimate),
+        marked_down: false,
+    })
 }

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 
 use crate::dataset::parse_finite;
-use crate::tum::{StampedPose, data_lines};
+use crate::tum::{Recording, StampedPose, data_lines};
 use crate::{DataError, FileError};
 
 /// Whether `dir` looks like a KITTI odometry sequence (`times.txt` and `poses.txt`).
@@ -29,22 +29,8 @@ fn image_folder(dir: &Path) -> Result<&'static str, FileError> {
         .ok_or_else(|| FileError::File(dir.to_path_buf(), "no image_0/ or image_2/ folder of frames".into()))
 }
 
-/// A KITTI sequence's files: frames (line, time, path), the truth and the estimate.
-pub struct KittiFiles {
-    /// `times.txt`.
-    pub times_path: PathBuf,
-    /// The estimate file read.
-    pub estimate_path: PathBuf,
-    /// (line of times.txt, timestamp, frame path relative to the sequence).
-    pub frames: Vec<(u64, f64, PathBuf)>,
-    /// The ground truth at each frame's time.
-    pub truth: Vec<StampedPose>,
-    /// The estimate at each frame's time.
-    pub estimate: Vec<StampedPose>,
-}
-
 /// Reads a KITTI sequence's times, frames and both trajectories.
-pub fn read_kitti(dir: &Path, estimate: Option<&Path>) -> Result<KittiFiles, DataError> {
+pub fn read_kitti(dir: &Path, estimate: Option<&Path>) -> Result<Recording, DataError> {
     let times_path = dir.join("times.txt");
     let times = data_lines(&times_path)?
         .into_iter()
@@ -82,12 +68,13 @@ pub fn read_kitti(dir: &Path, estimate: Option<&Path>) -> Result<KittiFiles, Dat
         )
         .into());
     }
-    Ok(KittiFiles {
+    Ok(Recording {
         truth: read_poses(&dir.join("poses.txt"))?,
         estimate: read_poses(&estimate_path)?,
-        times_path,
+        source: times_path,
         estimate_path,
         frames,
+        marked_down: false,
     })
 }
 

@@ -272,11 +272,24 @@ pub fn is_sequence(dir: &Path) -> bool {
     dir.join("rgb.txt").is_file() || crate::kitti::is_kitti(dir) || crate::euroc::mav0(dir).is_some()
 }
 
-/// A TUM sequence's files: (rgb.txt, estimate file, frames, truth, estimate, whether
-/// rgb.txt carries the downward-camera mark).
-type SequenceFiles = (PathBuf, PathBuf, Vec<(u64, f64, PathBuf)>, Vec<StampedPose>, Vec<StampedPose>, bool);
+/// What a recorded sequence holds, whatever its format: its frames and both
+/// trajectories, before they are associated.
+pub struct Recording {
+    /// The file that lists the frames (rgb.txt, times.txt, data.csv, the bag).
+    pub source: PathBuf,
+    /// The estimate file read.
+    pub estimate_path: PathBuf,
+    /// (line or message number, timestamp in seconds, frame path relative to the data set).
+    pub frames: Vec<(u64, f64, PathBuf)>,
+    /// The ground truth (world from camera).
+    pub truth: Vec<StampedPose>,
+    /// The estimate (world from camera).
+    pub estimate: Vec<StampedPose>,
+    /// Whether the sequence is marked as a downward camera's ([`CameraMount::DOWN_MARKER`]).
+    pub marked_down: bool,
+}
 
-fn read_tum_files(dir: &Path, options: &TumOptions) -> Result<SequenceFiles, DataError> {
+fn read_tum_files(dir: &Path, options: &TumOptions) -> Result<Recording, DataError> {
     let rgb_path = dir.join("rgb.txt");
     let frames = read_frame_list(&rgb_path)?;
     let gt = read_trajectory(&dir.join("groundtruth.txt"))?;
@@ -285,19 +298,17 @@ fn read_tum_files(dir: &Path, options: &TumOptions) -> Result<SequenceFiles, Dat
         None => find_estimate(dir)?,
     };
     let est = read_trajectory(&est_path)?;
-    let marked = has_down_marker(&rgb_path)?;
-    Ok((rgb_path, est_path, frames, gt, est, marked))
+    let marked_down = has_down_marker(&rgb_path)?;
+    Ok(Recording { source: rgb_path, estimate_path: est_path, frames, truth: gt, estimate: est, marked_down })
 }
 
 fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, DataError> {
     let files = if dir.join("rgb.txt").is_file() {
         read_tum_files(dir, options)?
     } else if crate::kitti::is_kitti(dir) {
-        let k = crate::kitti::read_kitti(dir, options.estimate.as_deref())?;
-        (k.times_path, k.estimate_path, k.frames, k.truth, k.estimate, false)
+        crate::kitti::read_kitti(dir, options.estimate.as_deref())?
     } else if crate::euroc::mav0(dir).is_some() {
-        let e = crate::euroc::read_euroc(dir, options.estimate.as_deref())?;
-        (e.frames_path, e.estimate_path, e.frames, e.truth, e.estimate, false)
+        crate::euroc::read_euroc(dir, options.estimate.as_deref())?
     } else {
         return Err(FileError::File(
             dir.to_path_buf(),
@@ -309,8 +320,9 @@ fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, Da
 }
 
 /// Associates a sequence's frames with both trajectories (see the module docs).
-fn associate_files(files: SequenceFiles, options: &TumOptions) -> Result<Associated, DataError> {
-    let (rgb_path, est_path, mut frames, gt, est, marked_down) = files;
+fn associate_files(files: Recording, options: &TumOptions) -> Result<Associated, DataError> {
+    let Recording { source: rgb_path, estimate_path: est_path, mut frames, truth: gt, estimate: est, marked_down } =
+        files;
     // In time order whatever the file's order (a stable sort: equal stamps keep theirs).
     frames.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mount = match options.mount {
@@ -349,9 +361,8 @@ pub fn read_bag_sequence(
     frames_dir: &Path,
     options: &TumOptions,
 ) -> Result<Dataset, DataError> {
-    let b = crate::bag::read_bag(bag, topics, frames_dir)?;
-    let files = (b.path.clone(), b.path, b.frames, b.truth, b.estimate, false);
-    Ok(sequence_dataset(out, &associate_files(files, options)?, options.motion))
+    let recording = crate::bag::read_bag(bag, topics, frames_dir)?;
+    Ok(sequence_dataset(out, &associate_files(recording, options)?, options.motion))
 }
 
 /// Reads a TUM-style sequence directory into a labelled dataset.

@@ -90,3 +90,37 @@ pub fn snapshot(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
     }
     files
 }
+
+/// The rows of a labels CSV as (frame, [e0, e1, e2]).
+pub fn label_rows(csv: &str) -> Vec<(String, Vec<f64>)> {
+    let mut reader = ::csv::Reader::from_reader(csv.as_bytes());
+    let header = reader.headers().unwrap().clone();
+    let col = |n: &str| header.iter().position(|h| h == n).unwrap();
+    let (frame, e) = (col("frame"), [col("e0"), col("e1"), col("e2")]);
+    reader
+        .records()
+        .map(|r| {
+            let r = r.unwrap();
+            (r[frame].to_string(), e.iter().map(|&i| r[i].parse().unwrap()).collect())
+        })
+        .collect()
+}
+
+/// `dice simulate vo` of a dynamic loop of `n` frames with frequent crossings, into `out`.
+pub fn simulate_crowded_loop(out: &Path, n: usize, seed: u64) {
+    let (n, seed) = (n.to_string(), seed.to_string());
+    ok(&[
+        "simulate",
+        "vo",
+        "--out",
+        s(out),
+        "--scenario",
+        "dynamic",
+        "--n",
+        &n,
+        "--seed",
+        &seed,
+        "--crossing-gap",
+        "3..6",
+    ]);
+}
