@@ -52,3 +52,8 @@ for d in "$work"/tune-*/tuning; do
     if [[ -d "$d" ]]; then rows+=("\`$(basename "$(dirname "$d")" | sed 's/^tune-//')\`=$d"); fi
 done
 python3 scripts/tuning_table.py results/tuning.md "Levers measured on the tuning loops" "${rows[@]}"
+cat >> results/tuning.md <<'LEGEND'
+
+Variant names: `NAME` is `configs/tuning/NAME.json`; `NAME+SCENARIO-SEED[-FLOOR]-…` is that config
+trained with those training sets added (floor 7 where none is named).
+LEGEND

@@ -115,23 +115,26 @@ pub fn planar_pose_line(t: f64, x: f64, y: f64, yaw: f64) -> String {
 
 /// Lines that carry data: not blank, not `#` comments, with their 1-based numbers.
 pub(crate) fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
-    let text = dice_core::read_regular_to_string(path)?;
-    Ok(text
-        .lines()
+    Ok(data_lines_of(&dice_core::read_regular_to_string(path)?))
+}
+
+/// The data lines of a file's text (see [`data_lines`]).
+fn data_lines_of(text: &str) -> Vec<(u64, String)> {
+    text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
         .map(|(i, l)| (i as u64 + 1, l.to_string()))
-        .collect())
-}
-
-/// Whether rgb.txt's comments carry [`CameraMount::DOWN_MARKER`].
-fn has_down_marker(rgb: &Path) -> Result<bool, DataError> {
-    Ok(dice_core::read_regular_to_string(rgb)?.lines().any(|l| l.trim() == CameraMount::DOWN_MARKER))
+        .collect()
 }
 
 /// Reads `rgb.txt`: (line, timestamp, relative path), in the file's order.
 pub fn read_frame_list(path: &Path) -> Result<Vec<(u64, f64, PathBuf)>, DataError> {
-    data_lines(path)?
+    frame_list_of(path, &dice_core::read_regular_to_string(path)?)
+}
+
+/// The frames of rgb.txt's `text` (`path` names it in errors).
+fn frame_list_of(path: &Path, text: &str) -> Result<Vec<(u64, f64, PathBuf)>, DataError> {
+    data_lines_of(text)
         .into_iter()
         .map(|(line, text)| {
             let err = |message: String| DataError::from(FileError::Line { path: path.to_path_buf(), line, message });
@@ -291,14 +294,16 @@ pub struct Recording {
 
 fn read_tum_files(dir: &Path, options: &TumOptions) -> Result<Recording, DataError> {
     let rgb_path = dir.join("rgb.txt");
-    let frames = read_frame_list(&rgb_path)?;
+    // Read once: the frames, and whether a comment marks a downward camera.
+    let rgb = dice_core::read_regular_to_string(&rgb_path)?;
+    let frames = frame_list_of(&rgb_path, &rgb)?;
     let gt = read_trajectory(&dir.join("groundtruth.txt"))?;
     let est_path = match &options.estimate {
         Some(p) => p.clone(),
         None => find_estimate(dir)?,
     };
     let est = read_trajectory(&est_path)?;
-    let marked_down = has_down_marker(&rgb_path)?;
+    let marked_down = rgb.lines().any(|l| l.trim() == CameraMount::DOWN_MARKER);
     Ok(Recording { source: rgb_path, estimate_path: est_path, frames, truth: gt, estimate: est, marked_down })
 }
 
