@@ -49,6 +49,21 @@ pub enum Command {
     /// Write the labels dice would train on (labels.csv: frame, previous, timestamp,
     /// e0 …) for a labelled data set or a TUM sequence.
     Labels(Labels),
+    /// Write a trained model as one ONNX graph (the network, its LDL head and the
+    /// error scaling), for ONNX Runtime or any other runtime.
+    Export(Export),
+}
+
+#[derive(Args, Debug)]
+pub struct Export {
+    /// Run directory of the trained model.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The ONNX file to write (atomically): input `image`, float32 N×C×H×W in [0, 1]
+    /// at the network's input size; output `covariance`, float32 N×p×p in the data's
+    /// units; an ensemble's is the mean of its members'. The guard stays in dice.
+    #[arg(long)]
+    pub onnx: PathBuf,
 }
 
 #[derive(Args, Debug)]

@@ -97,6 +97,46 @@ pub(crate) fn matmul(c: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n:
     }
 }
 
+/// One convolution block of an exported network: maxpool₂ₓ₂(leaky(conv(x))).
+#[derive(Clone, Debug)]
+pub struct ExportedConv {
+    /// The kernels, `[c_out, c_in, k, k]` row-major (Burn's and ONNX's layout).
+    pub weight: Vec<f32>,
+    /// One bias per output channel.
+    pub bias: Vec<f32>,
+    /// Input and output channels.
+    pub c_in: usize,
+    pub c_out: usize,
+}
+
+/// A dense layer of an exported network: y = x W + b, `weight` d_in × d_out row-major.
+#[derive(Clone, Debug)]
+pub struct ExportedDense {
+    pub weight: Vec<f32>,
+    pub bias: Vec<f32>,
+    pub d_in: usize,
+    pub d_out: usize,
+}
+
+/// The network as plain arrays, for writing it in another format (ONNX). The first
+/// dense layer reads the last block's map flattened channels-last, (y, x, c).
+#[derive(Clone, Debug)]
+pub struct ExportedNet {
+    pub convs: Vec<ExportedConv>,
+    /// Side of the square kernels; the convolutions pad by `kernel / 2` with zeros.
+    pub kernel: usize,
+    pub hidden: Option<ExportedDense>,
+    pub output: ExportedDense,
+    /// Negative slope of every leaky ReLU.
+    pub slope: f32,
+    /// Floor and ceiling on d (±1e30 for none).
+    pub d_limits: (f32, f32),
+    /// Subtracted from every pixel first.
+    pub input_offset: f32,
+    /// Images per sample (the input's channels).
+    pub channels: usize,
+}
+
 impl FastNet {
     /// The weights of `net` (built with `config`, for p-dimensional errors).
     pub fn from_net(net: &DiceNet, config: &NetworkConfig, p: usize) -> Self {
@@ -162,6 +202,42 @@ impl FastNet {
             d_limits: (lo.max(-1e30) as f32, hi.min(1e30) as f32),
             input_offset: parts.input_offset as f32,
             channels: config.input_frames,
+        }
+    }
+
+    /// The weights as plain arrays ([`ExportedNet`]).
+    pub fn export(&self) -> ExportedNet {
+        let k = self.kernel;
+        let convs = self
+            .convs
+            .iter()
+            .map(|b| {
+                // Rows (dy, dx, c_in), columns c_out → [c_out, c_in, dy, dx].
+                let mut weight = vec![0.0; b.weights.len()];
+                for co in 0..b.c_out {
+                    for ci in 0..b.c_in {
+                        for dy in 0..k {
+                            for dx in 0..k {
+                                weight[((co * b.c_in + ci) * k + dy) * k + dx] =
+                                    b.weights[((dy * k + dx) * b.c_in + ci) * b.c_out + co];
+                            }
+                        }
+                    }
+                }
+                ExportedConv { weight, bias: b.bias.clone(), c_in: b.c_in, c_out: b.c_out }
+            })
+            .collect();
+        let dense =
+            |d: &Dense| ExportedDense { weight: d.weights.clone(), bias: d.bias.clone(), d_in: d.d_in, d_out: d.d_out };
+        ExportedNet {
+            convs,
+            kernel: k,
+            hidden: self.hidden.as_ref().map(dense),
+            output: dense(&self.output),
+            slope: self.slope,
+            d_limits: self.d_limits,
+            input_offset: self.input_offset,
+            channels: self.channels,
         }
     }
 

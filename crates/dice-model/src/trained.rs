@@ -143,6 +143,11 @@ impl TrainedModel {
         Some(Self { meta, fast: vec![fast] })
     }
 
+    /// Each network of the ensemble as plain arrays, for export.
+    pub fn export(&self) -> Vec<crate::inference::ExportedNet> {
+        self.fast.iter().map(FastNet::export).collect()
+    }
+
     /// Free parameters α, in the data's units, for `n` images stored row-major
     /// as `[n, height, width]` in `images`, evaluated `batch` at a time.
     pub fn predict_alpha(&self, images: &[f32], batch: usize) -> Result<Vec<Vec<f64>>, ModelError> {

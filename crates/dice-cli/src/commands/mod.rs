@@ -2,6 +2,7 @@
 //! opening runs with the flags' options.
 
 mod eval;
+mod export;
 mod labels;
 mod plots;
 mod predict;
@@ -32,6 +33,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Trajectory(args) => trajectory::trajectory(args, &cli.compute),
         Command::PlotTraining(args) => plots::plot_training(args),
         Command::Labels(args) => labels::labels(args),
+        Command::Export(args) => export::export(args, &cli.compute),
     }
 }
 

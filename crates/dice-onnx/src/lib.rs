@@ -1,0 +1,275 @@
+//! `dice-onnx` owns the export of a trained dice model as one ONNX graph, for
+//! ONNX Runtime, TensorRT or any other runtime on the robot's computer.
+//!
+//! The graph computes what [`TrainedModel::predict_covariances`] computes, in
+//! `float32`:
+//!
+//! - input `image`, N × C × H × W in [0, 1] at the network's input size
+//!   (C = 1, or 2 for a network that reads the pair: the frame, then the previous
+//!   one), N dynamic;
+//! - each network g_h of Eq. 10 in evaluation mode (dropout off):
+//!   `input_offset` subtracted, per block Conv (zero padding k/2) → LeakyRelu →
+//!   2×2 MaxPool, the map flattened channels-last, the dense layer with
+//!   LeakyRelu, the linear output α = [l, d];
+//! - the LDL head of Eq. 11 in the data's units: d clamped to the network's
+//!   `log_variance_range` and to ±[`LOG_VARIANCE_LIMIT`], M = S L(l) diag(exp(d/2)) with
+//!   S = diag(s) the error scale, R = M Mᵀ = S L diag(exp d) Lᵀ S;
+//! - an ensemble's R = (1/M) Σ R_m (the moment-matched mixture);
+//! - output `covariance`, N × p × p.
+//!
+//! What stays in dice: the familiarity guard, Monte-Carlo dropout (a model
+//! that uses it is refused), and the refusal of a frame whose |d| passes
+//! [`LOG_VARIANCE_LIMIT`] (dice refuses it; the graph clamps it).
+
+pub mod proto;
+
+use dice_core::covariance::{lower_index, n_lower, n_params};
+use dice_model::TrainedModel;
+use dice_model::inference::{ExportedDense, ExportedNet};
+use dice_model::trained::LOG_VARIANCE_LIMIT;
+use prost::Message;
+use proto::*;
+
+/// The ONNX operator set the graph is written for (every operator it uses has
+/// had its current form since then).
+pub const OPSET: i64 = 17;
+
+/// ONNX IR version 8, the one of opset 17 (ONNX 1.12).
+const IR_VERSION: i64 = 8;
+
+/// Names of the graph's input and output.
+pub const INPUT: &str = "image";
+pub const OUTPUT: &str = "covariance";
+
+/// Why a model cannot be exported.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The model's prediction is random (Monte-Carlo dropout), which one graph cannot reproduce.
+    #[error(
+        "the model averages {0} Monte-Carlo dropout draws per prediction, which one ONNX graph \
+         cannot reproduce; export a model trained without mc_dropout_samples"
+    )]
+    MonteCarloDropout(usize),
+}
+
+/// The model as the bytes of an ONNX file (see the crate's documentation).
+pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
+    let meta = &model.meta;
+    if meta.mc_dropout_samples > 0 {
+        return Err(ExportError::MonteCarloDropout(meta.mc_dropout_samples));
+    }
+    let net = &meta.network;
+    let mut g = Graph::default();
+    let members = model.export();
+    let covariances: Vec<String> =
+        members.iter().enumerate().map(|(m, member)| g.member_covariance(m + 1, member, &meta.error_scale)).collect();
+    let last = if covariances.len() == 1 {
+        covariances[0].clone()
+    } else {
+        let sum = g.node("Sum", &covariances.iter().map(String::as_str).collect::<Vec<_>>(), vec![]);
+        let inv = g.scalar("inverse_members", 1.0 / covariances.len() as f32);
+        g.node("Mul", &[&sum, &inv], vec![])
+    };
+    g.nodes.push(NodeProto {
+        input: vec![last],
+        output: vec![OUTPUT.into()],
+        name: "covariance".into(),
+        op_type: "Identity".into(),
+        attribute: vec![],
+    });
+    let dim = |v: Option<usize>| Dimension {
+        value: Some(match v {
+            Some(n) => dimension::Value::DimValue(n as i64),
+            None => dimension::Value::DimParam("N".into()),
+        }),
+    };
+    let tensor = |name: &str, dims: Vec<Dimension>, doc: &str| ValueInfoProto {
+        name: name.into(),
+        r#type: Some(TypeProto {
+            tensor_type: Some(TensorTypeProto {
+                elem_type: data_type::FLOAT,
+                shape: Some(TensorShapeProto { dim: dims }),
+            }),
+        }),
+        doc_string: doc.into(),
+    };
+    let p = meta.p;
+    let graph = GraphProto {
+        node: g.nodes,
+        name: "dice".into(),
+        initializer: g.constants,
+        doc_string: "R = g(image): the covariance of the error of the measurement made from each frame".into(),
+        input: vec![tensor(
+            INPUT,
+            vec![dim(None), dim(Some(net.input_frames)), dim(Some(net.input_height)), dim(Some(net.input_width))],
+            "grey frames in [0, 1] at the network's input size (channel 1: the previous frame, for a pair network)",
+        )],
+        output: vec![tensor(
+            OUTPUT,
+            vec![dim(None), dim(Some(p)), dim(Some(p))],
+            "each frame's error covariance, in the units of the training errors",
+        )],
+    };
+    let join = |v: &[f64]| v.iter().map(f64::to_string).collect::<Vec<_>>().join(",");
+    let props = [
+        ("p", p.to_string()),
+        ("input_height", net.input_height.to_string()),
+        ("input_width", net.input_width.to_string()),
+        ("input_frames", net.input_frames.to_string()),
+        ("ensemble", members.len().to_string()),
+        ("error_scale", join(&meta.error_scale)),
+    ];
+    let model = ModelProto {
+        ir_version: IR_VERSION,
+        producer_name: "dice".into(),
+        producer_version: env!("CARGO_PKG_VERSION").into(),
+        doc_string: "DICE (Liu et al., ICRA 2018): a covariance network with its LDL head".into(),
+        graph: Some(graph),
+        opset_import: vec![OperatorSetIdProto { domain: String::new(), version: OPSET }],
+        metadata_props: props
+            .into_iter()
+            .map(|(key, value)| StringStringEntryProto { key: key.into(), value })
+            .collect(),
+    };
+    Ok(model.encode_to_vec())
+}
+
+/// Nodes and constants, named in the order they are made.
+#[derive(Default)]
+struct Graph {
+    nodes: Vec<NodeProto>,
+    constants: Vec<TensorProto>,
+}
+
+fn ints(name: &str, values: &[i64]) -> AttributeProto {
+    AttributeProto { name: name.into(), ints: values.to_vec(), r#type: attribute_type::INTS, ..Default::default() }
+}
+
+fn int(name: &str, value: i64) -> AttributeProto {
+    AttributeProto { name: name.into(), i: value, r#type: attribute_type::INT, ..Default::default() }
+}
+
+fn float(name: &str, value: f32) -> AttributeProto {
+    AttributeProto { name: name.into(), f: value, r#type: attribute_type::FLOAT, ..Default::default() }
+}
+
+impl Graph {
+    /// Appends `op` on `inputs`; returns its output's name.
+    fn node(&mut self, op: &str, inputs: &[&str], attribute: Vec<AttributeProto>) -> String {
+        let name = format!("{}_{}", op.to_lowercase(), self.nodes.len());
+        self.nodes.push(NodeProto {
+            input: inputs.iter().map(|s| s.to_string()).collect(),
+            output: vec![name.clone()],
+            name: name.clone(),
+            op_type: op.into(),
+            attribute,
+        });
+        name
+    }
+
+    fn constant(&mut self, name: String, dims: &[usize], data_type: i32, raw_data: Vec<u8>) -> String {
+        let dims = dims.iter().map(|&d| d as i64).collect();
+        self.constants.push(TensorProto { dims, data_type, name: name.clone(), raw_data });
+        name
+    }
+
+    fn floats(&mut self, name: String, dims: &[usize], values: &[f32]) -> String {
+        assert_eq!(dims.iter().product::<usize>(), values.len(), "{name}: shape and values disagree");
+        let raw = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.constant(name, dims, data_type::FLOAT, raw)
+    }
+
+    fn scalar(&mut self, name: &str, value: f32) -> String {
+        self.floats(name.into(), &[], &[value])
+    }
+
+    fn int64s(&mut self, name: String, values: &[i64]) -> String {
+        let raw = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.constant(name, &[values.len()], data_type::INT64, raw)
+    }
+
+    /// y = x W + b for a dense layer, as Gemm.
+    fn dense(&mut self, prefix: &str, x: &str, d: &ExportedDense) -> String {
+        let w = self.floats(format!("{prefix}_weight"), &[d.d_in, d.d_out], &d.weight);
+        let b = self.floats(format!("{prefix}_bias"), &[d.d_out], &d.bias);
+        self.node("Gemm", &[x, &w, &b], vec![])
+    }
+
+    /// Member `m`'s covariance R_m in the data's units, `[N, p, p]`.
+    fn member_covariance(&mut self, m: usize, net: &ExportedNet, scale: &[f64]) -> String {
+        let p = scale.len();
+        let (q, nl) = (n_params(p), n_lower(p));
+        let leaky = vec![float("alpha", net.slope)];
+        let mut x = INPUT.to_string();
+        if net.input_offset != 0.0 {
+            let offset = self.scalar(&format!("m{m}_input_offset"), net.input_offset);
+            x = self.node("Sub", &[&x, &offset], vec![]);
+        }
+        let (k, pad) = (net.kernel as i64, (net.kernel / 2) as i64);
+        for (b, conv) in net.convs.iter().enumerate() {
+            let w = self.floats(
+                format!("m{m}_conv{b}_weight"),
+                &[conv.c_out, conv.c_in, net.kernel, net.kernel],
+                &conv.weight,
+            );
+            let bias = self.floats(format!("m{m}_conv{b}_bias"), &[conv.c_out], &conv.bias);
+            let attributes =
+                vec![ints("kernel_shape", &[k, k]), ints("pads", &[pad, pad, pad, pad]), ints("strides", &[1, 1])];
+            x = self.node("Conv", &[&x, &w, &bias], attributes);
+            x = self.node("LeakyRelu", &[&x], leaky.clone());
+            x = self.node("MaxPool", &[&x], vec![ints("kernel_shape", &[2, 2]), ints("strides", &[2, 2])]);
+        }
+        // The dense layers read the map channels-last, (y, x, c).
+        x = self.node("Transpose", &[&x], vec![ints("perm", &[0, 2, 3, 1])]);
+        x = self.node("Flatten", &[&x], vec![int("axis", 1)]);
+        if let Some(hidden) = &net.hidden {
+            x = self.dense(&format!("m{m}_hidden"), &x, hidden);
+            x = self.node("LeakyRelu", &[&x], leaky);
+        }
+        let alpha = self.dense(&format!("m{m}_output"), &x, &net.output);
+        let axis = self.int64s(format!("m{m}_axis1"), &[1]);
+        let slice = |g: &mut Self, from: usize, to: usize, what: &str| {
+            let starts = g.int64s(format!("m{m}_{what}_start"), &[from as i64]);
+            let ends = g.int64s(format!("m{m}_{what}_end"), &[to as i64]);
+            g.node("Slice", &[&alpha, &starts, &ends, &axis], vec![])
+        };
+        // d, clamped as prediction clamps it, and exp(d/2) = √D.
+        let d = slice(self, nl, q, "d");
+        let limit = LOG_VARIANCE_LIMIT as f32;
+        let lo = self.scalar(&format!("m{m}_d_min"), net.d_limits.0.max(-limit));
+        let hi = self.scalar(&format!("m{m}_d_max"), net.d_limits.1.min(limit));
+        let d = self.node("Clip", &[&d, &lo, &hi], vec![]);
+        let half = self.scalar(&format!("m{m}_half"), 0.5);
+        let half_d = self.node("Mul", &[&d, &half], vec![]);
+        let sqrt_d = self.node("Exp", &[&half_d], vec![]);
+        let shape = self.int64s(format!("m{m}_row_shape"), &[-1, 1, p as i64]);
+        let sqrt_d = self.node("Reshape", &[&sqrt_d, &shape], vec![]);
+        // S L(l), flattened row-major: l E + diag(s), with E[k, i p + j] = s_i where k
+        // is the position of L's entry (i, j) in l (Eq. 11's unit lower-triangular L).
+        let mut diagonal = vec![0.0f32; p * p];
+        for i in 0..p {
+            diagonal[i * p + i] = scale[i] as f32;
+        }
+        let diagonal = self.floats(format!("m{m}_scale_diagonal"), &[p * p], &diagonal);
+        let scaled_l = if nl == 0 {
+            diagonal
+        } else {
+            let l = slice(self, 0, nl, "l");
+            let mut placement = vec![0.0f32; nl * p * p];
+            for i in 1..p {
+                for j in 0..i {
+                    placement[lower_index(i, j) * p * p + i * p + j] = scale[i] as f32;
+                }
+            }
+            let placement = self.floats(format!("m{m}_lower_placement"), &[nl, p * p], &placement);
+            let lower = self.node("MatMul", &[&l, &placement], vec![]);
+            self.node("Add", &[&lower, &diagonal], vec![])
+        };
+        let square = self.int64s(format!("m{m}_square_shape"), &[-1, p as i64, p as i64]);
+        let scaled_l = self.node("Reshape", &[&scaled_l, &square], vec![]);
+        // M = S L √D (√D scales the columns), R = M Mᵀ.
+        let factor = self.node("Mul", &[&scaled_l, &sqrt_d], vec![]);
+        let factor_t = self.node("Transpose", &[&factor], vec![ints("perm", &[0, 2, 1])]);
+        self.node("MatMul", &[&factor, &factor_t], vec![])
+    }
+}

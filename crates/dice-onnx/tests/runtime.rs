@@ -1,0 +1,125 @@
+//! The exported graph run by an independent ONNX runtime (tract) against dice's
+//! own prediction, on 256 frames, for the paper's network, the reduced network
+//! (no convolutions) and an ensemble of pair networks.
+
+use burn::tensor::Device;
+use dice_model::{DiceNet, ModelMeta, NetworkConfig, TrainedModel};
+use tract_onnx::prelude::*;
+
+const FRAMES: usize = 256;
+
+/// Frames in [0, 1]: smooth ramps with a deterministic speckle, so the convolutions see structure.
+fn frames(n: usize, c: usize, h: usize, w: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut noise = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let mut out = Vec::with_capacity(n * c * h * w);
+    for i in 0..n {
+        for _ in 0..c {
+            for y in 0..h {
+                for x in 0..w {
+                    let ramp = ((x + 2 * y + 7 * i) % 97) as f32 / 97.0;
+                    out.push(0.6 * ramp + 0.4 * noise());
+                }
+            }
+        }
+    }
+    out
+}
+
+fn model(config: NetworkConfig, scale: Vec<f64>, members: usize) -> TrainedModel {
+    let device = Device::flex();
+    let p = scale.len();
+    let nets: Vec<DiceNet> = (0..members).map(|_| DiceNet::new(&config, p, &device)).collect();
+    let mut meta = ModelMeta::new(config, scale).unwrap();
+    meta.ensemble = members;
+    TrainedModel::new(&nets, meta)
+}
+
+/// The largest |R_onnx − R_dice|_ij / √(R_ii R_jj) over all frames (scale-free in every entry).
+fn onnx_against_dice(model: &TrainedModel, seed: u64) -> f64 {
+    let net = &model.meta.network;
+    let (c, h, w, p) = (net.input_frames, net.input_height, net.input_width, model.meta.p);
+    let images = frames(FRAMES, c, h, w, seed);
+    let expected = model.predict_covariances(&images, 64).unwrap();
+
+    let bytes = dice_onnx::export_onnx(model).unwrap();
+    let runnable = tract_onnx::onnx()
+        .model_for_read(&mut bytes.as_slice())
+        .unwrap()
+        .into_optimized()
+        .unwrap()
+        .into_runnable()
+        .unwrap();
+    let input = Tensor::from_shape(&[FRAMES, c, h, w], &images).unwrap();
+    let out = runnable.run(tvec!(input.into_tvalue())).unwrap();
+    let out = out[0].to_plain_array_view::<f32>().unwrap();
+    assert_eq!(out.shape(), &[FRAMES, p, p]);
+    let mut worst = 0.0f64;
+    for (n, r) in expected.iter().enumerate() {
+        for i in 0..p {
+            for j in 0..p {
+                let gap = (out[[n, i, j]] as f64 - r[(i, j)]).abs() / (r[(i, i)] * r[(j, j)]).sqrt();
+                worst = worst.max(gap);
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn the_papers_network_exports_to_the_same_covariances() {
+    let m = model(NetworkConfig::default(), vec![0.02, 0.015, 0.004], 1);
+    let gap = onnx_against_dice(&m, 1);
+    assert!(gap < 1e-5, "relative gap {gap}");
+}
+
+#[test]
+fn the_reduced_network_exports_to_the_same_covariances() {
+    // No convolution (Sec. IV-B), six-dimensional errors (every entry of L), limits on d.
+    let config = NetworkConfig {
+        conv_channels: vec![],
+        hidden: 0,
+        input_height: 24,
+        input_width: 32,
+        log_variance_range: Some([-0.05, 0.05]),
+        ..Default::default()
+    };
+    let m = model(config, vec![0.3, 2.0, 0.01, 1.0, 5.0, 0.07], 1);
+    let gap = onnx_against_dice(&m, 2);
+    assert!(gap < 1e-5, "relative gap {gap}");
+}
+
+#[test]
+fn an_ensemble_of_pair_networks_exports_to_its_mixture() {
+    let config = NetworkConfig {
+        conv_channels: vec![8, 6],
+        kernel_size: 3,
+        hidden: 16,
+        input_height: 20,
+        input_width: 28,
+        input_offset: 0.5,
+        input_frames: 2,
+        leaky_slope: 0.1,
+        ..Default::default()
+    };
+    let m = model(config, vec![1.5, 0.2], 3);
+    let gap = onnx_against_dice(&m, 3);
+    assert!(gap < 1e-5, "relative gap {gap}");
+    // Each member alone differs from the mixture: the graph does average them.
+    let single = m.member(1).unwrap();
+    let bytes = (dice_onnx::export_onnx(&single).unwrap(), dice_onnx::export_onnx(&m).unwrap());
+    assert!(bytes.0.len() * 2 < bytes.1.len());
+}
+
+#[test]
+fn monte_carlo_dropout_is_refused() {
+    let mut m = model(NetworkConfig { conv_channels: vec![], hidden: 4, ..Default::default() }, vec![1.0], 1);
+    m.meta.mc_dropout_samples = 8;
+    let err = dice_onnx::export_onnx(&m).unwrap_err().to_string();
+    assert!(err.contains("Monte-Carlo dropout"), "{err}");
+}
