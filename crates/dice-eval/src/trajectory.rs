@@ -291,16 +291,16 @@ pub fn between_factor_covariance(z: &Pose2, r: &Matrix3<f64>) -> Matrix3<f64> {
 
 impl PoseGraph {
     /// The problem in g2o's text format: `VERTEX_SE2` of the dead-reckoned chain
-    /// (the initial values), `FIX 0`, one `EDGE_SE2` per motion and one for the loop
-    /// closure from x_0 to x_N, each with its measurement and the upper triangle of
-    /// the information (J R Jᵀ)⁻¹ of [`between_factor_covariance`], row by row.
+    /// (the initial values), one `EDGE_SE2` per motion and one for the loop closure
+    /// from x_0 to x_N, each with its measurement and the upper triangle of the
+    /// information (J R Jᵀ)⁻¹ of [`between_factor_covariance`], row by row, and
+    /// `FIX 0` last (g2o reads it anywhere; GTSAM's `readG2o` reads no edge after it).
     pub fn to_g2o(&self) -> Result<String, EvalError> {
         let chain = dead_reckon(&self.start, &self.motions);
         let mut out = String::new();
         for (i, x) in chain.iter().enumerate() {
             out += &format!("VERTEX_SE2 {i} {} {} {}\n", x[0], x[1], x[2]);
         }
-        out += "FIX 0\n";
         let mut edge = |from: usize, to: usize, z: &Pose2, r: &Matrix3<f64>| -> Result<(), EvalError> {
             let info = between_factor_covariance(z, r).try_inverse().ok_or_else(|| {
                 EvalError::Invalid(format!("the covariance of the motion from pose {from} to {to} is singular"))
@@ -315,6 +315,7 @@ impl PoseGraph {
         if let Some(c) = &self.closure {
             edge(0, self.motions.len(), &c.motion, &c.covariance)?;
         }
+        out += "FIX 0\n";
         Ok(out)
     }
 }

@@ -1,0 +1,50 @@
+"""dice: covariances of a sensor's errors, predicted from its raw data by a trained run."""
+
+from os import PathLike
+from typing import Optional, Sequence, Tuple, Union, overload, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Frames = Union[npt.NDArray[np.uint8], npt.NDArray[np.float32], Sequence[Union[str, PathLike]]]
+
+class DiceError(Exception):
+    """An error of dice, with the message the CLI prints."""
+
+class Model:
+    """A trained dice run (the directory `dice train --out` wrote), ready to predict."""
+
+    def __init__(self, run: Union[str, PathLike]) -> None:
+        """Opens the run, checking every file its manifest records; raises DiceError
+        for a missing or corrupt run, as the CLI refuses it."""
+    @property
+    def p(self) -> int:
+        """The dimension p of the errors: predict returns N×p×p covariances."""
+    @property
+    def input_shape(self) -> Tuple[int, int]:
+        """The network's input (height, width); frames of another size are resized to it."""
+    @property
+    def input_frames(self) -> int:
+        """Frames per sample: 1, or 2 for a network that reads the pair the odometry aligned."""
+    @property
+    def path(self) -> str:
+        """The run directory."""
+    @overload
+    def predict(
+        self, images: Frames, *, previous: Optional[Frames] = None, guard: Literal[False] = False, batch_size: int = 256
+    ) -> npt.NDArray[np.float64]: ...
+    @overload
+    def predict(
+        self, images: Frames, *, previous: Optional[Frames] = None, guard: Literal[True], batch_size: int = 256
+    ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+    def predict(self, images, *, previous=None, guard=False, batch_size=256):
+        """The covariance of each frame, an N×p×p float64 array in the data's units,
+        equal to what `dice predict` writes for the same frames.
+
+        images: a numpy array N×H×W of grey uint8 or float32 in [0, 1], of any size
+        (resized as the CLI resizes), or a list of image paths (decoded as the CLI
+        decodes them). For a pair network, previous gives each frame's previous frame
+        in the same form. With guard=True, returns the guarded covariances and each
+        frame's familiarity φ (an N array)."""

@@ -1,0 +1,270 @@
+//! `dice-python` owns dice's Python module: `dice.Model(run)` opens a trained
+//! run as the CLI does (every file its manifest records checked), and
+//! `Model.predict` gives the covariance R = g(ξ) of each frame, from a numpy
+//! array of grey frames of any size (resized exactly as the CLI resizes a
+//! frame read from a file) or from image paths (decoded as `dice predict`
+//! decodes them), optionally guarded. Errors are `dice.DiceError` with the
+//! CLI's message. The work is [`dice_train::Predictor`]'s; this crate only
+//! converts arrays.
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use burn::tensor::Device;
+use dice_data::{Dataset, Sample};
+use dice_train::Predictor;
+use numpy::ndarray::{Array1, Array3, ArrayView3};
+use numpy::{IntoPyArray, PyArray1, PyArray3, PyReadonlyArray3};
+use pyo3::exceptions::PyException;
+use pyo3::prelude::*;
+use pyo3::types::PyList;
+
+/// As the `dice` binary: freed memory is kept for reuse (page faults cost speed).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+pyo3::create_exception!(dice, DiceError, PyException, "An error of dice, with the message the CLI prints.");
+
+/// The error and its causes, as the CLI prints them (a cause the message already quotes is not repeated).
+fn dice_error(err: impl std::error::Error) -> PyErr {
+    let mut message = err.to_string();
+    let mut cause = err.source();
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !message.contains(&text) {
+            message += &format!("\n  caused by: {text}");
+        }
+        cause = c.source();
+    }
+    DiceError::new_err(message)
+}
+
+/// A trained dice run, ready to predict covariances.
+#[pyclass(module = "dice", frozen)]
+struct Model {
+    path: PathBuf,
+    plain: Predictor,
+    /// The same run with the familiarity guard, opened when first asked for.
+    guarded: OnceLock<Predictor>,
+}
+
+/// What `predict` was given: grey frames at the input size, or image files.
+enum Frames {
+    Pixels(Vec<f32>),
+    Paths(Vec<PathBuf>, Option<Vec<PathBuf>>),
+}
+
+impl Model {
+    fn predictor(&self, guard: bool) -> PyResult<&Predictor> {
+        if !guard {
+            return Ok(&self.plain);
+        }
+        if let Some(p) = self.guarded.get() {
+            return Ok(p);
+        }
+        let opened =
+            Predictor::open(&self.path, &Device::flex()).and_then(Predictor::with_guard).map_err(dice_error)?;
+        Ok(self.guarded.get_or_init(|| opened))
+    }
+
+    /// Frames `[n, h, w]` of any size as grey values in [0, 1], resized to the input.
+    fn resized(&self, frames: ArrayView3<'_, f32>) -> PyResult<Vec<f32>> {
+        let (n, height, width) = frames.dim();
+        let (h, w) = self.plain.input_shape();
+        let mut out = Vec::with_capacity(n * h * w);
+        for frame in frames.outer_iter() {
+            let pixels: Vec<f32> = frame.iter().copied().collect();
+            if let Some(bad) = pixels.iter().find(|v| !(0.0..=1.0).contains(*v)) {
+                return Err(DiceError::new_err(format!("a float32 frame holds {bad}: grey values must be in [0, 1]")));
+            }
+            if (height, width) == (h, w) {
+                out.extend(pixels);
+            } else {
+                let resized = dice_data::frames::resize_grey(&pixels, width, height, w, h)
+                    .map_err(|m| DiceError::new_err(format!("a {width}x{height} grey frame: {m}")))?;
+                out.extend(resized);
+            }
+        }
+        Ok(out)
+    }
+
+    /// An N×H×W array of `uint8` (0…255) or `float32` in [0, 1], as grey values at the input size.
+    fn pixels(&self, array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f32>> {
+        if let Ok(a) = array.extract::<PyReadonlyArray3<'_, u8>>() {
+            // As a PNG's 8-bit grey is read: v / 255.
+            let grey = a.as_array().mapv(|v| v as f32 / 255.0);
+            return self.resized(grey.view());
+        }
+        if let Ok(a) = array.extract::<PyReadonlyArray3<'_, f32>>() {
+            return self.resized(a.as_array());
+        }
+        Err(DiceError::new_err(format!(
+            "{what}: expected a numpy array N×H×W of uint8 or float32 grey frames, or a list of image paths"
+        )))
+    }
+
+    fn frames(&self, images: &Bound<'_, PyAny>, previous: Option<&Bound<'_, PyAny>>) -> PyResult<(Frames, usize)> {
+        if images.is_instance_of::<PyList>() || images.is_instance_of::<pyo3::types::PyTuple>() {
+            let paths: Vec<PathBuf> = images.extract()?;
+            let previous: Option<Vec<PathBuf>> = previous.map(|p| p.extract()).transpose()?;
+            let n = paths.len();
+            return Ok((Frames::Paths(paths, previous), n));
+        }
+        let pixels = self.pixels(images, "images")?;
+        let (h, w) = self.plain.input_shape();
+        let n = pixels.len() / (h * w);
+        let Some(previous) = previous else { return Ok((Frames::Pixels(pixels), n)) };
+        let before = self.pixels(previous, "previous")?;
+        if before.len() != pixels.len() {
+            return Err(DiceError::new_err(format!(
+                "{} previous frames for {n} frames: give one previous frame per frame",
+                before.len() / (h * w)
+            )));
+        }
+        // Each sample is [frame, previous] ([n, 2, h, w]).
+        let mut pair = Vec::with_capacity(2 * pixels.len());
+        for (now, then) in pixels.chunks(h * w).zip(before.chunks(h * w)) {
+            pair.extend_from_slice(now);
+            pair.extend_from_slice(then);
+        }
+        Ok((Frames::Pixels(pair), n))
+    }
+}
+
+#[pymethods]
+impl Model {
+    /// Opens the run directory `run`, checking every file its manifest records;
+    /// raises `DiceError` for a missing or corrupt run, as the CLI refuses it.
+    #[new]
+    fn new(run: PathBuf) -> PyResult<Self> {
+        let plain = Predictor::open(&run, &Device::flex()).map_err(dice_error)?;
+        Ok(Self { path: run, plain, guarded: OnceLock::new() })
+    }
+
+    /// The dimension p of the errors: `predict` returns N×p×p covariances.
+    #[getter]
+    fn p(&self) -> usize {
+        self.plain.p()
+    }
+
+    /// The network's input (height, width): frames of any other size are resized to it.
+    #[getter]
+    fn input_shape(&self) -> (usize, usize) {
+        self.plain.input_shape()
+    }
+
+    /// Frames per sample: 1, or 2 for a network that reads the pair the odometry aligned.
+    #[getter]
+    fn input_frames(&self) -> usize {
+        self.plain.input_frames()
+    }
+
+    /// The run directory.
+    #[getter]
+    fn path(&self) -> PathBuf {
+        self.path.clone()
+    }
+
+    /// The covariance of each frame, an N×p×p `float64` array in the data's units,
+    /// equal to what `dice predict` writes for the same frames.
+    ///
+    /// `images`: a numpy array N×H×W of grey `uint8` or `float32` in [0, 1], of
+    /// any size (resized as the CLI resizes), or a list of image paths (decoded
+    /// as the CLI decodes them). For a pair network, `previous` gives each frame's
+    /// previous frame in the same form. With `guard=True`, returns the guarded
+    /// covariances and each frame's familiarity φ (an N array).
+    #[pyo3(signature = (images, *, previous=None, guard=false, batch_size=256))]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        images: &Bound<'py, PyAny>,
+        previous: Option<&Bound<'py, PyAny>>,
+        guard: bool,
+        batch_size: usize,
+    ) -> PyResult<Py<PyAny>> {
+        if batch_size == 0 {
+            return Err(DiceError::new_err("batch_size must be at least 1"));
+        }
+        let predictor = self.predictor(guard)?;
+        let frames = predictor.input_frames();
+        match (frames, previous.is_some()) {
+            (2, false) => {
+                return Err(DiceError::new_err(format!(
+                    "the model in {} reads the pair of frames the odometry aligned: give previous=",
+                    self.path.display()
+                )));
+            }
+            (1, true) => {
+                return Err(DiceError::new_err(format!(
+                    "the model in {} reads one frame: previous= is for a pair network",
+                    self.path.display()
+                )));
+            }
+            _ => {}
+        }
+        let (input, n) = self.frames(images, previous)?;
+        let p = predictor.p();
+        let (covariances, familiarity) = py
+            .detach(|| -> Result<_, dice_train::TrainError> {
+                let mut covs = Vec::with_capacity(n);
+                let mut phi = Vec::new();
+                let mut keep = |c: dice_train::predictor::Covariances| match c.guarded {
+                    Some((g, f)) => {
+                        covs.extend(g);
+                        phi.extend(f);
+                    }
+                    None => covs.extend(c.dice),
+                };
+                match input {
+                    Frames::Pixels(pixels) => keep(predictor.predict_input(&pixels, batch_size)?),
+                    Frames::Paths(paths, before) => {
+                        if let Some(before) = &before
+                            && before.len() != paths.len()
+                        {
+                            return Err(dice_train::TrainError::Input(format!(
+                                "{} previous frames for {} frames: give one previous frame per frame",
+                                before.len(),
+                                paths.len()
+                            )));
+                        }
+                        let samples = paths
+                            .into_iter()
+                            .enumerate()
+                            .map(|(i, path)| Sample::unlabelled(path, before.as_ref().map(|b| b[i].clone())))
+                            .collect();
+                        let data = Dataset { root: PathBuf::new(), source: PathBuf::from("<paths>"), p: 0, samples };
+                        predictor.for_each_chunk(&data, batch_size, |_, _, c| {
+                            keep(c);
+                            Ok::<_, dice_train::TrainError>(())
+                        })?;
+                    }
+                }
+                Ok((covs, phi))
+            })
+            .map_err(dice_error)?;
+        let values: Vec<f64> =
+            covariances.iter().flat_map(|r| r.transpose().iter().copied().collect::<Vec<_>>()).collect();
+        let array = Array3::from_shape_vec((n, p, p), values).expect("n covariances of p×p");
+        let array: Bound<'py, PyArray3<f64>> = array.into_pyarray(py);
+        if guard {
+            let phi: Bound<'py, PyArray1<f64>> = Array1::from(familiarity).into_pyarray(py);
+            Ok((array, phi).into_pyobject(py)?.into_any().unbind())
+        } else {
+            Ok(array.into_any().unbind())
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        let (h, w) = self.plain.input_shape();
+        format!("dice.Model({:?}, p={}, input_shape=({h}, {w}))", self.path.display().to_string(), self.plain.p())
+    }
+}
+
+/// dice: covariances of a sensor's errors, predicted from its raw data by a trained run.
+#[pymodule]
+fn dice(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Model>()?;
+    m.add("DiceError", m.py().get_type::<DiceError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

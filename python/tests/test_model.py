@@ -1,0 +1,91 @@
+"""dice.Model against the CLI: the same covariances from arrays and from paths."""
+
+import pathlib
+import shutil
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import dice
+from conftest import FIXTURES, dice as dice_cli, read_predict_csv
+
+LIGHT = FIXTURES / "light-test"
+
+
+def frames_and_cli(run, data=LIGHT, *extra):
+    names, covs, phi = read_predict_csv(dice_cli("predict", "--model", run, *extra, data), 2)
+    return [data / n for n in names], covs, phi
+
+
+def assert_close(got, want, rtol=1e-6):
+    """Each entry within rtol of √(R_ii R_jj), the scale of its row and column."""
+    scale = np.sqrt(np.einsum("nii->ni", want))
+    gap = np.abs(got - want) / (scale[:, :, None] * scale[:, None, :])
+    assert gap.max() <= rtol, f"largest relative gap {gap.max()}"
+
+
+def test_properties(light_run):
+    model = dice.Model(light_run)
+    assert (model.p, model.input_shape, model.input_frames) == (2, (48, 64), 1)
+    assert pathlib.Path(model.path) == light_run
+
+
+def test_paths_arrays_and_floats_give_dice_predicts_covariances(light_run):
+    model = dice.Model(light_run)
+    paths, want, _ = frames_and_cli(light_run)
+    from_paths = model.predict([str(p) for p in paths])
+    assert from_paths.shape == (len(paths), 2, 2) and from_paths.dtype == np.float64
+    assert_close(from_paths, want)
+    # Decoded here by Pillow, an independent PNG reader.
+    grey = np.stack([np.asarray(Image.open(p)) for p in paths])
+    assert grey.dtype == np.uint8 and grey.shape == (len(paths), 48, 64)
+    assert_close(model.predict(grey), want)
+    assert_close(model.predict((grey / np.float32(255)).astype(np.float32)), want)
+    # pathlib paths and a small batch size give the same.
+    assert_close(model.predict(paths, batch_size=7), want)
+
+
+def test_frames_of_another_size_are_resized_as_the_cli_resizes_them(light_run, tmp_path):
+    model = dice.Model(light_run)
+    paths = sorted((LIGHT / "frames").glob("*.png"))[:40]
+    big = np.stack([np.asarray(Image.open(p).resize((100, 70), Image.NEAREST)) for p in paths])
+    folder = tmp_path / "big"
+    folder.mkdir()
+    for k, frame in enumerate(big):
+        Image.fromarray(frame).save(folder / f"{k:03}.png")
+    _, want, _ = read_predict_csv(dice_cli("predict", "--model", light_run, folder), 2)
+    assert_close(model.predict(big), want)
+    # And they differ from the unresized frames' covariances (the resize is not a no-op).
+    small = np.stack([np.asarray(Image.open(p)) for p in paths])
+    assert np.abs(model.predict(small) - want).max() > 0
+
+
+def test_the_guard_gives_the_guarded_covariances_and_the_familiarity(light_run):
+    model = dice.Model(light_run)
+    paths, want, phi = frames_and_cli(light_run, LIGHT, "--guard")
+    covs, familiarity = model.predict([str(p) for p in paths], guard=True)
+    assert_close(covs, want)
+    np.testing.assert_allclose(familiarity, phi, rtol=1e-9, atol=1e-12)
+
+
+def test_a_corrupt_or_missing_run_raises_the_clis_message(light_run, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(light_run, broken)
+    (broken / "model.json").write_text("{")
+    with pytest.raises(dice.DiceError, match="model.json"):
+        dice.Model(broken)
+    with pytest.raises(dice.DiceError, match="no-such-run"):
+        dice.Model(tmp_path / "no-such-run")
+
+
+def test_bad_frames_raise(light_run, tmp_path):
+    model = dice.Model(light_run)
+    with pytest.raises(dice.DiceError, match="uint8 or float32"):
+        model.predict(np.zeros((2, 48, 64), dtype=np.int16))
+    with pytest.raises(dice.DiceError, match=r"\[0, 1\]"):
+        model.predict(np.full((1, 48, 64), 2.0, dtype=np.float32))
+    with pytest.raises(dice.DiceError, match="missing.png"):
+        model.predict([str(tmp_path / "missing.png")])
+    with pytest.raises(dice.DiceError, match="previous="):
+        model.predict(np.zeros((1, 48, 64), dtype=np.uint8), previous=np.zeros((1, 48, 64), dtype=np.uint8))
