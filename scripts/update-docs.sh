@@ -8,6 +8,7 @@
 #   <!-- bench -->        from results/bench.txt (scripts/bench.sh)
 #   <!-- memory -->       from results/memory.txt (scripts/bench-memory.sh)
 #   <!-- bag-memory -->   from results/bag-memory.txt (scripts/bench-bag.sh)
+#   <!-- python-bench --> from results/python-bench.txt (scripts/bench-python.sh)
 #   <!-- tuning -->       from results/tuning.md (scripts/tune.sh)
 #   <!-- tuning-crowded --> from results/tuning-crowded.md (reproduce-paper.sh --crowded, tuning_table.py)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
@@ -27,7 +28,7 @@ def without_title(path):
 sources = {"demo-table": (pathlib.Path("demo/table.txt"), code),
            "sim-results": (pathlib.Path("results/sim-light.md"), without_title)}
 for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("memory", "memory.txt"),
-                  ("bag-memory", "bag-memory.txt")]:
+                  ("bag-memory", "bag-memory.txt"), ("python-bench", "python-bench.txt")]:
     sources[tag] = (pathlib.Path("results") / name, code)
 sources["tuning"] = (pathlib.Path("results/tuning.md"), without_title)
 sources["tuning-crowded"] = (pathlib.Path("results/tuning-crowded.md"), without_title)

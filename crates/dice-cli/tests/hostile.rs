@@ -262,3 +262,68 @@ fn values_out_of_range_are_refused_before_anything_is_made_or_changed() {
     let err = fails(&["train", "--resume", s(&run2), "--epochs", "2"]);
     assert!(err.contains("labels.csv") && err.contains("changed since the run began"), "{err}");
 }
+
+#[test]
+fn resume_refuses_changed_ground_truth_or_frames_and_survives_a_kill_while_recording_its_config() {
+    let tmp = tempfile::tempdir().unwrap();
+    let copy = |from: &Path, name: &str| {
+        let to = tmp.path().join(name);
+        assert!(std::process::Command::new("cp").arg("-r").arg(from).arg(&to).status().unwrap().success());
+        to
+    };
+    // A TUM sequence's labels come from groundtruth.txt and the estimate, not only rgb.txt:
+    // the second half of the true path moved by 1 mm is a change of the labels (of one step).
+    let seq = copy(&fixtures().join("tum-fr1-xyz-37"), "seq");
+    let run = tmp.path().join("tum-run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&seq), "--out", s(&run)]);
+    let truth = std::fs::read_to_string(seq.join("groundtruth.txt")).unwrap();
+    let lines: Vec<&str> = truth.lines().collect();
+    let moved = lines.iter().enumerate().map(|(i, l)| {
+        if i < lines.len() / 2 || l.starts_with('#') {
+            return l.to_string();
+        }
+        let mut fields: Vec<String> = l.split(' ').map(String::from).collect();
+        fields[1] = format!("{}", fields[1].parse::<f64>().unwrap() + 0.001);
+        fields.join(" ")
+    });
+    std::fs::write(seq.join("groundtruth.txt"), moved.collect::<Vec<_>>().join("\n") + "\n").unwrap();
+    let before = snapshot(&run);
+    let err = fails(&["train", "--resume", s(&run), "--epochs", "2"]);
+    assert!(err.contains("labels read from it") && err.contains("changed since the run began"), "{err}");
+    assert_eq!(snapshot(&run), before, "a refused resume changes nothing");
+    std::fs::write(seq.join("groundtruth.txt"), &truth).unwrap();
+    ok(&["train", "--resume", s(&run), "--epochs", "2"]);
+
+    // A frame whose pixels changed (same name, same labels) is a change of the data too.
+    let data = copy(&fixtures().join("light-test"), "light");
+    let run = tmp.path().join("light-run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&data), "--out", s(&run)]);
+    let frame = data.join("frames/000003.png");
+    let mut image = image::open(&frame).unwrap().to_luma8();
+    image.pixels_mut().for_each(|p| p.0[0] = 255 - p.0[0]);
+    image.save(&frame).unwrap();
+    let before = snapshot(&run);
+    let err = fails(&["train", "--resume", s(&run), "--epochs", "2"]);
+    assert!(err.contains("frames it names") && err.contains("changed since the run began"), "{err}");
+    assert_eq!(snapshot(&run), before);
+    std::fs::copy(fixtures().join("light-test/frames/000003.png"), &frame).unwrap();
+
+    // Killed after a resume's new config.json is in place but before the manifest records it:
+    // the next resume and every reader accept it (it was pending in the manifest).
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dice"))
+        .args(["train", "--resume", s(&run), "--epochs", "2"])
+        .env("DICE_CRASH_AT", "written:config.json")
+        .output()
+        .unwrap();
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(out.status.signal(), Some(9), "not killed: {}", String::from_utf8_lossy(&out.stderr));
+    let config = std::fs::read_to_string(run.join("config.json")).unwrap();
+    assert!(config.contains("\"epochs\": 2"), "{config}");
+    ok(&["predict", "--model", s(&run), s(&data)]);
+    ok(&["train", "--resume", s(&run), "--epochs", "3"]);
+    assert_eq!(metrics_rows(&run), 3, "three epochs in metrics.csv");
+}
+
+fn metrics_rows(run: &Path) -> usize {
+    std::fs::read_to_string(run.join("metrics.csv")).unwrap().lines().count() - 1
+}

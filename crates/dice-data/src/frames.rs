@@ -15,6 +15,10 @@ use crate::{DataError, Dataset};
 /// Largest width or height accepted: the header is checked before decoding.
 pub const MAX_IMAGE_SIDE: u32 = 16_384;
 
+/// Largest decoded image accepted, in bytes (`image`'s default allocation limit):
+/// a 16384×16384 RGBA image is under the side limit and over this one.
+pub const MAX_DECODED_BYTES: u64 = 512 << 20;
+
 /// Decodes one image file and returns its `height × width` greyscale pixels in [0, 1].
 pub fn load_frame(path: &Path, height: usize, width: usize) -> Result<Vec<f32>, String> {
     let mut out = vec![0.0; height * width];
@@ -65,14 +69,23 @@ pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]
     let mut reader = ImageReader::new(std::io::BufReader::new(file))
         .with_guessed_format()
         .map_err(|e| format!("cannot read: {e}"))?;
+    // The decoder's own allocations are bounded; the size is checked here, from the
+    // header, so that both limits get one message with the image's figures.
     let mut limits = Limits::default();
-    limits.max_image_width = Some(MAX_IMAGE_SIDE);
-    limits.max_image_height = Some(MAX_IMAGE_SIDE);
-    reader.limits(limits.clone());
+    limits.max_alloc = Some(MAX_DECODED_BYTES);
+    reader.limits(limits);
     let decode_error = |e: image::ImageError| format!("cannot decode the image: {e}");
     let decoder = reader.into_decoder().map_err(decode_error)?;
-    limits.reserve(decoder.total_bytes()).map_err(decode_error)?;
     let (w, h) = decoder.dimensions();
+    let decoded = decoder.total_bytes();
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE || decoded > MAX_DECODED_BYTES {
+        return Err(format!(
+            "the image is too large: {w}x{h} pixels, {} MiB decoded; dice reads images of at most \
+             {MAX_IMAGE_SIDE} pixels a side and {} MiB decoded",
+            decoded.div_ceil(1 << 20),
+            MAX_DECODED_BYTES >> 20
+        ));
+    }
     let (w, h) = (w as usize, h as usize);
     if w == 0 || h == 0 {
         return Err(format!("the image is empty ({w}x{h} pixels)"));
@@ -324,28 +337,42 @@ mod tests {
         assert!(err.contains("not a regular file"), "{err}");
     }
 
-    /// A PNG whose header claims `width × height` greyscale pixels, and no pixel data.
-    fn png_header_only(width: u32, height: u32) -> Vec<u8> {
-        let mut ihdr = b"IHDR".to_vec();
-        ihdr.extend(width.to_be_bytes());
+    /// A PNG whose header claims `width × height` pixels of 8-bit `colour` (PNG's
+    /// colour type: 0 grey, 6 RGBA), with one empty data chunk: the header reads, the
+    /// pixels do not.
+    fn png_header_only(width: u32, height: u32, colour: u8) -> Vec<u8> {
+        let mut ihdr = width.to_be_bytes().to_vec();
         ihdr.extend(height.to_be_bytes());
-        ihdr.extend([8, 0, 0, 0, 0]);
+        ihdr.extend([8, colour, 0, 0, 0]);
         let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
-        png.extend(13u32.to_be_bytes());
-        png.extend(&ihdr);
-        png.extend(crc32fast::hash(&ihdr).to_be_bytes());
+        for (kind, data) in [(&b"IHDR"[..], &ihdr[..]), (b"IDAT", &[0x78, 0x9c, 0x03, 0x00]), (b"IEND", &[])] {
+            let body: Vec<u8> = kind.iter().chain(data).copied().collect();
+            png.extend((data.len() as u32).to_be_bytes());
+            png.extend(&body);
+            png.extend(crc32fast::hash(&body).to_be_bytes());
+        }
         png
     }
 
     #[test]
-    fn a_huge_image_header_is_refused_before_decoding() {
+    fn images_too_large_by_side_or_by_memory_get_one_message_with_their_figures() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("huge.png");
-        std::fs::write(&path, png_header_only(100_000, 100_000)).unwrap();
-        let started = std::time::Instant::now();
+        // 100000² grey passes both limits; 20000 × 10 only the side limit; 16384 × 9000 RGBA
+        // is within the side limit and needs 563 MiB decoded.
+        for (w, h, colour, mib) in [(100_000, 100_000, 0, 9537), (20_000, 10, 0, 1), (16_384, 9_000, 6, 563)] {
+            let path = dir.path().join(format!("{w}x{h}.png"));
+            std::fs::write(&path, png_header_only(w, h, colour)).unwrap();
+            let started = std::time::Instant::now();
+            let err = load_frame(&path, 48, 64).unwrap_err();
+            let figures = format!("{w}x{h} pixels, {mib} MiB decoded");
+            assert!(err.contains("too large") && err.contains(&figures), "{err}");
+            assert!(started.elapsed().as_secs() < 2, "refused from the header, not after allocating");
+        }
+        // Under both limits the same headers make a decoding error, not a size one.
+        let path = dir.path().join("small.png");
+        std::fs::write(&path, png_header_only(64, 48, 6)).unwrap();
         let err = load_frame(&path, 48, 64).unwrap_err();
-        assert!(err.contains("cannot decode") && err.to_lowercase().contains("limit"), "{err}");
-        assert!(started.elapsed().as_secs() < 2, "refused from the header, not after allocating 10 GB");
+        assert!(err.contains("cannot decode") && !err.contains("too large"), "{err}");
     }
 
     #[test]

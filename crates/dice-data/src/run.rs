@@ -24,7 +24,8 @@
 //! Crash points for [`crate::atomic::crash_point`] (`DICE_CRASH_AT`):
 //! `batch` (after each optimiser step), `checkpoint:weights`,
 //! `checkpoint:optimizer`, `checkpoint:best`, `tmp:checkpoint.json`,
-//! `checkpoint:committed`, `publish:model.bpk`, `tmp:metrics.csv`.
+//! `checkpoint:committed`, `publish:model.bpk`, `tmp:metrics.csv`, and `written:NAME`
+//! (a run JSON file replaced, its digest still pending in the manifest).
 //!
 //! Integrity: `manifest.json` records the SHA-256 and size of every file above
 //! except `metrics.csv` and the checkpoint (whose files are recorded in
@@ -70,6 +71,26 @@ pub struct Manifest {
     pub format_version: u32,
     /// File name → (SHA-256, bytes).
     pub files: BTreeMap<String, (String, u64)>,
+    /// Contents being written: [`RunDir::write_json`] records a file's new digest here
+    /// before replacing it and moves it to `files` after, so that a kill between the
+    /// two leaves a file the manifest accepts. Left out when empty.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub pending: BTreeMap<String, (String, u64)>,
+}
+
+impl Manifest {
+    /// Whether `digest` is what the manifest records for `name`, or the new contents
+    /// of a write of it that a kill interrupted; a file it does not record is accepted.
+    pub fn accepts(&self, name: &str, digest: &(String, u64)) -> bool {
+        self.files.get(name).is_none_or(|d| d == digest) || self.pending.get(name) == Some(digest)
+    }
+}
+
+/// `value` as pretty JSON with a final newline, as run files are written.
+fn json_text<T: Serialize>(value: &T) -> String {
+    let mut text = serde_json::to_string_pretty(value).expect("serialisable");
+    text.push('\n');
+    text
 }
 
 /// The SHA-256 (hex) and size of a file.
@@ -177,6 +198,9 @@ impl RunDir {
                 return Err(FileError::File(path, "missing (manifest.json records it)".into()));
             }
             let (got_sha, got_bytes) = file_digest(&path)?;
+            if manifest.pending.get(name) == Some(&(got_sha.clone(), got_bytes)) {
+                continue;
+            }
             if got_bytes != *bytes {
                 return Err(FileError::File(
                     path,
@@ -207,11 +231,7 @@ impl RunDir {
 
     /// Records `name`'s current checksum in `manifest.json`.
     pub fn record(&self, name: &str) -> Result<(), FileError> {
-        let mut manifest = if self.file("manifest.json").exists() {
-            self.manifest()?
-        } else {
-            Manifest { format_version: MANIFEST_VERSION, ..Default::default() }
-        };
+        let mut manifest = self.manifest_or_new()?;
         manifest.files.insert(name.to_string(), file_digest(&self.file(name))?);
         self.write_json_unrecorded("manifest.json", &manifest)
     }
@@ -252,18 +272,38 @@ impl RunDir {
     }
 
     /// Writes `value` as pretty JSON to `name`, atomically, and records it in the manifest.
+    ///
+    /// Three atomic steps, so that a kill between any two leaves every file as the
+    /// manifest accepts it: the new digest is recorded as pending, the file is
+    /// replaced (crash point `written:NAME` after it), and the digest is recorded.
     pub fn write_json<T: Serialize>(&self, name: &str, value: &T) -> Result<(), FileError> {
-        self.write_json_unrecorded(name, value)?;
-        self.record(name)
+        let text = json_text(value);
+        let digest = (format!("{:x}", Sha256::digest(text.as_bytes())), text.len() as u64);
+        let mut manifest = self.manifest_or_new()?;
+        manifest.pending.insert(name.to_string(), digest.clone());
+        self.write_json_unrecorded("manifest.json", &manifest)?;
+        let path = self.file(name);
+        write_atomic(&path, text.as_bytes()).map_err(|e| FileError::Io(path, e))?;
+        crate::atomic::crash_point(&format!("written:{name}"));
+        manifest.pending.remove(name);
+        manifest.files.insert(name.to_string(), digest);
+        self.write_json_unrecorded("manifest.json", &manifest)
     }
 
     /// Writes `value` as pretty JSON to `name`, atomically, without recording it
     /// in the manifest (for files that change during training).
     pub fn write_json_unrecorded<T: Serialize>(&self, name: &str, value: &T) -> Result<(), FileError> {
         let path = self.file(name);
-        let mut text = serde_json::to_string_pretty(value).expect("serialisable");
-        text.push('\n');
-        write_atomic(&path, text.as_bytes()).map_err(|e| FileError::Io(path, e))
+        write_atomic(&path, json_text(value).as_bytes()).map_err(|e| FileError::Io(path, e))
+    }
+
+    /// The manifest, or an empty one in a run that has none yet.
+    fn manifest_or_new(&self) -> Result<Manifest, FileError> {
+        if self.file("manifest.json").exists() {
+            self.manifest()
+        } else {
+            Ok(Manifest { format_version: MANIFEST_VERSION, ..Default::default() })
+        }
     }
 
     /// Reads JSON from `name`.

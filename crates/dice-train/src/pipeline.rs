@@ -28,6 +28,7 @@ use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 use crate::fit::{Event, FitData};
 use crate::predictor::{
@@ -126,6 +127,14 @@ pub struct RunInfo {
     /// sequence's rgb.txt), which `--resume` checks; absent in runs made before it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub data_sha256: Option<String>,
+    /// SHA-256 of the labels as read (each sample's frame and previous frame paths and
+    /// its errors, whatever files they came from: a TUM sequence's ground truth and
+    /// estimate too), which `--resume` checks; absent in runs made before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub labels_sha256: Option<String>,
+    /// SHA-256 of the decoded frames the network trains on, which `--resume` checks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames_sha256: Option<String>,
     /// `--camera-mount` as given (`forward`, `down`); absent: the sequence's default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera_mount: Option<CameraMount>,
@@ -140,6 +149,8 @@ impl RunInfo {
             estimate: tum.estimate.clone(),
             fine_tuned_from,
             data_sha256: None,
+            labels_sha256: None,
+            frames_sha256: None,
             camera_mount: tum.mount,
         }
     }
@@ -260,6 +271,7 @@ pub fn resume(
         )));
     }
     let prep = prepare(&cfg, &data, &meta, device, observe)?;
+    check_inputs_unchanged(&info, &prep.inputs, &data)?;
     if overrides.epochs.is_some() || overrides.learning_rate.is_some() {
         run.write_json("config.json", &cfg)?;
     }
@@ -272,9 +284,7 @@ pub fn resume(
 /// the run would go on from weights trained on other data or another config.
 fn check_unchanged_since_start(run: &RunDir, info: &RunInfo, data: &Dataset) -> Result<(), TrainError> {
     let config = run.file("config.json");
-    if let Some((sha, _)) = run.manifest()?.files.get("config.json")
-        && *sha != file_digest(&config)?.0
-    {
+    if !run.manifest()?.accepts("config.json", &file_digest(&config)?) {
         return Err(TrainError::File(FileError::File(
             config,
             "was edited since the run began (manifest.json records another checksum); resume changes only \
@@ -293,6 +303,50 @@ fn check_unchanged_since_start(run: &RunDir, info: &RunInfo, data: &Dataset) -> 
         )));
     }
     Ok(())
+}
+
+/// Refuses a resume whose labels as read, or whose decoded frames, differ from what the
+/// run began on (run.json's digests; runs made before them are not checked).
+fn check_inputs_unchanged(info: &RunInfo, now: &InputDigests, data: &Dataset) -> Result<(), TrainError> {
+    let changed = |what: &str| {
+        TrainError::File(FileError::File(
+            data.source.clone(),
+            format!(
+                "{what} changed since the run began (run.json records another checksum): resuming would \
+                 train on other data; start a new run, or fine-tune from this one"
+            ),
+        ))
+    };
+    if info.labels_sha256.as_ref().is_some_and(|sha| *sha != now.labels) {
+        return Err(changed("the labels read from it (frame paths or errors)"));
+    }
+    if info.frames_sha256.as_ref().is_some_and(|sha| *sha != now.frames) {
+        return Err(changed("the frames it names (their decoded pixels)"));
+    }
+    Ok(())
+}
+
+/// SHA-256 digests of what training read: the labels and the decoded frames.
+struct InputDigests {
+    labels: String,
+    frames: String,
+}
+
+/// Adds one split's labels and decoded frames to the digests' hashers.
+fn digest_split(labels: &mut Sha256, frames: &mut Sha256, data: &Dataset, idx: &[usize], images: &[f32]) {
+    for &i in idx {
+        let sample = &data.samples[i];
+        for path in [Some(&sample.frame), sample.previous.as_ref()] {
+            let bytes = path.map_or(&b""[..], |p| p.as_os_str().as_encoded_bytes());
+            labels.update((bytes.len() as u64).to_le_bytes());
+            labels.update(bytes);
+        }
+        sample.error.iter().for_each(|e| labels.update(e.to_le_bytes()));
+    }
+    for chunk in images.chunks(16 * 1024) {
+        let bytes: Vec<u8> = chunk.iter().flat_map(|v| v.to_le_bytes()).collect();
+        frames.update(&bytes);
+    }
 }
 
 /// s_k = sqrt(mean e_k²) over the training errors, computed as
@@ -333,6 +387,8 @@ struct Prepared {
     holdout: Split,
     /// Which split `holdout` is.
     holdout_name: &'static str,
+    /// Digests of the labels and frames read, in split order.
+    inputs: InputDigests,
 }
 
 impl Prepared {
@@ -372,14 +428,15 @@ fn prepare(
         .map_err(|e| {
             TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}")))
         })?;
-    let (fit, train, valid) = decode_split(data, meta, &train_idx, &valid_idx, device, observe)?;
+    let (fit, train, valid, inputs) = decode_split(data, meta, &train_idx, &valid_idx, device, observe)?;
     let (holdout, holdout_name) = if fit.valid.is_some() { (valid, "validation") } else { (train.clone(), "training") };
-    Ok(Prepared { fit, constant, train, train_indices: train_idx, holdout, holdout_name })
+    Ok(Prepared { fit, constant, train, train_indices: train_idx, holdout, holdout_name, inputs })
 }
 
 /// The tensors of the split (`train_idx`, `valid_idx`) of `data` and both splits'
-/// errors and CELLO features. Each split is decoded straight into the buffer its
-/// batcher keeps, so one call holds the data set once, as the prepared tensors.
+/// errors and CELLO features, and the digests of what was read. Each split is decoded
+/// straight into the buffer its batcher keeps, so one call holds the data set once, as
+/// the prepared tensors.
 fn decode_split(
     data: &Dataset,
     meta: &ModelMeta,
@@ -387,12 +444,14 @@ fn decode_split(
     valid_idx: &[usize],
     device: &Device,
     observe: Observer,
-) -> Result<(FitData, Split, Split), TrainError> {
+) -> Result<(FitData, Split, Split, InputDigests), TrainError> {
     let (c, h, w) = (meta.network.input_frames, meta.network.input_height, meta.network.input_width);
     let scale = &meta.error_scale;
     observe(Progress::Decoding { frames: data.len() });
-    let split = |idx: &[usize]| -> Result<(Split, TensorBatcher), TrainError> {
+    let (mut labels, mut frames) = (Sha256::new(), Sha256::new());
+    let mut split = |idx: &[usize]| -> Result<(Split, TensorBatcher), TrainError> {
         let images = dice_data::frames::load_frames(&data.subset(idx), c, h, w)?;
+        digest_split(&mut labels, &mut frames, data, idx, &images);
         let split = Split {
             errors: idx.iter().map(|&i| data.samples[i].error.clone()).collect(),
             cello_features: frame_features(&images, c, h, w),
@@ -420,7 +479,9 @@ fn decode_split(
         // The NLL in data units: ½p ln 2π + ln|S| added to the scaled loss.
         nll_offset: 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>(),
     };
-    Ok((fit, train, valid))
+    let inputs =
+        InputDigests { labels: format!("{:x}", labels.finalize()), frames: format!("{:x}", frames.finalize()) };
+    Ok((fit, train, valid, inputs))
 }
 
 /// The factor c of the data set's own Cramér–Rao covariances (its `cramer-rao.csv`,
@@ -627,7 +688,12 @@ fn start_run(
     let run = RunDir::create(out)?;
     let _lock = run.lock()?;
     run.write_json("config.json", cfg)?;
-    let info = RunInfo { data_sha256: Some(file_digest(&data.source)?.0), ..info };
+    let info = RunInfo {
+        data_sha256: Some(file_digest(&data.source)?.0),
+        labels_sha256: Some(prep.inputs.labels.clone()),
+        frames_sha256: Some(prep.inputs.frames.clone()),
+        ..info
+    };
     run.write_json("run.json", &info)?;
     run.write_json("model.json", &meta)?;
     run.write_json("constant.json", &prep.constant)?;
