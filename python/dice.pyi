@@ -8,7 +8,7 @@ import numpy.typing as npt
 
 __version__: str
 
-Frames = Union[npt.NDArray[np.uint8], npt.NDArray[np.float32], Sequence[Union[str, PathLike]]]
+Frames = Union[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.float64], Sequence[Union[str, PathLike]]]
 
 class DiceError(Exception):
     """An error of dice, with the message the CLI prints."""
@@ -43,7 +43,7 @@ class Model:
         """The covariance of each frame, an N×p×p float64 array in the data's units,
         equal to what `dice predict` writes for the same frames.
 
-        images: a numpy array N×H×W of grey uint8 or float32 in [0, 1], of any size
+        images: a numpy array N×H×W of grey uint8, or float32 or float64 in [0, 1], of any size
         (resized as the CLI resizes), or a list of image paths (decoded as the CLI
         decodes them). For a pair network, previous gives each frame's previous frame
         in the same form. With guard=True, returns the guarded covariances and each

@@ -88,7 +88,7 @@ impl Model {
         Ok(out)
     }
 
-    /// An N×H×W array of `uint8` (0…255) or `float32` in [0, 1], as grey values at the input size.
+    /// An N×H×W array of `uint8` (0…255), or `float32` or `float64` in [0, 1], as grey values at the input size.
     fn pixels(&self, array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f32>> {
         if let Ok(a) = array.extract::<PyReadonlyArray3<'_, u8>>() {
             // As a PNG's 8-bit grey is read: v / 255.
@@ -98,8 +98,17 @@ impl Model {
         if let Ok(a) = array.extract::<PyReadonlyArray3<'_, f32>>() {
             return self.resized(a.as_array());
         }
+        if let Ok(a) = array.extract::<PyReadonlyArray3<'_, f64>>() {
+            // numpy's default float type, taken as float32 as every frame is.
+            return self.resized(a.as_array().mapv(|v| v as f32).view());
+        }
+        let got = match (array.getattr("ndim"), array.getattr("dtype")) {
+            (Ok(ndim), Ok(dtype)) => format!("a {ndim}-dimensional array of {dtype}"),
+            _ => format!("a {}", array.get_type().name().map_or_else(|_| "value".into(), |n| n.to_string())),
+        };
         Err(DiceError::new_err(format!(
-            "{what}: expected a numpy array N×H×W of uint8 or float32 grey frames, or a list of image paths"
+            "{what}: expected a numpy array N×H×W of uint8, or of float32 or float64 grey values in [0, 1], \
+             or a list of image paths; got {got}"
         )))
     }
 
@@ -168,7 +177,7 @@ impl Model {
     /// The covariance of each frame, an N×p×p `float64` array in the data's units,
     /// equal to what `dice predict` writes for the same frames.
     ///
-    /// `images`: a numpy array N×H×W of grey `uint8` or `float32` in [0, 1], of
+    /// `images`: a numpy array N×H×W of grey `uint8`, or `float32` or `float64` in [0, 1], of
     /// any size (resized as the CLI resizes), or a list of image paths (decoded
     /// as the CLI decodes them). For a pair network, `previous` gives each frame's
     /// previous frame in the same form. With `guard=True`, returns the guarded
@@ -232,7 +241,8 @@ impl Model {
                             .enumerate()
                             .map(|(i, path)| Sample::unlabelled(path, before.as_ref().map(|b| b[i].clone())))
                             .collect();
-                        let data = Dataset { root: PathBuf::new(), source: PathBuf::from("<paths>"), p: 0, samples };
+                        let source = PathBuf::from("the paths given to predict");
+                        let data = Dataset { root: PathBuf::new(), source, p: 0, samples };
                         predictor.for_each_chunk(&data, batch_size, |_, _, c| {
                             keep(c);
                             Ok::<_, dice_train::TrainError>(())

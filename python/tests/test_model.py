@@ -42,6 +42,7 @@ def test_paths_arrays_and_floats_give_dice_predicts_covariances(light_run):
     assert grey.dtype == np.uint8 and grey.shape == (len(paths), 48, 64)
     assert_close(model.predict(grey), want)
     assert_close(model.predict((grey / np.float32(255)).astype(np.float32)), want)
+    assert_close(model.predict(grey / 255.0), want)
     # pathlib paths and a small batch size give the same.
     assert_close(model.predict(paths, batch_size=7), want)
 
@@ -81,8 +82,10 @@ def test_a_corrupt_or_missing_run_raises_the_clis_message(light_run, tmp_path):
 
 def test_bad_frames_raise(light_run, tmp_path):
     model = dice.Model(light_run)
-    with pytest.raises(dice.DiceError, match="uint8 or float32"):
+    with pytest.raises(dice.DiceError, match="3-dimensional array of int16"):
         model.predict(np.zeros((2, 48, 64), dtype=np.int16))
+    with pytest.raises(dice.DiceError, match="2-dimensional array of uint8"):
+        model.predict(np.zeros((48, 64), dtype=np.uint8))
     with pytest.raises(dice.DiceError, match=r"\[0, 1\]"):
         model.predict(np.full((1, 48, 64), 2.0, dtype=np.float32))
     with pytest.raises(dice.DiceError, match="missing.png"):

@@ -332,8 +332,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("a.png");
         assert!(std::process::Command::new("mkfifo").arg(&path).status().unwrap().success());
-        // Opening a FIFO for reading would wait for a writer forever.
-        let err = load_frame(&path, 2, 2).unwrap_err();
+        // Opening a FIFO for reading would wait for a writer forever: the read runs on a
+        // thread of its own so that, without the protection, the test fails instead of hanging.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || tx.send(load_frame(&path, 2, 2)).unwrap());
+        let result = rx.recv_timeout(std::time::Duration::from_secs(10)).expect("load_frame hung on a FIFO");
+        let err = result.unwrap_err();
         assert!(err.contains("not a regular file"), "{err}");
     }
 
