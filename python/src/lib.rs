@@ -48,10 +48,21 @@ struct Model {
     guarded: OnceLock<Predictor>,
 }
 
-/// What `predict` was given: grey frames at the input size, or image files.
+/// What `predict` was given: grey frames at the input size, or image files (as the
+/// samples of a data set, each with its previous frame for a pair network).
 enum Frames {
     Pixels(Vec<f32>),
-    Paths(Vec<PathBuf>, Option<Vec<PathBuf>>),
+    Files(Dataset),
+}
+
+/// Fails unless there is one previous frame per frame.
+fn check_one_previous_each(previous: usize, frames: usize) -> PyResult<()> {
+    if previous == frames {
+        return Ok(());
+    }
+    Err(DiceError::new_err(format!(
+        "{previous} previous frames for {frames} frames: give one previous frame per frame"
+    )))
 }
 
 impl Model {
@@ -115,21 +126,23 @@ impl Model {
     fn frames(&self, images: &Bound<'_, PyAny>, previous: Option<&Bound<'_, PyAny>>) -> PyResult<(Frames, usize)> {
         if images.is_instance_of::<PyList>() || images.is_instance_of::<pyo3::types::PyTuple>() {
             let paths: Vec<PathBuf> = images.extract()?;
-            let previous: Option<Vec<PathBuf>> = previous.map(|p| p.extract()).transpose()?;
             let n = paths.len();
-            return Ok((Frames::Paths(paths, previous), n));
+            let previous: Vec<Option<PathBuf>> = match previous {
+                Some(p) => p.extract::<Vec<PathBuf>>()?.into_iter().map(Some).collect(),
+                None => vec![None; n],
+            };
+            check_one_previous_each(previous.len(), n)?;
+            let samples =
+                paths.into_iter().zip(previous).map(|(path, before)| Sample::unlabelled(path, before)).collect();
+            let source = PathBuf::from("the paths given to predict");
+            return Ok((Frames::Files(Dataset { root: PathBuf::new(), source, p: 0, samples }), n));
         }
         let pixels = self.pixels(images, "images")?;
         let (h, w) = self.plain.input_shape();
         let n = pixels.len() / (h * w);
         let Some(previous) = previous else { return Ok((Frames::Pixels(pixels), n)) };
         let before = self.pixels(previous, "previous")?;
-        if before.len() != pixels.len() {
-            return Err(DiceError::new_err(format!(
-                "{} previous frames for {n} frames: give one previous frame per frame",
-                before.len() / (h * w)
-            )));
-        }
+        check_one_previous_each(before.len() / (h * w), n)?;
         // Each sample is [frame, previous] ([n, 2, h, w]).
         let mut pair = Vec::with_capacity(2 * pixels.len());
         for (now, then) in pixels.chunks(h * w).zip(before.chunks(h * w)) {
@@ -226,28 +239,10 @@ impl Model {
                 };
                 match input {
                     Frames::Pixels(pixels) => keep(predictor.predict_input(&pixels, batch_size)?),
-                    Frames::Paths(paths, before) => {
-                        if let Some(before) = &before
-                            && before.len() != paths.len()
-                        {
-                            return Err(dice_train::TrainError::Input(format!(
-                                "{} previous frames for {} frames: give one previous frame per frame",
-                                before.len(),
-                                paths.len()
-                            )));
-                        }
-                        let samples = paths
-                            .into_iter()
-                            .enumerate()
-                            .map(|(i, path)| Sample::unlabelled(path, before.as_ref().map(|b| b[i].clone())))
-                            .collect();
-                        let source = PathBuf::from("the paths given to predict");
-                        let data = Dataset { root: PathBuf::new(), source, p: 0, samples };
-                        predictor.for_each_chunk(&data, batch_size, |_, _, c| {
-                            keep(c);
-                            Ok::<_, dice_train::TrainError>(())
-                        })?;
-                    }
+                    Frames::Files(data) => predictor.for_each_chunk(&data, batch_size, |_, _, c| {
+                        keep(c);
+                        Ok::<_, dice_train::TrainError>(())
+                    })?,
                 }
                 Ok((covs, phi))
             })

@@ -95,8 +95,12 @@ fn json_text<T: Serialize>(value: &T) -> String {
 
 /// The SHA-256 (hex) and size of a file.
 pub fn file_digest(path: &Path) -> Result<(String, u64), FileError> {
-    let bytes = dice_core::read_regular(path)?;
-    Ok((format!("{:x}", Sha256::digest(&bytes)), bytes.len() as u64))
+    Ok(bytes_digest(&dice_core::read_regular(path)?))
+}
+
+/// The SHA-256 (hex) and length of `bytes`, as [`file_digest`] gives them for a file.
+fn bytes_digest(bytes: &[u8]) -> (String, u64) {
+    (format!("{:x}", Sha256::digest(bytes)), bytes.len() as u64)
 }
 
 /// Holds a run directory's lock while alive.
@@ -197,10 +201,11 @@ impl RunDir {
             if !path.exists() {
                 return Err(FileError::File(path, "missing (manifest.json records it)".into()));
             }
-            let (got_sha, got_bytes) = file_digest(&path)?;
-            if manifest.pending.get(name) == Some(&(got_sha.clone(), got_bytes)) {
+            let got = file_digest(&path)?;
+            if manifest.accepts(name, &got) {
                 continue;
             }
+            let (got_sha, got_bytes) = got;
             if got_bytes != *bytes {
                 return Err(FileError::File(
                     path,
@@ -278,7 +283,7 @@ impl RunDir {
     /// replaced (crash point `written:NAME` after it), and the digest is recorded.
     pub fn write_json<T: Serialize>(&self, name: &str, value: &T) -> Result<(), FileError> {
         let text = json_text(value);
-        let digest = (format!("{:x}", Sha256::digest(text.as_bytes())), text.len() as u64);
+        let digest = bytes_digest(text.as_bytes());
         let mut manifest = self.manifest_or_new()?;
         manifest.pending.insert(name.to_string(), digest.clone());
         self.write_json_unrecorded("manifest.json", &manifest)?;
