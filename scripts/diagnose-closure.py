@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Why a better LL can come with a worse closed loop: two diagnostics on the tuning
+"""Why a better LL can come with a worse closed loop: three diagnostics on the tuning
 loops of a run (no choice is made on them), written to results/closure-diagnosis.md.
 
 1. The clean frames' bias: the mean and deviation of each error component over the
@@ -9,6 +9,14 @@ loops of a run (no choice is made on them), written to results/closure-diagnosis
 2. Correlation within crossings: the lag-1 correlation of e0 over consecutive
    occluded frames, in each dynamic training set and on each tuning loop, and the
    share of the loop's accumulated e0 that its occluded frames carry.
+3. What a per-frame covariance would need: the APE ratio of two oracles that are
+   not methods, both measured on the loop itself (`dice trajectory --baseline
+   file:`): the class oracle (each class's second moment of the error) and the
+   stretch oracle (each stretch of consecutive non-clean frames gets its own
+   second moment, clean frames the clean class's); and, per scenario, over every
+   pair of stretches of one loop, how often dice orders the two as their own sizes
+   do (dice's size of a stretch: the mean of ln det R over its frames; its own: ln
+   det of its second moment).
 
 Usage: scripts/diagnose-closure.py [WORKDIR]   (default runs/crowded, from
 `scripts/reproduce-paper.sh --crowded`; needs target/release/dice)
@@ -67,18 +75,77 @@ def corrected_chain(tum, bias):
     return path
 
 
+def stretches(rows):
+    """(start, end) of each run of consecutive frames of one class other than clean."""
+    out, start = [], 0
+    for i in range(1, len(rows) + 1):
+        if i == len(rows) or rows[i]["class"] != rows[start]["class"]:
+            if rows[start]["class"] != "clean":
+                out.append((start, i))
+            start = i
+    return out
+
+
+PAIRS = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+
+
+def second_moment(rows):
+    e = [[float(r[f"e{k}"]) for k in range(3)] for r in rows]
+    return [sum(x[i] * x[j] for x in e) / len(e) for i, j in PAIRS]
+
+
+def log_det(u):
+    a, b, c, d, e, f = u  # the upper triangle of a symmetric 3×3 matrix, row by row
+    return math.log(a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c))
+
+
+def oracle_csv(path, rows, moment):
+    with open(path, "w") as f:
+        f.write("frame," + ",".join(f"cov_{i}_{j}" for i, j in PAIRS) + "\n")
+        for r, m in zip(rows, moment):
+            f.write(r["frame"].replace("frames/", "rgb/") + "," + ",".join(f"{v:e}" for v in m) + "\n")
+    return path
+
+
+def oracle_ratios(loop, rows):
+    """APE ratios to the constant of the class oracle (the file scripts/score-loops.sh
+    wrote) and the stretch oracle, and the loop's stretches as (dice's size, own size)."""
+    tum = loop / "data/tum"
+    by_class = {c: second_moment([r for r in rows if r["class"] == c]) for c in {r["class"] for r in rows}}
+    per_stretch = [by_class[r["class"]] for r in rows]
+    own, predicted = [], []
+    subprocess.run([dice, "predict", "--model", str(work / "run"), str(loop / "data"), "-o", str(tum / "dice.csv")],
+                   capture_output=True, check=True)
+    pred = list(csv.DictReader(open(tum / "dice.csv")))
+    for a, b in stretches(rows):
+        m = second_moment(rows[a:b])
+        per_stretch[a:b] = [m] * (b - a)
+        own.append(log_det(m))
+        predicted.append(st.mean(log_det([float(p[f"cov_{i}_{j}"]) for i, j in PAIRS]) for p in pred[a:b]))
+    files = [tum / "class-oracle.csv", oracle_csv(tum / "stretch-oracle.csv", rows, per_stretch)]
+    out = subprocess.run([dice, "trajectory", "--model", str(work / "run"), "--data", str(tum), "--json", "--camera-mount", "down",
+                          "--baseline", "constant," + ",".join(f"file:{f}" for f in files)],
+                         capture_output=True, text=True, check=True).stdout
+    ape = {m["method"]: m["ape_mean"] for m in json.loads(out)["methods"]}
+    return [ape[f"file:{f}"] / ape["constant"] for f in files], list(zip(predicted, own))
+
+
 sets = sorted((work / "train").glob("*/labels.csv"))
 clean = [r for f in sets for r in labels(f) if r["class"] == "clean"]
 bias = [st.mean(float(r[f"e{k}"]) for r in clean) for k in range(3)]
 spread = [st.pstdev(float(r[f"e{k}"]) for r in clean) for k in range(3)]
-lines = ["# Loop closure against per-frame covariances: two diagnostics", "",
+lines = ["# Loop closure against per-frame covariances: three diagnostics", "",
          f"Produced by `scripts/diagnose-closure.py {work}` on the run's tuning loops (no choice is made on them).", "",
          f"Clean frames of the training sets ({len(clean)}): error mean (deviation) per component:",
          ", ".join(f"e{k} {bias[k] * 1e3:+.3f} {unit} ({spread[k] * 1e3:.3f})" for k, unit in enumerate(["mm", "mm", "mrad"])) + ".", "",
          "Lag-1 correlation of e0 over consecutive occluded frames, dynamic training sets: " +
          ", ".join(f"{f.parent.name} {lag1(labels(f)):.2f}" for f in sets if "dynamic" in f.parent.name) + ".", "",
-         "| tuning loop | LL dice / constant | APE dice / constant (m) | ratio | ratio, motions corrected by the clean mean | lag-1 corr. (occluded) | occluded share of Σe0 |",
-         "|---|---|---|---|---|---|---|"]
+         "APE ratios to the constant; the class and stretch oracles are not methods (they are measured on the loop itself); "
+         "a stretch is a run of consecutive frames of one class other than clean.", "",
+         "| tuning loop | LL dice / constant | APE dice / constant (m) | ratio | ratio, motions corrected by the clean mean "
+         "| lag-1 corr. (occluded) | occluded share of Σe0 | class oracle | stretch oracle |",
+         "|---|---|---|---|---|---|---|---|---|"]
+concordant = {}
 for loop in sorted((work / "tuning").iterdir()):
     ev = {m["method"]: m for m in json.load(open(loop / "eval.json"))["methods"]}
     tum = loop / "data/tum"
@@ -88,8 +155,15 @@ for loop in sorted((work / "tuning").iterdir()):
     occluded = sum(float(r["e0"]) for r in rows if r["class"] == "occluded")
     share = f"{occluded / total:.2f}" if any(r["class"] == "occluded" for r in rows) else "-"
     corr = lag1(rows)
+    (by_class, by_stretch), sizes = oracle_ratios(loop, rows)
+    pairs = [(a, b) for i, a in enumerate(sizes) for b in sizes[i + 1:]]
+    tally = concordant.setdefault(loop.name.rsplit("-", 2)[0], [0, 0])
+    tally[0] += sum((a[0] - b[0]) * (a[1] - b[1]) > 0 for a, b in pairs)
+    tally[1] += len(pairs)
     lines.append(f"| {loop.name} | {ev['dice']['ll']:.2f} / {ev['constant']['ll']:.2f} | {raw['dice']:.3f} / {raw['constant']:.3f} | "
                  f"{raw['dice'] / raw['constant']:.2f} | {fixed['dice'] / fixed['constant']:.2f} | "
-                 f"{'-' if math.isnan(corr) else f'{corr:.2f}'} | {share} |")
+                 f"{'-' if math.isnan(corr) else f'{corr:.2f}'} | {share} | {by_class:.2f} | {by_stretch:.2f} |")
+lines += ["", "Pairs of stretches of one loop that dice orders as their own sizes: " + ", ".join(
+    f"{scenario} {n} of {total}" for scenario, (n, total) in sorted(concordant.items())) + "."]
 Path("results/closure-diagnosis.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

@@ -1,6 +1,7 @@
 """Tables I–III and the per-loop listing of scripts/reproduce-paper.sh, from the
 JSON that scripts/score-loops.sh wrote for every tuning and test loop (and, where
-WORK/final holds some, the final loops drawn once after every choice was frozen).
+WORK/final* hold some, the final loops drawn once after every choice was frozen; a
+drawn.txt in each says when).
 
 Usage: python3 scripts/paper_tables.py WORK SUFFIX N_TRAIN N_TEST T_SIM T_TRAIN
 (SUFFIX is "" or "-quick"; results go to results/table1SUFFIX.md and so on).
@@ -207,9 +208,11 @@ lines = [
     "Mean LL (nats) of the constant, CELLO and dice, dice's worst-decile LL against the constant's,",
     "and the APE ratio dice/constant. Tuning loops are where choices are made; test loops are reported.",
 ]
-groups = [("Tuning", tuning), ("Test", test)]
-if (work / "final").is_dir():  # scripts/score-loops.sh RUN WORK/final … after every choice was frozen
-    groups.append(("Final (drawn once after every choice was frozen, on floors no other loop shows)", loops("final")))
+groups = [("Tuning loops", tuning), ("Test loops", test)]
+# scripts/score-loops.sh RUN WORK/final… after every choice was frozen; drawn.txt says when.
+for final in sorted(work.glob("final*")):
+    drawn = (final / "drawn.txt").read_text().strip() if (final / "drawn.txt").exists() else "drawn once"
+    groups.append((f"Final loops on floors no other loop shows ({drawn})", loops(final.name)))
 for kind, results in groups:
     rows = []
     for s, t in scenarios:
@@ -217,7 +220,7 @@ for kind, results in groups:
             rows.append([t, name, f"{ev['constant']['ll']:.2f}", f"{ev['CELLO']['ll']:.2f}", f"{ev['dice']['ll']:.2f}",
                          f"{ev['dice']['ll_worst_decile']:.2f} / {ev['constant']['ll_worst_decile']:.2f}",
                          f"{tr['dice']['ape_mean'] / tr['constant']['ape_mean']:.2f}"])
-    lines += ["", f"{kind} loops:", "", *markdown(
+    lines += ["", f"{kind}:", "", *markdown(
         ["scenario", "loop", "LL constant", "LL CELLO", "LL dice", "worst decile dice / constant", "APE dice / constant"], rows)]
 Path(f"results/loops{suffix}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

@@ -10,7 +10,9 @@
 # - TUNING loops, on which every choice of config, epochs and features is made:
 #   per scenario (dynamic, white-wall, unseen-dynamic) seed 201–203 on floor 7 (the
 #   loops earlier choices were judged on), seed 211–213 on floor 8, seed 221–223 on
-#   floor 10 and a fourth Dynamic loop, seed 224 on floor 11;
+#   floor 10, a fourth Dynamic loop, seed 224 on floor 11, and four more per scenario,
+#   each on its own floor that no training set or other loop shows (Dynamic 231–234 on
+#   floors 12–15, White-wall 241–244 on 16–19, Unseen-Dynamic 251–254 on 24–27);
 # - TEST loops, drawn apart and reported, never looked at for a choice: per
 #   scenario four, seeds 301–312, two on floor 7 and two on floor 9.
 # Each loop is scored by scripts/score-loops.sh (`dice eval`, `dice trajectory`).
@@ -18,7 +20,8 @@
 # loops, the spread (min..max) and on how many loops each method beats the
 # constant; results/loops.md lists every loop, tuning and test.
 # Usage: scripts/reproduce-paper.sh [--quick] [--crowded] [WORKDIR]   (default: runs/paper,
-#        runs/paper-quick; with --crowded, runs/crowded, and results/ is not written)
+#        runs/paper-quick; with --crowded, runs/crowded, and only results/tuning-crowded.md
+#        is written, against runs/paper's tuning loops)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
@@ -29,7 +32,10 @@ work=${1:-$( ((crowded)) && echo runs/crowded || { ((quick)) && echo runs/paper-
 if (( quick )); then n_train=300; n_test=200; epochs=20; suffix=-quick
 else n_train=1500; n_test=500; epochs=100; suffix=; fi
 tuning="dynamic:201:7 white-wall:202:7 unseen-dynamic:203:7 dynamic:211:8 white-wall:212:8 unseen-dynamic:213:8
-        dynamic:221:10 white-wall:222:10 unseen-dynamic:223:10 dynamic:224:11"
+        dynamic:221:10 white-wall:222:10 unseen-dynamic:223:10 dynamic:224:11
+        dynamic:231:12 dynamic:232:13 dynamic:233:14 dynamic:234:15
+        white-wall:241:16 white-wall:242:17 white-wall:243:18 white-wall:244:19
+        unseen-dynamic:251:24 unseen-dynamic:252:25 unseen-dynamic:253:26 unseen-dynamic:254:27"
 testing="dynamic:301:7 dynamic:302:7 dynamic:303:9 dynamic:304:9
          white-wall:305:7 white-wall:306:7 white-wall:307:9 white-wall:308:9
          unseen-dynamic:309:7 unseen-dynamic:310:7 unseen-dynamic:311:9 unseen-dynamic:312:9"
@@ -68,8 +74,17 @@ simulated=$(date +%s)
 trained=$(date +%s)
 # shellcheck disable=SC2086 # the loop lists are words
 bash scripts/score-loops.sh "$work/run" "$work/tuning" "$n_test" $tuning
-# A lever measured on the tuning loops (results/tuning.md), not kept: its test loops are not drawn.
-if (( crowded )); then exit 0; fi
+# A lever measured on the tuning loops, not kept: its test loops are not drawn. Its tuning
+# loops against the one-floor run's, where that run is there (results/tuning-crowded.md).
+if (( crowded )); then
+    if [[ -d runs/paper/tuning ]]; then
+        python3 scripts/tuning_table.py results/tuning-crowded.md \
+            "The one-floor and the crowded training sets, measured on the 22 tuning loops" \
+            "one floor, two dynamic sets (\`reproduce-paper.sh\`, kept)=runs/paper/tuning" \
+            "four dynamic sets on four floors, a crossing every 20–60 frames (\`reproduce-paper.sh --crowded\`)=$work/tuning"
+    fi
+    exit 0
+fi
 # shellcheck disable=SC2086
 bash scripts/score-loops.sh "$work/run" "$work/test" "$n_test" $testing
 python3 scripts/paper_tables.py "$work" "$suffix" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))"

@@ -8,7 +8,9 @@ Per scenario, over the loops in DIR: dice's mean LL minus the constant's (mean, 
 loop), the same for the worst-decile LL, and the APE ratio dice/constant (mean, worst
 loop); then, in a second table, the mean LL of dice and of the constant themselves
 (the constant is fitted on each run's own training set, so margins of runs trained
-on different sets compare dice against different constants).
+on different sets compare dice against different constants); then, in a third, the
+loops that fail the per-loop bar of the fresh-loop protocol (dice's mean LL below
+the constant's, or its loop-closed APE above 1.25 times the constant's).
 """
 import json
 import sys
@@ -17,13 +19,28 @@ from pathlib import Path
 SCENARIOS = ["dynamic", "white-wall", "unseen-dynamic"]
 
 
-def loops(d):
+def loops(d, named=False):
     out = {s: [] for s in SCENARIOS}
     for loop in sorted(Path(d).iterdir()):
         ev = {m["method"]: m for m in json.load(open(loop / "eval.json"))["methods"]}
         tr = {m["method"]: m for m in json.load(open(loop / "trajectory.json"))["methods"]}
-        out[loop.name.rsplit("-", 2)[0]].append((ev, tr))
+        out[loop.name.rsplit("-", 2)[0]].append((ev, tr, loop.name) if named else (ev, tr))
     return out
+
+
+def failures(d):
+    """Per scenario: how many loops fail the bar, and which (seed-floor, and why)."""
+    cells = []
+    for s, v in loops(d, named=True).items():
+        failed = []
+        for e, t, name in v:
+            why = [w for w, bad in [("LL", e["dice"]["ll"] < e["constant"]["ll"]),
+                                    (f"APE {t['dice']['ape_mean'] / t['constant']['ape_mean']:.2f}",
+                                     t["dice"]["ape_mean"] > 1.25 * t["constant"]["ape_mean"])] if bad]
+            if why:
+                failed.append(f"{name.rsplit('-', 2)[1]}/{name.rsplit('-', 2)[2]}: {', '.join(why)}")
+        cells.append(f"{len(failed)} of {len(v)}" + (f" ({'; '.join(failed)})" if failed else ""))
+    return cells
 
 
 def margins(d):
@@ -57,5 +74,6 @@ if __name__ == "__main__":
     runs = [tuple(a.split("=", 1)) for a in sys.argv[3:]]
     lines = [f"# {title}", "", __doc__.split("\n\n")[2].replace("\n", " ").strip(), ""]
     lines += table(runs, margins) + ["", "Mean LL over the tuning loops:", ""] + table(runs, absolute)
+    lines += ["", "Loops failing the per-loop bar (seed/floor: why):", ""] + table(runs, failures)
     Path(out).write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -10,8 +10,9 @@
 #   <!-- bag-memory -->   from results/bag-memory.txt (scripts/bench-bag.sh)
 #   <!-- python-bench --> from results/python-bench.txt (scripts/bench-python.sh)
 #   <!-- tuning -->       from results/tuning.md (scripts/tune.sh)
-#   <!-- tuning-crowded --> from results/tuning-crowded.md (reproduce-paper.sh --crowded, tuning_table.py)
+#   <!-- tuning-crowded --> from results/tuning-crowded.md (tuning_table.py on both training sets' tuning loops)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
+#   <!-- seed-spread -->  from results/seed-spread.md (scripts/seed-spread.sh)
 #   <!-- table1 -->, <!-- table2 -->, <!-- table3 -->, <!-- loops -->
 #                         from results/NAME.md, else NAME-quick.md (scripts/reproduce-paper.sh)
 set -euo pipefail
@@ -33,6 +34,7 @@ for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("
 sources["tuning"] = (pathlib.Path("results/tuning.md"), without_title)
 sources["tuning-crowded"] = (pathlib.Path("results/tuning-crowded.md"), without_title)
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)
+sources["seed-spread"] = (pathlib.Path("results/seed-spread.md"), without_title)
 for tag in ["table1", "table2", "table3", "loops"]:
     full = pathlib.Path(f"results/{tag}.md")
     sources[tag] = (full if full.exists() else pathlib.Path(f"results/{tag}-quick.md"), without_title)

@@ -161,6 +161,12 @@ fn tum_sequence_trains_evaluates_and_predicts() {
     let csv = ok(&["predict", "--model", s(&run), s(&seq)]);
     assert_eq!(csv.lines().count() as u64, n + 1);
     assert!(csv.lines().nth(1).unwrap().starts_with("rgb/"), "{csv}");
+    // Its rgb.txt names the sequence as its folder does (not an image to decode).
+    assert_eq!(ok(&["predict", "--model", s(&run), s(&seq.join("rgb.txt"))]), csv);
+    let by_index =
+        ok(&["eval", "--model", s(&run), "--data", s(&seq.join("rgb.txt")), "--baseline", "constant", "--json"]);
+    let by_index: serde_json::Value = serde_json::from_str(&by_index).unwrap();
+    assert_eq!(by_index["methods"], report["methods"]);
     // Full 6-DoF errors do not fit a planar model.
     let err = fails(&["eval", "--model", s(&run), "--data", s(&seq), "--full-motion"]);
     assert!(err.contains("6-dimensional errors"), "{err}");
@@ -438,6 +444,10 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     assert!(table.contains("APE mean (m)") && table.contains("odometry"), "{table}");
     assert_eq!(&std::fs::read(&plot).unwrap()[1..4], b"PNG");
     let report: serde_json::Value = serde_json::from_str(&ok(&[&args[..], &["--json"]].concat())).unwrap();
+    let index = tum.join("rgb.txt");
+    let by_index = ["trajectory", "--model", s(&run), "--data", s(&index), "--baseline", &tum_cr, "--json"];
+    let by_index: serde_json::Value = serde_json::from_str(&ok(&by_index)).unwrap();
+    assert_eq!(by_index["methods"], report["methods"], "its rgb.txt names the sequence as its folder does");
     let rows = report["methods"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|m| m["method"].as_str().unwrap()).collect();
     assert_eq!(names[..3], ["odometry", "dice", "constant"]);

@@ -417,7 +417,11 @@ pub fn labels_csv(ds: &Dataset) -> Vec<u8> {
 
 /// Reads a dataset directory: a labelled dataset when it has `labels.csv`, else a
 /// sequence (TUM's `rgb.txt` or KITTI's `times.txt` and `poses.txt`) read with `tum`.
+/// A TUM sequence's `rgb.txt` itself names its sequence, as the folder does.
 pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset, DataError> {
+    if let Some(dir) = sequence_of_index(path) {
+        return crate::tum::read_sequence(dir, tum);
+    }
     if crate::bag::is_bag(path) {
         return Err(FileError::File(
             path.to_path_buf(),
@@ -437,6 +441,16 @@ pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset
             std::io::Error::new(std::io::ErrorKind::NotFound, "no such dataset directory"),
         )
         .into())
+    }
+}
+
+/// The sequence folder a TUM `rgb.txt` given by itself belongs to.
+pub fn sequence_of_index(path: &Path) -> Option<&Path> {
+    let named = path.file_name().is_some_and(|n| n == "rgb.txt");
+    if named && path.is_file() {
+        path.parent().map(|d| if d.as_os_str().is_empty() { Path::new(".") } else { d })
+    } else {
+        None
     }
 }
 

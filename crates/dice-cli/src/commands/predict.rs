@@ -14,12 +14,15 @@ use dice_train::predictor::frame_key;
 use crate::cli::{Compute, Predict};
 use crate::progress;
 
-/// The frames one PATH argument names: a data set (its folder or its labels file, as
-/// `eval --data` takes), every image under a folder, or one
+/// The frames one PATH argument names: a data set (its folder, its labels file or a
+/// TUM sequence's rgb.txt, as `eval --data` takes), every image under a folder, or one
 /// image (not for a network that reads pairs: one image has no previous frame).
 fn frames_of(path: &Path, args: &Predict, frames: usize) -> Result<Dataset> {
     let labels_file = path.is_file() && path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-    if labels_file || path.is_dir() && (path.join("labels.csv").exists() || dice_data::tum::is_sequence(path)) {
+    if labels_file
+        || dice_data::dataset::sequence_of_index(path).is_some()
+        || path.is_dir() && (path.join("labels.csv").exists() || dice_data::tum::is_sequence(path))
+    {
         super::read_dataset(path, &args.data_options)
     } else if path.is_dir() {
         Ok(image_folder(path)?)

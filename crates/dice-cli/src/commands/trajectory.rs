@@ -39,7 +39,8 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
         bail!("--closure-sigma and --closure-sigma-yaw must be positive");
     }
     let predictor = super::open_predictor(&args.scoring.run, compute)?;
-    if !dice_data::tum::is_sequence(&args.scoring.data) {
+    let sequence = dice_data::dataset::sequence_of_index(&args.scoring.data).unwrap_or(&args.scoring.data);
+    if !dice_data::tum::is_sequence(sequence) {
         bail!(
             "{}: no rgb.txt (nor KITTI's times.txt and poses.txt); `dice trajectory` needs a sequence: TUM (rgb.txt, groundtruth.txt, estimate.txt, as `dice simulate vo` writes in OUT/tum) or KITTI",
             args.scoring.data.display()
@@ -51,7 +52,7 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
         estimate: args.estimate.clone(),
         mount: args.camera_mount.map(Into::into),
     };
-    let track = read_planar_track(&args.scoring.data, &options)?;
+    let track = read_planar_track(sequence, &options)?;
     predictor.check_dimension(&track.data)?;
     let covs = predictor.method_covariances(&track.data, &methods, args.scoring.run.batch_size)?;
     let sigma = [args.closure_sigma, args.closure_sigma, args.closure_sigma_yaw];
