@@ -10,6 +10,7 @@
 # Usage: scripts/seed-spread.sh [WORKDIR] SEED...   (WORKDIR: reproduce-paper's, default runs/paper)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/training-sets.sh
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/test" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
@@ -17,7 +18,7 @@ cargo build --release -q --workspace --all-targets
 dice=target/release/dice
 loops=$(ls "$work/test")
 n_test=$(($(wc -l < "$work/test/$(echo "$loops" | head -1)/data/labels.csv") - 1))
-specs=$(for l in $loops; do IFS=- read -r -a p <<< "$l"; n=${#p[@]}; echo "$(IFS=-; echo "${p[*]:0:n-2}"):${p[n-2]}:${p[n-1]}"; done)
+specs=$(loop_specs "$work/test")
 for seed in "$@"; do
     rm -rf "$work/seed-$seed"
     "$dice" train --config configs/vo.json --data "$work/train" --out "$work/seed-$seed/run" --seed "$seed"

@@ -9,10 +9,13 @@
 # A variant may add training sets: CONFIG+SCENARIO:SEED[:FLOOR],… trains on
 # reproduce-paper's training set plus those sets (on floor 7, as the others, unless
 # FLOOR is given).
-# Usage: scripts/tune.sh [WORKDIR] VARIANT...   (WORKDIR: reproduce-paper's, default runs/paper)
+# Usage: scripts/tune.sh [--out FILE] [WORKDIR] VARIANT...   (WORKDIR: reproduce-paper's,
+#        default runs/paper; FILE: the table, default results/tuning.md)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
+table=results/tuning.md
+if [[ "${1:-}" == "--out" ]]; then table=$2; shift 2; fi
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/tuning" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
@@ -20,7 +23,7 @@ cargo build --release -q --workspace --all-targets
 dice=target/release/dice
 loops=$(ls "$work/tuning")
 n_test=$(($(wc -l < "$work/tuning/$(echo "$loops" | head -1)/data/labels.csv") - 1))
-specs=$(for l in $loops; do IFS=- read -r -a p <<< "$l"; n=${#p[@]}; echo "$(IFS=-; echo "${p[*]:0:n-2}"):${p[n-2]}:${p[n-1]}"; done)
+specs=$(loop_specs "$work/tuning")
 n_train=$(($(wc -l < "$work/train/static/labels.csv") - 1))
 for variant in "$@"; do
     cfg=${variant%%+*}
@@ -51,8 +54,8 @@ rows=("\`configs/vo.json\`=$work/tuning")
 for d in "$work"/tune-*/tuning; do
     if [[ -d "$d" ]]; then rows+=("\`$(basename "$(dirname "$d")" | sed 's/^tune-//')\`=$d"); fi
 done
-python3 scripts/tuning_table.py results/tuning.md "Levers measured on the tuning loops" "${rows[@]}"
-cat >> results/tuning.md <<'LEGEND'
+python3 scripts/tuning_table.py "$table" "Levers measured on the tuning loops" "${rows[@]}"
+cat >> "$table" <<'LEGEND'
 
 Variant names: `NAME` is `configs/tuning/NAME.json`; `NAME+SCENARIO-SEED[-FLOOR]-…` is that config
 trained with those training sets added (floor 7 where none is named).
