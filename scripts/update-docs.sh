@@ -10,6 +10,7 @@
 #   <!-- bag-memory -->   from results/bag-memory.txt (scripts/bench-bag.sh)
 #   <!-- python-bench --> from results/python-bench.txt (scripts/bench-python.sh)
 #   <!-- tuning -->       from results/tuning.md (scripts/tune.sh)
+#   <!-- tuning-pair -->  from results/tuning-pair.md (scripts/tune.sh --out results/tuning-pair.md)
 #   <!-- tuning-crowded --> from results/tuning-crowded.md (tuning_table.py on both training sets' tuning loops)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
 #   <!-- seed-spread -->  from results/seed-spread.md (scripts/seed-spread.sh)
@@ -32,6 +33,7 @@ for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("
                   ("bag-memory", "bag-memory.txt"), ("python-bench", "python-bench.txt")]:
     sources[tag] = (pathlib.Path("results") / name, code)
 sources["tuning"] = (pathlib.Path("results/tuning.md"), without_title)
+sources["tuning-pair"] = (pathlib.Path("results/tuning-pair.md"), without_title)
 sources["tuning-crowded"] = (pathlib.Path("results/tuning-crowded.md"), without_title)
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)
 sources["seed-spread"] = (pathlib.Path("results/seed-spread.md"), without_title)
