@@ -16,8 +16,7 @@ if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/test" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace --all-targets
 dice=target/release/dice
-loops=$(ls "$work/test")
-n_test=$(($(wc -l < "$work/test/$(echo "$loops" | head -1)/data/labels.csv") - 1))
+n_test=$(loop_length "$work/test")
 specs=$(loop_specs "$work/test")
 for seed in "$@"; do
     rm -rf "$work/seed-$seed"

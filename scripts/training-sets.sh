@@ -19,3 +19,9 @@ loop_specs() {
         echo "$(IFS=-; echo "${p[*]:0:n-2}"):${p[n-2]}:${p[n-1]}"
     done
 }
+# loop_length DIR prints the frames per loop of the scored loops in DIR (its first loop's).
+loop_length() {
+    local first
+    first=$(ls "$1" | head -1)
+    echo $(($(wc -l < "$1/$first/data/labels.csv") - 1))
+}

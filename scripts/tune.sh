@@ -21,8 +21,7 @@ if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/tuning" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace --all-targets
 dice=target/release/dice
-loops=$(ls "$work/tuning")
-n_test=$(($(wc -l < "$work/tuning/$(echo "$loops" | head -1)/data/labels.csv") - 1))
+n_test=$(loop_length "$work/tuning")
 specs=$(loop_specs "$work/tuning")
 n_train=$(($(wc -l < "$work/train/static/labels.csv") - 1))
 for variant in "$@"; do
