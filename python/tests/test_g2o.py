@@ -40,3 +40,75 @@ def test_gtsam_solves_the_written_graphs_to_dices_trajectories(tmp_path):
         # The loop closure moved the trajectory: a graph without it would not have passed.
         start = np.array([[initial.atPose2(k).x(), initial.atPose2(k).y()] for k in range(301)])
         assert np.hypot(*(start - want).T).max() > 1e-3
+
+
+def write_tum(path, stamps, poses):
+    lines = ["# timestamp tx ty tz qx qy qz qw"]
+    for t, p in zip(stamps, poses):
+        q = p.rotation().toQuaternion()
+        x = p.translation()
+        lines.append(f"{t:.6f} {x[0]:.12f} {x[1]:.12f} {x[2]:.12f} {q.x():.15f} {q.y():.15f} {q.z():.15f} {q.w():.15f}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_gtsam_solves_the_written_se3_graphs_to_dices_trajectories(tmp_path):
+    # A 6-DoF sequence: the simulator's frames and stamps, with a helix through space as the
+    # truth and an estimate that chains the true motions perturbed by noise (larger on
+    # frames 120-160), both made here with GTSAM's Pose3, not dice's.
+    data = tmp_path / "vo"
+    dice_cli("simulate", "vo", "--out", data, "--scenario", "dynamic", "--n", "300", "--seed", "11")
+    tum = data / "tum"
+    stamps = [float(l.split()[0]) for l in (tum / "rgb.txt").read_text().splitlines() if l and not l.startswith("#")]
+    assert len(stamps) == 301
+
+    def truth(i):
+        a = 2 * np.pi * i / 300
+        rotation = gtsam.Rot3.Ypr(a + np.pi / 2, 0.1 * np.sin(a), 0.05 * np.cos(3 * a))
+        return gtsam.Pose3(rotation, np.array([2 * np.cos(a), 1.5 * np.sin(a), 0.3 * np.sin(2 * a)]))
+
+    rng = np.random.default_rng(5)
+    gt = [truth(i) for i in range(301)]
+    est = [gt[0]]
+    for i in range(1, 301):
+        s = 0.01 if 120 <= i < 160 else 0.002
+        noise = gtsam.Pose3.Expmap(rng.normal(0.0, s, 6))
+        est.append(est[-1].compose(gt[i - 1].between(gt[i]).compose(noise)))
+    write_tum(tum / "groundtruth.txt", stamps, gt)
+    write_tum(tum / "estimate.txt", stamps, est)
+    (tum / "cramer-rao.csv").unlink()  # the simulator's planar bound, not this motion's
+
+    run = tmp_path / "run"
+    dice_cli("train", "--config", tiny_config(tmp_path), "--data", tum, "--full-motion", "--out", run)
+    graphs, poses = tmp_path / "g2o", tmp_path / "poses"
+    dice_cli(
+        "trajectory", "--model", run, "--data", tum, "--full-motion", "--baseline", "constant",
+        "--g2o", graphs, "--out", poses,
+    )
+    for name in ["dice", "constant"]:
+        read, initial = gtsam.readG2o(str(graphs / f"{name}.g2o"), True)
+        assert initial.size() == 301 and read.size() == 301, (initial.size(), read.size())
+        # g2o's EDGE_SE3:QUAT information is for the residual (t, q.xyz), q.xyz ≈ φ/2; GTSAM's
+        # reader only reorders it to its (φ, t) and takes it for φ, so the rotation rows and
+        # columns are halved here (the docs state this).
+        half = np.diag([0.5, 0.5, 0.5, 1.0, 1.0, 1.0])
+        graph = gtsam.NonlinearFactorGraph()
+        for k in range(read.size()):
+            f = read.at(k)
+            r = f.noiseModel().R()
+            info = half @ (r.T @ r) @ half
+            graph.add(gtsam.BetweenFactorPose3(f.keys()[0], f.keys()[1], f.measured(),
+                                               gtsam.noiseModel.Gaussian.Information(info)))
+        graph.add(gtsam.PriorFactorPose3(0, initial.atPose3(0), gtsam.noiseModel.Constrained.All(6)))
+        params = gtsam.GaussNewtonParams()
+        params.setRelativeErrorTol(1e-14)
+        params.setAbsoluteErrorTol(1e-14)
+        params.setMaxIterations(50)
+        solved = gtsam.GaussNewtonOptimizer(graph, initial, params).optimize()
+        xyz = np.array([solved.atPose3(k).translation() for k in range(301)])
+        rows = [l.split() for l in (poses / f"{name}.txt").read_text().splitlines() if l and not l.startswith("#")]
+        want = np.array([[float(v) for v in r[1:4]] for r in rows])
+        assert want.shape == (301, 3)
+        gap = np.linalg.norm(xyz - want, axis=1).max()
+        assert gap < 1e-4, f"{name}: GTSAM's optimum is {gap} m from dice's trajectory"
+        start = np.array([initial.atPose3(k).translation() for k in range(301)])
+        assert np.linalg.norm(start - want, axis=1).max() > 1e-3

@@ -285,12 +285,18 @@ pub struct Eval {
 pub struct Trajectory {
     #[command(flatten)]
     pub scoring: Scoring,
-    /// Standard deviation of the loop closure's position, metres (S = diag(σ², σ², σ_yaw²)).
+    /// Standard deviation of the loop closure's position, metres (S = diag(σ², σ², σ_yaw²);
+    /// with --full-motion, σ on each of x, y and z).
     #[arg(long, default_value_t = 0.001, value_parser = finite)]
     pub closure_sigma: f64,
-    /// Standard deviation of the loop closure's yaw, radians.
+    /// Standard deviation of the loop closure's yaw, radians (with --full-motion, of each
+    /// component of its rotation vector).
     #[arg(long, default_value_t = 0.001, value_parser = finite)]
     pub closure_sigma_yaw: f64,
+    /// Close the loop in space (SE(3)) with the 6-DoF errors of a model trained with
+    /// --full-motion, instead of in the plane.
+    #[arg(long)]
+    pub full_motion: bool,
     /// Draw the loop-closed trajectories over the ground truth into this PNG (Fig. 7).
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -300,7 +306,8 @@ pub struct Trajectory {
     pub out: Option<PathBuf>,
     /// Write each method's problem (Eq. 17) as a g2o pose graph, METHOD.g2o (the names
     /// `--out` uses), into this directory: the dead-reckoned chain as initial values,
-    /// the information matrices for g2o's between-factor residual.
+    /// the information matrices for g2o's between-factor residual (VERTEX_SE2 and
+    /// EDGE_SE2; VERTEX_SE3:QUAT and EDGE_SE3:QUAT with --full-motion).
     #[arg(long)]
     pub g2o: Option<PathBuf>,
     /// Largest timestamp difference for an association, seconds.

@@ -170,6 +170,43 @@ fn tum_sequence_trains_evaluates_and_predicts() {
     // Full 6-DoF errors do not fit a planar model.
     let err = fails(&["eval", "--model", s(&run), "--data", s(&seq), "--full-motion"]);
     assert!(err.contains("6-dimensional errors"), "{err}");
+    let err = fails(&["trajectory", "--model", s(&run), "--data", s(&seq), "--full-motion"]);
+    assert!(err.contains("6-dimensional errors"), "{err}");
+    // A 6-DoF model closes the loop in space, and its graphs are SE(3) ones (GTSAM solves
+    // them in python/tests/test_g2o.py).
+    let full = tmp.path().join("full");
+    ok(&["train", "--config", s(&cfg), "--data", s(&seq), "--full-motion", "--out", s(&full)]);
+    let graphs = tmp.path().join("g2o");
+    let json = ok(&[
+        "trajectory",
+        "--model",
+        s(&full),
+        "--data",
+        s(&seq),
+        "--full-motion",
+        "--baseline",
+        "constant",
+        "--g2o",
+        s(&graphs),
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(report["closure"].as_array().unwrap().len(), 7, "x y z qx qy qz qw");
+    let methods = report["methods"].as_array().unwrap();
+    assert_eq!(
+        methods.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(),
+        ["odometry", "dice", "constant"]
+    );
+    for m in &methods[1..] {
+        assert!(m["ape_mean"].as_f64().unwrap() < methods[0]["ape_mean"].as_f64().unwrap(), "{m}");
+    }
+    let g2o = std::fs::read_to_string(graphs.join("dice.g2o")).unwrap();
+    let vertices = g2o.lines().filter(|l| l.starts_with("VERTEX_SE3:QUAT ")).count() as u64;
+    let edges: Vec<&str> = g2o.lines().filter(|l| l.starts_with("EDGE_SE3:QUAT ")).collect();
+    assert_eq!((vertices, edges.len() as u64), (n + 1, n + 1), "n motions and the loop closure");
+    assert!(edges.iter().all(|l| l.split_whitespace().count() == 3 + 7 + 21), "{}", edges[0]);
+    let err = fails(&["trajectory", "--model", s(&full), "--data", s(&seq)]);
+    assert!(err.contains("3-dimensional errors"), "{err}");
 }
 
 #[test]

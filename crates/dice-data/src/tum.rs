@@ -113,6 +113,12 @@ pub fn planar_pose_line(t: f64, x: f64, y: f64, yaw: f64) -> String {
     format!("{t:.6} {x:.9} {y:.9} 0 0 0 {s:.12} {c:.12}\n")
 }
 
+/// One line of a trajectory file for a pose in space (world from body).
+pub fn pose_line(t: f64, pose: &Isometry3<f64>) -> String {
+    let (v, q) = (pose.translation.vector, pose.rotation.quaternion());
+    format!("{t:.6} {:.9} {:.9} {:.9} {:.12} {:.12} {:.12} {:.12}\n", v.x, v.y, v.z, q.i, q.j, q.k, q.w)
+}
+
 /// Lines that carry data: not blank, not `#` comments, with their 1-based numbers.
 pub(crate) fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
     Ok(data_lines_of(&dice_core::read_regular_to_string(path)?))
@@ -407,13 +413,13 @@ fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset 
     Dataset { root: dir.to_path_buf(), source: a.rgb_path.clone(), p, samples }
 }
 
-/// A sequence read for the loop-closure experiment: the planar data set (sample
+/// A sequence read for the loop-closure experiment: the labelled data set (sample
 /// i is the motion from associated frame i to frame i + 1, labelled with its
 /// frame i + 1) and, for every associated frame, its timestamp and its true and
-/// estimated planar poses (x, y, yaw).
+/// estimated poses: planar (x, y, yaw) in a [`PlanarTrack`], in space in a [`FullTrack`].
 #[derive(Clone, Debug)]
-pub struct PlanarTrack {
-    /// The labelled motions, as [`read_sequence`] reads them with planar errors.
+pub struct Track<P> {
+    /// The labelled motions, as [`read_sequence`] reads them.
     pub data: Dataset,
     /// The estimate file read.
     pub estimate_path: PathBuf,
@@ -422,10 +428,16 @@ pub struct PlanarTrack {
     /// Timestamps of the associated frames, seconds.
     pub timestamps: Vec<f64>,
     /// Ground-truth poses of the associated frames.
-    pub truth: Vec<[f64; 3]>,
+    pub truth: Vec<P>,
     /// Estimated poses of the associated frames.
-    pub estimate: Vec<[f64; 3]>,
+    pub estimate: Vec<P>,
 }
+
+/// A track of planar poses, labelled with planar errors (p = 3).
+pub type PlanarTrack = Track<[f64; 3]>;
+
+/// A track of poses in space (world from camera), labelled with full errors (p = 6).
+pub type FullTrack = Track<Isometry3<f64>>;
 
 /// Reads a TUM-style sequence as a [`PlanarTrack`]. For a downward camera the
 /// poses are the world's x, y and the yaw about its z. For a forward camera the
@@ -457,12 +469,26 @@ pub fn read_planar_track(dir: &Path, options: &TumOptions) -> Result<PlanarTrack
             (truth.collect(), dice_core::se2::dead_reckon(&[0.0; 3], &motions))
         }
     };
-    Ok(PlanarTrack {
-        data: sequence_dataset(dir, &a, MotionError::Planar),
+    Ok(track(dir, &a, MotionError::Planar, truth, estimate))
+}
+
+/// Reads a TUM-style sequence as a [`FullTrack`]: both trajectories' poses as
+/// recorded, the samples labelled with full errors (in the camera's axes, so
+/// the mounting plays no part).
+pub fn read_full_track(dir: &Path, options: &TumOptions) -> Result<FullTrack, DataError> {
+    let a = associate_sequence(dir, options)?;
+    let truth = a.matched.iter().map(|&(_, g, _)| a.gt[g].pose).collect();
+    let estimate = a.matched.iter().map(|&(_, _, e)| a.est[e].pose).collect();
+    Ok(track(dir, &a, MotionError::Full, truth, estimate))
+}
+
+fn track<P>(dir: &Path, a: &Associated, motion: MotionError, truth: Vec<P>, estimate: Vec<P>) -> Track<P> {
+    Track {
+        data: sequence_dataset(dir, a, motion),
         timestamps: a.matched.iter().map(|&(i, _, _)| a.frames[i].1).collect(),
         truth,
         estimate,
         estimate_path: a.est_path.clone(),
         mount: a.mount,
-    })
+    }
 }

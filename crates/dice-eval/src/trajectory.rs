@@ -1,77 +1,264 @@
-//! The loop-closure experiment of Sec. V-F: the chain of relative planar
-//! motions z_i, each weighted by its covariance R_i, plus one loop closure s*
-//! between the first and last poses with a small covariance S (Eq. 17):
+//! The loop-closure experiment of Sec. V-F: the chain of relative motions z_i,
+//! each weighted by its covariance R_i, plus one loop closure s* between the
+//! first and last poses with a small covariance S (Eq. 17):
 //!
-//! argmin_{x_1:N} Σ_i ‖h(x_{i−1}, x_i) − z_i‖²_{R_i} + ‖h(x_0, x_N) − s*‖²_S,
+//! argmin_{x_1:N} Σ_i ‖h(x_{i−1}, x_i) ⊖ z_i‖²_{R_i} + ‖h(x_0, x_N) ⊖ s*‖²_S,
 //!
-//! where h(a, b) = (R(θ_a)ᵀ(p_b − p_a), θ_b − θ_a) is the motion from a to b in
-//! a's axes, the quantity whose error e = z − z* the covariances describe. The
-//! paper writes h as x_i − x_{i−1}; on SE(2) the difference has to be taken in
-//! the earlier pose's frame, as the sensor measures it. x_0 is held at its true
-//! value (it fixes the gauge), so the loop closure touches x_N alone and the
-//! Gauss–Newton normal matrix is block-tridiagonal: each step is an exact
-//! O(N) block-Cholesky solve, on any trajectory length.
+//! where h(a, b) = a⁻¹ b is the motion from a to b in a's axes, the quantity
+//! whose error the covariances describe, and ⊖ is the difference the labels are
+//! taken with ([`GraphPose::residual`]). The paper writes h as x_i − x_{i−1}; on a
+//! Lie group the difference has to be taken in the earlier pose's frame, as the
+//! sensor measures it. It is solved on two groups:
+//!
+//! - SE(2), planar poses (x, y, θ) and the planar errors (p = 3):
+//!   r = (t_h − t_z, θ_h − θ_z);
+//! - SE(3), [`Pose3`], and the 6-DoF errors of `--full-motion` (p = 6):
+//!   r = (t_h − t_z, log(R_zᵀ R_h)), the translation difference and the rotation
+//!   vector, minus the label e = (t_z − t_*, log(R_*ᵀ R_z)) when h is the truth.
+//!
+//! x_0 is held at its true value (it fixes the gauge), so the loop closure
+//! touches x_N alone and the Gauss–Newton normal matrix is block-tridiagonal:
+//! each step is an exact O(N) block-Cholesky solve, on any trajectory length.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Cholesky, Const, Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
 
 use crate::EvalError;
 use crate::baseline::Labelled;
 
 use dice_core::se2::wrap_angle;
-pub use dice_core::se2::{Pose2, dead_reckon, relative};
+pub use dice_core::se2::{Pose2, relative};
+
+/// A pose in space (world from body): the poses and motions of 6-DoF loops.
+pub type Pose3 = Isometry3<f64>;
+
+/// A pose group Eq. 17 is solved on, with D degrees of freedom: the motion
+/// between poses, dice's residual of a measured motion and its Jacobians, the
+/// retraction Gauss–Newton steps with, and the g2o types it is written as.
+pub trait GraphPose<const D: usize>: Copy + std::fmt::Debug {
+    /// What the covariances describe, for messages.
+    const MOTION: &'static str;
+    /// g2o's vertex and edge tags.
+    const G2O_VERTEX: &'static str;
+    /// See [`GraphPose::G2O_VERTEX`].
+    const G2O_EDGE: &'static str;
+    /// h(a, b) = a⁻¹ b, the motion from a to b in a's axes.
+    fn between(a: &Self, b: &Self) -> Self;
+    /// a · z, the pose reached by the motion z from a.
+    fn compose(a: &Self, z: &Self) -> Self;
+    /// r = h(a, b) ⊖ z in dice's convention (see the module docs).
+    fn residual(a: &Self, b: &Self, z: &Self) -> SVector<f64, D>;
+    /// ∂r/∂δ_a and ∂r/∂δ_b for the increments of [`GraphPose::retract`].
+    fn jacobians(a: &Self, b: &Self, z: &Self) -> (SMatrix<f64, D, D>, SMatrix<f64, D, D>);
+    /// x ⊞ δ.
+    fn retract(&self, step: &SVector<f64, D>) -> Self;
+    /// The position, metres ((x, y, 0) for a planar pose).
+    fn position(&self) -> Vector3<f64>;
+    /// The angle of the rotation from a to b, radians.
+    fn rotation_angle(a: &Self, b: &Self) -> f64;
+    /// The covariance of g2o's between-factor residual for a measurement z whose
+    /// error in dice's residual has covariance `r`.
+    fn between_factor_covariance(z: &Self, r: &SMatrix<f64, D, D>) -> SMatrix<f64, D, D>;
+    /// The pose's fields in a g2o line.
+    fn g2o_fields(x: &Self) -> String;
+}
+
+impl GraphPose<3> for Pose2 {
+    const MOTION: &'static str = "planar motion";
+    const G2O_VERTEX: &'static str = "VERTEX_SE2";
+    const G2O_EDGE: &'static str = "EDGE_SE2";
+
+    fn between(a: &Self, b: &Self) -> Self {
+        relative(a, b)
+    }
+
+    fn compose(a: &Self, z: &Self) -> Self {
+        dice_core::se2::compose(a, z)
+    }
+
+    fn residual(a: &Self, b: &Self, z: &Self) -> Vector3<f64> {
+        let h = relative(a, b);
+        Vector3::new(h[0] - z[0], h[1] - z[1], wrap_angle(h[2] - z[2]))
+    }
+
+    fn jacobians(a: &Self, b: &Self, _z: &Self) -> (Matrix3<f64>, Matrix3<f64>) {
+        let (s, c) = a[2].sin_cos();
+        let t = relative(a, b);
+        // ∂(Rᵀ(p_b − p_a))/∂θ_a = (t_y, −t_x); ∂/∂p_a = −Rᵀ, ∂/∂p_b = Rᵀ.
+        let ja = Matrix3::new(-c, -s, t[1], s, -c, -t[0], 0.0, 0.0, -1.0);
+        let jb = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
+        (ja, jb)
+    }
+
+    /// (x, y, θ) + δ, the angle wrapped.
+    fn retract(&self, d: &Vector3<f64>) -> Self {
+        [self[0] + d[0], self[1] + d[1], wrap_angle(self[2] + d[2])]
+    }
+
+    fn position(&self) -> Vector3<f64> {
+        Vector3::new(self[0], self[1], 0.0)
+    }
+
+    fn rotation_angle(a: &Self, b: &Self) -> f64 {
+        wrap_angle(b[2] - a[2]).abs()
+    }
+
+    /// g2o's EDGE_SE2 residual is toVector(z⁻¹ · h) = (R(θ_z)ᵀ (t_h − t_z), θ_h − θ_z),
+    /// exactly dice's residual with its translation turned into z's axes, J r with
+    /// J = diag(R(θ_z)ᵀ, 1); its covariance is J R Jᵀ, and both objectives are then
+    /// the same function of the poses. (GTSAM's Log(z⁻¹ · h) equals toVector to first
+    /// order in the residual.)
+    fn between_factor_covariance(z: &Self, r: &Matrix3<f64>) -> Matrix3<f64> {
+        let (sin, cos) = z[2].sin_cos();
+        let j = Matrix3::new(cos, sin, 0.0, -sin, cos, 0.0, 0.0, 0.0, 1.0);
+        j * r * j.transpose()
+    }
+
+    fn g2o_fields(x: &Self) -> String {
+        format!("{} {} {}", x[0], x[1], x[2])
+    }
+}
+
+/// J_r⁻¹(φ), the inverse right Jacobian of SO(3): log(Exp(φ) Exp(ε)) = φ + J_r⁻¹(φ) ε
+/// to first order, J_r⁻¹ = I + ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×², θ = ‖φ‖.
+fn right_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let theta = phi.norm();
+    let w = phi.cross_matrix();
+    let k = if theta < 1e-5 {
+        1.0 / 12.0 + theta * theta / 720.0
+    } else {
+        1.0 / (theta * theta) - (1.0 + theta.cos()) / (2.0 * theta * theta.sin())
+    };
+    Matrix3::identity() + 0.5 * w + k * w * w
+}
+
+/// [[a, b], [c, d]] of 3×3 blocks.
+fn blocks(a: Matrix3<f64>, b: Matrix3<f64>, c: Matrix3<f64>, d: Matrix3<f64>) -> SMatrix<f64, 6, 6> {
+    let mut m = SMatrix::<f64, 6, 6>::zeros();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&a);
+    m.fixed_view_mut::<3, 3>(0, 3).copy_from(&b);
+    m.fixed_view_mut::<3, 3>(3, 0).copy_from(&c);
+    m.fixed_view_mut::<3, 3>(3, 3).copy_from(&d);
+    m
+}
+
+fn split(v: &SVector<f64, 6>) -> (Vector3<f64>, Vector3<f64>) {
+    (v.fixed_rows::<3>(0).into_owned(), v.fixed_rows::<3>(3).into_owned())
+}
+
+impl GraphPose<6> for Pose3 {
+    const MOTION: &'static str = "6-DoF motion";
+    const G2O_VERTEX: &'static str = "VERTEX_SE3:QUAT";
+    const G2O_EDGE: &'static str = "EDGE_SE3:QUAT";
+
+    fn between(a: &Self, b: &Self) -> Self {
+        a.inverse() * b
+    }
+
+    fn compose(a: &Self, z: &Self) -> Self {
+        a * z
+    }
+
+    fn residual(a: &Self, b: &Self, z: &Self) -> SVector<f64, 6> {
+        let h = a.inverse() * b;
+        let t = h.translation.vector - z.translation.vector;
+        let r = (z.rotation.inverse() * h.rotation).scaled_axis();
+        SVector::<f64, 6>::new(t.x, t.y, t.z, r.x, r.y, r.z)
+    }
+
+    /// With the increments of [`GraphPose::retract`] (t ← t + R δt, R ← R Exp(δφ)):
+    /// t_h = R_aᵀ(t_b − t_a) moves by −δt_a + [t_h]× δφ_a + R_h δt_b, and
+    /// log(R_zᵀ R_h) by J_r⁻¹(r_R) (δφ_b − R_hᵀ δφ_a).
+    fn jacobians(a: &Self, b: &Self, z: &Self) -> (SMatrix<f64, 6, 6>, SMatrix<f64, 6, 6>) {
+        let h = a.inverse() * b;
+        let rh = h.rotation.to_rotation_matrix().into_inner();
+        let jinv = right_jacobian_inverse(&(z.rotation.inverse() * h.rotation).scaled_axis());
+        let zero = Matrix3::zeros();
+        let ja = blocks(-Matrix3::identity(), h.translation.vector.cross_matrix(), zero, -jinv * rh.transpose());
+        let jb = blocks(rh, zero, zero, jinv);
+        (ja, jb)
+    }
+
+    fn retract(&self, d: &SVector<f64, 6>) -> Self {
+        let (dt, dphi) = split(d);
+        let mut rotation = self.rotation * UnitQuaternion::from_scaled_axis(dphi);
+        rotation.renormalize();
+        Isometry3::from_parts(Translation3::from(self.translation.vector + self.rotation * dt), rotation)
+    }
+
+    fn position(&self) -> Vector3<f64> {
+        self.translation.vector
+    }
+
+    fn rotation_angle(a: &Self, b: &Self) -> f64 {
+        a.rotation.angle_to(&b.rotation)
+    }
+
+    /// g2o's EDGE_SE3:QUAT residual is (t_δ, q_δ.xyz) of δ = z⁻¹ · h, the quaternion
+    /// taken with w ≥ 0: t_δ = R_zᵀ (t_h − t_z), and q_δ.xyz = sin(θ/2)·axis =
+    /// ½ log(R_zᵀ R_h) to first order. So it is J r with J = diag(R_zᵀ, ½ I) to first
+    /// order in the rotation residual, of covariance J R Jᵀ.
+    fn between_factor_covariance(z: &Self, r: &SMatrix<f64, 6, 6>) -> SMatrix<f64, 6, 6> {
+        let zero = Matrix3::zeros();
+        let j = blocks(z.rotation.to_rotation_matrix().into_inner().transpose(), zero, zero, 0.5 * Matrix3::identity());
+        j * r * j.transpose()
+    }
+
+    fn g2o_fields(x: &Self) -> String {
+        let (t, q) = (x.translation.vector, x.rotation.quaternion());
+        format!("{} {} {} {} {} {} {}", t.x, t.y, t.z, q.i, q.j, q.k, q.w)
+    }
+}
+
+/// The poses x_0 … x_N reached by chaining `motions` from `start`: x_i = x_{i−1} · z_i.
+pub fn chain<P: GraphPose<D>, const D: usize>(start: &P, motions: &[P]) -> Vec<P> {
+    let mut poses = Vec::with_capacity(motions.len() + 1);
+    poses.push(*start);
+    for z in motions {
+        let next = P::compose(poses.last().expect("starts with one pose"), z);
+        poses.push(next);
+    }
+    poses
+}
 
 /// The loop closure s* from x_0 to x_N and its covariance S.
 #[derive(Clone, Debug)]
-pub struct LoopClosure {
+pub struct LoopClosure<P = Pose2, const D: usize = 3> {
     /// s*, the motion from the first pose to the last.
-    pub motion: Pose2,
+    pub motion: P,
     /// S.
-    pub covariance: Matrix3<f64>,
+    pub covariance: SMatrix<f64, D, D>,
 }
 
 /// Eq. 17's problem: x_0, the measured motions z_i with their covariances R_i,
 /// and an optional loop closure.
 #[derive(Clone, Debug)]
-pub struct PoseGraph {
+pub struct PoseGraph<P = Pose2, const D: usize = 3> {
     /// x_0, held fixed.
-    pub start: Pose2,
+    pub start: P,
     /// z_1 … z_N.
-    pub motions: Vec<Pose2>,
+    pub motions: Vec<P>,
     /// R_1 … R_N.
-    pub covariances: Vec<Matrix3<f64>>,
+    pub covariances: Vec<SMatrix<f64, D, D>>,
     /// s* and S; without it the optimum is the dead-reckoned chain.
-    pub closure: Option<LoopClosure>,
+    pub closure: Option<LoopClosure<P, D>>,
 }
+
+/// Eq. 17's problem on SE(3).
+pub type PoseGraph3 = PoseGraph<Pose3, 6>;
 
 /// What [`solve`] found.
 #[derive(Clone, Debug)]
-pub struct Solution {
+pub struct Solution<P = Pose2> {
     /// x_0 … x_N.
-    pub poses: Vec<Pose2>,
+    pub poses: Vec<P>,
     /// The value of Eq. 17 at `poses`.
     pub cost: f64,
     /// Gauss–Newton steps taken.
     pub iterations: usize,
 }
 
-/// J_a and J_b of r = h(a, b) − z with respect to a and b (3×3 each).
-fn jacobians(a: &Pose2, b: &Pose2) -> (Matrix3<f64>, Matrix3<f64>) {
-    let (s, c) = a[2].sin_cos();
-    let t = relative(a, b);
-    // ∂(Rᵀ(p_b − p_a))/∂θ_a = (t_y, −t_x); ∂/∂p_a = −Rᵀ, ∂/∂p_b = Rᵀ.
-    let ja = Matrix3::new(-c, -s, t[1], s, -c, -t[0], 0.0, 0.0, -1.0);
-    let jb = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
-    (ja, jb)
-}
-
-/// r = h(a, b) − z, the angle wrapped.
-fn residual(a: &Pose2, b: &Pose2, z: &Pose2) -> Vector3<f64> {
-    let h = relative(a, b);
-    Vector3::new(h[0] - z[0], h[1] - z[1], wrap_angle(h[2] - z[2]))
-}
-
 /// R⁻¹ by Cholesky, or an error naming the edge.
-fn information(r: &Matrix3<f64>, what: &str) -> Result<Matrix3<f64>, EvalError> {
+fn information<const D: usize>(r: &SMatrix<f64, D, D>, what: &str) -> Result<SMatrix<f64, D, D>, EvalError> {
     r.cholesky()
         .map(|c| c.inverse())
         .filter(|w| w.iter().all(|v| v.is_finite()))
@@ -79,10 +266,10 @@ fn information(r: &Matrix3<f64>, what: &str) -> Result<Matrix3<f64>, EvalError> 
 }
 
 /// The information matrices R_i⁻¹ of the motions and S⁻¹ of the closure, if any.
-type Information = (Vec<Matrix3<f64>>, Option<Matrix3<f64>>);
+type Information<const D: usize> = (Vec<SMatrix<f64, D, D>>, Option<SMatrix<f64, D, D>>);
 
-impl PoseGraph {
-    fn check(&self) -> Result<Information, EvalError> {
+impl<P: GraphPose<D>, const D: usize> PoseGraph<P, D> {
+    fn check(&self) -> Result<Information<D>, EvalError> {
         if self.motions.len() != self.covariances.len() {
             return Err(EvalError::Invalid(format!(
                 "{} motions but {} covariances",
@@ -101,51 +288,82 @@ impl PoseGraph {
     }
 
     /// The value of Eq. 17 at `poses` (x_0 … x_N).
-    pub fn cost(&self, poses: &[Pose2]) -> Result<f64, EvalError> {
+    pub fn cost(&self, poses: &[P]) -> Result<f64, EvalError> {
         let (w, ws) = self.check()?;
         Ok(self.cost_with(poses, &w, ws.as_ref()))
     }
 
-    fn cost_with(&self, poses: &[Pose2], w: &[Matrix3<f64>], ws: Option<&Matrix3<f64>>) -> f64 {
+    fn cost_with(&self, poses: &[P], w: &[SMatrix<f64, D, D>], ws: Option<&SMatrix<f64, D, D>>) -> f64 {
         let chain: f64 = self
             .motions
             .iter()
             .enumerate()
             .map(|(i, z)| {
-                let r = residual(&poses[i], &poses[i + 1], z);
+                let r = P::residual(&poses[i], &poses[i + 1], z);
                 (r.transpose() * w[i] * r)[0]
             })
             .sum();
         let closure = match (&self.closure, ws) {
             (Some(l), Some(ws)) => {
-                let r = residual(&poses[0], poses.last().expect("non-empty"), &l.motion);
+                let r = P::residual(&poses[0], poses.last().expect("non-empty"), &l.motion);
                 (r.transpose() * ws * r)[0]
             }
             _ => 0.0,
         };
         chain + closure
     }
+
+    /// The problem in g2o's text format: a vertex per pose of the dead-reckoned
+    /// chain (the initial values), one edge per motion and one for the loop closure
+    /// from x_0 to x_N, each with its measurement and the upper triangle of the
+    /// information (J R Jᵀ)⁻¹ of [`GraphPose::between_factor_covariance`], row by row,
+    /// and `FIX 0` last (g2o reads it anywhere; GTSAM's `readG2o` reads no edge after
+    /// it). `VERTEX_SE2`/`EDGE_SE2` on SE(2); `VERTEX_SE3:QUAT`/`EDGE_SE3:QUAT` (x y z
+    /// qx qy qz qw, the information in g2o's order: translation, then rotation) on SE(3).
+    pub fn to_g2o(&self) -> Result<String, EvalError> {
+        let mut out = String::new();
+        for (i, x) in chain(&self.start, &self.motions).iter().enumerate() {
+            out += &format!("{} {i} {}\n", P::G2O_VERTEX, P::g2o_fields(x));
+        }
+        let mut edge = |from: usize, to: usize, z: &P, r: &SMatrix<f64, D, D>| -> Result<(), EvalError> {
+            let info = P::between_factor_covariance(z, r).try_inverse().ok_or_else(|| {
+                EvalError::Invalid(format!("the covariance of the motion from pose {from} to {to} is singular"))
+            })?;
+            let upper: Vec<String> =
+                (0..D).flat_map(|a| (a..D).map(move |b| (a, b))).map(|(a, b)| info[(a, b)].to_string()).collect();
+            out += &format!("{} {from} {to} {} {}\n", P::G2O_EDGE, P::g2o_fields(z), upper.join(" "));
+            Ok(())
+        };
+        for (i, (z, r)) in self.motions.iter().zip(&self.covariances).enumerate() {
+            edge(i, i + 1, z, r)?;
+        }
+        if let Some(c) = &self.closure {
+            edge(0, self.motions.len(), &c.motion, &c.covariance)?;
+        }
+        out += "FIX 0\n";
+        Ok(out)
+    }
 }
 
 /// Solves Eq. 17 by Gauss–Newton from the dead-reckoned chain, with a halving
-/// line search on the cost; stops when a step changes no pose by more than
+/// line search on the cost; stops when a step changes no coordinate by more than
 /// 1e-12 (m or rad) or after 100 steps.
-pub fn solve(graph: &PoseGraph) -> Result<Solution, EvalError> {
+pub fn solve<P: GraphPose<D>, const D: usize>(graph: &PoseGraph<P, D>) -> Result<Solution<P>, EvalError> {
     let (w, ws) = graph.check()?;
     let n = graph.motions.len();
-    let mut poses = dead_reckon(&graph.start, &graph.motions);
+    let mut poses = chain(&graph.start, &graph.motions);
     let mut cost = graph.cost_with(&poses, &w, ws.as_ref());
     let mut iterations = 0;
     while iterations < 100 && n > 0 {
         iterations += 1;
         // Normal equations over x_1 … x_N: diagonal blocks a[k], upper blocks
         // c[k] = H_{k,k+1}, right-hand side −g (pose k + 1 is index k).
-        let mut a = vec![Matrix3::zeros(); n];
-        let mut c = vec![Matrix3::zeros(); n.saturating_sub(1)];
-        let mut g = vec![Vector3::zeros(); n];
+        let mut a = vec![SMatrix::<f64, D, D>::zeros(); n];
+        let mut c = vec![SMatrix::<f64, D, D>::zeros(); n.saturating_sub(1)];
+        let mut g = vec![SVector::<f64, D>::zeros(); n];
         for (i, z) in graph.motions.iter().enumerate() {
-            let r = residual(&poses[i], &poses[i + 1], z);
-            let (ja, jb) = jacobians(&poses[i], &poses[i + 1]);
+            let r = P::residual(&poses[i], &poses[i + 1], z);
+            let (ja, jb) = P::jacobians(&poses[i], &poses[i + 1], z);
             // Edge i + 1 joins pose i (index i − 1, fixed when i = 0) and pose i + 1 (index i).
             a[i] += jb.transpose() * w[i] * jb;
             g[i] += jb.transpose() * w[i] * r;
@@ -156,8 +374,8 @@ pub fn solve(graph: &PoseGraph) -> Result<Solution, EvalError> {
             }
         }
         if let (Some(l), Some(ws)) = (&graph.closure, &ws) {
-            let r = residual(&poses[0], &poses[n], &l.motion);
-            let (_, jb) = jacobians(&poses[0], &poses[n]);
+            let r = P::residual(&poses[0], &poses[n], &l.motion);
+            let (_, jb) = P::jacobians(&poses[0], &poses[n], &l.motion);
             a[n - 1] += jb.transpose() * ws * jb;
             g[n - 1] += jb.transpose() * ws * r;
         }
@@ -167,13 +385,8 @@ pub fn solve(graph: &PoseGraph) -> Result<Solution, EvalError> {
         // Halve the step until the cost does not rise (Gauss–Newton can overshoot far from the optimum).
         let mut t = 1.0;
         let accepted = loop {
-            let trial: Vec<Pose2> = std::iter::once(poses[0])
-                .chain(
-                    poses[1..]
-                        .iter()
-                        .zip(&step)
-                        .map(|(x, d)| [x[0] + t * d[0], x[1] + t * d[1], wrap_angle(x[2] + t * d[2])]),
-                )
+            let trial: Vec<P> = std::iter::once(poses[0])
+                .chain(poses[1..].iter().zip(&step).map(|(x, d)| x.retract(&(d * t))))
                 .collect();
             let trial_cost = graph.cost_with(&trial, &w, ws.as_ref());
             if trial_cost <= cost {
@@ -197,22 +410,26 @@ pub fn solve(graph: &PoseGraph) -> Result<Solution, EvalError> {
 /// Solves H x = b for a symmetric positive-definite block-tridiagonal H with
 /// diagonal blocks `a[k]` and upper blocks `c[k]` = H_{k,k+1}, by block
 /// Cholesky (block Thomas): D_0 = a_0, D_k = a_k − c_{k−1}ᵀ D_{k−1}⁻¹ c_{k−1}.
-fn solve_block_tridiagonal(a: &[Matrix3<f64>], c: &[Matrix3<f64>], b: &[Vector3<f64>]) -> Option<Vec<Vector3<f64>>> {
+fn solve_block_tridiagonal<const D: usize>(
+    a: &[SMatrix<f64, D, D>],
+    c: &[SMatrix<f64, D, D>],
+    b: &[SVector<f64, D>],
+) -> Option<Vec<SVector<f64, D>>> {
     let n = a.len();
-    let mut d = Vec::with_capacity(n);
+    let mut d: Vec<Cholesky<f64, Const<D>>> = Vec::with_capacity(n);
     let mut y = Vec::with_capacity(n);
     for k in 0..n {
         let (dk, yk) = if k == 0 {
             (a[0], b[0])
         } else {
-            let prev: &nalgebra::Cholesky<f64, nalgebra::U3> = &d[k - 1];
+            let prev = &d[k - 1];
             let l = prev.solve(&c[k - 1]); // D_{k−1}⁻¹ c_{k−1}
             (a[k] - c[k - 1].transpose() * l, b[k] - c[k - 1].transpose() * prev.solve(&y[k - 1]))
         };
         d.push(dk.cholesky()?);
         y.push(yk);
     }
-    let mut x = vec![Vector3::zeros(); n];
+    let mut x = vec![SVector::<f64, D>::zeros(); n];
     for k in (0..n).rev() {
         let rhs = if k + 1 < n { y[k] - c[k] * x[k + 1] } else { y[k] };
         x[k] = d[k].solve(&rhs);
@@ -232,14 +449,18 @@ pub struct TrajectoryErrors {
     pub ape_rmse: f64,
     /// Largest ‖p_i − p*_i‖, metres.
     pub ape_max: f64,
-    /// Mean |wrap(θ_i − θ*_i)|, radians.
+    /// Mean angle of the rotation between each pose and the truth's, radians (the
+    /// yaw's |wrap(θ_i − θ*_i)| for planar poses).
     pub rotation_mean: f64,
     /// Poses compared (N).
     pub n: usize,
 }
 
 /// APE and rotation error of `estimate` against `truth` (x_0 … x_N each).
-pub fn absolute_errors(estimate: &[Pose2], truth: &[Pose2]) -> Result<TrajectoryErrors, EvalError> {
+pub fn absolute_errors<P: GraphPose<D>, const D: usize>(
+    estimate: &[P],
+    truth: &[P],
+) -> Result<TrajectoryErrors, EvalError> {
     if estimate.len() != truth.len() || estimate.len() < 2 {
         return Err(EvalError::Invalid(format!(
             "cannot compare a trajectory of {} poses with one of {}",
@@ -247,7 +468,8 @@ pub fn absolute_errors(estimate: &[Pose2], truth: &[Pose2]) -> Result<Trajectory
             truth.len()
         )));
     }
-    let d: Vec<f64> = estimate[1..].iter().zip(&truth[1..]).map(|(e, t)| (e[0] - t[0]).hypot(e[1] - t[1])).collect();
+    let d: Vec<f64> =
+        estimate[1..].iter().zip(&truth[1..]).map(|(e, t)| (e.position() - t.position()).norm()).collect();
     let n = d.len() as f64;
     let mean = d.iter().sum::<f64>() / n;
     let var = if d.len() > 1 { d.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
@@ -256,81 +478,37 @@ pub fn absolute_errors(estimate: &[Pose2], truth: &[Pose2]) -> Result<Trajectory
         ape_standard_error: (var / n).sqrt(),
         ape_rmse: (d.iter().map(|v| v * v).sum::<f64>() / n).sqrt(),
         ape_max: d.iter().copied().fold(0.0, f64::max),
-        rotation_mean: estimate[1..].iter().zip(&truth[1..]).map(|(e, t)| wrap_angle(e[2] - t[2]).abs()).sum::<f64>()
-            / n,
+        rotation_mean: estimate[1..].iter().zip(&truth[1..]).map(|(e, t)| P::rotation_angle(t, e)).sum::<f64>() / n,
         n: d.len(),
     })
 }
 
 /// One method's loop-closed trajectory and its errors against the truth.
 #[derive(Clone, Debug)]
-pub struct ClosedLoop {
+pub struct ClosedLoop<P = Pose2, const D: usize = 3> {
     /// The method's label (`odometry` for the dead-reckoned chain).
     pub method: String,
     /// The problem solved (none for the dead-reckoned chain).
-    pub graph: Option<PoseGraph>,
+    pub graph: Option<PoseGraph<P, D>>,
     /// x_0 … x_N.
-    pub poses: Vec<Pose2>,
+    pub poses: Vec<P>,
     /// Their errors against the truth.
     pub errors: TrajectoryErrors,
     /// Gauss–Newton steps (0 for the dead-reckoned odometry).
     pub iterations: usize,
 }
 
-/// The covariance of g2o's and GTSAM's between-factor residual for a measurement z
-/// whose error in dice's residual h − z has covariance `r`. g2o's EDGE_SE2 residual is
-/// toVector(z⁻¹ · h) = (R(θ_z)ᵀ (t_h − t_z), θ_h − θ_z), exactly dice's residual with
-/// its translation turned into z's axes, J (h − z) with J = diag(R(θ_z)ᵀ, 1); its
-/// covariance is J R Jᵀ, and both objectives are then the same function of the
-/// poses. (GTSAM's Log(z⁻¹ · h) equals toVector to first order in the residual.)
-pub fn between_factor_covariance(z: &Pose2, r: &Matrix3<f64>) -> Matrix3<f64> {
-    let (sin, cos) = z[2].sin_cos();
-    let j = Matrix3::new(cos, sin, 0.0, -sin, cos, 0.0, 0.0, 0.0, 1.0);
-    j * r * j.transpose()
-}
-
-impl PoseGraph {
-    /// The problem in g2o's text format: `VERTEX_SE2` of the dead-reckoned chain
-    /// (the initial values), one `EDGE_SE2` per motion and one for the loop closure
-    /// from x_0 to x_N, each with its measurement and the upper triangle of the
-    /// information (J R Jᵀ)⁻¹ of [`between_factor_covariance`], row by row, and
-    /// `FIX 0` last (g2o reads it anywhere; GTSAM's `readG2o` reads no edge after it).
-    pub fn to_g2o(&self) -> Result<String, EvalError> {
-        let chain = dead_reckon(&self.start, &self.motions);
-        let mut out = String::new();
-        for (i, x) in chain.iter().enumerate() {
-            out += &format!("VERTEX_SE2 {i} {} {} {}\n", x[0], x[1], x[2]);
-        }
-        let mut edge = |from: usize, to: usize, z: &Pose2, r: &Matrix3<f64>| -> Result<(), EvalError> {
-            let info = between_factor_covariance(z, r).try_inverse().ok_or_else(|| {
-                EvalError::Invalid(format!("the covariance of the motion from pose {from} to {to} is singular"))
-            })?;
-            let upper = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)].map(|(a, b)| info[(a, b)].to_string());
-            out += &format!("EDGE_SE2 {from} {to} {} {} {} {}\n", z[0], z[1], z[2], upper.join(" "));
-            Ok(())
-        };
-        for (i, (z, r)) in self.motions.iter().zip(&self.covariances).enumerate() {
-            edge(i, i + 1, z, r)?;
-        }
-        if let Some(c) = &self.closure {
-            edge(0, self.motions.len(), &c.motion, &c.covariance)?;
-        }
-        out += "FIX 0\n";
-        Ok(out)
-    }
-}
-
-/// The experiment of Sec. V-F on one sequence: the odometry z_i = estimate_{i−1} ⊖
-/// estimate_i, closed onto s* = truth_0 ⊖ truth_N with the covariance
-/// S = diag(σ_x², σ_y², σ_θ²) of `closure_sigma` (Eq. 17) once with each method's
+/// The experiment of Sec. V-F on one sequence: the odometry z_i = estimate_{i−1}⁻¹
+/// estimate_i, closed onto s* = truth_0⁻¹ truth_N with the covariance S =
+/// diag(σ_1², …, σ_D²) of `closure_sigma` (Eq. 17) once with each method's
 /// covariances `(label, R_i)`, x_0 held at the truth. The first result is the
 /// dead-reckoned odometry, then one per method.
-pub fn close_loops(
-    truth: &[Pose2],
-    estimate: &[Pose2],
-    closure_sigma: [f64; 3],
+pub fn close_loops<P: GraphPose<D>, const D: usize>(
+    truth: &[P],
+    estimate: &[P],
+    closure_sigma: [f64; D],
     methods: &[Labelled],
-) -> Result<(LoopClosure, Vec<ClosedLoop>), EvalError> {
+) -> Result<(LoopClosure<P, D>, Vec<ClosedLoop<P, D>>), EvalError> {
     if truth.len() != estimate.len() || truth.len() < 2 {
         return Err(EvalError::Invalid(format!(
             "a loop closure needs two or more poses of the truth and the estimate each ({} and {})",
@@ -338,16 +516,17 @@ pub fn close_loops(
             estimate.len()
         )));
     }
-    let motions: Vec<Pose2> = estimate.windows(2).map(|w| relative(&w[0], &w[1])).collect();
+    let motions: Vec<P> = estimate.windows(2).map(|w| P::between(&w[0], &w[1])).collect();
     let (start, last) = (truth[0], truth[truth.len() - 1]);
     if !closure_sigma.iter().all(|s| *s > 0.0) {
         return Err(EvalError::Invalid(format!(
             "the loop closure's deviations must be positive, not {closure_sigma:?}"
         )));
     }
-    let covariance = Matrix3::from_diagonal(&Vector3::from_iterator(closure_sigma.iter().map(|s| s * s)));
-    let closure = LoopClosure { motion: relative(&start, &last), covariance };
-    let odometry = dead_reckon(&start, &motions);
+    let covariance =
+        SMatrix::<f64, D, D>::from_diagonal(&SVector::<f64, D>::from_iterator(closure_sigma.iter().map(|s| s * s)));
+    let closure = LoopClosure { motion: P::between(&start, &last), covariance };
+    let odometry = chain(&start, &motions);
     let mut out = vec![ClosedLoop {
         method: "odometry".into(),
         graph: None,
@@ -356,13 +535,13 @@ pub fn close_loops(
         iterations: 0,
     }];
     for (method, rs) in methods {
-        if rs.iter().any(|r| r.shape() != (3, 3)) {
-            return Err(EvalError::Invalid(format!("the {method} covariances are not 3×3 (planar motion)")));
+        if rs.iter().any(|r| r.shape() != (D, D)) {
+            return Err(EvalError::Invalid(format!("the {method} covariances are not {D}×{D} ({})", P::MOTION)));
         }
         let graph = PoseGraph {
             start,
             motions: motions.clone(),
-            covariances: rs.iter().map(|r| Matrix3::from_iterator(r.iter().copied())).collect(),
+            covariances: rs.iter().map(|r| SMatrix::<f64, D, D>::from_iterator(r.iter().copied())).collect(),
             closure: Some(closure.clone()),
         };
         let solution = solve(&graph)
@@ -409,7 +588,7 @@ mod tests {
             let dice = Vector3::new(h[0] - z[0], h[1] - z[1], wrap_angle(h[2] - z[2]));
             let l = Matrix3::new(0.3, 0.0, 0.0, 0.1, 0.2, 0.0, -0.05, 0.02, 0.1);
             let r = l * l.transpose();
-            let turned = between_factor_covariance(&z, &r);
+            let turned = Pose2::between_factor_covariance(&z, &r);
             let (d1, d2) =
                 (dice.dot(&(r.try_inverse().unwrap() * dice)), g2o.dot(&(turned.try_inverse().unwrap() * g2o)));
             assert!((d1 - d2).abs() < 1e-9 * d1.max(1.0), "{d1} vs {d2}");
@@ -419,7 +598,7 @@ mod tests {
     #[test]
     fn jacobians_match_finite_differences() {
         let (a, b) = ([0.4, -0.2, 1.1], [1.0, 0.7, -2.8]);
-        let (ja, jb) = jacobians(&a, &b);
+        let (ja, jb) = Pose2::jacobians(&a, &b, &[0.0; 3]);
         let h = 1e-6;
         for k in 0..3 {
             let mut ap = a;
@@ -431,8 +610,8 @@ mod tests {
             let mut bm = b;
             bm[k] -= h;
             let z = [0.0; 3];
-            let da = (residual(&ap, &b, &z) - residual(&am, &b, &z)) / (2.0 * h);
-            let db = (residual(&a, &bp, &z) - residual(&a, &bm, &z)) / (2.0 * h);
+            let da = (Pose2::residual(&ap, &b, &z) - Pose2::residual(&am, &b, &z)) / (2.0 * h);
+            let db = (Pose2::residual(&a, &bp, &z) - Pose2::residual(&a, &bm, &z)) / (2.0 * h);
             assert!((da - ja.column(k)).amax() < 1e-8, "∂/∂a_{k}: {da} vs {}", ja.column(k));
             assert!((db - jb.column(k)).amax() < 1e-8, "∂/∂b_{k}: {db} vs {}", jb.column(k));
         }
@@ -515,7 +694,7 @@ mod tests {
         }
         // The tight loop closure pulls the last pose onto the truth, far from where dead reckoning ends.
         let last = sol.poses.last().unwrap();
-        let open = *dead_reckon(&graph.start, &graph.motions).last().unwrap();
+        let open = *chain(&graph.start, &graph.motions).last().unwrap();
         assert!((last[0] - truth[40][0]).hypot(last[1] - truth[40][1]) < 1e-3);
         assert!((open[0] - truth[40][0]).hypot(open[1] - truth[40][1]) > 1e-2);
     }
@@ -525,7 +704,7 @@ mod tests {
         let (mut graph, _) = noisy_loop(30, 2);
         graph.closure = None;
         let sol = solve(&graph).unwrap();
-        let chain = dead_reckon(&graph.start, &graph.motions);
+        let chain = chain(&graph.start, &graph.motions);
         assert!(sol.cost < 1e-20);
         for (a, b) in sol.poses.iter().zip(&chain) {
             assert!((0..3).all(|k| (a[k] - b[k]).abs() < 1e-12), "{a:?} vs {b:?}");
@@ -579,5 +758,202 @@ mod tests {
         assert!((e.ape_standard_error - (0.005_f64 / 2.0).sqrt()).abs() < 1e-12);
         assert!((e.ape_rmse - (0.125_f64).sqrt()).abs() < 1e-12);
         assert!((e.rotation_mean - 0.15).abs() < 1e-12 && (e.ape_max - 0.4).abs() < 1e-12);
+    }
+    /// A random pose in space: a position in the cube of side 4 m, any rotation.
+    fn random_pose3(rng: &mut ChaCha8Rng) -> Pose3 {
+        let mut v = || rng.random_range(-2.0..2.0);
+        Pose3::new(Vector3::new(v(), v(), v()), Vector3::new(v(), v(), v()) * 0.8)
+    }
+
+    /// A random 6×6 covariance, L Lᵀ with L lower-triangular of diagonal `scale`-sized.
+    fn random_covariance6(rng: &mut ChaCha8Rng, scale: f64) -> SMatrix<f64, 6, 6> {
+        let mut l = SMatrix::<f64, 6, 6>::zeros();
+        for i in 0..6 {
+            for j in 0..i {
+                l[(i, j)] = rng.random_range(-0.3..0.3) * scale;
+            }
+            l[(i, i)] = rng.random_range(0.5..1.5) * scale;
+        }
+        l * l.transpose()
+    }
+
+    #[test]
+    fn se3_jacobians_match_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..20 {
+            // z far from h, so the inverse right Jacobian of a large rotation residual is tested too.
+            let (a, b, z) = (random_pose3(&mut rng), random_pose3(&mut rng), random_pose3(&mut rng));
+            let (ja, jb) = Pose3::jacobians(&a, &b, &z);
+            let h = 1e-6;
+            for k in 0..6 {
+                let e = SVector::<f64, 6>::from_fn(|i, _| if i == k { h } else { 0.0 });
+                let da =
+                    (Pose3::residual(&a.retract(&e), &b, &z) - Pose3::residual(&a.retract(&-e), &b, &z)) / (2.0 * h);
+                let db =
+                    (Pose3::residual(&a, &b.retract(&e), &z) - Pose3::residual(&a, &b.retract(&-e), &z)) / (2.0 * h);
+                assert!((da - ja.column(k)).amax() < 1e-6, "∂/∂a_{k}: {da} vs {}", ja.column(k));
+                assert!((db - jb.column(k)).amax() < 1e-6, "∂/∂b_{k}: {db} vs {}", jb.column(k));
+            }
+        }
+    }
+
+    /// g2o's EDGE_SE3:QUAT residual by 4×4 homogeneous matrices: (t, q.xyz) of z⁻¹ a⁻¹ b, w ≥ 0.
+    fn g2o_se3_residual(a: &Pose3, b: &Pose3, z: &Pose3) -> SVector<f64, 6> {
+        let m =
+            z.to_homogeneous().try_inverse().unwrap() * a.to_homogeneous().try_inverse().unwrap() * b.to_homogeneous();
+        let q = UnitQuaternion::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+        let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+        SVector::<f64, 6>::new(m[(0, 3)], m[(1, 3)], m[(2, 3)], s * q.i, s * q.j, s * q.k)
+    }
+
+    #[test]
+    fn the_se3_between_factor_objective_is_dices_near_the_measurement() {
+        // For poses whose motion is within a few hundredths of z, g2o's χ² under the turned
+        // covariance equals dice's Mahalanobis distance up to sin(θ/2)/(θ/2) − 1 = O(θ²).
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        for _ in 0..50 {
+            let (a, z) = (random_pose3(&mut rng), random_pose3(&mut rng));
+            let mut small = || rng.random_range(-0.03..0.03);
+            let wobble = Pose3::new(Vector3::new(small(), small(), small()), Vector3::new(small(), small(), small()));
+            let b = a * z * wobble;
+            let r = random_covariance6(&mut rng, 0.01);
+            let dice = Pose3::residual(&a, &b, &z);
+            let g2o = g2o_se3_residual(&a, &b, &z);
+            let turned = Pose3::between_factor_covariance(&z, &r);
+            let d1 = dice.dot(&(r.try_inverse().unwrap() * dice));
+            let d2 = g2o.dot(&(turned.try_inverse().unwrap() * g2o));
+            assert!((d1 - d2).abs() < 1e-3 * d1, "{d1} vs {d2}");
+        }
+    }
+
+    /// A planar pose as a pose in space: (x, y, 0), the yaw about z.
+    fn embed(p: &Pose2) -> Pose3 {
+        Pose3::new(Vector3::new(p[0], p[1], 0.0), Vector3::new(0.0, 0.0, p[2]))
+    }
+
+    /// A planar covariance in the 6-DoF order (x, y, z, rx, ry, rz), `out` on z, rx and ry.
+    fn embed_covariance(r: &Matrix3<f64>, out: f64) -> SMatrix<f64, 6, 6> {
+        let index = [0, 1, 5];
+        let mut m = SMatrix::<f64, 6, 6>::from_diagonal_element(out);
+        for i in 0..3 {
+            for j in 0..3 {
+                m[(index[i], index[j])] = r[(i, j)];
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn a_planar_loop_solved_on_se3_is_the_se2_solution() {
+        let (graph, _) = noisy_loop(40, 1);
+        let planar = solve(&graph).unwrap();
+        let spatial = solve(&PoseGraph3 {
+            start: embed(&graph.start),
+            motions: graph.motions.iter().map(embed).collect(),
+            covariances: graph.covariances.iter().map(|r| embed_covariance(r, 1e-4)).collect(),
+            closure: graph
+                .closure
+                .as_ref()
+                .map(|l| LoopClosure { motion: embed(&l.motion), covariance: embed_covariance(&l.covariance, 1e-8) }),
+        })
+        .unwrap();
+        assert!((planar.cost - spatial.cost).abs() < 1e-9 * planar.cost, "{} vs {}", planar.cost, spatial.cost);
+        for (p, s) in planar.poses.iter().zip(&spatial.poses) {
+            assert!((s.translation.vector - Vector3::new(p[0], p[1], 0.0)).amax() < 1e-9, "{p:?} vs {s}");
+            assert!(s.rotation.angle_to(&embed(p).rotation) < 1e-9, "{p:?} vs {s}");
+        }
+    }
+
+    /// A helix through space with a tilting camera, its noisy 6-DoF motions and random covariances.
+    fn noisy_loop3(n: usize, seed: u64) -> (PoseGraph3, Vec<Pose3>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let truth: Vec<Pose3> = (0..=n)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / n as f64;
+                Pose3::new(
+                    Vector3::new(a.cos(), 0.7 * a.sin(), 0.3 * (2.0 * a).sin()),
+                    Vector3::new(0.2 * a.sin(), 0.1 * a.cos(), a + 1.5),
+                )
+            })
+            .collect();
+        let mut covariances = Vec::new();
+        let motions = truth
+            .windows(2)
+            .map(|w| {
+                let s = rng.random_range(0.002..0.02);
+                let r = random_covariance6(&mut rng, s);
+                covariances.push(r);
+                // An error drawn from R: L ε.
+                let e = r.cholesky().unwrap().l() * SVector::<f64, 6>::from_fn(|_, _| rng.random_range(-1.7..1.7));
+                Pose3::between(&w[0], &w[1]).retract(&e)
+            })
+            .collect();
+        let closure = Some(LoopClosure {
+            motion: Pose3::between(&truth[0], &truth[n]),
+            covariance: SMatrix::<f64, 6, 6>::from_diagonal_element(1e-8),
+        });
+        (PoseGraph3 { start: truth[0], motions, covariances, closure }, truth)
+    }
+
+    #[test]
+    fn the_se3_solution_is_a_stationary_point_of_eq_17() {
+        let (graph, truth) = noisy_loop3(40, 2);
+        let sol = solve(&graph).unwrap();
+        let h = 1e-7;
+        for i in 1..sol.poses.len() {
+            for k in 0..6 {
+                let e = SVector::<f64, 6>::from_fn(|j, _| if j == k { h } else { 0.0 });
+                let mut p = sol.poses.clone();
+                p[i] = sol.poses[i].retract(&e);
+                let up = graph.cost(&p).unwrap();
+                p[i] = sol.poses[i].retract(&-e);
+                let down = graph.cost(&p).unwrap();
+                let grad = (up - down) / (2.0 * h);
+                let curvature = (up + down - 2.0 * sol.cost) / (h * h);
+                assert!(
+                    grad.abs() < 1e-4 * curvature.abs().max(1.0),
+                    "pose {i} coordinate {k}: gradient {grad}, curvature {curvature}"
+                );
+            }
+        }
+        let (last, open) = (sol.poses[40], *chain(&graph.start, &graph.motions).last().unwrap());
+        assert!((last.translation.vector - truth[40].translation.vector).norm() < 1e-3);
+        assert!((open.translation.vector - truth[40].translation.vector).norm() > 1e-2);
+    }
+
+    #[test]
+    fn the_se3_g2o_file_scores_the_solution_at_dices_cost() {
+        // Read back the file's edges (measurement and information) and evaluate g2o's own
+        // objective Σ e_gᵀ Ω e_g at dice's optimum: it is Eq. 17's value there, to the
+        // first-order conversion of the rotation residual.
+        let (graph, _) = noisy_loop3(30, 3);
+        let sol = solve(&graph).unwrap();
+        let text = graph.to_g2o().unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.iter().filter(|l| l.starts_with("VERTEX_SE3:QUAT ")).count(), 31);
+        assert_eq!(lines.last(), Some(&"FIX 0"));
+        let mut chi2 = 0.0;
+        let mut edges = 0;
+        for line in lines.iter().filter(|l| l.starts_with("EDGE_SE3:QUAT ")) {
+            let f: Vec<f64> = line.split_whitespace().skip(1).map(|v| v.parse().unwrap()).collect();
+            assert_eq!(f.len(), 2 + 7 + 21, "{line}");
+            let (from, to) = (f[0] as usize, f[1] as usize);
+            let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(f[8], f[5], f[6], f[7]));
+            let z = Pose3::from_parts(Translation3::new(f[2], f[3], f[4]), q);
+            let mut omega = SMatrix::<f64, 6, 6>::zeros();
+            let mut k = 9;
+            for i in 0..6 {
+                for j in i..6 {
+                    omega[(i, j)] = f[k];
+                    omega[(j, i)] = f[k];
+                    k += 1;
+                }
+            }
+            let e = g2o_se3_residual(&sol.poses[from], &sol.poses[to], &z);
+            chi2 += e.dot(&(omega * e));
+            edges += 1;
+        }
+        assert_eq!(edges, 31);
+        assert!((chi2 - sol.cost).abs() < 1e-3 * sol.cost, "g2o's χ² {chi2} vs Eq. 17's {}", sol.cost);
     }
 }

@@ -7,8 +7,10 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use dice_data::tum::{MotionError, TRAJECTORY_HEADER, TumOptions, planar_pose_line, read_planar_track};
-use dice_eval::trajectory::{ClosedLoop, Pose2, TrajectoryErrors, close_loops};
+use dice_data::tum::{MotionError, TRAJECTORY_HEADER, Track, TumOptions, planar_pose_line, pose_line};
+use dice_eval::baseline::Method;
+use dice_eval::trajectory::{ClosedLoop, GraphPose, Pose2, Pose3, TrajectoryErrors, close_loops};
+use dice_train::Predictor;
 use serde::Serialize;
 
 use crate::cli::{Compute, Trajectory};
@@ -26,11 +28,45 @@ struct Row<'a> {
 struct Report<'a> {
     model: String,
     data: String,
-    /// s*, the true motion from the first frame to the last.
-    closure: Pose2,
+    /// s*, the true motion from the first frame to the last: (x, y, yaw), or with
+    /// --full-motion (x, y, z, qx, qy, qz, qw).
+    closure: Vec<f64>,
     closure_sigma: f64,
     closure_sigma_yaw: f64,
     methods: Vec<Row<'a>>,
+}
+
+/// What the command writes of a pose: its TUM line, its fields in the report, and
+/// where it is drawn.
+trait WrittenPose {
+    fn tum_line(&self, t: f64) -> String;
+    fn fields(&self) -> Vec<f64>;
+    fn xy(&self) -> (f64, f64);
+}
+
+impl WrittenPose for Pose2 {
+    fn tum_line(&self, t: f64) -> String {
+        planar_pose_line(t, self[0], self[1], self[2])
+    }
+    fn fields(&self) -> Vec<f64> {
+        self.to_vec()
+    }
+    fn xy(&self) -> (f64, f64) {
+        (self[0], self[1])
+    }
+}
+
+impl WrittenPose for Pose3 {
+    fn tum_line(&self, t: f64) -> String {
+        pose_line(t, self)
+    }
+    fn fields(&self) -> Vec<f64> {
+        let (v, q) = (self.translation.vector, self.rotation.quaternion());
+        vec![v.x, v.y, v.z, q.i, q.j, q.k, q.w]
+    }
+    fn xy(&self) -> (f64, f64) {
+        (self.translation.x, self.translation.y)
+    }
 }
 
 pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
@@ -48,14 +84,30 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     }
     let options = TumOptions {
         max_difference: args.max_time_difference,
-        motion: MotionError::Planar,
+        motion: if args.full_motion { MotionError::Full } else { MotionError::Planar },
         estimate: args.estimate.clone(),
         mount: args.camera_mount.map(Into::into),
     };
-    let track = read_planar_track(sequence, &options)?;
+    let (s, r) = (args.closure_sigma, args.closure_sigma_yaw);
+    if args.full_motion {
+        let track = dice_data::tum::read_full_track(sequence, &options)?;
+        close_and_report(&args, &predictor, &methods, track, [s, s, s, r, r, r])
+    } else {
+        let track = dice_data::tum::read_planar_track(sequence, &options)?;
+        close_and_report(&args, &predictor, &methods, track, [s, s, r])
+    }
+}
+
+/// Closes the loop of `track` with each method's covariances and writes what was asked.
+fn close_and_report<P: GraphPose<D> + WrittenPose, const D: usize>(
+    args: &Trajectory,
+    predictor: &Predictor,
+    methods: &[Method],
+    track: Track<P>,
+    sigma: [f64; D],
+) -> Result<()> {
     predictor.check_dimension(&track.data)?;
-    let covs = predictor.method_covariances(&track.data, &methods, args.scoring.run.batch_size)?;
-    let sigma = [args.closure_sigma, args.closure_sigma, args.closure_sigma_yaw];
+    let covs = predictor.method_covariances(&track.data, methods, args.scoring.run.batch_size)?;
     let (closure, loops) = close_loops(&track.truth, &track.estimate, sigma, &covs)?;
 
     if let Some(dir) = &args.out {
@@ -65,7 +117,7 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
         write_g2o(dir, &loops)?;
     }
     if let Some(path) = &args.plot {
-        let xy = |poses: &[Pose2]| poses.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
+        let xy = |poses: &[P]| poses.iter().map(WrittenPose::xy).collect::<Vec<_>>();
         let series: Vec<(String, Vec<(f64, f64)>)> = loops.iter().map(|l| (l.method.clone(), xy(&l.poses))).collect();
         let title = format!("Loop-closed trajectories, {}", args.scoring.data.display());
         dice_plot::trajectories(path, &title, &xy(&track.truth), &series)?;
@@ -76,14 +128,14 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
         let report = Report {
             model: predictor.run().path.display().to_string(),
             data: track.data.source.display().to_string(),
-            closure: closure.motion,
+            closure: closure.motion.fields(),
             closure_sigma: args.closure_sigma,
             closure_sigma_yaw: args.closure_sigma_yaw,
             methods: rows,
         };
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", table(&rows));
+        print!("{}", table(&rows, if D == 3 { "yaw (deg)" } else { "rot (deg)" }));
         println!(
             "(APE: position error of each of the {} poses after frame 0, which is held at the truth; odometry: dead-reckoned, no loop closure)",
             rows[0].errors.n
@@ -93,11 +145,11 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
 }
 
 /// The comparison table: one row per method.
-fn table(rows: &[Row]) -> String {
+fn table(rows: &[Row], rotation: &str) -> String {
     let width = rows.iter().map(|r| r.method.len()).max().unwrap_or(8).max(8);
     let mut out = format!(
         "{:<width$} {:>12} {:>10} {:>10} {:>10} {:>10} {:>6}\n",
-        "method", "APE mean (m)", "± s.e.", "RMSE", "max", "yaw (deg)", "steps"
+        "method", "APE mean (m)", "± s.e.", "RMSE", "max", rotation, "steps"
     );
     for r in rows {
         let e = r.errors;
@@ -115,17 +167,22 @@ fn table(rows: &[Row]) -> String {
     out
 }
 
-/// Each trajectory as a TUM file `DIR/NAME.txt` (planar poses, the yaw as a rotation
-/// about z), and the truth as `DIR/groundtruth.txt` at the stamps of frames 1 … N,
+/// Each trajectory as a TUM file `DIR/NAME.txt` (planar poses with the yaw as a rotation
+/// about z, or the poses in space), and the truth as `DIR/groundtruth.txt` at the stamps of frames 1 … N,
 /// without frame 0, which every method holds at the truth: `evo_ape`, which pairs
 /// poses by stamp, then scores the N poses dice's APE scores. Written atomically.
-fn write_tum(dir: &Path, timestamps: &[f64], truth: &[Pose2], loops: &[ClosedLoop]) -> Result<()> {
+fn write_tum<P: WrittenPose, const D: usize>(
+    dir: &Path,
+    timestamps: &[f64],
+    truth: &[P],
+    loops: &[ClosedLoop<P, D>],
+) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let names = distinct_file_names(loops.iter().map(|l| l.method.as_str()));
-    let write = |name: &str, stamps: &[f64], poses: &[Pose2]| -> Result<()> {
+    let write = |name: &str, stamps: &[f64], poses: &[P]| -> Result<()> {
         let mut text = String::from(TRAJECTORY_HEADER);
         for (&t, p) in stamps.iter().zip(poses) {
-            text += &planar_pose_line(t, p[0], p[1], p[2]);
+            text += &p.tum_line(t);
         }
         let path = dir.join(format!("{name}.txt"));
         dice_data::atomic::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
@@ -137,7 +194,7 @@ fn write_tum(dir: &Path, timestamps: &[f64], truth: &[Pose2], loops: &[ClosedLoo
 }
 
 /// Each method's pose graph as `DIR/NAME.g2o`, with the names of [`write_tum`], written atomically.
-fn write_g2o(dir: &Path, loops: &[ClosedLoop]) -> Result<()> {
+fn write_g2o<P: GraphPose<D>, const D: usize>(dir: &Path, loops: &[ClosedLoop<P, D>]) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let names = distinct_file_names(loops.iter().map(|l| l.method.as_str()));
     for (l, name) in loops.iter().zip(names) {
