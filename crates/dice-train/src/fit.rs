@@ -145,6 +145,36 @@ fn mirrored(batch: Batch, m: &MirrorSigns, draw: u64) -> (Tensor<4>, Tensor<2>) 
     (images, errors * signs)
 }
 
+/// Batches whose losses are read back to the host at once. Each read waits for the
+/// device to finish, so reading one per batch would stall a GPU between batches;
+/// the losses stay on the device, one scalar each, until they are read together.
+const LOSS_READBACK_BATCHES: usize = 32;
+
+/// Reads the batch losses in `pending` (each with its batch's size), the last of
+/// them batch `last` of the epoch, in one transfer; reports each, and returns
+/// their size-weighted sum, or the first that is not finite as an error.
+fn read_back_losses(
+    pending: &mut Vec<(Tensor<1>, usize)>,
+    epoch: usize,
+    last: usize,
+    on: &mut dyn FnMut(Event),
+) -> Result<f64, TrainError> {
+    let sizes: Vec<usize> = pending.iter().map(|(_, size)| *size).collect();
+    let losses = Tensor::cat(pending.drain(..).map(|(loss, _)| loss).collect(), 0);
+    let values = losses.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 losses");
+    let first = last + 1 - values.len();
+    let mut sum = 0.0;
+    for (k, (&value, size)) in values.iter().zip(sizes).enumerate() {
+        let value = value as f64;
+        if !value.is_finite() {
+            return Err(TrainError::NonFinite { epoch, batch: first + k, loss: value });
+        }
+        sum += value * size as f64;
+        on(Event::Batch { loss: value });
+    }
+    Ok(sum)
+}
+
 /// Trains `net` (on the autodiff `device`) from `state` to `cfg.epochs`, saving as it goes.
 #[allow(clippy::too_many_arguments)]
 pub fn fit(
@@ -171,6 +201,7 @@ pub fn fit(
         device.seed(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
         let order = epoch_order(n, cfg.seed, epoch);
         let mut loss_sum = 0.0;
+        let mut pending = Vec::with_capacity(LOSS_READBACK_BATCHES);
         for (b, idx) in order.chunks(bs).enumerate() {
             let batch = data.train.batch(idx);
             let (images, errors) = match &cfg.mirror {
@@ -182,16 +213,14 @@ pub fn fit(
                 Loss::Nll => ldl_nll_loss(alpha, errors),
                 Loss::BetaNll { beta } => beta_nll_loss(alpha, errors, beta),
             };
-            let value = loss.clone().into_scalar::<f32>() as f64;
-            if !value.is_finite() {
-                return Err(TrainError::NonFinite { epoch, batch: b + 1, loss: value });
-            }
+            pending.push((loss.clone().inner(), idx.len()));
             let grads = GradientsParams::from_grads(loss.backward(), &net);
             let step = (epoch - 1) * batches + b;
             net = optim.step(lr * cfg.learning_rate_schedule.factor(step, steps), net, grads);
             crash_point("batch");
-            loss_sum += value * idx.len() as f64;
-            on(Event::Batch { loss: value });
+            if pending.len() == LOSS_READBACK_BATCHES || b + 1 == batches {
+                loss_sum += read_back_losses(&mut pending, epoch, b + 1, on)?;
+            }
         }
         let train_nll = loss_sum / n as f64 + data.nll_offset;
         let (val_nll, val_kld) = match &data.valid {
@@ -241,6 +270,29 @@ mod tests {
         assert_eq!(run(1), (vec![2.0, 1.0, 0.0, 5.0, 4.0, 3.0], vec![-1.0, 2.0, -3.0]));
         assert_eq!(run(2), (vec![3.0, 4.0, 5.0, 0.0, 1.0, 2.0], vec![1.0, -2.0, -3.0]));
         assert_eq!(run(3), (vec![5.0, 4.0, 3.0, 2.0, 1.0, 0.0], vec![-1.0, -2.0, 3.0]));
+    }
+
+    #[test]
+    fn losses_read_back_together_are_weighted_by_batch_size_and_the_first_bad_one_is_named() {
+        let device = Device::flex();
+        let scalar = |v: f32| Tensor::<1>::from_data(TensorData::new(vec![v], [1]), &device);
+        let mut seen = Vec::new();
+        let mut pending = vec![(scalar(1.5), 10), (scalar(-2.0), 10), (scalar(4.0), 5)];
+        let sum = read_back_losses(&mut pending, 2, 25, &mut |e| {
+            if let Event::Batch { loss } = e {
+                seen.push(loss)
+            }
+        })
+        .unwrap();
+        assert_eq!(sum, 1.5 * 10.0 - 2.0 * 10.0 + 4.0 * 5.0);
+        assert_eq!(seen, [1.5, -2.0, 4.0]);
+        assert!(pending.is_empty());
+        // Batches 23 … 26 of epoch 4: the first non-finite one is 25.
+        let mut pending = vec![(scalar(1.0), 8), (scalar(1.0), 8), (scalar(f32::NAN), 8), (scalar(f32::INFINITY), 8)];
+        match read_back_losses(&mut pending, 4, 26, &mut |_| {}) {
+            Err(TrainError::NonFinite { epoch: 4, batch: 25, loss }) => assert!(loss.is_nan()),
+            other => panic!("{:?}", other.map_err(|e| e.to_string())),
+        }
     }
 
     #[test]
