@@ -28,7 +28,7 @@ python3 - "$work" <<'PY'
 import json, sys
 from pathlib import Path
 work = Path(sys.argv[1])
-runs = [("0", work / "test")] + sorted(((d.name[5:], d / "test") for d in work.glob("seed-*") if (d / "test").is_dir()),
+runs = [("0", work / "test")] + sorted(((d.name[5:], d / "test") for d in work.glob("seed-[0-9]*") if (d / "test").is_dir()),
                                        key=lambda r: int(r[0]))
 scenarios = ["dynamic", "white-wall", "unseen-dynamic"]
 lines = ["# The test loops under other training seeds", "",

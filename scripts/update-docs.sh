@@ -14,6 +14,7 @@
 #   <!-- tuning-crowded --> from results/tuning-crowded.md (tuning_table.py on both training sets' tuning loops)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
 #   <!-- seed-spread -->  from results/seed-spread.md (scripts/seed-spread.sh)
+#   <!-- seed-ensemble --> from results/seed-ensemble.md (scripts/seed-ensemble.sh)
 #   <!-- table1 -->, <!-- table2 -->, <!-- table3 -->, <!-- loops -->
 #                         from results/NAME.md, else NAME-quick.md (scripts/reproduce-paper.sh)
 set -euo pipefail
@@ -37,6 +38,7 @@ sources["tuning-pair"] = (pathlib.Path("results/tuning-pair.md"), without_title)
 sources["tuning-crowded"] = (pathlib.Path("results/tuning-crowded.md"), without_title)
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)
 sources["seed-spread"] = (pathlib.Path("results/seed-spread.md"), without_title)
+sources["seed-ensemble"] = (pathlib.Path("results/seed-ensemble.md"), without_title)
 for tag in ["table1", "table2", "table3", "loops"]:
     full = pathlib.Path(f"results/{tag}.md")
     sources[tag] = (full if full.exists() else pathlib.Path(f"results/{tag}-quick.md"), without_title)
