@@ -1,4 +1,5 @@
-//! The compute backend: which Burn CPU backend runs the network, and how many threads.
+//! The compute backend: which Burn backend runs the network (a CPU one, or a GPU
+//! through wgpu), and how many CPU threads.
 
 use anyhow::{Result, bail};
 use burn::tensor::Device;
@@ -10,6 +11,9 @@ pub enum Backend {
     Flex,
     /// burn-ndarray, the design card's backend (deprecated by Burn since 0.22).
     Ndarray,
+    /// A GPU through wgpu (Vulkan, Metal, DirectX 12 or WebGPU): the adapter wgpu
+    /// prefers, or `CUBECL_WGPU_DEFAULT_DEVICE` (cargo feature `wgpu`).
+    Wgpu,
 }
 
 /// Sets the thread count (0: one per core) and returns the device.
@@ -24,6 +28,8 @@ pub fn device(backend: Backend, threads: usize) -> Result<Device> {
         #[cfg(feature = "ndarray")]
         #[allow(deprecated)]
         Backend::Ndarray => Ok(Device::ndarray()),
+        #[cfg(feature = "wgpu")]
+        Backend::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
         #[allow(unreachable_patterns)]
         other => bail!(
             "this dice was built without the {other:?} backend (cargo feature `{}`)",

@@ -98,6 +98,17 @@ pub struct TrainedModel {
     /// The ensemble's networks, laid out for prediction on the CPU; the first
     /// also gives the familiarity guard's features.
     fast: Vec<FastNet>,
+    /// The same networks as Burn modules on a device that is not the CPU (a GPU),
+    /// which then predicts through Burn's forward pass; empty on the CPU.
+    on_device: Vec<DiceNet>,
+}
+
+/// Whether `device` is one of the CPU backends, where [`FastNet`] predicts.
+fn is_cpu(device: &Device) -> bool {
+    let plain = device.clone().inner();
+    matches!(plain.as_dispatch(), burn::backend::DispatchDevice::Flex(_))
+        // ndarray's variant exists only in builds with its feature.
+        || format!("{:?}", plain.as_dispatch()).starts_with("NdArray")
 }
 
 impl TrainedModel {
@@ -126,21 +137,31 @@ impl TrainedModel {
                 load_weights(net, &weights_path(&member_dir(dir, m)))
             })
             .collect::<Result<Vec<_>, ModelError>>()?;
-        Ok(Self::new(&members, meta))
+        if !is_cpu(device) && meta.mc_dropout_samples > 0 {
+            return Err(ModelError::Prediction(
+                "Monte-Carlo dropout predicts on the CPU backends only (--backend flex)".into(),
+            ));
+        }
+        let mut model = Self::new(&members, meta);
+        if !is_cpu(device) {
+            model.on_device = members.iter().map(|net| net.valid()).collect();
+        }
+        Ok(model)
     }
 
-    /// A model of the networks `members` (one, or an ensemble) with `meta`.
+    /// A model of the networks `members` (one, or an ensemble) with `meta`, predicting on the CPU.
     pub fn new(members: &[DiceNet], meta: ModelMeta) -> Self {
         assert!(!members.is_empty(), "a model has at least one network");
         let fast = members.iter().map(|net| FastNet::from_net(net, &meta.network, meta.p)).collect();
-        Self { meta, fast }
+        Self { meta, fast, on_device: Vec::new() }
     }
 
     /// Network `m` (1-based) of the ensemble on its own, as a one-network model.
     pub fn member(&self, m: usize) -> Option<Self> {
         let fast = self.fast.get(m.checked_sub(1)?)?.clone();
+        let on_device = self.on_device.get(m - 1).cloned().into_iter().collect();
         let meta = ModelMeta { ensemble: 1, ..self.meta.clone() };
-        Some(Self { meta, fast: vec![fast] })
+        Some(Self { meta, fast: vec![fast], on_device })
     }
 
     /// Each network of the ensemble as plain arrays, for export.
@@ -171,10 +192,18 @@ impl TrainedModel {
             let mc = (self.meta.mc_dropout_samples > 0)
                 .then_some((self.meta.mc_dropout_samples, self.meta.network.dropout as f32));
             let mut alphas = Vec::new();
-            for (m, net) in self.fast.iter().enumerate() {
-                let (alpha, features) = net.forward_sampled(chunk, n, keep_features && m == 0, mc);
-                out.features.extend(features);
-                alphas.extend(alpha);
+            if self.on_device.is_empty() {
+                for (m, net) in self.fast.iter().enumerate() {
+                    let (alpha, features) = net.forward_sampled(chunk, n, keep_features && m == 0, mc);
+                    out.features.extend(features);
+                    alphas.extend(alpha);
+                }
+            } else {
+                for (m, net) in self.on_device.iter().enumerate() {
+                    let (alpha, features) = burn_forward(net, &self.meta.network, chunk, n, keep_features && m == 0);
+                    out.features.extend(features);
+                    alphas.push(alpha);
+                }
             }
             for i in 0..n {
                 let mut members = Vec::with_capacity(alphas.len());
@@ -204,6 +233,31 @@ impl TrainedModel {
     pub fn predict_covariances(&self, images: &[f32], batch: usize) -> Result<Vec<DMatrix<f64>>, ModelError> {
         Ok(self.predict_alpha(images, batch)?.iter().map(|a| alpha_to_cov(a, self.meta.p)).collect())
     }
+}
+
+/// α (`[n, q]`, row-major) and, if `keep_features`, each image's familiarity
+/// features (the channel means of each block, then the penultimate features, as
+/// [`FastNet`] gives them) from Burn's forward pass on the network's own device.
+fn burn_forward(
+    net: &DiceNet,
+    config: &NetworkConfig,
+    images: &[f32],
+    n: usize,
+    keep_features: bool,
+) -> (Vec<f32>, Vec<Vec<f32>>) {
+    let device = net.parts().output.0.device();
+    let shape = [n, config.input_frames, config.input_height, config.input_width];
+    let x = burn::tensor::Tensor::<4>::from_data(burn::tensor::TensorData::new(images.to_vec(), shape), &device);
+    let (features, means) = net.features_and_channel_means(x, keep_features);
+    let host = |t: burn::tensor::Tensor<2>| t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 values");
+    let alpha = host(net.head(features.clone()));
+    if !keep_features {
+        return (alpha, Vec::new());
+    }
+    let blocks: Vec<(usize, Vec<f32>)> = means.into_iter().chain([features]).map(|t| (t.dims()[1], host(t))).collect();
+    let per_image =
+        (0..n).map(|i| blocks.iter().flat_map(|(width, v)| v[i * width..(i + 1) * width].iter().copied()).collect());
+    (alpha, per_image.collect())
 }
 
 /// α of the members' (or dropout draws') mixture covariance R = (1/M) Σ R_m (the α
