@@ -124,3 +124,45 @@ fn training_prediction_and_eval_on_wgpu_match_flex() {
         }
     }
 }
+
+#[test]
+fn a_checkpoint_written_on_one_backend_resumes_on_the_other() {
+    let tmp = tempfile::tempdir().unwrap();
+    let train = fixtures().join("light-train");
+    let cfg = tmp.path().join("tiny.json");
+    std::fs::write(
+        &cfg,
+        r#"{"network": {"conv_channels": [4], "hidden": 16, "dropout": 0.0, "log_variance_range": [-20.0, 20.0]},
+            "optimizer": {"kind": "adam", "learning_rate": 0.003},
+            "batch_size": 64, "epochs": 2, "validation_fraction": 0.2, "seed": 3}"#,
+    )
+    .unwrap();
+    // Each backend's run, interrupted after one epoch and resumed on the other, repeats
+    // that backend's uninterrupted run: weights and the optimiser's moments cross over.
+    for (first, then) in [("flex", "wgpu"), ("wgpu", "flex")] {
+        let (whole, halves) = (tmp.path().join(format!("{first}-whole")), tmp.path().join(format!("{first}-{then}")));
+        ok(&["train", "--backend", first, "--config", s(&cfg), "--data", s(&train), "--out", s(&whole)]);
+        ok(&[
+            "train",
+            "--backend",
+            first,
+            "--config",
+            s(&cfg),
+            "--data",
+            s(&train),
+            "--out",
+            s(&halves),
+            "--epochs",
+            "1",
+        ]);
+        ok(&["train", "--backend", then, "--resume", s(&halves), "--epochs", "2"]);
+        let (a, b) = (losses(&whole), losses(&halves));
+        assert_eq!((a.len(), b.len()), (2, 2));
+        for ((ta, va), (tb, vb)) in a.iter().zip(&b) {
+            assert!(
+                relative(*ta, *tb, 1.0) < 1e-4 && relative(*va, *vb, 1.0) < 1e-4,
+                "{first} {a:?}, then {then} {b:?}"
+            );
+        }
+    }
+}
