@@ -12,6 +12,15 @@ def read_tum_xy(path):
     return np.array([[float(r[1]), float(r[2])] for r in rows])
 
 
+def gauss_newton(graph, initial):
+    """GTSAM's Gauss-Newton to convergence (tolerances far below the test's 1e-4 m)."""
+    params = gtsam.GaussNewtonParams()
+    params.setRelativeErrorTol(1e-14)
+    params.setAbsoluteErrorTol(1e-14)
+    params.setMaxIterations(50)
+    return gtsam.GaussNewtonOptimizer(graph, initial, params).optimize()
+
+
 def test_gtsam_solves_the_written_graphs_to_dices_trajectories(tmp_path):
     data = tmp_path / "vo"
     dice_cli("simulate", "vo", "--out", data, "--scenario", "dynamic", "--n", "300", "--seed", "11")
@@ -27,11 +36,7 @@ def test_gtsam_solves_the_written_graphs_to_dices_trajectories(tmp_path):
         assert initial.size() == 301 and graph.size() == 301, (initial.size(), graph.size())
         # FIX 0: x₀ held where the file puts it.
         graph.add(gtsam.PriorFactorPose2(0, initial.atPose2(0), gtsam.noiseModel.Constrained.All(3)))
-        params = gtsam.GaussNewtonParams()
-        params.setRelativeErrorTol(1e-14)
-        params.setAbsoluteErrorTol(1e-14)
-        params.setMaxIterations(50)
-        solved = gtsam.GaussNewtonOptimizer(graph, initial, params).optimize()
+        solved = gauss_newton(graph, initial)
         xy = np.array([[solved.atPose2(k).x(), solved.atPose2(k).y()] for k in range(301)])
         want = read_tum_xy(poses / f"{name}.txt")
         assert want.shape == (301, 2)
@@ -99,11 +104,7 @@ def test_gtsam_solves_the_written_se3_graphs_to_dices_trajectories(tmp_path):
             graph.add(gtsam.BetweenFactorPose3(f.keys()[0], f.keys()[1], f.measured(),
                                                gtsam.noiseModel.Gaussian.Information(info)))
         graph.add(gtsam.PriorFactorPose3(0, initial.atPose3(0), gtsam.noiseModel.Constrained.All(6)))
-        params = gtsam.GaussNewtonParams()
-        params.setRelativeErrorTol(1e-14)
-        params.setAbsoluteErrorTol(1e-14)
-        params.setMaxIterations(50)
-        solved = gtsam.GaussNewtonOptimizer(graph, initial, params).optimize()
+        solved = gauss_newton(graph, initial)
         xyz = np.array([solved.atPose3(k).translation() for k in range(301)])
         rows = [l.split() for l in (poses / f"{name}.txt").read_text().splitlines() if l and not l.startswith("#")]
         want = np.array([[float(v) for v in r[1:4]] for r in rows])

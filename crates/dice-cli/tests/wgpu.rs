@@ -47,19 +47,24 @@ fn largest_gap(a: &str, b: &str) -> f64 {
         .fold(0.0, f64::max)
 }
 
-#[test]
-fn training_prediction_and_eval_on_wgpu_match_flex() {
-    let tmp = tempfile::tempdir().unwrap();
-    let (train, test) = (fixtures().join("light-train"), fixtures().join("light-test"));
-    // No dropout: its masks come from each backend's own generator.
-    let cfg = tmp.path().join("tiny.json");
+/// A tiny two-epoch config without dropout, whose masks come from each backend's own generator.
+fn no_dropout_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let path = dir.join("tiny.json");
     std::fs::write(
-        &cfg,
+        &path,
         r#"{"network": {"conv_channels": [4], "hidden": 16, "dropout": 0.0, "log_variance_range": [-20.0, 20.0]},
             "optimizer": {"kind": "adam", "learning_rate": 0.003},
             "batch_size": 64, "epochs": 2, "validation_fraction": 0.2, "seed": 3}"#,
     )
     .unwrap();
+    path
+}
+
+#[test]
+fn training_prediction_and_eval_on_wgpu_match_flex() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (train, test) = (fixtures().join("light-train"), fixtures().join("light-test"));
+    let cfg = no_dropout_config(tmp.path());
     // One start for both: a run trained on flex, then fine-tuned for two epochs (14
     // batches) on each backend. Initial weights are drawn by each backend's own
     // generator, so the runs start from the same file instead.
@@ -129,14 +134,7 @@ fn training_prediction_and_eval_on_wgpu_match_flex() {
 fn a_checkpoint_written_on_one_backend_resumes_on_the_other() {
     let tmp = tempfile::tempdir().unwrap();
     let train = fixtures().join("light-train");
-    let cfg = tmp.path().join("tiny.json");
-    std::fs::write(
-        &cfg,
-        r#"{"network": {"conv_channels": [4], "hidden": 16, "dropout": 0.0, "log_variance_range": [-20.0, 20.0]},
-            "optimizer": {"kind": "adam", "learning_rate": 0.003},
-            "batch_size": 64, "epochs": 2, "validation_fraction": 0.2, "seed": 3}"#,
-    )
-    .unwrap();
+    let cfg = no_dropout_config(tmp.path());
     // Each backend's run, interrupted after one epoch and resumed on the other, repeats
     // that backend's uninterrupted run: weights and the optimiser's moments cross over.
     for (first, then) in [("flex", "wgpu"), ("wgpu", "flex")] {

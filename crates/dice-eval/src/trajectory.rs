@@ -670,19 +670,17 @@ mod tests {
         (PoseGraph { start: truth[0], motions, covariances, closure }, truth)
     }
 
-    #[test]
-    fn the_solution_is_a_stationary_point_of_eq_17() {
-        let (graph, truth) = noisy_loop(40, 1);
-        let sol = solve(&graph).unwrap();
-        // Central differences of the cost in every coordinate of x_1 … x_N vanish
-        // (relative to the scale of the cost's curvature there).
+    /// Central differences of Eq. 17 along every retraction coordinate of x_1 … x_N
+    /// vanish at `sol` (relative to the scale of the cost's curvature there).
+    fn assert_stationary<P: GraphPose<D>, const D: usize>(graph: &PoseGraph<P, D>, sol: &Solution<P>) {
         let h = 1e-7;
         for i in 1..sol.poses.len() {
-            for k in 0..3 {
+            for k in 0..D {
+                let e = SVector::<f64, D>::from_fn(|j, _| if j == k { h } else { 0.0 });
                 let mut p = sol.poses.clone();
-                p[i][k] += h;
+                p[i] = sol.poses[i].retract(&e);
                 let up = graph.cost(&p).unwrap();
-                p[i][k] -= 2.0 * h;
+                p[i] = sol.poses[i].retract(&-e);
                 let down = graph.cost(&p).unwrap();
                 let grad = (up - down) / (2.0 * h);
                 let curvature = (up + down - 2.0 * sol.cost) / (h * h);
@@ -692,6 +690,13 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_solution_is_a_stationary_point_of_eq_17() {
+        let (graph, truth) = noisy_loop(40, 1);
+        let sol = solve(&graph).unwrap();
+        assert_stationary(&graph, &sol);
         // The tight loop closure pulls the last pose onto the truth, far from where dead reckoning ends.
         let last = sol.poses.last().unwrap();
         let open = *chain(&graph.start, &graph.motions).last().unwrap();
@@ -899,23 +904,7 @@ mod tests {
     fn the_se3_solution_is_a_stationary_point_of_eq_17() {
         let (graph, truth) = noisy_loop3(40, 2);
         let sol = solve(&graph).unwrap();
-        let h = 1e-7;
-        for i in 1..sol.poses.len() {
-            for k in 0..6 {
-                let e = SVector::<f64, 6>::from_fn(|j, _| if j == k { h } else { 0.0 });
-                let mut p = sol.poses.clone();
-                p[i] = sol.poses[i].retract(&e);
-                let up = graph.cost(&p).unwrap();
-                p[i] = sol.poses[i].retract(&-e);
-                let down = graph.cost(&p).unwrap();
-                let grad = (up - down) / (2.0 * h);
-                let curvature = (up + down - 2.0 * sol.cost) / (h * h);
-                assert!(
-                    grad.abs() < 1e-4 * curvature.abs().max(1.0),
-                    "pose {i} coordinate {k}: gradient {grad}, curvature {curvature}"
-                );
-            }
-        }
+        assert_stationary(&graph, &sol);
         let (last, open) = (sol.poses[40], *chain(&graph.start, &graph.motions).last().unwrap());
         assert!((last.translation.vector - truth[40].translation.vector).norm() < 1e-3);
         assert!((open.translation.vector - truth[40].translation.vector).norm() > 1e-2);
