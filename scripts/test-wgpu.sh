@@ -8,7 +8,8 @@
 # (about 13 minutes on two cores, once; see docs/internals.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-has_vulkan() { ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json >/dev/null 2>&1; }
+# A Vulkan driver is installed when an ICD manifest is (the loader looks in these folders).
+has_vulkan() { compgen -G '/usr/share/vulkan/icd.d/*.json' >/dev/null || compgen -G '/etc/vulkan/icd.d/*.json' >/dev/null; }
 if ! has_vulkan; then
     if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null; then
         echo "no Vulkan driver: installing lavapipe (mesa-vulkan-drivers)"
