@@ -115,12 +115,18 @@ fn training_prediction_and_eval_on_wgpu_match_flex() {
             s(&test),
             "--baseline",
             "constant",
+            "--guard",
             "--json",
         ]);
         let report: serde_json::Value = serde_json::from_str(&json).unwrap();
         report["methods"].as_array().unwrap().clone()
     };
     let (ef, ew) = (eval("flex"), eval("wgpu"));
+    // The guard's familiarity comes from the network's features, on wgpu Burn's.
+    assert_eq!(
+        ef.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(),
+        ["dice", "dice+guard", "constant"]
+    );
     for (f, w) in ef.iter().zip(&ew) {
         assert_eq!(f["method"], w["method"]);
         for metric in ["ll", "kld", "nees", "ll_worst_decile"] {
