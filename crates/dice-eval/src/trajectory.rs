@@ -58,8 +58,9 @@ pub trait GraphPose<const D: usize>: Copy + std::fmt::Debug {
     /// The covariance of g2o's between-factor residual for a measurement z whose
     /// error in dice's residual has covariance `r`.
     fn between_factor_covariance(z: &Self, r: &SMatrix<f64, D, D>) -> SMatrix<f64, D, D>;
-    /// The pose's fields in a g2o line.
-    fn g2o_fields(x: &Self) -> String;
+    /// The pose's values as g2o and TUM write them: (x, y, θ) on SE(2), (x, y, z,
+    /// qx, qy, qz, qw) on SE(3).
+    fn fields(x: &Self) -> Vec<f64>;
 }
 
 impl GraphPose<3> for Pose2 {
@@ -113,8 +114,8 @@ impl GraphPose<3> for Pose2 {
         j * r * j.transpose()
     }
 
-    fn g2o_fields(x: &Self) -> String {
-        format!("{} {} {}", x[0], x[1], x[2])
+    fn fields(x: &Self) -> Vec<f64> {
+        x.to_vec()
     }
 }
 
@@ -203,9 +204,9 @@ impl GraphPose<6> for Pose3 {
         j * r * j.transpose()
     }
 
-    fn g2o_fields(x: &Self) -> String {
+    fn fields(x: &Self) -> Vec<f64> {
         let (t, q) = (x.translation.vector, x.rotation.quaternion());
-        format!("{} {} {} {} {} {} {}", t.x, t.y, t.z, q.i, q.j, q.k, q.w)
+        vec![t.x, t.y, t.z, q.i, q.j, q.k, q.w]
     }
 }
 
@@ -321,9 +322,10 @@ impl<P: GraphPose<D>, const D: usize> PoseGraph<P, D> {
     /// it). `VERTEX_SE2`/`EDGE_SE2` on SE(2); `VERTEX_SE3:QUAT`/`EDGE_SE3:QUAT` (x y z
     /// qx qy qz qw, the information in g2o's order: translation, then rotation) on SE(3).
     pub fn to_g2o(&self) -> Result<String, EvalError> {
+        let line = |x: &P| P::fields(x).iter().map(f64::to_string).collect::<Vec<_>>().join(" ");
         let mut out = String::new();
         for (i, x) in chain(&self.start, &self.motions).iter().enumerate() {
-            out += &format!("{} {i} {}\n", P::G2O_VERTEX, P::g2o_fields(x));
+            out += &format!("{} {i} {}\n", P::G2O_VERTEX, line(x));
         }
         let mut edge = |from: usize, to: usize, z: &P, r: &SMatrix<f64, D, D>| -> Result<(), EvalError> {
             let info = P::between_factor_covariance(z, r).try_inverse().ok_or_else(|| {
@@ -331,7 +333,7 @@ impl<P: GraphPose<D>, const D: usize> PoseGraph<P, D> {
             })?;
             let upper: Vec<String> =
                 (0..D).flat_map(|a| (a..D).map(move |b| (a, b))).map(|(a, b)| info[(a, b)].to_string()).collect();
-            out += &format!("{} {from} {to} {} {}\n", P::G2O_EDGE, P::g2o_fields(z), upper.join(" "));
+            out += &format!("{} {from} {to} {} {}\n", P::G2O_EDGE, line(z), upper.join(" "));
             Ok(())
         };
         for (i, (z, r)) in self.motions.iter().zip(&self.covariances).enumerate() {

@@ -36,36 +36,20 @@ struct Report<'a> {
     methods: Vec<Row<'a>>,
 }
 
-/// What the command writes of a pose: its TUM line, its fields in the report, and
-/// where it is drawn.
-trait WrittenPose {
+/// A pose's line in a TUM trajectory file.
+trait TumPose {
     fn tum_line(&self, t: f64) -> String;
-    fn fields(&self) -> Vec<f64>;
-    fn xy(&self) -> (f64, f64);
 }
 
-impl WrittenPose for Pose2 {
+impl TumPose for Pose2 {
     fn tum_line(&self, t: f64) -> String {
         planar_pose_line(t, self[0], self[1], self[2])
     }
-    fn fields(&self) -> Vec<f64> {
-        self.to_vec()
-    }
-    fn xy(&self) -> (f64, f64) {
-        (self[0], self[1])
-    }
 }
 
-impl WrittenPose for Pose3 {
+impl TumPose for Pose3 {
     fn tum_line(&self, t: f64) -> String {
         pose_line(t, self)
-    }
-    fn fields(&self) -> Vec<f64> {
-        let (v, q) = (self.translation.vector, self.rotation.quaternion());
-        vec![v.x, v.y, v.z, q.i, q.j, q.k, q.w]
-    }
-    fn xy(&self) -> (f64, f64) {
-        (self.translation.x, self.translation.y)
     }
 }
 
@@ -99,7 +83,7 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
 }
 
 /// Closes the loop of `track` with each method's covariances and writes what was asked.
-fn close_and_report<P: GraphPose<D> + WrittenPose, const D: usize>(
+fn close_and_report<P: GraphPose<D> + TumPose, const D: usize>(
     args: &Trajectory,
     predictor: &Predictor,
     methods: &[Method],
@@ -117,7 +101,7 @@ fn close_and_report<P: GraphPose<D> + WrittenPose, const D: usize>(
         write_g2o(dir, &loops)?;
     }
     if let Some(path) = &args.plot {
-        let xy = |poses: &[P]| poses.iter().map(WrittenPose::xy).collect::<Vec<_>>();
+        let xy = |poses: &[P]| poses.iter().map(|p| (p.position().x, p.position().y)).collect::<Vec<_>>();
         let series: Vec<(String, Vec<(f64, f64)>)> = loops.iter().map(|l| (l.method.clone(), xy(&l.poses))).collect();
         let title = format!("Loop-closed trajectories, {}", args.scoring.data.display());
         dice_plot::trajectories(path, &title, &xy(&track.truth), &series)?;
@@ -128,7 +112,7 @@ fn close_and_report<P: GraphPose<D> + WrittenPose, const D: usize>(
         let report = Report {
             model: predictor.run().path.display().to_string(),
             data: track.data.source.display().to_string(),
-            closure: closure.motion.fields(),
+            closure: P::fields(&closure.motion),
             closure_sigma: args.closure_sigma,
             closure_sigma_yaw: args.closure_sigma_yaw,
             methods: rows,
@@ -171,7 +155,7 @@ fn table(rows: &[Row], rotation: &str) -> String {
 /// about z, or the poses in space), and the truth as `DIR/groundtruth.txt` at the stamps of frames 1 … N,
 /// without frame 0, which every method holds at the truth: `evo_ape`, which pairs
 /// poses by stamp, then scores the N poses dice's APE scores. Written atomically.
-fn write_tum<P: WrittenPose, const D: usize>(
+fn write_tum<P: TumPose, const D: usize>(
     dir: &Path,
     timestamps: &[f64],
     truth: &[P],
