@@ -49,9 +49,12 @@ for variant in "$@"; do
     bash scripts/score-loops.sh "$work/tune-$name/run" "$work/tune-$name/tuning" "$n_test" $specs
 done
 # The table: configs/vo.json's run, then every variant measured so far in WORKDIR.
-rows=("\`configs/vo.json\`=$work/tuning")
+# Outside runs/paper, every row says whose training set it was trained on.
+on=""
+[[ $work == runs/paper ]] || on=" on $work's training set"
+rows=("\`configs/vo.json\`$on=$work/tuning")
 for d in "$work"/tune-*/tuning; do
-    if [[ -d "$d" ]]; then rows+=("\`$(basename "$(dirname "$d")" | sed 's/^tune-//')\`=$d"); fi
+    if [[ -d "$d" ]]; then rows+=("\`$(basename "$(dirname "$d")" | sed 's/^tune-//')\`$on=$d"); fi
 done
 python3 scripts/tuning_table.py "$table" "Levers measured on the tuning loops" "${rows[@]}"
 cat >> "$table" <<'LEGEND'

@@ -1,10 +1,10 @@
 //! The compute backend: which Burn backend runs the network (a CPU one, or a GPU
-//! through wgpu), and how many CPU threads.
+//! through wgpu or CUDA), and how many CPU threads.
 
 use anyhow::{Result, bail};
 use burn::tensor::Device;
 
-/// A CPU backend compiled into this binary.
+/// A backend this binary may have been compiled with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
     /// burn-flex, Burn 0.22's gemm-based CPU backend (the faster: about 11x in training here).
@@ -14,6 +14,9 @@ pub enum Backend {
     /// A GPU through wgpu (Vulkan, Metal, DirectX 12 or WebGPU): the adapter wgpu
     /// prefers, or `CUBECL_WGPU_DEFAULT_DEVICE` (cargo feature `wgpu`).
     Wgpu,
+    /// An NVIDIA GPU through CUDA: the first one `CUDA_VISIBLE_DEVICES` leaves visible
+    /// (cargo feature `cuda`).
+    Cuda,
 }
 
 /// Sets the thread count (0: one per core) and returns the device.
@@ -30,6 +33,8 @@ pub fn device(backend: Backend, threads: usize) -> Result<Device> {
         Backend::Ndarray => Ok(Device::ndarray()),
         #[cfg(feature = "wgpu")]
         Backend::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+        #[cfg(feature = "cuda")]
+        Backend::Cuda => Ok(Device::cuda(0)),
         #[allow(unreachable_patterns)]
         other => bail!(
             "this dice was built without the {other:?} backend (cargo feature `{}`)",

@@ -1,7 +1,8 @@
 //! Training and prediction on a GPU through wgpu give what they give on flex, the
-//! CPU backend. Built with the `wgpu` feature only (scripts/test-wgpu.sh); where no
-//! GPU is present they run on lavapipe, Mesa's Vulkan device on the CPU, which that
-//! script installs. Without any Vulkan device they fail: they never skip.
+//! CPU backend. Built with the `wgpu` feature only (scripts/test.sh builds with it);
+//! where no GPU is present they run on lavapipe, Mesa's Vulkan device on the CPU,
+//! which scripts/ensure-vulkan.sh installs. Without any Vulkan device they fail:
+//! they never skip.
 #![cfg(feature = "wgpu")]
 
 mod common;
