@@ -381,7 +381,7 @@ fn per_member_validation_splits_hold_back_each_members_own_frames() {
     let labels = std::fs::read_to_string(data.join("labels.csv")).unwrap();
     let rows: Vec<&str> = labels.lines().collect();
     for (run, seed) in [(&shared, 3), (&own, 4)] {
-        let (_, valid) = dice_data::split::train_validation_split(rows.len() - 1, 0.2, seed, 1);
+        let (_, valid) = dice_data::split::train_validation_split(rows.len() - 1, 0.2, seed, 1, None);
         let subset = tmp.path().join(format!("valid-{seed}"));
         std::fs::create_dir(&subset).unwrap();
         std::fs::create_dir(subset.join("frames")).unwrap();
@@ -758,6 +758,24 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
     std::fs::write(straight.join("member-2/model.bpk"), b"broken").unwrap();
     let err = fails(&["predict", "--model", s(&straight), s(&data)]);
     assert!(err.contains("member-2") && err.contains("model.bpk"), "{err}");
+}
+
+#[test]
+fn a_split_by_whole_stretches_needs_the_class_column_and_trains_with_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tiny_config_with(tmp.path(), 1, "whole", r#""validation_whole_stretches": true, "validation_block": 8"#);
+    // The light sensor's labels have no classes: refused by name, before the run exists.
+    let out = tmp.path().join("light");
+    let err = fails(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-test")), "--out", s(&out)]);
+    assert!(
+        err.contains("labels.csv") && err.contains("`class`") && err.contains("validation_whole_stretches"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    // A simulated sequence has them.
+    let sim = tmp.path().join("sim");
+    simulate_crowded_loop(&sim, 60, 6);
+    ok(&["train", "--config", s(&cfg), "--data", s(&sim), "--out", s(&tmp.path().join("run"))]);
 }
 
 #[test]

@@ -4,6 +4,7 @@
 //! line override the file.
 
 use dice_core::FileError;
+use dice_data::Dataset;
 use std::path::{Path, PathBuf};
 
 use dice_model::NetworkConfig;
@@ -319,6 +320,10 @@ pub struct TrainConfig {
     /// frames are near copies, and a random split would validate on copies of
     /// training frames.
     pub validation_block: usize,
+    /// Blocks end only between two clean frames (labels.csv's `class` column), so
+    /// that a people crossing or a blank stretch, whose errors are alike, is held
+    /// back whole or trained on whole, never cut between the two.
+    pub validation_whole_stretches: bool,
     /// Whether the members of an ensemble share one validation split or each
     /// holds back its own ([`ValidationSplit`]).
     pub validation_split: ValidationSplit,
@@ -355,6 +360,7 @@ impl Default for TrainConfig {
             patience: None,
             validation_fraction: 0.1,
             validation_block: 1,
+            validation_whole_stretches: false,
             validation_split: ValidationSplit::Shared,
             mirror: None,
             seed: 0,
@@ -382,15 +388,30 @@ impl TrainConfig {
         Self { seed: self.seed.wrapping_add(m as u64 - 1), ..self.clone() }
     }
 
-    /// The (training, validation) indices of member `m` (1-based) among `n` samples:
-    /// the split drawn with `seed`, or with the member's own seed under
-    /// [`ValidationSplit::PerMember`].
-    pub fn member_split(&self, m: usize, n: usize) -> (Vec<usize>, Vec<usize>) {
+    /// The (training, validation) indices of member `m` (1-based) among `data`'s
+    /// samples: the split drawn with `seed`, or with the member's own seed under
+    /// [`ValidationSplit::PerMember`]; with `validation_whole_stretches`, cut only
+    /// between clean frames (an error if `data` has no `class` column).
+    pub fn member_split(&self, m: usize, data: &Dataset) -> Result<(Vec<usize>, Vec<usize>), TrainError> {
         let seed = match self.validation_split {
             ValidationSplit::Shared => self.seed,
             ValidationSplit::PerMember => self.for_member(m).seed,
         };
-        dice_data::split::train_validation_split(n, self.validation_fraction, seed, self.validation_block)
+        let clean: Option<Vec<bool>> = if self.validation_whole_stretches {
+            let class = dice_data::dataset::read_column(data, "class").map_err(|e| {
+                TrainError::Mismatch(format!("validation_whole_stretches splits by labels.csv's `class` column: {e}"))
+            })?;
+            Some(class.iter().map(|c| c == "clean").collect())
+        } else {
+            None
+        };
+        Ok(dice_data::split::train_validation_split(
+            data.len(),
+            self.validation_fraction,
+            seed,
+            self.validation_block,
+            clean.as_deref(),
+        ))
     }
 
     /// Checks the values make sense, naming the field that does not.

@@ -194,7 +194,7 @@ pub struct Job<'a> {
 /// Trains `job.config` on `job.data` into the new run directory `job.out`.
 pub fn train(job: Job, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
     let Job { config: cfg, data, tum, out } = job;
-    let (train_idx, _) = cfg.member_split(1, data.len());
+    let (train_idx, _) = cfg.member_split(1, data)?;
     let meta = ModelMeta::new(cfg.network.clone(), error_scale(data, &train_idx))
         .map_err(|e| FileError::File(data.source.clone(), format!("training on it: {e}")))?;
     start_run(cfg, data, meta, out, RunInfo::new(tum, None), None, device, observe)
@@ -423,7 +423,7 @@ fn prepare(
     device: &Device,
     observe: Observer,
 ) -> Result<Prepared, TrainError> {
-    let (train_idx, valid_idx) = cfg.member_split(1, data.len());
+    let (train_idx, valid_idx) = cfg.member_split(1, data)?;
     let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
         .map_err(|e| {
             TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}")))
@@ -648,7 +648,7 @@ fn train_members(
         // A member with a split of its own and epochs left decodes it (and frees it when done).
         let own_split = m > 1 && cfg.validation_split == ValidationSplit::PerMember && cfg.validation_fraction > 0.0;
         let own = if own_split && !state.finished(member_cfg.epochs, member_cfg.patience) {
-            let (train_idx, valid_idx) = cfg.member_split(m, data.len());
+            let (train_idx, valid_idx) = cfg.member_split(m, data)?;
             Some(decode_split(data, meta, &train_idx, &valid_idx, device, observe)?.0)
         } else {
             None
