@@ -19,8 +19,8 @@ pub struct Cli {
 /// Where the network runs.
 #[derive(Args, Debug, Clone)]
 pub struct Compute {
-    /// Backend for the network: flex or ndarray on the CPU, or wgpu on a GPU (a build with
-    /// the `wgpu` cargo feature).
+    /// Backend for the network: flex or ndarray on the CPU, or wgpu or cuda on a GPU (a
+    /// build with the `wgpu` or `cuda` cargo feature).
     #[arg(long, global = true, value_enum, default_value = "flex")]
     pub backend: Backend,
     /// Worker threads (0: one per core; at most 1024, each thread costs memory).

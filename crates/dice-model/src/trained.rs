@@ -137,13 +137,14 @@ impl TrainedModel {
                 load_weights(net, &weights_path(&member_dir(dir, m)))
             })
             .collect::<Result<Vec<_>, ModelError>>()?;
-        if !is_cpu(device) && meta.mc_dropout_samples > 0 {
+        let on_cpu = is_cpu(device);
+        if !on_cpu && meta.mc_dropout_samples > 0 {
             return Err(ModelError::Prediction(
                 "Monte-Carlo dropout predicts on the CPU backends only (--backend flex)".into(),
             ));
         }
         let mut model = Self::new(&members, meta);
-        if !is_cpu(device) {
+        if !on_cpu {
             model.on_device = members.iter().map(|net| net.valid()).collect();
         }
         Ok(model)
