@@ -29,12 +29,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+from stretch_stats import PAIRS, labels, log_det, second_moment, stretches
+
 work = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/crowded")
 dice = "target/release/dice"
-
-
-def labels(path):
-    return list(csv.DictReader(open(path)))
 
 
 def lag1(rows):
@@ -73,30 +71,6 @@ def corrected_chain(tum, bias):
         for r, p in zip(rows, out):
             f.write(f"{r[0]:.6f} {p[0]:.9f} {p[1]:.9f} 0 0 0 {math.sin(p[2] / 2):.12f} {math.cos(p[2] / 2):.12f}\n")
     return path
-
-
-def stretches(rows):
-    """(start, end) of each run of consecutive frames of one class other than clean."""
-    out, start = [], 0
-    for i in range(1, len(rows) + 1):
-        if i == len(rows) or rows[i]["class"] != rows[start]["class"]:
-            if rows[start]["class"] != "clean":
-                out.append((start, i))
-            start = i
-    return out
-
-
-PAIRS = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
-
-
-def second_moment(rows):
-    e = [[float(r[f"e{k}"]) for k in range(3)] for r in rows]
-    return [sum(x[i] * x[j] for x in e) / len(e) for i, j in PAIRS]
-
-
-def log_det(u):
-    a, b, c, d, e, f = u  # the upper triangle of a symmetric 3×3 matrix, row by row
-    return math.log(a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c))
 
 
 def oracle_csv(path, rows, moment):

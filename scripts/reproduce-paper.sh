@@ -19,26 +19,21 @@
 # Tables I–III (results/table1.md …) report, per scenario, the mean over the test
 # loops, the spread (min..max) and on how many loops each method beats the
 # constant; results/loops.md lists every loop, tuning and test.
-# Usage: scripts/reproduce-paper.sh [--quick] [--crowded] [WORKDIR]   (default: runs/paper,
-#        runs/paper-quick; with --crowded, runs/crowded, and only results/tuning-crowded.md
-#        is written, against runs/paper's tuning loops)
+# The loops' seeds are scripts/training-sets.sh's.
+# Usage: scripts/reproduce-paper.sh [--quick] [--crowded] [--sets-only] [WORKDIR]   (default:
+#        runs/paper, runs/paper-quick; with --crowded, runs/crowded, and only
+#        results/tuning-crowded.md is written, against runs/paper's tuning loops; with
+#        --sets-only, only WORKDIR/train, the training set, is made)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
-quick=0 crowded=0
+quick=0 crowded=0 sets_only=0
 if [[ "${1:-}" == "--quick" ]]; then quick=1; shift; fi
 if [[ "${1:-}" == "--crowded" ]]; then crowded=1; shift; fi
+if [[ "${1:-}" == "--sets-only" ]]; then sets_only=1; shift; fi
 work=${1:-$( ((crowded)) && echo runs/crowded || { ((quick)) && echo runs/paper-quick || echo runs/paper; } )}
 if (( quick )); then n_train=300; n_test=200; epochs=20; suffix=-quick
 else n_train=1500; n_test=500; epochs=100; suffix=; fi
-tuning="dynamic:201:7 white-wall:202:7 unseen-dynamic:203:7 dynamic:211:8 white-wall:212:8 unseen-dynamic:213:8
-        dynamic:221:10 white-wall:222:10 unseen-dynamic:223:10 dynamic:224:11
-        dynamic:231:12 dynamic:232:13 dynamic:233:14 dynamic:234:15
-        white-wall:241:16 white-wall:242:17 white-wall:243:18 white-wall:244:19
-        unseen-dynamic:251:24 unseen-dynamic:252:25 unseen-dynamic:253:26 unseen-dynamic:254:27"
-testing="dynamic:301:7 dynamic:302:7 dynamic:303:9 dynamic:304:9
-         white-wall:305:7 white-wall:306:7 white-wall:307:9 white-wall:308:9
-         unseen-dynamic:309:7 unseen-dynamic:310:7 unseen-dynamic:311:9 unseen-dynamic:312:9"
 cargo build --release -q --workspace --all-targets  # the same build as the tests
 dice=target/release/dice
 rm -rf "$work"
@@ -70,10 +65,11 @@ for t in $train_sets; do
     append_set "$work/train/${t%%:*}" "${t%%:*}" "$work/train"
 done
 simulated=$(date +%s)
+if (( sets_only )); then exit 0; fi
 "$dice" train --config configs/vo.json --data "$work/train" --out "$work/run" --epochs "$epochs"
 trained=$(date +%s)
 # shellcheck disable=SC2086 # the loop lists are words
-bash scripts/score-loops.sh "$work/run" "$work/tuning" "$n_test" $tuning
+bash scripts/score-loops.sh "$work/run" "$work/tuning" "$n_test" $tuning_loops
 # A lever measured on the tuning loops, not kept: its test loops are not drawn. Its tuning
 # loops against the one-floor run's, where that run is there (results/tuning-crowded.md).
 if (( crowded )); then
@@ -86,5 +82,5 @@ if (( crowded )); then
     exit 0
 fi
 # shellcheck disable=SC2086
-bash scripts/score-loops.sh "$work/run" "$work/test" "$n_test" $testing
+bash scripts/score-loops.sh "$work/run" "$work/test" "$n_test" $test_loops
 python3 scripts/paper_tables.py "$work" "$suffix" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))"

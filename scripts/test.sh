@@ -8,7 +8,10 @@
 #   4. the Python package: `pip install ./python` into a fresh venv, then its
 #      pytest suite against the CLI (python/tests; needs PyPI for its test tools).
 # Step 3 builds with the `wgpu` feature: a feature changes Burn's features for the
-# whole workspace, so building with it everywhere is one Burn build, not two.
+# whole workspace, so building with it everywhere is one Burn build, not two. It
+# builds with the `ci` profile (Cargo.toml: release, less the crates only tests run),
+# and step 4 builds the Python package with the same profile and features, so that
+# maturin reuses that build instead of compiling Burn again.
 # Burn's `cuda` builds cubecl-llvm, whose build script downloads an LLVM bundle
 # unless DOCS_RS is set; clippy never links, so it needs no LLVM.
 set -euo pipefail
@@ -16,11 +19,11 @@ cd "$(dirname "$0")/.."
 cargo fmt --all -- --check
 bash scripts/ensure-vulkan.sh
 DOCS_RS=1 cargo clippy --release --workspace --all-targets --features dice-cli/wgpu,dice-cli/cuda -- -D warnings
-cargo test --release --workspace --features dice-cli/wgpu
+cargo test --profile ci --workspace --features dice-cli/wgpu
 
 target="${CARGO_TARGET_DIR:-target}"
 venv="$target/pytest-venv"
 rm -rf "$venv"
 python3 -m venv "$venv"
-"$venv/bin/pip" install --quiet --disable-pip-version-check -r python/requirements-test.txt ./python
-DICE_BIN="$target/release/dice" "$venv/bin/python" -m pytest -q python/tests
+MATURIN_PEP517_ARGS="--profile ci --features wgpu" "$venv/bin/pip" install --quiet --disable-pip-version-check -r python/requirements-test.txt ./python
+DICE_BIN="$target/ci/dice" "$venv/bin/python" -m pytest -q python/tests

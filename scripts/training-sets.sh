@@ -1,5 +1,5 @@
 # Sourced by scripts/reproduce-paper.sh, scripts/tune.sh and scripts/seed-spread.sh: one
-# labelled data set made of several simulated ones, their frames named relative to it, and
+# labelled data set made of several simulated ones, the protocol's loops, their frames named relative to it, and
 # the loops a folder of scored loops holds.
 # append_set SET PREFIX DEST appends the rows of SET's labels.csv and cramer-rao.csv to
 # DEST's, every frame path (the `frame` and `previous` columns) prefixed by PREFIX/.
@@ -25,3 +25,14 @@ loop_length() {
     first=$(ls "$1" | head -1)
     echo $(($(wc -l < "$1/$first/data/labels.csv") - 1))
 }
+# The protocol's loops (SCENARIO:SEED:FLOOR, as scripts/score-loops.sh takes them): the
+# TUNING loops, on which every choice is made, and the TEST loops, drawn apart and
+# reported (scripts/reproduce-paper.sh says which is which).
+tuning_loops="dynamic:201:7 white-wall:202:7 unseen-dynamic:203:7 dynamic:211:8 white-wall:212:8 unseen-dynamic:213:8
+        dynamic:221:10 white-wall:222:10 unseen-dynamic:223:10 dynamic:224:11
+        dynamic:231:12 dynamic:232:13 dynamic:233:14 dynamic:234:15
+        white-wall:241:16 white-wall:242:17 white-wall:243:18 white-wall:244:19
+        unseen-dynamic:251:24 unseen-dynamic:252:25 unseen-dynamic:253:26 unseen-dynamic:254:27"
+test_loops="dynamic:301:7 dynamic:302:7 dynamic:303:9 dynamic:304:9
+         white-wall:305:7 white-wall:306:7 white-wall:307:9 white-wall:308:9
+         unseen-dynamic:309:7 unseen-dynamic:310:7 unseen-dynamic:311:9 unseen-dynamic:312:9"

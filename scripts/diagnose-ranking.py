@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""Can the network tell one crossing from another? The loop closure moves a loop's
+accumulated error onto its stretches in proportion to their covariances, so what it
+needs is each crossing's size against the others' (results/closure-diagnosis.md).
+This measures, for each CONFIG trained as one network (its `ensemble` set to 1) on
+`scripts/reproduce-paper.sh`'s training set, how often it orders two crossings of one
+sequence as their own errors do:
+
+- on the training set's own dynamic sets (in sample: the crossings it was fitted on,
+  its validation blocks among them), and
+- on the Dynamic and Unseen-Dynamic tuning loops (crossings it has not seen).
+
+A crossing is a stretch of consecutive occluded frames; dice's size of it is the
+mean of ln det R over its frames, its own size ln det of its errors' second moment.
+Beside the networks, the same count for the crossings' mean occluded fraction
+(labels.csv's `occluded`: how much of the frame the occluder covers, which a
+network sees), not a method: whether coverage alone ranks the crossings. Concordance
+1/2 is a coin. No choice is made on these loops; results/ranking-diagnosis.md.
+
+Usage: scripts/diagnose-ranking.py WORKDIR CONFIG...   (WORKDIR/train is made by
+`reproduce-paper.sh --sets-only` where absent; needs target/release/dice)
+"""
+import json
+import statistics as st
+import subprocess
+import sys
+from pathlib import Path
+
+from stretch_stats import PAIRS, labels, log_det, second_moment, stretches
+
+dice = "target/release/dice"
+work, configs = Path(sys.argv[1]), [Path(c) for c in sys.argv[2:]]
+N_LOOP = 500  # frames per loop, as reproduce-paper.sh draws them
+
+
+def run(*args):
+    subprocess.run([str(a) for a in args], check=True, stdout=subprocess.DEVNULL)
+
+
+if not (work / "train/labels.csv").exists():
+    run("bash", "scripts/reproduce-paper.sh", "--sets-only", work)
+specs = subprocess.run(["bash", "-c", "source scripts/training-sets.sh; echo $tuning_loops"],
+                       capture_output=True, text=True, check=True).stdout.split()
+loops = []
+for spec in specs:
+    scenario, seed, floor = spec.split(":")
+    if scenario == "white-wall":
+        continue  # no crossings
+    d = work / "loops" / f"{scenario}-{seed}-{floor}"
+    if not (d / "labels.csv").exists():
+        run(dice, "simulate", "vo", "--out", d, "--scenario", scenario, "--n", N_LOOP, "--seed", seed, "--floor-seed", floor)
+    loops.append((scenario, d))
+groups = [("training sets (in sample)", [d.parent for d in sorted(work.glob("train/dynamic*/labels.csv"))]),
+          ("Dynamic tuning loops", [d for s, d in loops if s == "dynamic"]),
+          ("Unseen-Dynamic tuning loops", [d for s, d in loops if s == "unseen-dynamic"])]
+
+
+def crossings(rows):
+    return [(a, b) for a, b in stretches(rows) if rows[a]["class"] == "occluded"]
+
+
+def concordance(size_of):
+    """Per group: pairs of crossings of one sequence ordered as their own sizes, and all pairs."""
+    out = []
+    for _, seqs in groups:
+        agree = total = 0
+        for seq in seqs:
+            rows = labels(seq / "labels.csv")
+            sizes = [(size_of(seq, rows, a, b), log_det(second_moment(rows[a:b]))) for a, b in crossings(rows)]
+            for i, x in enumerate(sizes):
+                for y in sizes[i + 1:]:
+                    agree += (x[0] - y[0]) * (x[1] - y[1]) > 0
+                    total += 1
+        out.append((agree, total))
+    return out
+
+
+table = [("mean occluded fraction (labels.csv; not a method)",
+          concordance(lambda seq, rows, a, b: st.mean(float(r["occluded"]) for r in rows[a:b])))]
+for config in configs:
+    name = config.stem
+    cfg = json.loads(config.read_text())
+    cfg["ensemble"] = 1
+    (work / name).mkdir(parents=True, exist_ok=True)
+    (work / name / "config.json").write_text(json.dumps(cfg, indent=2))
+    subprocess.run(["rm", "-rf", str(work / name / "run")], check=True)
+    run(dice, "train", "--config", work / name / "config.json", "--data", work / "train", "--out", work / name / "run")
+    predicted = {}
+    for _, seqs in groups:
+        for seq in seqs:
+            out = work / name / f"{seq.parent.name}-{seq.name}.csv"
+            run(dice, "predict", "--model", work / name / "run", seq, "-o", out)
+            predicted[seq] = [log_det([float(p[f"cov_{i}_{j}"]) for i, j in PAIRS]) for p in labels(out)]
+    table.append((f"`{config}`, one network", concordance(lambda seq, rows, a, b: st.mean(predicted[seq][a:b]))))
+
+lines = ["# Can the network rank crossings? In sample against unseen", "",
+         f"Produced by `scripts/diagnose-ranking.py {work} {' '.join(map(str, configs))}`: each config trained "
+         "as one network on `reproduce-paper.sh`'s training set; per group, the pairs of crossings of one "
+         "sequence that a size orders as their own errors do (ln det of their second moment), and that "
+         "share (1/2: a coin). No choice is made on these loops.", "",
+         "| size | " + " | ".join(g for g, _ in groups) + " |", "|---|" + "---|" * len(groups)]
+lines += [f"| {label} | " + " | ".join(f"{a} of {t} ({a / t:.2f})" if t else "-" for a, t in row) + " |"
+          for label, row in table]
+Path("results/ranking-diagnosis.md").write_text("\n".join(lines) + "\n")
+print("\n".join(lines))
