@@ -17,10 +17,11 @@ Beside the networks, the same count for the crossings' mean occluded fraction
 network sees), not a method: whether coverage alone ranks the crossings. Concordance
 1/2 is a coin. No choice is made on these loops; results/ranking-diagnosis.md.
 
-Usage: scripts/diagnose-ranking.py WORKDIR CONFIG...   (WORKDIR/train is made by
-`reproduce-paper.sh --sets-only` where absent; needs target/release/dice)
+Usage: scripts/diagnose-ranking.py [--crowded] WORKDIR CONFIG...   (WORKDIR/train is made
+by `reproduce-paper.sh [--crowded] --sets-only` where absent; needs target/release/dice)
 """
 import json
+from itertools import combinations
 import statistics as st
 import subprocess
 import sys
@@ -29,7 +30,9 @@ from pathlib import Path
 from stretch_stats import PAIRS, labels, log_det, second_moment, stretches
 
 dice = "target/release/dice"
-work, configs = Path(sys.argv[1]), [Path(c) for c in sys.argv[2:]]
+crowded = "--crowded" in sys.argv[1:2]
+args = sys.argv[2:] if crowded else sys.argv[1:]
+work, configs = Path(args[0]), [Path(c) for c in args[1:]]
 N_LOOP = 500  # frames per loop, as reproduce-paper.sh draws them
 
 
@@ -38,7 +41,7 @@ def run(*args):
 
 
 if not (work / "train/labels.csv").exists():
-    run("bash", "scripts/reproduce-paper.sh", "--sets-only", work)
+    run("bash", "scripts/reproduce-paper.sh", *(["--crowded"] if crowded else []), "--sets-only", work)
 specs = subprocess.run(["bash", "-c", "source scripts/training-sets.sh; echo $tuning_loops"],
                        capture_output=True, text=True, check=True).stdout.split()
 loops = []
@@ -59,19 +62,24 @@ def crossings(rows):
     return [(a, b) for a, b in stretches(rows) if rows[a]["class"] == "occluded"]
 
 
+def agreeing(pairs):
+    """[pairs of (dice's size, own size) that order two crossings alike, pairs]."""
+    pairs = list(pairs)
+    return [sum((x[0] - y[0]) * (x[1] - y[1]) > 0 for x, y in pairs), len(pairs)]
+
+
 def concordance(size_of):
-    """Per group: pairs of crossings of one sequence ordered as their own sizes, and all pairs."""
+    """Per group: the pairs of crossings of one sequence ordered as their own sizes, then
+    the same over any two of the group's crossings, whatever their sequence."""
     out = []
     for _, seqs in groups:
-        agree = total = 0
+        within, sizes = [0, 0], []
         for seq in seqs:
             rows = labels(seq / "labels.csv")
-            sizes = [(size_of(seq, rows, a, b), log_det(second_moment(rows[a:b]))) for a, b in crossings(rows)]
-            for i, x in enumerate(sizes):
-                for y in sizes[i + 1:]:
-                    agree += (x[0] - y[0]) * (x[1] - y[1]) > 0
-                    total += 1
-        out.append((agree, total))
+            own = [(size_of(seq, rows, a, b), log_det(second_moment(rows[a:b]))) for a, b in crossings(rows)]
+            within = [u + v for u, v in zip(within, agreeing(combinations(own, 2)))]
+            sizes += own
+        out.append((within, agreeing(combinations(sizes, 2))))
     return out
 
 
@@ -83,23 +91,30 @@ for config in configs:
     cfg["ensemble"] = 1
     (work / name).mkdir(parents=True, exist_ok=True)
     (work / name / "config.json").write_text(json.dumps(cfg, indent=2))
-    subprocess.run(["rm", "-rf", str(work / name / "run")], check=True)
-    run(dice, "train", "--config", work / name / "config.json", "--data", work / "train", "--out", work / name / "run")
+    # A config already trained and predicted here is reused (remove WORKDIR/NAME to train it again).
+    done = work / name / "predicted"
+    if not done.exists():
+        subprocess.run(["rm", "-rf", str(work / name / "run")], check=True)
+        run(dice, "train", "--config", work / name / "config.json", "--data", work / "train", "--out", work / name / "run")
     predicted = {}
     for _, seqs in groups:
         for seq in seqs:
             out = work / name / f"{seq.parent.name}-{seq.name}.csv"
-            run(dice, "predict", "--model", work / name / "run", seq, "-o", out)
+            if not done.exists():
+                run(dice, "predict", "--model", work / name / "run", seq, "-o", out)
             predicted[seq] = [log_det([float(p[f"cov_{i}_{j}"]) for i, j in PAIRS]) for p in labels(out)]
+    done.touch()
     table.append((f"`{config}`, one network", concordance(lambda seq, rows, a, b: st.mean(predicted[seq][a:b]))))
 
 lines = ["# Can the network rank crossings? In sample against unseen", "",
-         f"Produced by `scripts/diagnose-ranking.py {work} {' '.join(map(str, configs))}`: each config trained "
-         "as one network on `reproduce-paper.sh`'s training set; per group, the pairs of crossings of one "
+         f"Produced by `scripts/diagnose-ranking.py {' '.join(sys.argv[1:])}`: each config trained "
+         f"as one network on `reproduce-paper.sh{' --crowded' if crowded else ''}`'s training set; per group, the pairs of crossings of one "
          "sequence that a size orders as their own errors do (ln det of their second moment), and that "
-         "share (1/2: a coin). No choice is made on these loops.", "",
-         "| size | " + " | ".join(g for g, _ in groups) + " |", "|---|" + "---|" * len(groups)]
-lines += [f"| {label} | " + " | ".join(f"{a} of {t} ({a / t:.2f})" if t else "-" for a, t in row) + " |"
-          for label, row in table]
-Path("results/ranking-diagnosis.md").write_text("\n".join(lines) + "\n")
+         "share (1/2: a coin), then the same over any two crossings of the group, whatever their "
+         "sequence (more pairs; the floors' textures differ between sequences). No choice is made on these loops.", "",
+         "| size | " + " | ".join(f"{g}: within a sequence | {g}: any two" for g, _ in groups) + " |",
+         "|---|" + "---|" * 2 * len(groups)]
+share = lambda a, t: f"{a} of {t} ({a / t:.2f})" if t else "-"
+lines += [f"| {label} | " + " | ".join(f"{share(*w)} | {share(*p)}" for w, p in row) + " |" for label, row in table]
+Path(f"results/ranking-diagnosis{'-crowded' if crowded else ''}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
