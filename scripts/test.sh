@@ -10,8 +10,10 @@
 # Step 3 builds with the `wgpu` feature: a feature changes Burn's features for the
 # whole workspace, so building with it everywhere is one Burn build, not two. It
 # builds with the `ci` profile (Cargo.toml: release, less the crates only tests run),
-# and step 4 builds the Python package with the same profile and features, so that
-# maturin reuses that build instead of compiling Burn again.
+# and step 4 builds the Python package with the same profile, so that maturin reuses
+# that build's crates; it compiles Burn once more, without the wgpu feature (sharing
+# that part too would need every feature of Burn's GPU crates unified in
+# python/Cargo.toml).
 # Burn's `cuda` builds cubecl-llvm, whose build script downloads an LLVM bundle
 # unless DOCS_RS is set; clippy never links, so it needs no LLVM.
 set -euo pipefail
@@ -25,5 +27,5 @@ target="${CARGO_TARGET_DIR:-target}"
 venv="$target/pytest-venv"
 rm -rf "$venv"
 python3 -m venv "$venv"
-MATURIN_PEP517_ARGS="--profile ci --features wgpu" "$venv/bin/pip" install --quiet --disable-pip-version-check -r python/requirements-test.txt ./python
+MATURIN_PEP517_ARGS="--profile ci" "$venv/bin/pip" install --quiet --disable-pip-version-check -r python/requirements-test.txt ./python
 DICE_BIN="$target/ci/dice" "$venv/bin/python" -m pytest -q python/tests

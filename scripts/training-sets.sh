@@ -1,6 +1,7 @@
-# Sourced by scripts/reproduce-paper.sh, scripts/tune.sh and scripts/seed-spread.sh: one
-# labelled data set made of several simulated ones, the protocol's loops, their frames named relative to it, and
-# the loops a folder of scored loops holds.
+# Sourced by scripts/reproduce-paper.sh, scripts/tune.sh, scripts/seed-spread.sh and
+# scripts/diagnose-ranking.py: one labelled data set made of several simulated ones, their
+# frames named relative to it; the loops a folder of scored loops holds; and the
+# protocol's loops.
 # append_set SET PREFIX DEST appends the rows of SET's labels.csv and cramer-rao.csv to
 # DEST's, every frame path (the `frame` and `previous` columns) prefixed by PREFIX/.
 append_set() {

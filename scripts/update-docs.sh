@@ -16,6 +16,7 @@
 #   <!-- tuning-whole-stretches --> from results/tuning-whole-stretches.md (scripts/tune.sh --out results/tuning-whole-stretches.md …)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
 #   <!-- ranking-diagnosis --> from results/ranking-diagnosis.md (scripts/diagnose-ranking.py)
+#   <!-- ranking-diagnosis-crowded --> from results/ranking-diagnosis-crowded.md (scripts/diagnose-ranking.py --crowded)
 #   <!-- seed-spread -->  from results/seed-spread.md (scripts/seed-spread.sh)
 #   <!-- seed-ensemble --> from results/seed-ensemble.md (scripts/seed-ensemble.sh)
 #   <!-- table1 -->, <!-- table2 -->, <!-- table3 -->, <!-- loops -->
@@ -43,6 +44,7 @@ sources["tuning-crowded-pair"] = (pathlib.Path("results/tuning-crowded-pair.md")
 sources["tuning-whole-stretches"] = (pathlib.Path("results/tuning-whole-stretches.md"), without_title)
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)
 sources["ranking-diagnosis"] = (pathlib.Path("results/ranking-diagnosis.md"), without_title)
+sources["ranking-diagnosis-crowded"] = (pathlib.Path("results/ranking-diagnosis-crowded.md"), without_title)
 sources["seed-spread"] = (pathlib.Path("results/seed-spread.md"), without_title)
 sources["seed-ensemble"] = (pathlib.Path("results/seed-ensemble.md"), without_title)
 for tag in ["table1", "table2", "table3", "loops"]:
