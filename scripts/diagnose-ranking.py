@@ -21,10 +21,10 @@ Usage: scripts/diagnose-ranking.py [--crowded] WORKDIR CONFIG...   (WORKDIR/trai
 by `reproduce-paper.sh [--crowded] --sets-only` where absent; needs target/release/dice)
 """
 import json
-from itertools import combinations
 import statistics as st
 import subprocess
 import sys
+from itertools import combinations
 from pathlib import Path
 
 from stretch_stats import PAIRS, labels, log_det, second_moment, stretches
