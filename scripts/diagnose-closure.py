@@ -29,7 +29,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from stretch_stats import PAIRS, labels, log_det, second_moment, stretches
+from stretch_stats import PAIRS, agreeing, labels, log_det, second_moment, stretches
 
 work = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/crowded")
 dice = "target/release/dice"
@@ -130,10 +130,8 @@ for loop in sorted((work / "tuning").iterdir()):
     share = f"{occluded / total:.2f}" if any(r["class"] == "occluded" for r in rows) else "-"
     corr = lag1(rows)
     (by_class, by_stretch), sizes = oracle_ratios(loop, rows)
-    pairs = [(a, b) for i, a in enumerate(sizes) for b in sizes[i + 1:]]
     tally = concordant.setdefault(loop.name.rsplit("-", 2)[0], [0, 0])
-    tally[0] += sum((a[0] - b[0]) * (a[1] - b[1]) > 0 for a, b in pairs)
-    tally[1] += len(pairs)
+    tally[:] = [u + v for u, v in zip(tally, agreeing(sizes))]
     lines.append(f"| {loop.name} | {ev['dice']['ll']:.2f} / {ev['constant']['ll']:.2f} | {raw['dice']:.3f} / {raw['constant']:.3f} | "
                  f"{raw['dice'] / raw['constant']:.2f} | {fixed['dice'] / fixed['constant']:.2f} | "
                  f"{'-' if math.isnan(corr) else f'{corr:.2f}'} | {share} | {by_class:.2f} | {by_stretch:.2f} |")

@@ -24,10 +24,9 @@ import json
 import statistics as st
 import subprocess
 import sys
-from itertools import combinations
 from pathlib import Path
 
-from stretch_stats import PAIRS, labels, log_det, second_moment, stretches
+from stretch_stats import PAIRS, agreeing, labels, log_det, second_moment, stretches
 
 dice = "target/release/dice"
 crowded = "--crowded" in sys.argv[1:2]
@@ -62,12 +61,6 @@ def crossings(rows):
     return [(a, b) for a, b in stretches(rows) if rows[a]["class"] == "occluded"]
 
 
-def agreeing(pairs):
-    """[pairs of (dice's size, own size) that order two crossings alike, pairs]."""
-    pairs = list(pairs)
-    return [sum((x[0] - y[0]) * (x[1] - y[1]) > 0 for x, y in pairs), len(pairs)]
-
-
 def concordance(size_of):
     """Per group: the pairs of crossings of one sequence ordered as their own sizes, then
     the same over any two of the group's crossings, whatever their sequence."""
@@ -77,9 +70,9 @@ def concordance(size_of):
         for seq in seqs:
             rows = labels(seq / "labels.csv")
             own = [(size_of(seq, rows, a, b), log_det(second_moment(rows[a:b]))) for a, b in crossings(rows)]
-            within = [u + v for u, v in zip(within, agreeing(combinations(own, 2)))]
+            within = [u + v for u, v in zip(within, agreeing(own))]
             sizes += own
-        out.append((within, agreeing(combinations(sizes, 2))))
+        out.append((within, agreeing(sizes)))
     return out
 
 

@@ -1,8 +1,10 @@
 """What the diagnostics of the loop closure share: a simulated sequence's labels, its
 stretches (runs of consecutive frames of one class other than clean) and the size of a
-stretch's errors (ln det of their second moment)."""
+stretch's errors (ln det of their second moment), and how often a predicted size orders
+two stretches as their own sizes do."""
 import csv
 import math
+from itertools import combinations
 
 
 def labels(path):
@@ -31,3 +33,9 @@ def second_moment(rows):
 def log_det(u):
     a, b, c, d, e, f = u  # the upper triangle of a symmetric 3×3 matrix, row by row
     return math.log(a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c))
+
+
+def agreeing(sizes):
+    """[pairs of (predicted size, own size) ordered alike, all pairs] over every two of `sizes`."""
+    pairs = list(combinations(sizes, 2))
+    return [sum((x[0] - y[0]) * (x[1] - y[1]) > 0 for x, y in pairs), len(pairs)]
