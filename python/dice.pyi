@@ -7,6 +7,8 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+# The backends this module was built with: "flex" (CPU), and "wgpu" with the cargo feature `wgpu`.
+backends: list[str]
 
 Frames = Union[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.float64], Sequence[Union[str, PathLike]]]
 
@@ -16,9 +18,11 @@ class DiceError(Exception):
 class Model:
     """A trained dice run (the directory `dice train --out` wrote), ready to predict."""
 
-    def __init__(self, run: Union[str, PathLike]) -> None:
+    def __init__(self, run: Union[str, PathLike], *, backend: str = "flex") -> None:
         """Opens the run, checking every file its manifest records; raises DiceError
-        for a missing or corrupt run, as the CLI refuses it."""
+        for a missing or corrupt run, as the CLI refuses it, or for a backend not
+        among `backends` ("flex", the CPU; "wgpu", a GPU, in a build with the cargo
+        feature `wgpu`)."""
     @property
     def p(self) -> int:
         """The dimension p of the errors: predict returns N×p×p covariances."""

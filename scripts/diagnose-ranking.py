@@ -84,11 +84,15 @@ for config in configs:
     cfg["ensemble"] = 1
     (work / name).mkdir(parents=True, exist_ok=True)
     (work / name / "config.json").write_text(json.dumps(cfg, indent=2))
-    # A config already trained and predicted here is reused (remove WORKDIR/NAME to train it again).
+    # A config already trained and predicted here is reused (remove WORKDIR/NAME to train it
+    # again); an interrupted training is resumed from its last checkpoint.
     done = work / name / "predicted"
     if not done.exists():
-        subprocess.run(["rm", "-rf", str(work / name / "run")], check=True)
-        run(dice, "train", "--config", work / name / "config.json", "--data", work / "train", "--out", work / name / "run")
+        if (work / name / "run/checkpoint.json").exists():
+            run(dice, "train", "--resume", work / name / "run")
+        else:
+            subprocess.run(["rm", "-rf", str(work / name / "run")], check=True)
+            run(dice, "train", "--config", work / name / "config.json", "--data", work / "train", "--out", work / name / "run")
     predicted = {}
     for _, seqs in groups:
         for seq in seqs:

@@ -7,25 +7,43 @@
 #      scripts/ensure-vulkan.sh installs it);
 #   4. the Python package: `pip install ./python` into a fresh venv, then its
 #      pytest suite against the CLI (python/tests; needs PyPI for its test tools).
-# Step 3 builds with the `wgpu` feature: a feature changes Burn's features for the
-# whole workspace, so building with it everywhere is one Burn build, not two. It
-# builds with the `ci` profile (Cargo.toml: release, less the crates only tests run),
-# and step 4 builds the Python package with the same profile, so that maturin reuses
-# that build's crates; it compiles Burn once more, without the wgpu feature (sharing
-# that part too would need every feature of Burn's GPU crates unified in
-# python/Cargo.toml).
+# Every step builds with the `ci` profile (Cargo.toml: release, less the crates only
+# tests run) and the `wgpu` feature, so that they share one build: clippy shares its
+# build scripts and proc macros with step 3, and maturin's build of the Python package
+# (with its `wgpu` feature) reuses all of step 3's crates, Burn included, because
+# python/Cargo.toml unifies its features with the tests' (its "build sharing" list).
 # Burn's `cuda` builds cubecl-llvm, whose build script downloads an LLVM bundle
 # unless DOCS_RS is set; clippy never links, so it needs no LLVM.
+# Each step's time goes to stderr, for CI's log.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo fmt --all -- --check
-bash scripts/ensure-vulkan.sh
-DOCS_RS=1 cargo clippy --release --workspace --all-targets --features dice-cli/wgpu,dice-cli/cuda -- -D warnings
-cargo test --profile ci --workspace --features dice-cli/wgpu
+
+step() {
+    local name=$1 start=$SECONDS
+    shift
+    echo "==> $name" >&2
+    local rc=0
+    "$@" || rc=$?
+    echo "<== $name: $((SECONDS - start)) s$([ $rc = 0 ] || echo ", failed ($rc)")" >&2
+    return $rc
+}
 
 target="${CARGO_TARGET_DIR:-target}"
 venv="$target/pytest-venv"
-rm -rf "$venv"
-python3 -m venv "$venv"
-MATURIN_PEP517_ARGS="--profile ci" "$venv/bin/pip" install --quiet --disable-pip-version-check -r python/requirements-test.txt ./python
-DICE_BIN="$target/ci/dice" "$venv/bin/python" -m pytest -q python/tests
+python_package() {
+    rm -rf "$venv"
+    python3 -m venv "$venv"
+    MATURIN_PEP517_ARGS="--profile ci --features wgpu" "$venv/bin/pip" install --quiet --disable-pip-version-check \
+        -r python/requirements-test.txt ./python
+}
+
+step rustfmt cargo fmt --all -- --check
+step vulkan bash scripts/ensure-vulkan.sh
+step clippy env DOCS_RS=1 cargo clippy --profile ci --workspace --all-targets \
+    --features dice-cli/wgpu,dice-cli/cuda,dice-python/wgpu -- -D warnings
+step "cargo test" cargo test --profile ci --workspace --features dice-cli/wgpu
+step "build sharing" python3 scripts/build-sharing.py ||
+    echo "warning: the Python package's build compiles the crates above again (python/Cargo.toml)" >&2
+step "python package" python_package
+step pytest env DICE_BIN="$target/ci/dice" DICE_EXPECT_BACKENDS=flex,wgpu "$venv/bin/python" -m pytest -q python/tests
+echo "test.sh: all passed in $SECONDS s" >&2

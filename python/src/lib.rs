@@ -39,10 +39,32 @@ fn dice_error(err: impl std::error::Error) -> PyErr {
     DiceError::new_err(message)
 }
 
+/// The backends this module was built with, by the names `Model(run, backend=...)` takes:
+/// burn-flex on the CPU, and wgpu (Vulkan, Metal, DirectX 12) with the cargo feature `wgpu`.
+const BACKENDS: &[&str] = &[
+    "flex",
+    #[cfg(feature = "wgpu")]
+    "wgpu",
+];
+
+/// The device of the backend named `name`, or an error naming those built in.
+fn device(name: &str) -> PyResult<Device> {
+    match name {
+        "flex" => Ok(Device::flex()),
+        #[cfg(feature = "wgpu")]
+        "wgpu" => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+        _ => Err(DiceError::new_err(format!(
+            "backend {name:?} is not built into this module; it has: {} (wgpu needs the cargo feature `wgpu`)",
+            BACKENDS.join(", ")
+        ))),
+    }
+}
+
 /// A trained dice run, ready to predict covariances.
 #[pyclass(module = "dice", frozen)]
 struct Model {
     path: PathBuf,
+    device: Device,
     plain: Predictor,
     /// The same run with the familiarity guard, opened when first asked for.
     guarded: OnceLock<Predictor>,
@@ -73,8 +95,7 @@ impl Model {
         if let Some(p) = self.guarded.get() {
             return Ok(p);
         }
-        let opened =
-            Predictor::open(&self.path, &Device::flex()).and_then(Predictor::with_guard).map_err(dice_error)?;
+        let opened = Predictor::open(&self.path, &self.device).and_then(Predictor::with_guard).map_err(dice_error)?;
         Ok(self.guarded.get_or_init(|| opened))
     }
 
@@ -156,11 +177,14 @@ impl Model {
 #[pymethods]
 impl Model {
     /// Opens the run directory `run`, checking every file its manifest records;
-    /// raises `DiceError` for a missing or corrupt run, as the CLI refuses it.
+    /// raises `DiceError` for a missing or corrupt run, as the CLI refuses it, or
+    /// for a `backend` not among `dice.backends`.
     #[new]
-    fn new(run: PathBuf) -> PyResult<Self> {
-        let plain = Predictor::open(&run, &Device::flex()).map_err(dice_error)?;
-        Ok(Self { path: run, plain, guarded: OnceLock::new() })
+    #[pyo3(signature = (run, *, backend = "flex"))]
+    fn new(run: PathBuf, backend: &str) -> PyResult<Self> {
+        let device = device(backend)?;
+        let plain = Predictor::open(&run, &device).map_err(dice_error)?;
+        Ok(Self { path: run, device, plain, guarded: OnceLock::new() })
     }
 
     /// The dimension p of the errors: `predict` returns N×p×p covariances.
@@ -270,6 +294,7 @@ impl Model {
 fn dice(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Model>()?;
     m.add("DiceError", m.py().get_type::<DiceError>())?;
+    m.add("backends", BACKENDS.to_vec())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,5 +1,6 @@
 """dice.Model against the CLI: the same covariances from arrays and from paths."""
 
+import os
 import pathlib
 import shutil
 
@@ -92,3 +93,27 @@ def test_bad_frames_raise(light_run, tmp_path):
         model.predict([str(tmp_path / "missing.png")])
     with pytest.raises(dice.DiceError, match="previous="):
         model.predict(np.zeros((1, 48, 64), dtype=np.uint8), previous=np.zeros((1, 48, 64), dtype=np.uint8))
+
+
+def test_the_module_has_the_backends_it_was_built_with(light_run):
+    # scripts/test.sh builds with the `wgpu` feature and says so in DICE_EXPECT_BACKENDS,
+    # so that the GPU test below cannot skip there unnoticed.
+    expected = os.environ.get("DICE_EXPECT_BACKENDS")
+    assert dice.backends[0] == "flex" and (expected is None or dice.backends == expected.split(","))
+    with pytest.raises(dice.DiceError, match=r'backend "tpu" is not built into this module; it has: flex'):
+        dice.Model(light_run, backend="tpu")
+
+
+@pytest.mark.skipif("wgpu" not in dice.backends, reason="built without the cargo feature `wgpu`")
+def test_wgpu_predicts_what_flex_predicts(light_run):
+    # On lavapipe (Mesa's Vulkan on the CPU) where there is no GPU: scripts/ensure-vulkan.sh.
+    paths, want, _ = frames_and_cli(light_run)
+    gpu = dice.Model(light_run, backend="wgpu")
+    assert_close(gpu.predict(paths), want, rtol=1e-5)
+    covs, phi = gpu.predict(paths, guard=True)
+    _, want_guarded, want_phi = frames_and_cli(light_run, LIGHT, "--guard")
+    assert_close(covs, want_guarded, rtol=1e-5)
+    # φ = threshold / d, d a frame's distance to its nearest training features: float32
+    # differences between the two forward passes move d by about 1e-4 of the threshold
+    # (6e-5 measured), so compare 1/φ, on which the guard's weight clamp(1/φ − 1, 0, 1) moves.
+    np.testing.assert_allclose(1 / phi, 1 / want_phi, rtol=0, atol=1e-3)
