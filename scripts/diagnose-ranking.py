@@ -76,8 +76,13 @@ def concordance(size_of):
     return out
 
 
+# What a window of frames over the whole crossing could see and one frame or pair cannot:
+# its length and its peak coverage (from the labels, not methods).
 table = [("mean occluded fraction (labels.csv; not a method)",
-          concordance(lambda seq, rows, a, b: st.mean(float(r["occluded"]) for r in rows[a:b])))]
+          concordance(lambda seq, rows, a, b: st.mean(float(r["occluded"]) for r in rows[a:b]))),
+         ("largest occluded fraction (labels.csv; not a method)",
+          concordance(lambda seq, rows, a, b: max(float(r["occluded"]) for r in rows[a:b]))),
+         ("crossing length in frames (labels.csv; not a method)", concordance(lambda seq, rows, a, b: b - a))]
 for config in configs:
     name = config.stem
     cfg = json.loads(config.read_text())

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it (.ci/run): the lint gate, then every test.
-#   1. rustfmt: the code is formatted (rustfmt.toml);
+#   1. rustfmt: the code is formatted (rustfmt.toml); the scripts parse (bash -n, and
+#      Python's parser: no other shell or Python lint is installed);
 #   2. clippy: no warning on any target, with the GPU backends' features (wgpu, cuda);
 #   3. cargo test: unit, integration and doc tests of every crate, the GPU path's
 #      included (crates/dice-cli/tests/wgpu.rs, on lavapipe where no GPU is:
@@ -31,13 +32,20 @@ step() {
 target="${CARGO_TARGET_DIR:-target}"
 venv="$target/pytest-venv"
 python_package() {
-    rm -rf "$venv"
-    python3 -m venv "$venv"
+    # (step runs this as a condition, where set -e stops nothing: each line checks.)
+    rm -rf "$venv" && python3 -m venv "$venv" || return 1
     MATURIN_PEP517_ARGS="--profile ci --features wgpu" "$venv/bin/pip" install --quiet --disable-pip-version-check \
         -r python/requirements-test.txt ./python
 }
 
+scripts_parse() {
+    local f
+    for f in scripts/*.sh .ci/run; do bash -n "$f" || return 1; done
+    python3 -c 'import ast, sys; [ast.parse(open(f).read(), f) for f in sys.argv[1:]]' scripts/*.py
+}
+
 step rustfmt cargo fmt --all -- --check
+step "scripts parse" scripts_parse
 step vulkan bash scripts/ensure-vulkan.sh
 step clippy env DOCS_RS=1 cargo clippy --profile ci --workspace --all-targets \
     --features dice-cli/wgpu,dice-cli/cuda,dice-python/wgpu -- -D warnings

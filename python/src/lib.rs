@@ -1,5 +1,6 @@
 //! `dice-python` owns dice's Python module: `dice.Model(run)` opens a trained
-//! run as the CLI does (every file its manifest records checked), and
+//! run as the CLI does (every file its manifest records checked), on the CPU or,
+//! with the cargo feature `wgpu`, a GPU (`backend="wgpu"`), and
 //! `Model.predict` gives the covariance R = g(ξ) of each frame, from a numpy
 //! array of grey frames of any size (resized exactly as the CLI resizes a
 //! frame read from a file) or from image paths (decoded as `dice predict`
@@ -54,8 +55,9 @@ fn device(name: &str) -> PyResult<Device> {
         #[cfg(feature = "wgpu")]
         "wgpu" => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
         _ => Err(DiceError::new_err(format!(
-            "backend {name:?} is not built into this module; it has: {} (wgpu needs the cargo feature `wgpu`)",
-            BACKENDS.join(", ")
+            "backend {name:?} is not built into this module; it has: {}{}",
+            BACKENDS.join(", "),
+            if cfg!(feature = "wgpu") { "" } else { " (wgpu needs the cargo feature `wgpu`)" }
         ))),
     }
 }
