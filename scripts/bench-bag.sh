@@ -10,7 +10,7 @@ work=${1:-runs/bench-bag}
 venv=${VENV:-target/bag-fixture-venv}
 [[ -x "$venv/bin/python" ]] || python3 -m venv "$venv"
 "$venv/bin/pip" install -q 'rosbags==0.11.9' 'numpy>=1.26'
-cargo build --release -q --workspace --all-targets
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=$(realpath target/release/dice)
 rm -rf "$work"
 mkdir -p "$work" results

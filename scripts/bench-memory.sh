@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${1:-runs/memory}
-cargo build --release -q --workspace --all-targets
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=$(realpath target/release/dice)
 rm -rf "$work"
 mkdir -p "$work" results

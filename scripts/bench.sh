@@ -13,7 +13,7 @@ cd "$(dirname "$0")/.."
 work=${1:-runs/bench}
 venv=$work/jax-venv
 mkdir -p "$work" results
-cargo build --release -q --workspace --all-targets
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 if [[ ! -x $venv/bin/python ]]; then
     python3 -m venv "$venv"
     "$venv/bin/pip" install -q "jax[cpu]" numpy pillow

@@ -7,14 +7,15 @@ dependencies (pyo3, numpy) should be new. Anything else names a feature to add t
 "build sharing" list in python/Cargo.toml: without it maturin compiles that crate and
 everything above it again (Burn's chain: minutes on two cores).
 
-Usage: scripts/build-sharing.py [CARGO PROFILE]   (default: ci; exit 1 if anything else is new)
+Usage: scripts/build-sharing.py PROFILE TESTS_FEATURES PYTHON_FEATURES   (as scripts/test.sh
+builds them: `ci dice-cli/wgpu wgpu`; exit 1 if anything else is new)
 """
 import json
 import os
 import subprocess
 import sys
 
-profile = sys.argv[1] if len(sys.argv) > 1 else "ci"
+profile, tests_features, python_features = sys.argv[1:4]
 OWN = ("dice-python", "pyo3", "pyo3-build-config", "pyo3-ffi", "pyo3-macros", "pyo3-macros-backend", "numpy", "target-lexicon")
 
 
@@ -32,8 +33,8 @@ def crate(u):
     return u["pkg_id"].split("#")[-1].split("@")[0]
 
 
-tests = {key(u) for u in units("test", "--workspace", "--features", "dice-cli/wgpu", "--no-run")}
-python = units("rustc", "--manifest-path", "python/Cargo.toml", "--lib", "--features", "wgpu")
+tests = {key(u) for u in units("test", "--workspace", "--features", tests_features, "--no-run")}
+python = units("rustc", "--manifest-path", "python/Cargo.toml", "--lib", "--features", python_features)
 new = sorted({f"{crate(u)} {u['target']['name']} ({u['mode']}; features: {', '.join(sorted(u['features'])) or 'none'})"
               for u in python if key(u) not in tests and crate(u) not in OWN})
 print(f"{len(python)} units in the Python package's build, "

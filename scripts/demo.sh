@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-demo}
-cargo build --release -q --workspace --all-targets  # the same build as the tests
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
 rm -rf "$out"
 mkdir -p "$out"

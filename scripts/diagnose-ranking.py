@@ -32,7 +32,6 @@ dice = "target/release/dice"
 crowded = "--crowded" in sys.argv[1:2]
 args = sys.argv[2:] if crowded else sys.argv[1:]
 work, configs = Path(args[0]), [Path(c) for c in args[1:]]
-N_LOOP = 500  # frames per loop, as reproduce-paper.sh draws them
 
 
 def run(*args):
@@ -41,8 +40,8 @@ def run(*args):
 
 if not (work / "train/labels.csv").exists():
     run("bash", "scripts/reproduce-paper.sh", *(["--crowded"] if crowded else []), "--sets-only", work)
-specs = subprocess.run(["bash", "-c", "source scripts/training-sets.sh; echo $tuning_loops"],
-                       capture_output=True, text=True, check=True).stdout.split()
+frames, *specs = subprocess.run(["bash", "-c", "source scripts/training-sets.sh; echo $loop_frames $tuning_loops"],
+                                capture_output=True, text=True, check=True).stdout.split()
 loops = []
 for spec in specs:
     scenario, seed, floor = spec.split(":")
@@ -50,7 +49,7 @@ for spec in specs:
         continue  # no crossings
     d = work / "loops" / f"{scenario}-{seed}-{floor}"
     if not (d / "labels.csv").exists():
-        run(dice, "simulate", "vo", "--out", d, "--scenario", scenario, "--n", N_LOOP, "--seed", seed, "--floor-seed", floor)
+        run(dice, "simulate", "vo", "--out", d, "--scenario", scenario, "--n", frames, "--seed", seed, "--floor-seed", floor)
     loops.append((scenario, d))
 groups = [("training sets (in sample)", [d.parent for d in sorted(work.glob("train/dynamic*/labels.csv"))]),
           ("Dynamic tuning loops", [d for s, d in loops if s == "dynamic"]),

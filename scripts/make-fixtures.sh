@@ -2,7 +2,7 @@
 # Regenerates data-fixtures/ with fixed seeds (the committed fixtures are this script's output).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -q --workspace --all-targets  # the same build as the tests
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
 rm -rf data-fixtures/light-train data-fixtures/light-test
 "$dice" simulate light --out data-fixtures/light-train --n 400 --seed 1

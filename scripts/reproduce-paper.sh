@@ -33,8 +33,8 @@ if [[ "${1:-}" == "--crowded" ]]; then crowded=1; shift; fi
 if [[ "${1:-}" == "--sets-only" ]]; then sets_only=1; shift; fi
 work=${1:-$( ((crowded)) && echo runs/crowded || { ((quick)) && echo runs/paper-quick || echo runs/paper; } )}
 if (( quick )); then n_train=300; n_test=200; epochs=20; suffix=-quick
-else n_train=1500; n_test=500; epochs=100; suffix=; fi
-cargo build --release -q --workspace --all-targets  # the same build as the tests
+else n_train=1500; n_test=$loop_frames; epochs=100; suffix=; fi
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
 rm -rf "$work"
 mkdir -p "$work/train" results

@@ -10,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${1:-runs/sim}
-cargo build --release -q --workspace --all-targets  # the same build as the tests
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
 rm -rf "$work"
 mkdir -p "$work" results

@@ -12,7 +12,7 @@ cd "$(dirname "$0")/.."
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ $# -ge 1 ]] || { echo "name the seeds whose runs scripts/seed-spread.sh trained" >&2; exit 1; }
-cargo build --release -q --workspace --all-targets
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
 out=$work/seed-ensemble
 runs=("0:$work/run")

@@ -31,10 +31,11 @@ step() {
 
 target="${CARGO_TARGET_DIR:-target}"
 venv="$target/pytest-venv"
+tests_features=dice-cli/wgpu python_features=wgpu
 python_package() {
     # (step runs this as a condition, where set -e stops nothing: each line checks.)
     rm -rf "$venv" && python3 -m venv "$venv" || return 1
-    MATURIN_PEP517_ARGS="--profile ci --features wgpu" "$venv/bin/pip" install --quiet --disable-pip-version-check \
+    MATURIN_PEP517_ARGS="--profile ci --features $python_features" "$venv/bin/pip" install --quiet --disable-pip-version-check \
         -r python/requirements-test.txt ./python
 }
 
@@ -48,9 +49,9 @@ step rustfmt cargo fmt --all -- --check
 step "scripts parse" scripts_parse
 step vulkan bash scripts/ensure-vulkan.sh
 step clippy env DOCS_RS=1 cargo clippy --profile ci --workspace --all-targets \
-    --features dice-cli/wgpu,dice-cli/cuda,dice-python/wgpu -- -D warnings
-step "cargo test" cargo test --profile ci --workspace --features dice-cli/wgpu
-step "build sharing" python3 scripts/build-sharing.py ||
+    --features "$tests_features,dice-cli/cuda,dice-python/$python_features" -- -D warnings
+step "cargo test" cargo test --profile ci --workspace --features "$tests_features"
+step "build sharing" python3 scripts/build-sharing.py ci "$tests_features" "$python_features" ||
     echo "warning: the Python package's build compiles the crates above again (python/Cargo.toml)" >&2
 step "python package" python_package
 step pytest env DICE_BIN="$target/ci/dice" DICE_EXPECT_BACKENDS=flex,wgpu "$venv/bin/python" -m pytest -q python/tests

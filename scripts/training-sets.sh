@@ -29,6 +29,8 @@ loop_length() {
 # The protocol's loops (SCENARIO:SEED:FLOOR, as scripts/score-loops.sh takes them): the
 # TUNING loops, on which every choice is made, and the TEST loops, drawn apart and
 # reported (scripts/reproduce-paper.sh says which is which).
+# Frames per loop (the full protocol's; `reproduce-paper.sh --quick` draws shorter ones).
+loop_frames=500
 tuning_loops="dynamic:201:7 white-wall:202:7 unseen-dynamic:203:7 dynamic:211:8 white-wall:212:8 unseen-dynamic:213:8
         dynamic:221:10 white-wall:222:10 unseen-dynamic:223:10 dynamic:224:11
         dynamic:231:12 dynamic:232:13 dynamic:233:14 dynamic:234:15

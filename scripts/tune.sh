@@ -19,7 +19,7 @@ if [[ "${1:-}" == "--out" ]]; then table=$2; shift 2; fi
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/tuning" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
-cargo build --release -q --workspace --all-targets
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
 n_test=$(loop_length "$work/tuning")
 specs=$(loop_specs "$work/tuning")
