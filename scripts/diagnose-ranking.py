@@ -14,8 +14,11 @@ A crossing is a stretch of consecutive occluded frames; dice's size of it is the
 mean of ln det R over its frames, its own size ln det of its errors' second moment.
 Beside the networks, the same count for the crossings' mean occluded fraction
 (labels.csv's `occluded`: how much of the frame the occluder covers, which a
-network sees), not a method: whether coverage alone ranks the crossings. Concordance
-1/2 is a coin. No choice is made on these loops; results/ranking-diagnosis.md.
+network sees), not a method: whether coverage alone ranks the crossings; and for the
+alignment's own Cramér–Rao bound σ̂²(JᵀJ)⁻¹ (cramer-rao.csv), which sees the pair as
+aligned as no network input does: whether it would be worth feeding the network, alone
+and added to each network's size with a weight fitted on the training sets.
+Concordance 1/2 is a coin. No choice is made on these loops; results/ranking-diagnosis.md.
 
 Usage: scripts/diagnose-ranking.py [--crowded] WORKDIR CONFIG...   (WORKDIR/train is made
 by `reproduce-paper.sh [--crowded] --sets-only` where absent; needs target/release/dice)
@@ -82,6 +85,18 @@ table = [("mean occluded fraction (labels.csv; not a method)",
          ("largest occluded fraction (labels.csv; not a method)",
           concordance(lambda seq, rows, a, b: max(float(r["occluded"]) for r in rows[a:b]))),
          ("crossing length in frames (labels.csv; not a method)", concordance(lambda seq, rows, a, b: b - a))]
+# The alignment's own covariance σ̂²(JᵀJ)⁻¹ (cramer-rao.csv, one row per labels.csv row): its
+# residual and its Hessian see the frame pair as aligned, which no network input does.
+bound = {}
+
+
+def bound_size(seq, rows, a, b):
+    if seq not in bound:
+        bound[seq] = [log_det([float(c[f"cov_{i}_{j}"]) for i, j in PAIRS]) for c in labels(seq / "cramer-rao.csv")]
+    return st.mean(bound[seq][a:b])
+
+
+table.append(("Cramér–Rao bound σ̂²(JᵀJ)⁻¹, mean ln det (cramer-rao.csv; the alignment's own)", concordance(bound_size)))
 for config in configs:
     name = config.stem
     cfg = json.loads(config.read_text())
@@ -106,6 +121,12 @@ for config in configs:
             predicted[seq] = [log_det([float(p[f"cov_{i}_{j}"]) for i, j in PAIRS]) for p in labels(out)]
     done.touch()
     table.append((f"`{config}`, one network", concordance(lambda seq, rows, a, b: st.mean(predicted[seq][a:b]))))
+    # Does the bound add to what the network ranks? Its size plus w times the bound's, w the
+    # one of a grid that orders most pairs of the training sets' crossings (in sample only).
+    def joint(w):
+        return lambda seq, rows, a, b: st.mean(predicted[seq][a:b]) + w * bound_size(seq, rows, a, b)
+    w = max((k / 4 for k in range(13)), key=lambda w: concordance(joint(w))[0][1][0])
+    table.append((f"`{config}` + w × bound, w = {w:g} fitted in sample", concordance(joint(w))))
 
 lines = ["# Can the network rank crossings? In sample against unseen", "",
          f"Produced by `scripts/diagnose-ranking.py {' '.join(sys.argv[1:])}`: each config trained "
