@@ -20,9 +20,17 @@ aligned as no network input does: whether it would be worth feeding the network,
 and added to each network's size with a weight fitted on the training sets.
 Concordance 1/2 is a coin. No choice is made on these loops; results/ranking-diagnosis.md.
 
-Usage: scripts/diagnose-ranking.py [--crowded] WORKDIR CONFIG...   (WORKDIR/train is made
-by `reproduce-paper.sh [--crowded] --sets-only` where absent; needs target/release/dice)
+With --anchored each CONFIG's network corrects the bound instead of predicting R
+itself: R = C R' Cᵀ, C Cᵀ = c·σ̂²(JᵀJ)⁻¹ the scaled bound's Cholesky factor and R' the
+network's LDL output. Eq. 13 for e under R is Eq. 13 for the whitened error C⁻¹e under
+R' plus ln det C, which is fixed by the data, so that network is trained by `dice train`
+on a copy of the training set whose errors are C⁻¹e (WORKDIR/train-anchored, the frames
+hard-linked), and ln det R = ln det R' + ln det c·σ̂²(JᵀJ)⁻¹.
+
+Usage: scripts/diagnose-ranking.py [--crowded] [--anchored] WORKDIR CONFIG...   (WORKDIR/train
+is made by `reproduce-paper.sh [--crowded] --sets-only` where absent; needs target/release/dice)
 """
+import csv
 import json
 import statistics as st
 import subprocess
@@ -32,8 +40,11 @@ from pathlib import Path
 from stretch_stats import PAIRS, agreeing, labels, log_det, second_moment, stretches
 
 dice = "target/release/dice"
-crowded = "--crowded" in sys.argv[1:2]
-args = sys.argv[2:] if crowded else sys.argv[1:]
+args = sys.argv[1:]
+flags = set()
+while args and args[0] in ("--crowded", "--anchored"):
+    flags.add(args.pop(0))
+crowded, anchored = "--crowded" in flags, "--anchored" in flags
 work, configs = Path(args[0]), [Path(c) for c in args[1:]]
 
 
@@ -97,8 +108,48 @@ def bound_size(seq, rows, a, b):
 
 
 table.append(("Cramér–Rao bound σ̂²(JᵀJ)⁻¹, mean ln det (cramer-rao.csv; the alignment's own)", concordance(bound_size)))
+
+
+def whitened(e, u):
+    """C⁻¹e for the Cholesky factor C of the symmetric 3×3 matrix whose upper triangle is u."""
+    a, b, c, d, f, g = u
+    l00 = a ** 0.5
+    l10, l20 = b / l00, c / l00
+    l11 = (d - l10 * l10) ** 0.5
+    l21 = (f - l20 * l10) / l11
+    l22 = (g - l20 * l20 - l21 * l21) ** 0.5
+    w0 = e[0] / l00
+    w1 = (e[1] - l10 * w0) / l11
+    return [w0, w1, (e[2] - l20 * w0 - l21 * w1) / l22]
+
+
+def make_anchored_set():
+    """WORKDIR/train-anchored: the training set with each error e replaced by C⁻¹e, C Cᵀ the
+    scaled bound, c = (1/3N) Σ eᵀσ̂²(JᵀJ)⁻¹e its maximum-likelihood factor on the set."""
+    out = work / "train-anchored"
+    if (out / "labels.csv").exists():
+        return out
+    rows, bounds = labels(work / "train/labels.csv"), labels(work / "train/cramer-rao.csv")
+    assert [r["frame"] for r in rows] == [b["frame"] for b in bounds], "cramer-rao.csv rows differ from labels.csv's"
+    raw = [whitened([float(r[f"e{k}"]) for k in range(3)], [float(b[f"cov_{i}_{j}"]) for i, j in PAIRS])
+           for r, b in zip(rows, bounds)]
+    scale = (sum(x * x for w in raw for x in w) / (3 * len(raw))) ** -0.5
+    out.mkdir(exist_ok=True)
+    for sub in (work / "train").iterdir():  # hard links: dice refuses frames that leave the set by a symlink
+        if sub.is_dir() and not (out / sub.name).exists():
+            subprocess.run(["cp", "-al", str(sub), str(out / sub.name)], check=True)
+    with open(out / "labels.csv.tmp", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for r, w in zip(rows, raw):
+            writer.writerow({**r, **{f"e{k}": repr(w[k] * scale) for k in range(3)}})
+    (out / "labels.csv.tmp").rename(out / "labels.csv")
+    return out
+
+
+data = make_anchored_set() if anchored else work / "train"
 for config in configs:
-    name = config.stem
+    name = config.stem + ("-anchored" if anchored else "")
     cfg = json.loads(config.read_text())
     cfg["ensemble"] = 1
     (work / name).mkdir(parents=True, exist_ok=True)
@@ -111,7 +162,7 @@ for config in configs:
             run(dice, "train", "--resume", work / name / "run")
         else:
             subprocess.run(["rm", "-rf", str(work / name / "run")], check=True)
-            run(dice, "train", "--config", work / name / "config.json", "--data", work / "train", "--out", work / name / "run")
+            run(dice, "train", "--config", work / name / "config.json", "--data", data, "--out", work / name / "run")
     predicted = {}
     for _, seqs in groups:
         for seq in seqs:
@@ -120,17 +171,22 @@ for config in configs:
                 run(dice, "predict", "--model", work / name / "run", seq, "-o", out)
             predicted[seq] = [log_det([float(p[f"cov_{i}_{j}"]) for i, j in PAIRS]) for p in labels(out)]
     done.touch()
-    table.append((f"`{config}`, one network", concordance(lambda seq, rows, a, b: st.mean(predicted[seq][a:b]))))
+    own = lambda seq, rows, a, b: st.mean(predicted[seq][a:b])
+    if anchored:  # ln det C R' Cᵀ = ln det R' + ln det σ̂²(JᵀJ)⁻¹ + 3 ln c, the same c for every frame
+        table.append((f"`{config}`, one network correcting the bound",
+                      concordance(lambda seq, rows, a, b: own(seq, rows, a, b) + bound_size(seq, rows, a, b))))
+        continue
+    table.append((f"`{config}`, one network", concordance(own)))
     # Does the bound add to what the network ranks? Its size plus w times the bound's, w the
     # one of a grid that orders most pairs of the training sets' crossings (in sample only).
     def joint(w):
-        return lambda seq, rows, a, b: st.mean(predicted[seq][a:b]) + w * bound_size(seq, rows, a, b)
+        return lambda seq, rows, a, b: own(seq, rows, a, b) + w * bound_size(seq, rows, a, b)
     w = max((k / 4 for k in range(13)), key=lambda w: concordance(joint(w))[0][1][0])
     table.append((f"`{config}` + w × bound, w = {w:g} fitted in sample", concordance(joint(w))))
 
 lines = ["# Can the network rank crossings? In sample against unseen", "",
          f"Produced by `scripts/diagnose-ranking.py {' '.join(sys.argv[1:])}`: each config trained "
-         f"as one network on `reproduce-paper.sh{' --crowded' if crowded else ''}`'s training set; per group, the pairs of crossings of one "
+         f"as one network{' correcting the bound' if anchored else ''} on `reproduce-paper.sh{' --crowded' if crowded else ''}`'s training set; per group, the pairs of crossings of one "
          "sequence that a size orders as their own errors do (ln det of their second moment), and that "
          "share (1/2: a coin), then the same over any two crossings of the group, whatever their "
          "sequence (more pairs; the floors' textures differ between sequences). No choice is made on these loops.", "",
@@ -138,5 +194,5 @@ lines = ["# Can the network rank crossings? In sample against unseen", "",
          "|---|" + "---|" * 2 * len(groups)]
 share = lambda a, t: f"{a} of {t} ({a / t:.2f})" if t else "-"
 lines += [f"| {label} | " + " | ".join(f"{share(*w)} | {share(*p)}" for w, p in row) + " |" for label, row in table]
-Path(f"results/ranking-diagnosis{'-crowded' if crowded else ''}.md").write_text("\n".join(lines) + "\n")
+Path(f"results/ranking-diagnosis{'-crowded' if crowded else ''}{'-anchored' if anchored else ''}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

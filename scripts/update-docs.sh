@@ -17,6 +17,7 @@
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
 #   <!-- ranking-diagnosis --> from results/ranking-diagnosis.md (scripts/diagnose-ranking.py)
 #   <!-- ranking-diagnosis-crowded --> from results/ranking-diagnosis-crowded.md (scripts/diagnose-ranking.py --crowded)
+#   <!-- ranking-diagnosis-anchored --> from results/ranking-diagnosis-anchored.md (scripts/diagnose-ranking.py --anchored)
 #   <!-- seed-spread -->  from results/seed-spread.md (scripts/seed-spread.sh)
 #   <!-- seed-ensemble --> from results/seed-ensemble.md (scripts/seed-ensemble.sh)
 #   <!-- table1 -->, <!-- table2 -->, <!-- table3 -->, <!-- loops -->
@@ -45,6 +46,7 @@ sources["tuning-whole-stretches"] = (pathlib.Path("results/tuning-whole-stretche
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)
 sources["ranking-diagnosis"] = (pathlib.Path("results/ranking-diagnosis.md"), without_title)
 sources["ranking-diagnosis-crowded"] = (pathlib.Path("results/ranking-diagnosis-crowded.md"), without_title)
+sources["ranking-diagnosis-anchored"] = (pathlib.Path("results/ranking-diagnosis-anchored.md"), without_title)
 sources["seed-spread"] = (pathlib.Path("results/seed-spread.md"), without_title)
 sources["seed-ensemble"] = (pathlib.Path("results/seed-ensemble.md"), without_title)
 for tag in ["table1", "table2", "table3", "loops"]:
