@@ -15,10 +15,12 @@ aligned it; and the bound ranks unseen crossings better than any network
 (results/ranking-diagnosis.md).
 
 For each loop scored by scripts/score-loops.sh under SCORED, this writes OUT/LOOP/ with
-the mixture scored as the method `dice` (so scripts/tuning_table.py reads it as any
-variant) beside the constant: `dice predict` on the loop, the mixture written as a
-covariance CSV (data/dice-bound.csv and its TUM twin), then `dice eval` and `dice
-trajectory` with it as a `file:` baseline.
+the mixture (`dice eval` and `dice trajectory` with the method `dice+cramer-rao`, which
+`dice predict --cramer-rao` writes) scored as the method `dice`, so that
+scripts/tuning_table.py reads it as any variant, beside the constant. (The loops of
+results/tuning-bound-mixture.md were first scored with the mixture computed here from
+`dice predict`'s CSV; the method gives the same numbers, and
+crates/dice-cli/tests/pipeline.rs checks it against that computation.)
 
 The rule, written before any loop was scored: the mixture is adopted (as a product mode
 that reads the bound at predict time) only if it fails the per-loop bar (mean LL below
@@ -27,7 +29,6 @@ tuning loops than the ensemble alone, scored on the same run; on a tie it is not
 
 Usage: scripts/score-bound-mixture.py RUN SCORED OUT   (needs target/release/dice)
 """
-import csv
 import json
 import subprocess
 import sys
@@ -35,47 +36,26 @@ from pathlib import Path
 
 dice = "target/release/dice"
 run_dir, scored, out = (Path(a) for a in sys.argv[1:4])
-scale = json.load(open(run_dir / "cramer-rao.json"))["scale"]
-COV = ["cov_0_0", "cov_0_1", "cov_0_2", "cov_1_1", "cov_1_2", "cov_2_2"]
 
 
-def covariances(path):
-    return {r["frame"]: [float(r[k]) for k in COV] for r in csv.DictReader(open(path))}
-
-
-def write_mixture(predicted, bound, path, rename=lambda f: f):
-    with open(path, "w") as f:
-        f.write("frame," + ",".join(COV) + "\n")
-        for frame, b in bound.items():
-            r = predicted[frame]
-            f.write(rename(frame) + "," + ",".join(f"{(x + scale * y) / 2:e}" for x, y in zip(r, b)) + "\n")
-
-
-def as_dice(report, name):
-    """The JSON report with method `name` renamed `dice` and dice's own rows dropped."""
-    methods = [m for m in report["methods"] if not m["method"].startswith("dice")]
+def as_dice(report):
+    """The JSON report with the mixture renamed `dice` and dice's own rows dropped."""
+    methods = [m for m in report["methods"] if m["method"] != "dice"]
     for m in methods:
-        if m["method"] == name:
+        if m["method"] == "dice+cramer-rao":
             m["method"] = "dice"
     return {**report, "methods": methods}
 
 
-def json_of(*args):
-    return json.loads(subprocess.run([dice, *map(str, args)], check=True, capture_output=True, text=True).stdout)
+def scored_json(*args):
+    return as_dice(json.loads(subprocess.run([dice, *map(str, args), "--model", run_dir, "--baseline",
+                                              "constant,dice+cramer-rao", "--json"],
+                                             check=True, capture_output=True, text=True).stdout))
 
 
 for loop in sorted(p for p in scored.iterdir() if (p / "data/labels.csv").exists()):
-    data, dest = loop / "data", out / loop.name
+    dest = out / loop.name
     dest.mkdir(parents=True, exist_ok=True)
-    subprocess.run([dice, "predict", "--model", run_dir, data / "labels.csv", "-o", dest / "dice.csv"],
-                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    predicted, bound = covariances(dest / "dice.csv"), covariances(data / "cramer-rao.csv")
-    mix, mix_tum = dest / "dice-bound.csv", dest / "dice-bound-tum.csv"
-    write_mixture(predicted, bound, mix)
-    write_mixture(predicted, bound, mix_tum, lambda f: f.replace("frames/", "rgb/"))
-    ev = json_of("eval", "--model", run_dir, "--data", data, "--baseline", f"constant,file:{mix}", "--json")
-    tr = json_of("trajectory", "--model", run_dir, "--data", data / "tum", "--baseline", f"constant,file:{mix_tum}",
-                 "--json")
-    (dest / "eval.json").write_text(json.dumps(as_dice(ev, f"file:{mix}")))
-    (dest / "trajectory.json").write_text(json.dumps(as_dice(tr, f"file:{mix_tum}")))
+    (dest / "eval.json").write_text(json.dumps(scored_json("eval", "--data", loop / "data")))
+    (dest / "trajectory.json").write_text(json.dumps(scored_json("trajectory", "--data", loop / "data/tum")))
     print(f"scored the mixture on {loop.name}")

@@ -335,6 +335,12 @@ pub struct Predict {
     /// Write the CSV to this file (atomically) instead of stdout.
     #[arg(long, short)]
     pub output: Option<PathBuf>,
+    /// Write the method `dice+cramer-rao` of `eval` and `trajectory`: the odometry's own
+    /// Cramér–Rao bound B (each data set's cramer-rao.csv) times the factor c fitted at
+    /// training, as one more ensemble member, ½(R + c·B). Never more than twice as
+    /// confident as the bound, where the network has not seen what is in view.
+    #[arg(long, conflicts_with = "guard")]
+    pub cramer_rao: bool,
     #[command(flatten)]
     pub data_options: DataOptions,
 }

@@ -572,6 +572,43 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     assert!((scaled["nees"].as_f64().unwrap() - 3.0).abs() < 1e-9);
     let want = ll - 1.5 * c.ln() + 0.5 * nees * (1.0 - 1.0 / c);
     assert!((scaled["ll"].as_f64().unwrap() - want).abs() < 1e-9 * want.abs(), "{} vs {want}", scaled["ll"]);
+    // dice+cramer-rao is ½(R + c·B): `predict --cramer-rao` against that mixture computed
+    // here from `predict`'s R and the data set's B, and eval's method against it as a file.
+    let (network, bound) = (ok(&["predict", "--model", s(&run), s(&data)]), data.join("cramer-rao.csv"));
+    let bound = covariances_by_frame(&std::fs::read_to_string(&bound).unwrap());
+    let mut want = String::from("frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2\n");
+    let mixed = covariances_by_frame(&ok(&["predict", "--model", s(&run), "--cramer-rao", s(&data)]));
+    assert_eq!(mixed.len(), 60);
+    for (frame, r) in covariances_by_frame(&network) {
+        let m: Vec<f64> = r.iter().zip(&bound[&frame]).map(|(r, b)| 0.5 * (r + c * b)).collect();
+        for (got, m) in mixed[&frame].iter().zip(&m) {
+            assert!((got - m).abs() <= 1e-12 * m.abs().max(1e-30), "{frame}: {got} vs {m}");
+        }
+        want += &format!("{frame},{}\n", m.iter().map(|v| format!("{v:e}")).collect::<Vec<_>>().join(","));
+    }
+    let file = tmp.path().join("mixture.csv");
+    std::fs::write(&file, want).unwrap();
+    let json = ok(&[
+        "eval",
+        "--model",
+        s(&run),
+        "--data",
+        s(&data),
+        "--baseline",
+        &format!("dice+cramer-rao,file:{}", s(&file)),
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let (method, file) = (&report["methods"][1], &report["methods"][2]);
+    assert_eq!(method["method"], "dice+cramer-rao");
+    assert!((method["ll"].as_f64().unwrap() - file["ll"].as_f64().unwrap()).abs() < 1e-9, "{method} vs {file}");
+    // The mixture reads the frames' bounds: a folder of bare images has none, and the
+    // guard's widening is not mixed in.
+    let err = fails(&["predict", "--model", s(&run), "--cramer-rao", s(&data.join("frames"))]);
+    assert!(err.contains("cramer-rao.csv: no such file"), "{err}");
+    let out = dice(&["predict", "--model", s(&run), "--cramer-rao", "--guard", s(&data)]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(2) && err.contains("cannot be used with"), "{err}");
     // A run whose training data had no bound says so.
     let (bound, aside) = (data.join("cramer-rao.csv"), tmp.path().join("cramer-rao.csv"));
     std::fs::rename(&bound, &aside).unwrap();
@@ -580,6 +617,19 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     std::fs::rename(&aside, &bound).unwrap();
     let err = fails(&["eval", "--model", s(&plain), "--data", s(&data), "--baseline", "cramer-rao"]);
     assert!(err.contains("no cramer-rao.json"), "{err}");
+    let err = fails(&["predict", "--model", s(&plain), "--cramer-rao", s(&data)]);
+    assert!(err.contains("no cramer-rao.json"), "{err}");
+}
+
+/// The rows of a covariance CSV, by frame.
+fn covariances_by_frame(csv: &str) -> std::collections::BTreeMap<String, Vec<f64>> {
+    csv.lines()
+        .skip(1)
+        .map(|l| {
+            let (frame, rest) = l.split_once(',').unwrap();
+            (frame.to_string(), rest.split(',').map(|v| v.parse().unwrap()).collect())
+        })
+        .collect()
 }
 
 /// The familiarity column and covariances of `dice predict --guard` output, by frame.

@@ -10,6 +10,10 @@
 //!   `cramer-rao.csv`) times the one factor fitted on the training split (the
 //!   paper's "empirically determined factor": the bound is a lower bound), kept
 //!   in the run directory as `cramer-rao.json`;
+//! - `dice+cramer-rao`: that scaled bound as one more member of dice's ensemble,
+//!   with the weight of the whole ensemble: ½(R + c·B), the moment-matched mixture
+//!   of the two Gaussians (an ensemble's covariance is its members' mean). It is
+//!   ⪰ ½R and ⪰ ½c·B, so it is never more than twice as confident as either;
 //! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
 
 use std::path::PathBuf;
@@ -34,21 +38,26 @@ pub enum Method {
     Oracle,
     /// The data set's own Cramér–Rao covariances times the run's fitted factor.
     CramerRao,
+    /// dice's covariance and the scaled bound as two equal members of one mixture.
+    DiceCramerRao,
     /// Covariances read from a CSV file.
     File(PathBuf),
 }
 
 impl Method {
-    /// Parses `constant`, `cello`, `oracle` or `file:PATH`.
+    /// Parses `constant`, `cello`, `oracle`, `cramer-rao`, `dice+cramer-rao` or `file:PATH`.
     pub fn parse(text: &str) -> Result<Self, String> {
         match text.trim() {
             "constant" => Ok(Method::Constant),
             "oracle" => Ok(Method::Oracle),
             "cello" => Ok(Method::Cello),
             "cramer-rao" => Ok(Method::CramerRao),
+            "dice+cramer-rao" => Ok(Method::DiceCramerRao),
             t => match t.strip_prefix("file:") {
                 Some(p) if !p.is_empty() => Ok(Method::File(PathBuf::from(p))),
-                _ => Err(format!("unknown baseline `{t}`: expected constant, cello, oracle, cramer-rao or file:PATH")),
+                _ => Err(format!(
+                    "unknown baseline `{t}`: expected constant, cello, oracle, cramer-rao, dice+cramer-rao or file:PATH"
+                )),
             },
         }
     }
@@ -60,6 +69,7 @@ impl Method {
             Method::Cello => "cello".into(),
             Method::Oracle => "oracle".into(),
             Method::CramerRao => "cramer-rao".into(),
+            Method::DiceCramerRao => "dice+cramer-rao".into(),
             Method::File(p) => format!("file:{}", p.display()),
         }
     }
@@ -167,5 +177,6 @@ mod tests {
         assert_eq!(Method::parse("file:a/b.csv").unwrap(), Method::File("a/b.csv".into()));
         assert!(Method::parse("magic").is_err());
         assert_eq!(Method::parse("cello").unwrap(), Method::Cello);
+        assert_eq!(Method::parse("dice+cramer-rao").unwrap().label(), "dice+cramer-rao");
     }
 }

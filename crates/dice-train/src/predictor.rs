@@ -302,22 +302,40 @@ impl Predictor {
                     data.samples.iter().map(|s| s.true_cov.clone().expect("checked")).collect()
                 }
                 Method::File(path) => file_covariances(path, data)?,
-                Method::CramerRao => {
-                    if !self.run.file(CRAMER_RAO_SCALE).exists() {
-                        return Err(TrainError::Mismatch(format!(
-                            "{}: no {CRAMER_RAO_SCALE}: the run's training data had no cramer-rao.csv to fit the factor on",
-                            self.run.path.display()
-                        )));
-                    }
-                    let factor: CramerRaoScale = self.run.read_json(CRAMER_RAO_SCALE)?;
-                    let bounds = file_covariances(&data.root.join(CRAMER_RAO_FILE), data)?;
-                    bounds.into_iter().map(|r| r * factor.scale).collect()
-                }
+                Method::CramerRao => self.scaled_bounds(data)?,
+                Method::DiceCramerRao => mix_with_bounds(&all[0].1, self.scaled_bounds(data)?),
             };
             all.push((m.label(), covs));
         }
         Ok(all)
     }
+
+    /// c·B_i for each sample of `data`: B_i its Cramér–Rao covariance (the data set's
+    /// cramer-rao.csv), c the factor fitted on the run's training split (cramer-rao.json).
+    pub fn scaled_bounds(&self, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+        if !self.run.file(CRAMER_RAO_SCALE).exists() {
+            return Err(TrainError::Mismatch(format!(
+                "{}: no {CRAMER_RAO_SCALE}: the run's training data had no cramer-rao.csv to fit the factor on",
+                self.run.path.display()
+            )));
+        }
+        let path = data.root.join(CRAMER_RAO_FILE);
+        if !path.is_file() {
+            return Err(TrainError::Mismatch(format!(
+                "{}: no such file: the Cramér–Rao methods read the data set's own bounds \
+                 (`dice simulate vo` writes them; another odometry writes its σ̂²(JᵀJ)⁻¹ per frame as a covariance CSV)",
+                path.display()
+            )));
+        }
+        let factor: CramerRaoScale = self.run.read_json(CRAMER_RAO_SCALE)?;
+        Ok(file_covariances(&path, data)?.into_iter().map(|b| b * factor.scale).collect())
+    }
+}
+
+/// ½(R_i + c·B_i): the scaled bound as one more member of the ensemble, with the weight of
+/// all its networks (the `dice+cramer-rao` method).
+pub fn mix_with_bounds(dice: &[DMatrix<f64>], scaled_bounds: Vec<DMatrix<f64>>) -> Vec<DMatrix<f64>> {
+    dice.iter().zip(scaled_bounds).map(|(r, b)| (r + b) * 0.5).collect()
 }
 
 /// The covariances of a covariance CSV for the samples of `data`, matched by frame path.

@@ -9,7 +9,8 @@ use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::{Dataset, Sample};
 use dice_train::Predictor;
-use dice_train::predictor::frame_key;
+use dice_train::predictor::{frame_key, mix_with_bounds};
+use nalgebra::DMatrix;
 
 use crate::cli::{Compute, Predict};
 use crate::progress;
@@ -49,7 +50,8 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
         let mut csv = CovarianceWriter::with_extra(out, predictor.p(), extra)?;
         let pb = progress::bar(total as u64, "predicting");
         for set in &sets {
-            predict_into(&predictor, set, args.run.batch_size, &mut csv, &pb)?;
+            let bounds = if args.cramer_rao { Some(predictor.scaled_bounds(set)?) } else { None };
+            predict_into(&predictor, set, bounds.as_deref(), args.run.batch_size, &mut csv, &pb)?;
         }
         pb.finish_and_clear();
         csv.finish()?;
@@ -75,16 +77,22 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     Ok(())
 }
 
+/// Writes the covariances of `set`'s frames: dice's, guarded ones with the guard, or with
+/// `scaled_bounds` (c·B_i of every frame) the mixture ½(R_i + c·B_i).
 fn predict_into(
     predictor: &Predictor,
     set: &Dataset,
+    scaled_bounds: Option<&[DMatrix<f64>]>,
     batch: usize,
     csv: &mut CovarianceWriter<&mut dyn Write>,
     pb: &indicatif::ProgressBar,
 ) -> Result<()> {
     predictor.for_each_chunk(set, batch, |start, _, covs| -> Result<()> {
         // With the guard: its covariances, and each frame's φ as the extra column.
-        let (covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
+        let (mut covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
+        if let Some(bounds) = scaled_bounds {
+            covs = mix_with_bounds(&covs, bounds[start..start + covs.len()].to_vec());
+        }
         for (k, r) in covs.iter().enumerate() {
             csv.write(&frame_key(set, start + k), r, phi.get(k..=k).unwrap_or(&[]))?;
         }
