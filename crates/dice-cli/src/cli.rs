@@ -337,8 +337,8 @@ pub struct Predict {
     pub output: Option<PathBuf>,
     /// Write the method `dice+cramer-rao` of `eval` and `trajectory`: the odometry's own
     /// Cramér–Rao bound B (each data set's cramer-rao.csv) times the factor c fitted at
-    /// training, as one more ensemble member, ½(R + c·B). Never more than twice as
-    /// confident as the bound, where the network has not seen what is in view.
+    /// training, as one more ensemble member, ½(R + c·B): never more than twice as
+    /// confident as the bound, even on what the networks have not seen.
     #[arg(long, conflicts_with = "guard")]
     pub cramer_rao: bool,
     #[command(flatten)]
