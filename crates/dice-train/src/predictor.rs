@@ -303,7 +303,7 @@ impl Predictor {
                 }
                 Method::File(path) => file_covariances(path, data)?,
                 Method::CramerRao => self.scaled_bounds(data)?,
-                Method::DiceCramerRao => mix_with_bounds(&all[0].1, self.scaled_bounds(data)?),
+                Method::DiceCramerRao => mix_with_bounds(&all[0].1, &self.scaled_bounds(data)?),
             };
             all.push((m.label(), covs));
         }
@@ -334,7 +334,7 @@ impl Predictor {
 
 /// ½(R_i + c·B_i): the scaled bound as one more member of the ensemble, with the weight of
 /// all its networks (the `dice+cramer-rao` method).
-pub fn mix_with_bounds(dice: &[DMatrix<f64>], scaled_bounds: Vec<DMatrix<f64>>) -> Vec<DMatrix<f64>> {
+pub fn mix_with_bounds(dice: &[DMatrix<f64>], scaled_bounds: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
     dice.iter().zip(scaled_bounds).map(|(r, b)| (r + b) * 0.5).collect()
 }
 

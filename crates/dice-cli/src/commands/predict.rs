@@ -91,7 +91,7 @@ fn predict_into(
         // With the guard: its covariances, and each frame's φ as the extra column.
         let (mut covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
         if let Some(bounds) = scaled_bounds {
-            covs = mix_with_bounds(&covs, bounds[start..start + covs.len()].to_vec());
+            covs = mix_with_bounds(&covs, &bounds[start..start + covs.len()]);
         }
         for (k, r) in covs.iter().enumerate() {
             csv.write(&frame_key(set, start + k), r, phi.get(k..=k).unwrap_or(&[]))?;
