@@ -59,7 +59,7 @@ def write_covariances(path, covs, rename=lambda f: f):
     with open(path, "w") as f:
         f.write("frame," + ",".join(f"cov_{i}_{j}" for i, j in PAIRS) + "\n")
         for frame, m in covs.items():
-            f.write(rename(frame) + "," + ",".join(repr(m[i, j]) for i, j in PAIRS) + "\n")
+            f.write(rename(frame) + "," + ",".join(repr(float(m[i, j])) for i, j in PAIRS) + "\n")
 
 
 def component_factors():

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Simulates visual-odometry loops and scores a trained run on each: `dice eval`
 # (constant, the raw Cramér–Rao bound, the scaled bound, CELLO, dice, dice with
-# the guard, each ensemble member alone, LL per class of frames) and `dice
-# trajectory` (Eq. 17's loop closure with each method's covariances, and a class
-# oracle), as JSON under OUT/SCENARIO-SEED-FLOOR/.
+# the guard, dice with the scaled bound as one more member, each ensemble member
+# alone, LL per class of frames) and `dice trajectory` (Eq. 17's loop closure with
+# each method's covariances, and a class oracle), as JSON under
+# OUT/SCENARIO-SEED-FLOOR/.
 # Usage: scripts/score-loops.sh RUN OUT N SCENARIO:SEED:FLOOR...
 #   e.g. scripts/score-loops.sh runs/paper/run runs/fresh 500 dynamic:901:7 white-wall:902:8
 set -euo pipefail
@@ -19,7 +20,7 @@ for loop in "$@"; do
     mkdir -p "$dir"
     "$dice" simulate vo --out "$dir/data" --scenario "$scenario" --n "$n" --seed "$seed" --floor-seed "$floor" > "$dir/sensor.txt"
     "$dice" eval --model "$run" --data "$dir/data" --guard --group-by class --each-member \
-        --baseline "constant,file:$dir/data/cramer-rao.csv,cramer-rao,cello" --json > "$dir/eval.json"
+        --baseline "constant,file:$dir/data/cramer-rao.csv,cramer-rao,dice+cramer-rao,cello" --json > "$dir/eval.json"
     # Not a method: each class's second moment E[eeᵀ] measured on this very loop, what a
     # covariance that knows only a frame's class gives (Table II's last row).
     python3 - "$dir/data" <<'ORACLE'
@@ -38,7 +39,7 @@ with open(f"{d}/tum/class-oracle.csv", "w") as out:
         out.write(r["frame"].replace("frames/", "rgb/") + "," + ",".join(f"{v:e}" for v in second[r["class"]]) + "\n")
 ORACLE
     "$dice" trajectory --model "$run" --data "$dir/data/tum" \
-        --baseline "constant,file:$dir/data/tum/cramer-rao.csv,cramer-rao,cello,file:$dir/data/tum/class-oracle.csv" \
+        --baseline "constant,file:$dir/data/tum/cramer-rao.csv,cramer-rao,dice+cramer-rao,cello,file:$dir/data/tum/class-oracle.csv" \
         --plot "$dir/fig7.png" --json > "$dir/trajectory.json"
     echo "scored $scenario loop $seed (floor $floor)"
 done

@@ -2,9 +2,17 @@
 # The scaled Cramér–Rao bound as one more ensemble member (`dice+cramer-rao`), measured
 # on the tuning loops only, for reproduce-paper's run (training seed 0) and for
 # configs/vo.json trained again with each SEED: trains it where WORKDIR/seed-SEED/run is
-# absent, scores its tuning loops (scripts/score-loops.sh) where they are, then scores
-# the mixture on each run's loops (scripts/score-bound-mixture.py, whose doc states the
-# rule it was judged by) and writes results/tuning-bound-mixture.md.
+# absent, scores its tuning loops (scripts/score-loops.sh, which scores the mixture beside
+# the ensemble alone) where they are absent or were scored without the mixture, scores the
+# bound with one factor per component on them, alone and mixed in
+# (scripts/score-bound-factors.py, whose doc states the rule it is judged by), and writes
+# results/tuning-bound-mixture.md.
+#
+# The rule, written before any loop was scored (c0e4a17): the mixture is adopted (as a
+# product mode that reads the bound at predict time) only if it fails the per-loop bar
+# (mean LL below the constant's, or loop-closed APE above 1.25 times the constant's) on
+# fewer of the 22 tuning loops than the ensemble alone, scored on the same run; on a tie
+# it is not.
 # Usage: scripts/tune-bound-mixture.sh [WORKDIR] SEED...   (WORKDIR: reproduce-paper's, default runs/paper)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,6 +21,9 @@ work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/tuning" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
+venv=target/bound-factors-venv
+[[ -x "$venv/bin/python" ]] || python3 -m venv "$venv"
+"$venv/bin/pip" install -q --disable-pip-version-check 'numpy==2.4.6' 
 dice=target/release/dice
 rows=()
 for seed in 0 "$@"; do
@@ -21,13 +32,15 @@ for seed in 0 "$@"; do
     if [[ ! -f "$dir/run/manifest.json" ]]; then
         "$dice" train --config configs/vo.json --data "$work/train" --out "$dir/run" --seed "$seed"
     fi
-    if [[ ! -d "$dir/tuning" ]]; then
+    if [[ ! -d "$dir/tuning" || -n "$(grep -L '"dice+cramer-rao"' "$dir"/tuning/*/eval.json)" ]]; then
         # shellcheck disable=SC2086
         bash scripts/score-loops.sh "$dir/run" "$dir/tuning" "$loop_frames" $tuning_loops
     fi
-    python3 scripts/score-bound-mixture.py "$dir/run" "$dir/tuning" "$dir/mixture"
+    "$venv/bin/python" scripts/score-bound-factors.py "$dir/run" "$work/train" "$dir/tuning" "$dir/factors"
     rows+=("\`configs/vo.json\`, training seed $seed=$dir/tuning"
-        "the same with the scaled bound as one more member, ½(R + c·σ̂²(JᵀJ)⁻¹)=$dir/mixture")
+        "the same with the scaled bound as one more member, ½(R + c·σ̂²(JᵀJ)⁻¹)=$dir/tuning@dice+cramer-rao"
+        "the same with one factor per component, ½(R + S^½σ̂²(JᵀJ)⁻¹S^½)=$dir/factors@file:mixture.csv"
+        "the bound alone with one factor per component, S^½σ̂²(JᵀJ)⁻¹S^½=$dir/factors@file:bound.csv")
 done
 python3 scripts/tuning_table.py results/tuning-bound-mixture.md \
     "The scaled Cramér–Rao bound as one more ensemble member" "${rows[@]}"

@@ -2,7 +2,7 @@
 """Rows of the tuning-loop comparison (results/tuning.md's format), computed from
 scored loops (scripts/score-loops.sh's eval.json and trajectory.json).
 
-Usage: scripts/tuning_table.py OUT TITLE NAME=DIR...
+Usage: scripts/tuning_table.py OUT TITLE NAME=DIR[@METHOD]...
 
 Per scenario, over the loops in DIR: dice's mean LL minus the constant's (mean, worst
 loop), the same for the worst-decile LL, and the APE ratio dice/constant (mean, worst
@@ -10,7 +10,9 @@ loop); then, in a second table, the mean LL of dice and of the constant themselv
 (the constant is fitted on each run's own training set, so margins of runs trained
 on different sets compare dice against different constants); then, in a third, the
 loops that fail the per-loop bar of the fresh-loop protocol (dice's mean LL below
-the constant's, or its loop-closed APE above 1.25 times the constant's).
+the constant's, or its loop-closed APE above 1.25 times the constant's). Where a
+variant names a METHOD (e.g. `dice+cramer-rao`), that method of the loops' reports is
+read in dice's place.
 """
 import json
 import sys
@@ -28,50 +30,51 @@ def loops(d, named=False):
     return out
 
 
-def failures(d):
+def failures(d, m):
     """Per scenario: how many loops fail the bar, and which (seed-floor, and why)."""
     cells = []
     for s, v in loops(d, named=True).items():
         failed = []
         for e, t, name in v:
-            why = [w for w, bad in [("LL", e["dice"]["ll"] < e["constant"]["ll"]),
-                                    (f"APE {t['dice']['ape_mean'] / t['constant']['ape_mean']:.2f}",
-                                     t["dice"]["ape_mean"] > 1.25 * t["constant"]["ape_mean"])] if bad]
+            why = [w for w, bad in [("LL", e[m]["ll"] < e["constant"]["ll"]),
+                                    (f"APE {t[m]['ape_mean'] / t['constant']['ape_mean']:.2f}",
+                                     t[m]["ape_mean"] > 1.25 * t["constant"]["ape_mean"])] if bad]
             if why:
                 failed.append(f"{name.rsplit('-', 2)[1]}/{name.rsplit('-', 2)[2]}: {', '.join(why)}")
         cells.append(f"{len(failed)} of {len(v)}" + (f" ({'; '.join(failed)})" if failed else ""))
     return cells
 
 
-def margins(d):
+def margins(d, m):
     cells = []
     for s, v in loops(d).items():
-        ll = [e["dice"]["ll"] - e["constant"]["ll"] for e, _ in v]
-        wd = [e["dice"]["ll_worst_decile"] - e["constant"]["ll_worst_decile"] for e, _ in v]
-        ape = [t["dice"]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v]
+        ll = [e[m]["ll"] - e["constant"]["ll"] for e, _ in v]
+        wd = [e[m]["ll_worst_decile"] - e["constant"]["ll_worst_decile"] for e, _ in v]
+        ape = [t[m]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v]
         cells.append(f"LL {sum(ll)/len(ll):+.2f} ({min(ll):+.2f}); worst10 {sum(wd)/len(wd):+.2f} ({min(wd):+.2f}); "
                      f"APE {sum(ape)/len(ape):.2f} ({max(ape):.2f})")
     return cells
 
 
-def absolute(d):
+def absolute(d, m):
     cells = []
     for s, v in loops(d).items():
-        mean = lambda m: sum(e[m]["ll"] for e, _ in v) / len(v)
-        worst = min(e["dice"]["ll"] for e, _ in v)
-        cells.append(f"dice {mean('dice'):.2f} (worst loop {worst:.2f}); constant {mean('constant'):.2f}")
+        mean = lambda k: sum(e[k]["ll"] for e, _ in v) / len(v)
+        worst = min(e[m]["ll"] for e, _ in v)
+        cells.append(f"dice {mean(m):.2f} (worst loop {worst:.2f}); constant {mean('constant'):.2f}")
     return cells
 
 
 def table(runs, cell):
     lines = ["| variant | " + " | ".join(SCENARIOS) + " |", "|---" * (len(SCENARIOS) + 1) + "|"]
-    lines += [f"| {name} | " + " | ".join(cell(d)) + " |" for name, d in runs]
+    lines += [f"| {name} | " + " | ".join(cell(d, m)) + " |" for name, d, m in runs]
     return lines
 
 
 if __name__ == "__main__":
     out, title = sys.argv[1], sys.argv[2]
-    runs = [tuple(a.split("=", 1)) for a in sys.argv[3:]]
+    variants = [a.split("=", 1) for a in sys.argv[3:]]
+    runs = [(name, *(spec.rsplit("@", 1) if "@" in spec else (spec, "dice"))) for name, spec in variants]
     lines = [f"# {title}", "", __doc__.split("\n\n")[2].replace("\n", " ").strip(), ""]
     lines += table(runs, margins) + ["", "Mean LL over the tuning loops:", ""] + table(runs, absolute)
     lines += ["", "Loops failing the per-loop bar (seed/floor: why):", ""] + table(runs, failures)
