@@ -341,6 +341,11 @@ pub struct Predict {
     /// confident as the bound, even on what the networks have not seen.
     #[arg(long, conflicts_with = "guard")]
     pub cramer_rao: bool,
+    /// Write network M of the ensemble alone (1-based; `eval --each-member` scores it
+    /// as `dice#M`) instead of the ensemble's mean, to see which network says what.
+    #[arg(long, value_name = "M", conflicts_with = "guard",
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    pub member: Option<usize>,
     #[command(flatten)]
     pub data_options: DataOptions,
 }

@@ -804,6 +804,19 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
     let alone = ok(&["eval", "--model", s(&single), "--data", s(&data)]);
     assert_eq!(ll(&members, "dice#1"), ll(&alone, "dice"), "{members}");
     assert_ne!(ll(&members, "dice#2"), ll(&members, "dice#1"), "{members}");
+    // `predict --member`: the first is the single network; the two members' mean is the
+    // ensemble's R; there is no third, and a member has no guard.
+    let member = |m: &str| ok(&["predict", "--model", s(&straight), "--member", m, s(&data)]);
+    assert_eq!(member("1"), predict(&single));
+    for ((r, r1), r2) in r.iter().zip(covariance_rows(&member("1"))).zip(covariance_rows(&member("2"))) {
+        for ((r, r1), r2) in r.iter().zip(&r1).zip(&r2) {
+            assert!((r - 0.5 * (r1 + r2)).abs() <= 1e-12 * r.abs().max(1e-30), "{r} vs ½({r1} + {r2})");
+        }
+    }
+    let err = fails(&["predict", "--model", s(&straight), "--member", "3", s(&data)]);
+    assert!(err.contains("--member 3") && err.contains("an ensemble of 2"), "{err}");
+    let out = dice(&["predict", "--model", s(&straight), "--member", "1", "--guard", s(&data)]);
+    assert!(out.status.code() == Some(2), "{}", String::from_utf8_lossy(&out.stderr));
     // A damaged member is refused like a damaged model.
     std::fs::write(straight.join("member-2/model.bpk"), b"broken").unwrap();
     let err = fails(&["predict", "--model", s(&straight), s(&data)]);

@@ -41,7 +41,13 @@ fn frames_of(path: &Path, args: &Predict, frames: usize) -> Result<Dataset> {
 }
 
 pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
-    let predictor = super::open_predictor(&args.run, compute)?;
+    let mut predictor = super::open_predictor(&args.run, compute)?;
+    if let Some(m) = args.member {
+        let n = predictor.model().meta.ensemble;
+        predictor = predictor.member(m).with_context(|| {
+            format!("--member {m}: {} is an ensemble of {n} (members 1 to {n})", args.run.model.display())
+        })?;
+    }
     let sets = args.paths.iter().map(|p| frames_of(p, &args, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
     refuse_shared_names(&sets, &args.paths)?;
     let total: usize = sets.iter().map(Dataset::len).sum();
