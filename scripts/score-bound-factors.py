@@ -31,42 +31,21 @@ baseline keeps the paper's single factor either way.
 
 Usage: scripts/score-bound-factors.py RUN TRAIN SCORED OUT   (needs target/release/dice, numpy)
 """
-import csv
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
-dice = Path("target/release/dice").resolve()
+from file_methods import dice_covariances, loops, read_covariances, score_loop, training_errors
+
 run_dir, train, scored, out = (Path(a).resolve() for a in sys.argv[1:5])
-PAIRS = [(i, j) for i in range(3) for j in range(i, 3)]
-
-
-def read_covariances(path):
-    """frame → 3×3 covariance, from a covariance CSV (upper triangle by rows)."""
-    covs = {}
-    for row in csv.DictReader(open(path)):
-        m = np.zeros((3, 3))
-        for i, j in PAIRS:
-            m[i, j] = m[j, i] = float(row[f"cov_{i}_{j}"])
-        covs[row["frame"]] = m
-    return covs
-
-
-def write_covariances(path, covs, rename=lambda f: f):
-    with open(path, "w") as f:
-        f.write("frame," + ",".join(f"cov_{i}_{j}" for i, j in PAIRS) + "\n")
-        for frame, m in covs.items():
-            f.write(rename(frame) + "," + ",".join(repr(float(m[i, j])) for i, j in PAIRS) + "\n")
 
 
 def component_factors():
     """S = c·S*/c*: the shape of the per-component ML factor, the size of the run's c."""
     bounds = read_covariances(train / "cramer-rao.csv")
-    rows = list(csv.DictReader(open(train / "labels.csv")))
-    e = np.array([[float(r[f"e{k}"]) for k in range(3)] for r in rows])
+    e, rows = training_errors(train)
     b_inv = np.linalg.inv(np.array([bounds[r["frame"]] for r in rows]))
     n, p = e.shape
     one = np.einsum("ni,nij,nj->", e, b_inv, e) / (n * p)
@@ -86,37 +65,20 @@ def component_factors():
     return c * np.exp(-2 * v) / one, c
 
 
-def scored_json(cwd, *args):
-    return json.loads(subprocess.run([dice, *map(str, args), "--model", run_dir, "--json"], cwd=cwd, check=True,
-                                     capture_output=True, text=True).stdout)
-
-
 s, c = component_factors()
 root = np.sqrt(s)
 print(f"per-component factors {s} (the single factor {c:.6g}: ratios {s / c})")
-baselines = "constant,cramer-rao,dice+cramer-rao,file:bound.csv,file:mixture.csv,file:mixture-one-factor.csv"
-for loop in sorted(p for p in scored.iterdir() if (p / "data/labels.csv").exists()):
+for loop in loops(scored):
     dest = out / loop.name
     dest.mkdir(parents=True, exist_ok=True)
-    subprocess.run([dice, "predict", "--model", run_dir, loop / "data", "-o", dest / "dice.csv"], check=True)
-    r = read_covariances(dest / "dice.csv")
+    r = dice_covariances(run_dir, loop, dest)
     b = read_covariances(loop / "data/cramer-rao.csv")
     bound = {f: root[:, None] * b[f] * root[None, :] for f in r}
     methods = {"bound": bound, "mixture": {f: 0.5 * (r[f] + bound[f]) for f in r},
                "mixture-one-factor": {f: 0.5 * (r[f] + c * b[f]) for f in r}}
-    # A file method is named by the path it was given: the same names in both folders.
-    tum = dest / "tum"
-    tum.mkdir(exist_ok=True)
-    for name, covs in methods.items():
-        write_covariances(dest / f"{name}.csv", covs)
-        write_covariances(tum / f"{name}.csv", covs, lambda f: f.replace("frames/", "rgb/"))
-    ev = scored_json(dest, "eval", "--data", loop / "data", "--baseline", baselines)
-    tr = scored_json(tum, "trajectory", "--data", loop / "data/tum", "--baseline", baselines)
-    (dest / "eval.json").write_text(json.dumps(ev))
-    (dest / "trajectory.json").write_text(json.dumps(tr))
-    for report in (ev, tr):
+    ev, tr = score_loop(run_dir, loop, dest, methods, "constant,cramer-rao,dice+cramer-rao")
+    for report, key in ((ev, "ll"), (tr, "ape_mean")):
         by = {m["method"]: m for m in report["methods"]}
-        key = "ll" if report is ev else "ape_mean"
         mine, theirs = by["file:mixture-one-factor.csv"][key], by["dice+cramer-rao"][key]
         if abs(mine - theirs) > 1e-6 * max(1.0, abs(theirs)):
             sys.exit(f"score-bound-factors: {loop.name}: the one-factor mixture computed here gives {key} {mine}, "
