@@ -3,9 +3,11 @@
 # on the tuning loops only, for reproduce-paper's run (training seed 0) and for
 # configs/vo.json trained again with each SEED: trains it where WORKDIR/seed-SEED/run is
 # absent, scores its tuning loops (scripts/score-loops.sh, which scores the mixture beside
-# the ensemble alone) where they are absent or were scored without the mixture, scores the
-# bound with one factor per component on them, alone and mixed in
-# (scripts/score-bound-factors.py, whose doc states the rule it is judged by), and writes
+# the ensemble alone) where they are absent or were scored without the mixture, scores on
+# them the bound with one factor per component, alone and mixed in
+# (scripts/score-bound-factors.py), and dice with its variances capped at the training
+# set's largest squared errors, alone and mixed in (scripts/score-variance-ceiling.py),
+# each script's doc stating the rule it is judged by, and writes
 # results/tuning-bound-mixture.md.
 #
 # The rule, written before any loop was scored (c0e4a17): the mixture is adopted (as a
@@ -36,11 +38,15 @@ for seed in 0 "$@"; do
         # shellcheck disable=SC2086
         bash scripts/score-loops.sh "$dir/run" "$dir/tuning" "$loop_frames" $tuning_loops
     fi
-    "$venv/bin/python" scripts/score-bound-factors.py "$dir/run" "$work/train" "$dir/tuning" "$dir/factors"
+    for lever in bound-factors:factors variance-ceiling:ceiling; do
+        "$venv/bin/python" "scripts/score-${lever%:*}.py" "$dir/run" "$work/train" "$dir/tuning" "$dir/${lever#*:}"
+    done
     rows+=("\`configs/vo.json\`, training seed $seed=$dir/tuning"
         "the same with the scaled bound as one more member, ½(R + c·σ̂²(JᵀJ)⁻¹)=$dir/tuning@dice+cramer-rao"
         "the same with one factor per component, ½(R + S^½σ̂²(JᵀJ)⁻¹S^½)=$dir/factors@file:mixture.csv"
-        "the bound alone with one factor per component, S^½σ̂²(JᵀJ)⁻¹S^½=$dir/factors@file:bound.csv")
+        "the bound alone with one factor per component, S^½σ̂²(JᵀJ)⁻¹S^½=$dir/factors@file:bound.csv"
+        "dice with the variance ceiling, DRD=$dir/ceiling@file:ceiling.csv"
+        "the same with the scaled bound as one more member, ½(DRD + c·σ̂²(JᵀJ)⁻¹)=$dir/ceiling@file:mixture.csv")
 done
 python3 scripts/tuning_table.py results/tuning-bound-mixture.md \
-    "The scaled Cramér–Rao bound as one more ensemble member" "${rows[@]}"
+    "dice's covariances after training: the scaled Cramér–Rao bound as one more member, one factor per component, a variance ceiling" "${rows[@]}"
