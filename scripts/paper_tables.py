@@ -81,11 +81,14 @@ def per_scenario(results, methods, key, fmt, better, where="ev"):
 test, tuning = loops("test"), loops("tuning")
 any_loop = next(iter(test["dynamic"]))
 members = sorted(m for m in any_loop[1] if m.startswith("dice, network"))
-order = ["constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "CELLO", "dice", "dice+guard"]
+order = ["constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "CELLO", "dice", "dice+guard", "dice+cramer-rao"]
 n_test_loops = {s: len(test[s]) for s, _ in scenarios}
 higher = lambda a, b: a > b
 lower = lambda a, b: a < b
 factor = json.load(open(work / "run" / "cramer-rao.json"))
+cap = json.load(open(work / "run" / "model.json")).get("variance_ceiling")
+ceiling = ("its variances capped at the training data's largest squared errors (" +
+           ", ".join(f"{c:.3g}" for c in cap) + ")") if cap else "without a variance ceiling"
 
 lines = [
     "# Table I on the simulated visual-odometry sensor",
@@ -105,9 +108,10 @@ lines = [
     "```",
     "",
     f"Mean log-likelihood of the test errors (nats; higher is better). dice is the ensemble of {len(members)}",
-    "networks that configs/vo.json trains; the last rows score each network alone. Cramér–Rao (raw",
+    f"networks that configs/vo.json trains, {ceiling}; the last rows score each network alone. Cramér–Rao (raw",
     "bound) is the alignment's own σ̂²(JᵀJ)⁻¹; Cramér–Rao (scaled) is the bound times the one factor",
-    f"c = {factor['scale']:.3f} fitted on the {factor['n']} training samples (the paper's empirical factor):",
+    f"c = {factor['scale']:.3f} fitted on the {factor['n']} training samples (the paper's empirical factor);",
+    "dice+cramer-rao is ½(R + c·σ̂²(JᵀJ)⁻¹), the scaled bound as one more member of the ensemble:",
     "",
     *per_scenario(test, order + members, "ll", "{:.2f}", higher),
     "",
@@ -130,14 +134,15 @@ lines += markdown(["method"] + [t for _, t in scenarios], spearman_rows)
 Path(f"results/table1{suffix}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
 
-traj_order = ["odometry", "constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "CELLO", "dice", "class oracle"]
+traj_order = ["odometry", "constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "CELLO", "dice", "dice+cramer-rao",
+              "class oracle"]
 figs = Path("results") if not suffix else work
 for s, _ in scenarios:
     first = test[s][0][3] / "fig7.png"
     if first.exists():
         shutil.copy(first, figs / f"fig7-{s}.png")
 ratio_rows = []
-for m in traj_order[2:6]:
+for m in traj_order[2:-1]:
     cells = [m]
     for s, _ in scenarios:
         rs = [l[2][m]["ape_mean"] / l[2]["constant"]["ape_mean"] for l in test[s]]
@@ -206,7 +211,8 @@ lines = [
     "# Every loop of scripts/reproduce-paper.sh",
     "",
     "Mean LL (nats) of the constant, CELLO and dice, dice's worst-decile LL against the constant's,",
-    "and the APE ratio dice/constant. Tuning loops are where choices are made; test loops are reported.",
+    "and the APE ratio dice/constant, then the same two for dice with the scaled bound as one more",
+    "member (`dice+cramer-rao`). Tuning loops are where choices are made; test loops are reported.",
 ]
 groups = [("Tuning loops", tuning), ("Test loops", test)]
 # scripts/score-loops.sh RUN WORK/final… after every choice was frozen; drawn.txt says when.
@@ -219,8 +225,11 @@ for kind, results in groups:
         for name, ev, tr, _ in results[s]:
             rows.append([t, name, f"{ev['constant']['ll']:.2f}", f"{ev['CELLO']['ll']:.2f}", f"{ev['dice']['ll']:.2f}",
                          f"{ev['dice']['ll_worst_decile']:.2f} / {ev['constant']['ll_worst_decile']:.2f}",
-                         f"{tr['dice']['ape_mean'] / tr['constant']['ape_mean']:.2f}"])
+                         f"{tr['dice']['ape_mean'] / tr['constant']['ape_mean']:.2f}",
+                         f"{ev['dice+cramer-rao']['ll']:.2f}",
+                         f"{tr['dice+cramer-rao']['ape_mean'] / tr['constant']['ape_mean']:.2f}"])
     lines += ["", f"{kind}:", "", *markdown(
-        ["scenario", "loop", "LL constant", "LL CELLO", "LL dice", "worst decile dice / constant", "APE dice / constant"], rows)]
+        ["scenario", "loop", "LL constant", "LL CELLO", "LL dice", "worst decile dice / constant", "APE dice / constant",
+         "LL dice+cramer-rao", "APE dice+cramer-rao / constant"], rows)]
 Path(f"results/loops{suffix}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

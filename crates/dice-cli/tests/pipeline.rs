@@ -572,9 +572,27 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     assert!((scaled["nees"].as_f64().unwrap() - 3.0).abs() < 1e-9);
     let want = ll - 1.5 * c.ln() + 0.5 * nees * (1.0 - 1.0 / c);
     assert!((scaled["ll"].as_f64().unwrap() - want).abs() < 1e-9 * want.abs(), "{} vs {want}", scaled["ll"]);
+    // The variance ceiling is the largest squared error of the training data (read here
+    // from labels.csv), and no predicted variance is above it.
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("model.json")).unwrap()).unwrap();
+    let labels = std::fs::read_to_string(data.join("labels.csv")).unwrap();
+    let header: Vec<&str> = labels.lines().next().unwrap().split(',').collect();
+    for k in 0..3 {
+        let col = header.iter().position(|h| *h == format!("e{k}")).unwrap();
+        let most = labels.lines().skip(1).map(|l| l.split(',').nth(col).unwrap().parse::<f64>().unwrap().powi(2));
+        let want = most.fold(0.0, f64::max);
+        let got = meta["variance_ceiling"][k].as_f64().unwrap();
+        assert!((got - want).abs() <= 1e-12 * want, "ceiling {k}: {got} vs {want}");
+    }
+    let (network, bound) = (ok(&["predict", "--model", s(&run), s(&data)]), data.join("cramer-rao.csv"));
+    for (frame, r) in covariances_by_frame(&network) {
+        for (k, at) in [(0, 0), (1, 3), (2, 5)] {
+            assert!(r[at] <= meta["variance_ceiling"][k].as_f64().unwrap() * (1.0 + 1e-12), "{frame}: R_{k}{k}");
+        }
+    }
     // dice+cramer-rao is ½(R + c·B): `predict --cramer-rao` against that mixture computed
     // here from `predict`'s R and the data set's B, and eval's method against it as a file.
-    let (network, bound) = (ok(&["predict", "--model", s(&run), s(&data)]), data.join("cramer-rao.csv"));
     let bound = covariances_by_frame(&std::fs::read_to_string(&bound).unwrap());
     let mut want = String::from("frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2\n");
     let mixed = covariances_by_frame(&ok(&["predict", "--model", s(&run), "--cramer-rao", s(&data)]));

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::ModelError;
 use crate::inference::FastNet;
 use crate::network::{DiceNet, NetworkConfig};
-use dice_core::covariance::{alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
+use dice_core::covariance::{alpha_below_ceiling, alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
 
 /// Version of the `model.json` format; a file with another version is refused.
 pub const MODEL_FORMAT_VERSION: u32 = 1;
@@ -51,6 +51,11 @@ pub struct ModelMeta {
     /// of the T (times M) covariances, as for an ensemble.
     #[serde(default)]
     pub mc_dropout_samples: usize,
+    /// The largest variance R_kk may take, per component, in the data's units: the
+    /// largest squared error of the training data (`null`: none, as for runs trained
+    /// before it or with the config's `variance_ceiling: false`).
+    #[serde(default)]
+    pub variance_ceiling: Option<Vec<f64>>,
 }
 
 fn one() -> usize {
@@ -77,6 +82,7 @@ impl ModelMeta {
             error_scale,
             ensemble: 1,
             mc_dropout_samples: 0,
+            variance_ceiling: None,
         })
     }
 }
@@ -124,13 +130,21 @@ impl TrainedModel {
                 format!("format version {} (this dice reads version {MODEL_FORMAT_VERSION})", meta.format_version),
             ));
         }
-        let (ensemble, mc) = (meta.ensemble, meta.mc_dropout_samples);
+        let (ensemble, mc, ceiling) = (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling);
         let mut meta = ModelMeta::new(meta.network, meta.error_scale)
             .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
         if ensemble == 0 {
             return Err(ModelError::Corrupt(mp, "ensemble must be at least 1".into()));
         }
-        (meta.ensemble, meta.mc_dropout_samples) = (ensemble, mc);
+        if let Some(c) = &ceiling
+            && (c.len() != meta.p || c.iter().any(|v| !(v.is_finite() && *v > 0.0)))
+        {
+            return Err(ModelError::Corrupt(
+                mp,
+                format!("variance_ceiling must hold {} positive variances, got {c:?}", meta.p),
+            ));
+        }
+        (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling) = (ensemble, mc, ceiling);
         let members = (1..=ensemble)
             .map(|m| {
                 let net = DiceNet::new(&meta.network, meta.p, device);
@@ -224,7 +238,11 @@ impl TrainedModel {
                     }
                     members.push(unscale_alpha(&row, &self.meta.error_scale));
                 }
-                out.alpha.push(mixture_alpha(members, self.meta.p));
+                let alpha = mixture_alpha(members, self.meta.p);
+                out.alpha.push(match &self.meta.variance_ceiling {
+                    Some(ceiling) => alpha_below_ceiling(&alpha, ceiling),
+                    None => alpha,
+                });
             }
         }
         Ok(out)

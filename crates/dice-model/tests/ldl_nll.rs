@@ -189,6 +189,35 @@ fn log_variance_limits_bound_the_prediction() {
 }
 
 #[test]
+fn the_variance_ceiling_caps_the_ensembles_covariance_by_d_r_d() {
+    let device = Device::flex();
+    let network =
+        NetworkConfig { input_height: 8, input_width: 8, conv_channels: vec![2], hidden: 6, ..Default::default() };
+    let nets = [DiceNet::new(&network, 3, &device), DiceNet::new(&network, 3, &device)];
+    let meta = ModelMeta::new(network.clone(), vec![0.5, 2.0, 1e-3]).unwrap();
+    let images: Vec<f32> = pseudo_random(6 * 64, 5, 1.0).iter().map(|&v| v as f32).collect();
+    let free = TrainedModel::new(&nets, meta.clone()).predict_covariances(&images, 4).unwrap();
+    // A ceiling at the median of each variance: about half the frames capped in each.
+    let ceiling: Vec<f64> = (0..3)
+        .map(|k| {
+            let mut v: Vec<f64> = free.iter().map(|r| r[(k, k)]).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect();
+    let capped_meta = ModelMeta { variance_ceiling: Some(ceiling.clone()), ..meta };
+    let capped = TrainedModel::new(&nets, capped_meta).predict_covariances(&images, 4).unwrap();
+    let mut any = false;
+    for (r, got) in free.iter().zip(&capped) {
+        let d = DMatrix::from_fn(3, 3, |i, j| if i == j { (ceiling[i] / r[(i, i)]).sqrt().min(1.0) } else { 0.0 });
+        let want = &d * r * &d;
+        assert!((got - &want).abs().max() <= 1e-9 * want.abs().max(), "{got} vs {want}");
+        any |= (0..3).any(|k| r[(k, k)] > ceiling[k]);
+    }
+    assert!(any, "no frame over the ceiling");
+}
+
+#[test]
 fn an_ensemble_predicts_its_members_mean_covariance() {
     let device = Device::flex();
     let network =

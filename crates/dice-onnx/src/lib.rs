@@ -15,6 +15,7 @@
 //!   `log_variance_range` and to ±[`LOG_VARIANCE_LIMIT`], M = S L(l) diag(exp(d/2)) with
 //!   S = diag(s) the error scale, R = M Mᵀ = S L diag(exp d) Lᵀ S;
 //! - an ensemble's R = (1/M) Σ R_m (the moment-matched mixture);
+//! - with the run's variance ceiling c, R' = D R D, D = diag(min(1, √(c_k / R_kk)));
 //! - output `covariance`, N × p × p.
 //!
 //! What stays in dice: the familiarity guard, Monte-Carlo dropout (a model
@@ -63,13 +64,16 @@ pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
     let members = model.export();
     let covariances: Vec<String> =
         members.iter().enumerate().map(|(m, member)| g.member_covariance(m + 1, member, &meta.error_scale)).collect();
-    let last = if covariances.len() == 1 {
+    let mut last = if covariances.len() == 1 {
         covariances[0].clone()
     } else {
         let sum = g.node("Sum", &covariances.iter().map(String::as_str).collect::<Vec<_>>(), vec![]);
         let inv = g.scalar("inverse_members", 1.0 / covariances.len() as f32);
         g.node("Mul", &[&sum, &inv], vec![])
     };
+    if let Some(ceiling) = &meta.variance_ceiling {
+        last = g.below_ceiling(&last, ceiling);
+    }
     g.nodes.push(NodeProto {
         input: vec![last],
         output: vec![OUTPUT.into()],
@@ -118,6 +122,7 @@ pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
         ("input_frames", net.input_frames.to_string()),
         ("ensemble", members.len().to_string()),
         ("error_scale", join(&meta.error_scale)),
+        ("variance_ceiling", meta.variance_ceiling.as_deref().map_or_else(|| "none".into(), join)),
     ];
     let model = ModelProto {
         ir_version: IR_VERSION,
@@ -196,6 +201,29 @@ impl Graph {
     }
 
     /// Member `m`'s covariance R_m in the data's units, `[N, p, p]`.
+    /// D R D with D = diag(min(1, √(c_k / R_kk))) for each R (N × p × p) of `r`.
+    fn below_ceiling(&mut self, r: &str, ceiling: &[f64]) -> String {
+        let p = ceiling.len();
+        // The diagonal as a column, (R ∘ I) 1, then D's diagonal as a column and a row.
+        let mut identity = vec![0.0f32; p * p];
+        for k in 0..p {
+            identity[k * p + k] = 1.0;
+        }
+        let identity = self.floats("ceiling_identity".into(), &[p, p], &identity);
+        let ones = self.floats("ceiling_ones".into(), &[p, 1], &vec![1.0; p]);
+        let c: Vec<f32> = ceiling.iter().map(|&c| c as f32).collect();
+        let c = self.floats("variance_ceiling".into(), &[p, 1], &c);
+        let one = self.scalar("ceiling_one", 1.0);
+        let diagonal = self.node("Mul", &[r, &identity], vec![]);
+        let diagonal = self.node("MatMul", &[&diagonal, &ones], vec![]);
+        let ratio = self.node("Div", &[&c, &diagonal], vec![]);
+        let root = self.node("Sqrt", &[&ratio], vec![]);
+        let column = self.node("Min", &[&root, &one], vec![]);
+        let row = self.node("Transpose", &[&column], vec![ints("perm", &[0, 2, 1])]);
+        let rows_scaled = self.node("Mul", &[r, &column], vec![]);
+        self.node("Mul", &[&rows_scaled, &row], vec![])
+    }
+
     fn member_covariance(&mut self, m: usize, net: &ExportedNet, scale: &[f64]) -> String {
         let p = scale.len();
         let (q, nl) = (n_params(p), n_lower(p));

@@ -117,6 +117,26 @@ fn an_ensemble_of_pair_networks_exports_to_its_mixture() {
 }
 
 #[test]
+fn a_variance_ceiling_exports_to_the_capped_mixture() {
+    let config =
+        NetworkConfig { conv_channels: vec![4], hidden: 8, input_height: 16, input_width: 16, ..Default::default() };
+    let mut m = model(config, vec![0.02, 0.015, 0.004], 2);
+    let net = &m.meta.network;
+    let free = m.predict_covariances(&frames(FRAMES, 1, net.input_height, net.input_width, 4), 64).unwrap();
+    // Each ceiling at the median of its variance: about half the frames capped in each.
+    let ceiling: Vec<f64> = (0..3)
+        .map(|k| {
+            let mut v: Vec<f64> = free.iter().map(|r| r[(k, k)]).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect();
+    m.meta.variance_ceiling = Some(ceiling);
+    let gap = onnx_against_dice(&m, 4);
+    assert!(gap < 1e-5, "relative gap {gap}");
+}
+
+#[test]
 fn monte_carlo_dropout_is_refused() {
     let mut m = model(NetworkConfig { conv_channels: vec![], hidden: 4, ..Default::default() }, vec![1.0], 1);
     m.meta.mc_dropout_samples = 8;

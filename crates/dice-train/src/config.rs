@@ -345,6 +345,11 @@ pub struct TrainConfig {
     /// Monte-Carlo dropout at prediction time (Gal and Ghahramani, 2016): this many
     /// draws of the dropout mask per frame, R the mean of their covariances (0: none).
     pub mc_dropout_samples: usize,
+    /// Cap each variance of the predicted R at the largest squared error the training
+    /// data (both splits) holds in that component (R' = D R D, D = diag(min(1, √(c_k / R_kk))),
+    /// stored in model.json): no frame unlike training gets more uncertainty than any
+    /// training frame showed (`false`: the networks' R as they are, the paper).
+    pub variance_ceiling: bool,
 }
 
 impl Default for TrainConfig {
@@ -368,6 +373,7 @@ impl Default for TrainConfig {
             guard: GuardConfig::default(),
             ensemble: 1,
             mc_dropout_samples: 0,
+            variance_ceiling: true,
         }
     }
 }
@@ -531,6 +537,7 @@ mod tests {
         assert_eq!(paper.network, NetworkConfig::default());
         assert_eq!(paper.optimizer, OptimizerConfig::default());
         assert_eq!((paper.batch_size, paper.epochs), (500, 6000));
+        assert!(!paper.variance_ceiling, "the paper's networks predict R as they are");
         TrainConfig::load(&dir.join("light.json")).unwrap();
     }
 }

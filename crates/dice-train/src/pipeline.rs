@@ -484,6 +484,15 @@ fn decode_split(
     Ok((fit, train, valid, inputs))
 }
 
+/// The largest squared error of the training data per component, c_k = maxₙ eₙₖ², over
+/// both splits (the validation split is for choosing, and this is a choice of how far a
+/// prediction may go); none where a component's errors are all zero: no ceiling could hold.
+fn variance_ceiling(data: &Dataset) -> Option<Vec<f64>> {
+    let c: Vec<f64> =
+        (0..data.p).map(|k| data.samples.iter().map(|s| s.error[k].powi(2)).fold(0.0, f64::max)).collect();
+    c.iter().all(|v| *v > 0.0).then_some(c)
+}
+
 /// The factor c of the data set's own Cramér–Rao covariances (its `cramer-rao.csv`,
 /// if it has one), fitted on the training split `train`: the c maximising the LL of
 /// c·R_CR there, c = (1/Np) Σ eᵀR_CR⁻¹e ([`fit_scale`]).
@@ -684,6 +693,7 @@ fn start_run(
     }
     (meta.ensemble, meta.mc_dropout_samples) = (cfg.ensemble, cfg.mc_dropout_samples);
     let prep = prepare(cfg, data, &meta, device, observe)?;
+    meta.variance_ceiling = variance_ceiling(data).filter(|_| cfg.variance_ceiling);
     check_guard_fits(&prep, &cfg.guard, data)?;
     let run = RunDir::create(out)?;
     let _lock = run.lock()?;
