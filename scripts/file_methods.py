@@ -47,10 +47,14 @@ def loops(scored):
     return sorted(p for p in Path(scored).iterdir() if (p / "data/labels.csv").exists())
 
 
-def dice_covariances(run, loop, dest):
-    """dice's ensemble covariances on the loop's frames (`dice predict`, kept as dest/dice.csv)."""
-    subprocess.run([DICE, "predict", "--model", run, loop / "data", "-o", dest / "dice.csv"], check=True)
-    return read_covariances(dest / "dice.csv")
+def each_loop(run, scored, out):
+    """For each loop under SCORED: the loop, its folder OUT/LOOP (made), dice's covariances
+    on its frames (`dice predict`, kept as OUT/LOOP/dice.csv) and its Cramér–Rao bounds."""
+    for loop in loops(scored):
+        dest = Path(out) / loop.name
+        dest.mkdir(parents=True, exist_ok=True)
+        subprocess.run([DICE, "predict", "--model", run, loop / "data", "-o", dest / "dice.csv"], check=True)
+        yield loop, dest, read_covariances(dest / "dice.csv"), read_covariances(loop / "data/cramer-rao.csv")
 
 
 def score_loop(run, loop, dest, methods, baselines):

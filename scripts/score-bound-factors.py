@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from file_methods import dice_covariances, loops, read_covariances, score_loop, training_errors
+from file_methods import each_loop, read_covariances, score_loop, training_errors
 
 run_dir, train, scored, out = (Path(a).resolve() for a in sys.argv[1:5])
 
@@ -68,11 +68,7 @@ def component_factors():
 s, c = component_factors()
 root = np.sqrt(s)
 print(f"per-component factors {s} (the single factor {c:.6g}: ratios {s / c})")
-for loop in loops(scored):
-    dest = out / loop.name
-    dest.mkdir(parents=True, exist_ok=True)
-    r = dice_covariances(run_dir, loop, dest)
-    b = read_covariances(loop / "data/cramer-rao.csv")
+for loop, dest, r, b in each_loop(run_dir, scored, out):
     bound = {f: root[:, None] * b[f] * root[None, :] for f in r}
     methods = {"bound": bound, "mixture": {f: 0.5 * (r[f] + bound[f]) for f in r},
                "mixture-one-factor": {f: 0.5 * (r[f] + c * b[f]) for f in r}}

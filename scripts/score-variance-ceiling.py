@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from file_methods import dice_covariances, loops, read_covariances, score_loop, training_errors
+from file_methods import each_loop, score_loop, training_errors
 
 run_dir, train, scored, out = (Path(a).resolve() for a in sys.argv[1:5])
 
@@ -52,11 +52,7 @@ e, _ = training_errors(train)
 cap = (e ** 2).max(axis=0)
 c = json.load(open(run_dir / "cramer-rao.json"))["scale"]
 print(f"variance ceiling {cap} (the training set's largest squared error per component)")
-for loop in loops(scored):
-    dest = out / loop.name
-    dest.mkdir(parents=True, exist_ok=True)
-    r = dice_covariances(run_dir, loop, dest)
-    b = read_covariances(loop / "data/cramer-rao.csv")
+for loop, dest, r, b in each_loop(run_dir, scored, out):
     ceiling = {f: with_ceiling(r[f], cap) for f in r}
     methods = {"ceiling": ceiling, "mixture": {f: 0.5 * (ceiling[f] + c * b[f]) for f in r}}
     score_loop(run_dir, loop, dest, methods, "constant,dice+cramer-rao")

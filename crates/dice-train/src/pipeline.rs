@@ -484,9 +484,9 @@ fn decode_split(
     Ok((fit, train, valid, inputs))
 }
 
-/// The largest squared error of the training data per component, c_k = maxₙ eₙₖ², over
-/// both splits (the validation split is for choosing, and this is a choice of how far a
-/// prediction may go); none where a component's errors are all zero: no ceiling could hold.
+/// The variance ceiling: the largest squared error of the training data per component,
+/// c_k = maxₙ eₙₖ², over both splits (as scripts/score-variance-ceiling.py measured it);
+/// none where a component's errors are all zero, which no ceiling could hold.
 fn variance_ceiling(data: &Dataset) -> Option<Vec<f64>> {
     let c: Vec<f64> =
         (0..data.p).map(|k| data.samples.iter().map(|s| s.error[k].powi(2)).fold(0.0, f64::max)).collect();
