@@ -551,8 +551,9 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     // No validation split: the training split is the whole data set, so the factor is
     // c = (1/Np) Σ eᵀR⁻¹e over it, which the raw bound's NEES gives independently.
     let cfg = tiny_config(tmp.path(), 1);
-    let text =
-        std::fs::read_to_string(&cfg).unwrap().replace("\"validation_fraction\": 0.2", "\"validation_fraction\": 0.0");
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("\"validation_fraction\": 0.2", "\"validation_fraction\": 0.0, \"variance_ceiling\": true");
     std::fs::write(&cfg, text).unwrap();
     let run = tmp.path().join("run");
     ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&run)]);

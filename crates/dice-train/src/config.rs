@@ -348,7 +348,9 @@ pub struct TrainConfig {
     /// Cap each variance of the predicted R at the largest squared error the training
     /// data (both splits) holds in that component (R' = D R D, D = diag(min(1, √(c_k / R_kk))),
     /// stored in model.json): no frame unlike training gets more uncertainty than any
-    /// training frame showed (`false`: the networks' R as they are, the paper).
+    /// training frame showed. Off by default (the networks' R as they are, the paper):
+    /// on fresh tuning loops it costs the loop closure more than it gains
+    /// (results/tuning-ceiling-fresh.md).
     pub variance_ceiling: bool,
 }
 
@@ -373,7 +375,7 @@ impl Default for TrainConfig {
             guard: GuardConfig::default(),
             ensemble: 1,
             mc_dropout_samples: 0,
-            variance_ceiling: true,
+            variance_ceiling: false,
         }
     }
 }
@@ -537,7 +539,6 @@ mod tests {
         assert_eq!(paper.network, NetworkConfig::default());
         assert_eq!(paper.optimizer, OptimizerConfig::default());
         assert_eq!((paper.batch_size, paper.epochs), (500, 6000));
-        assert!(!paper.variance_ceiling, "the paper's networks predict R as they are");
         TrainConfig::load(&dir.join("light.json")).unwrap();
     }
 }
