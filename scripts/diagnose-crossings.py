@@ -14,27 +14,17 @@ scored; OUT: the markdown written; needs target/release/dice, numpy)
 """
 import itertools
 import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from file_methods import DICE, loops, read_covariances, training_errors
+from file_methods import labelled_errors, loops, predicted
 
 run, scored, out = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
 meta = json.load(open(run / "model.json"))
 members = meta.get("ensemble", 1)
-
-
-def predicted(loop, member, tmp):
-    path = Path(tmp) / f"{loop.name}-{member or 'all'}.csv"
-    extra = ["--member", str(member)] if member else []
-    subprocess.run([DICE, "predict", "--model", run, *extra, loop / "data", "-o", path], check=True,
-                   capture_output=True)
-    covs = read_covariances(path)
-    return covs
 
 
 lines = [f"# Covariance against error on each crossing of {scored}", "", __doc__.split("\n\n")[1].replace("\n", " "), "",
@@ -42,9 +32,10 @@ lines = [f"# Covariance against error on each crossing of {scored}", "", __doc__
          "| loop | stretch (first frame, frames) | ensemble x / y / yaw | yaw, each network |", "|---|---|---|---|"]
 with tempfile.TemporaryDirectory() as tmp:
     for loop in loops(scored):
-        e, rows = training_errors(loop / "data")
+        e, rows = labelled_errors(loop / "data")
         classes = [r["class"] for r in rows]
-        by = [predicted(loop, m, tmp) for m in [None, *range(1, members + 1)]]
+        by = [predicted(run, loop / "data", Path(tmp) / f"{loop.name}-{m}.csv", *(["--member", str(m)] if m else []))
+              for m in [None, *range(1, members + 1)]]
         variances = [np.array([np.diag(c[r["frame"]]) for r in rows]) for c in by]
         for cls, group in itertools.groupby(range(len(rows)), key=lambda i: classes[i]):
             frames = list(group)

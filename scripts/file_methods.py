@@ -36,9 +36,9 @@ def write_covariances(path, covs, rename=lambda f: f):
             f.write(rename(frame) + "," + ",".join(repr(float(m[i, j])) for i, j in PAIRS) + "\n")
 
 
-def training_errors(train):
-    """The training set's errors, N×3, with its labels.csv rows."""
-    rows = list(csv.DictReader(open(Path(train) / "labels.csv")))
+def labelled_errors(data):
+    """A data set's errors, N×3, with its labels.csv rows."""
+    rows = list(csv.DictReader(open(Path(data) / "labels.csv")))
     return np.array([[float(r[f"e{k}"]) for k in range(3)] for r in rows]), rows
 
 
@@ -47,14 +47,19 @@ def loops(scored):
     return sorted(p for p in Path(scored).iterdir() if (p / "data/labels.csv").exists())
 
 
+def predicted(run, data, path, *options):
+    """The run's covariances on the frames of `data` (`dice predict OPTIONS`, kept as `path`)."""
+    subprocess.run([DICE, "predict", "--model", run, *options, data, "-o", path], check=True)
+    return read_covariances(path)
+
+
 def each_loop(run, scored, out):
     """For each loop under SCORED: the loop, its folder OUT/LOOP (made), dice's covariances
-    on its frames (`dice predict`, kept as OUT/LOOP/dice.csv) and its Cramér–Rao bounds."""
+    on its frames (kept as OUT/LOOP/dice.csv) and its Cramér–Rao bounds."""
     for loop in loops(scored):
         dest = Path(out) / loop.name
         dest.mkdir(parents=True, exist_ok=True)
-        subprocess.run([DICE, "predict", "--model", run, loop / "data", "-o", dest / "dice.csv"], check=True)
-        yield loop, dest, read_covariances(dest / "dice.csv"), read_covariances(loop / "data/cramer-rao.csv")
+        yield loop, dest, predicted(run, loop / "data", dest / "dice.csv"), read_covariances(loop / "data/cramer-rao.csv")
 
 
 def score_loop(run, loop, dest, methods, baselines):

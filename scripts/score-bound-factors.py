@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from file_methods import each_loop, read_covariances, score_loop, training_errors
+from file_methods import each_loop, read_covariances, score_loop, labelled_errors
 
 run_dir, train, scored, out = (Path(a).resolve() for a in sys.argv[1:5])
 
@@ -45,7 +45,7 @@ run_dir, train, scored, out = (Path(a).resolve() for a in sys.argv[1:5])
 def component_factors():
     """S = c·S*/c*: the shape of the per-component ML factor, the size of the run's c."""
     bounds = read_covariances(train / "cramer-rao.csv")
-    e, rows = training_errors(train)
+    e, rows = labelled_errors(train)
     b_inv = np.linalg.inv(np.array([bounds[r["frame"]] for r in rows]))
     n, p = e.shape
     one = np.einsum("ni,nij,nj->", e, b_inv, e) / (n * p)

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from file_methods import each_loop, score_loop, training_errors
+from file_methods import each_loop, score_loop, labelled_errors
 
 run_dir, train, scored, out = (Path(a).resolve() for a in sys.argv[1:5])
 
@@ -48,7 +48,7 @@ def with_ceiling(r, cap):
     return d[:, None] * r * d[None, :]
 
 
-e, _ = training_errors(train)
+e, _ = labelled_errors(train)
 cap = (e ** 2).max(axis=0)
 c = json.load(open(run_dir / "cramer-rao.json"))["scale"]
 print(f"variance ceiling {cap} (the training set's largest squared error per component)")

@@ -25,7 +25,7 @@ if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 venv=target/bound-factors-venv
 [[ -x "$venv/bin/python" ]] || python3 -m venv "$venv"
-"$venv/bin/pip" install -q --disable-pip-version-check 'numpy==2.4.6' 
+"$venv/bin/pip" install -q --disable-pip-version-check 'numpy==2.4.6'
 dice=target/release/dice
 rows=()
 for seed in 0 "$@"; do
