@@ -86,9 +86,14 @@ n_test_loops = {s: len(test[s]) for s, _ in scenarios}
 higher = lambda a, b: a > b
 lower = lambda a, b: a < b
 factor = json.load(open(work / "run" / "cramer-rao.json"))
-cap = json.load(open(work / "run" / "model.json")).get("variance_ceiling")
-ceiling = ("its variances capped at the training data's largest squared errors (" +
-           ", ".join(f"{c:.3g}" for c in cap) + ")") if cap else "without a variance ceiling"
+meta = json.load(open(work / "run" / "model.json"))
+cap = meta.get("variance_ceiling")
+if cap:
+    c = "the training data's largest squared errors, c_k (" + ", ".join(f"{c:.3g}" for c in cap) + ")"
+    ceiling = {"clip": f"its variances capped at {c}",
+               "sqrt": f"its variances above {c}, brought down to √(c_k R_kk)"}[meta.get("variance_ceiling_map", "clip")]
+else:
+    ceiling = "without a variance ceiling"
 
 lines = [
     "# Table I on the simulated visual-odometry sensor",

@@ -574,9 +574,10 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     let want = ll - 1.5 * c.ln() + 0.5 * nees * (1.0 - 1.0 / c);
     assert!((scaled["ll"].as_f64().unwrap() - want).abs() < 1e-9 * want.abs(), "{} vs {want}", scaled["ll"]);
     // The variance ceiling is the largest squared error of the training data (read here
-    // from labels.csv), and no predicted variance is above it.
+    // from labels.csv), and no predicted variance is above it (`true`: the clip).
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("model.json")).unwrap()).unwrap();
+    assert_eq!(meta["variance_ceiling_map"], "clip");
     let labels = std::fs::read_to_string(data.join("labels.csv")).unwrap();
     let header: Vec<&str> = labels.lines().next().unwrap().split(',').collect();
     for k in 0..3 {

@@ -122,13 +122,16 @@ pub fn unscale_alpha(alpha: &[f64], scale: &[f64]) -> Vec<f64> {
     out
 }
 
-/// α of R with no variance above `ceiling`: D R D with D = diag(min(1, √(c_k / R_kk))),
-/// a congruence by a positive diagonal, so R keeps its correlations, stays positive
-/// definite and keeps its LDL form ([`unscale_alpha`] with scale D). R_kk ≤ c_k already:
-/// R unchanged.
-pub fn alpha_below_ceiling(alpha: &[f64], ceiling: &[f64]) -> Vec<f64> {
+/// α of R with each variance above its ceiling brought down: D R D with
+/// D = diag(min(1, c_k / R_kk)^((1−γ)/2)), so that R'_kk = c_k (R_kk / c_k)^γ where
+/// R_kk > c_k (γ = 0: capped at c_k; γ = ½: √(c_k R_kk), which keeps the order of the
+/// sizes above the ceiling) and R'_kk = R_kk below it. A congruence by a positive
+/// diagonal, so R keeps its correlations, stays positive definite and keeps its LDL
+/// form ([`unscale_alpha`] with scale D).
+pub fn alpha_below_ceiling(alpha: &[f64], ceiling: &[f64], gamma: f64) -> Vec<f64> {
     let r = alpha_to_cov(alpha, ceiling.len());
-    let d: Vec<f64> = ceiling.iter().enumerate().map(|(k, c)| (c / r[(k, k)]).sqrt().min(1.0)).collect();
+    let d: Vec<f64> =
+        ceiling.iter().enumerate().map(|(k, c)| (c / r[(k, k)]).min(1.0).powf((1.0 - gamma) / 2.0)).collect();
     unscale_alpha(alpha, &d)
 }
 
@@ -289,23 +292,31 @@ mod tests {
     }
 
     #[test]
-    fn the_ceiling_caps_each_variance_and_keeps_the_correlations() {
+    fn the_ceiling_brings_each_variance_down_and_keeps_the_correlations() {
         let r = spd(3, 5);
         let alpha = cov_to_alpha(&r).unwrap();
         // Component 0 under its ceiling, 1 and 2 over theirs.
         let ceiling = [r[(0, 0)] * 2.0, r[(1, 1)] * 0.25, r[(2, 2)] * 0.01];
-        let capped = alpha_to_cov(&alpha_below_ceiling(&alpha, &ceiling), 3);
-        for k in 0..3 {
-            let want = r[(k, k)].min(ceiling[k]);
-            assert!((capped[(k, k)] - want).abs() < 1e-9 * want, "R'_{k}{k} = {} vs {want}", capped[(k, k)]);
-        }
         let corr = |m: &DMatrix<f64>, i: usize, j: usize| m[(i, j)] / (m[(i, i)] * m[(j, j)]).sqrt();
-        for (i, j) in [(0, 1), (0, 2), (1, 2)] {
-            assert!((corr(&capped, i, j) - corr(&r, i, j)).abs() < 1e-9, "ρ_{i}{j}");
+        // γ = 0 caps at c_k; γ = ½ takes the geometric mean √(c_k R_kk) above it.
+        for gamma in [0.0, 0.5] {
+            let above = |v: f64, c: f64| if gamma == 0.0 { c } else { (v * c).sqrt() };
+            let capped = alpha_to_cov(&alpha_below_ceiling(&alpha, &ceiling, gamma), 3);
+            for k in 0..3 {
+                let want = if r[(k, k)] > ceiling[k] { above(r[(k, k)], ceiling[k]) } else { r[(k, k)] };
+                assert!(
+                    (capped[(k, k)] - want).abs() < 1e-9 * want,
+                    "γ {gamma}: R'_{k}{k} = {} vs {want}",
+                    capped[(k, k)]
+                );
+            }
+            for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+                assert!((corr(&capped, i, j) - corr(&r, i, j)).abs() < 1e-9, "γ {gamma}: ρ_{i}{j}");
+            }
+            // Under every ceiling: R itself.
+            let loose = alpha_to_cov(&alpha_below_ceiling(&alpha, &[1e9; 3], gamma), 3);
+            assert!((&loose - &r).abs().max() < 1e-12 * r.abs().max());
         }
-        // Under every ceiling: R itself.
-        let loose = alpha_to_cov(&alpha_below_ceiling(&alpha, &[1e9; 3]), 3);
-        assert!((&loose - &r).abs().max() < 1e-12 * r.abs().max());
     }
 
     #[test]

@@ -51,11 +51,48 @@ pub struct ModelMeta {
     /// of the T (times M) covariances, as for an ensemble.
     #[serde(default)]
     pub mc_dropout_samples: usize,
-    /// The largest variance R_kk may take, per component, in the data's units: the
-    /// largest squared error of the training data (`null`: none, as for runs trained
-    /// before it or with the config's `variance_ceiling: false`).
+    /// The variance ceiling c_k per component, in the data's units: the largest
+    /// squared error of the training data, above which R_kk is brought down by
+    /// `variance_ceiling_map` (`null`: none, as for runs trained before it or with the
+    /// config's `variance_ceiling: false`).
     #[serde(default)]
     pub variance_ceiling: Option<Vec<f64>>,
+    /// How a variance above the ceiling comes down (`clip` for runs that stored a
+    /// ceiling before the choice existed).
+    #[serde(default)]
+    pub variance_ceiling_map: CeilingMap,
+}
+
+/// How a predicted variance R_kk above its ceiling c_k is brought down, by the
+/// congruence R' = D R D that keeps R's correlations
+/// ([`dice_core::covariance::alpha_below_ceiling`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CeilingMap {
+    /// R'_kk = c_k: every frame above the ceiling gets the same size.
+    #[default]
+    Clip,
+    /// R'_kk = √(c_k R_kk): sizes above the ceiling keep their order, their ratios
+    /// compressed to the square root.
+    Sqrt,
+}
+
+impl CeilingMap {
+    /// The exponent γ of R'_kk = c_k (R_kk / c_k)^γ above the ceiling.
+    pub fn gamma(self) -> f64 {
+        match self {
+            CeilingMap::Clip => 0.0,
+            CeilingMap::Sqrt => 0.5,
+        }
+    }
+
+    /// Its name in model.json and in a config.
+    pub fn name(self) -> &'static str {
+        match self {
+            CeilingMap::Clip => "clip",
+            CeilingMap::Sqrt => "sqrt",
+        }
+    }
 }
 
 fn one() -> usize {
@@ -83,6 +120,7 @@ impl ModelMeta {
             ensemble: 1,
             mc_dropout_samples: 0,
             variance_ceiling: None,
+            variance_ceiling_map: CeilingMap::Clip,
         })
     }
 }
@@ -130,7 +168,8 @@ impl TrainedModel {
                 format!("format version {} (this dice reads version {MODEL_FORMAT_VERSION})", meta.format_version),
             ));
         }
-        let (ensemble, mc, ceiling) = (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling);
+        let (ensemble, mc, ceiling, map) =
+            (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map);
         let mut meta = ModelMeta::new(meta.network, meta.error_scale)
             .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
         if ensemble == 0 {
@@ -144,7 +183,8 @@ impl TrainedModel {
                 format!("variance_ceiling must hold {} positive variances, got {c:?}", meta.p),
             ));
         }
-        (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling) = (ensemble, mc, ceiling);
+        (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map) =
+            (ensemble, mc, ceiling, map);
         let members = (1..=ensemble)
             .map(|m| {
                 let net = DiceNet::new(&meta.network, meta.p, device);
@@ -240,7 +280,7 @@ impl TrainedModel {
                 }
                 let alpha = mixture_alpha(members, self.meta.p);
                 out.alpha.push(match &self.meta.variance_ceiling {
-                    Some(ceiling) => alpha_below_ceiling(&alpha, ceiling),
+                    Some(ceiling) => alpha_below_ceiling(&alpha, ceiling, self.meta.variance_ceiling_map.gamma()),
                     None => alpha,
                 });
             }

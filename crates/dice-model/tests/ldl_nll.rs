@@ -4,7 +4,7 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 use dice_core::covariance::{alpha_to_cov, n_params};
-use dice_model::{DiceNet, ModelMeta, NetworkConfig, TrainedModel};
+use dice_model::{CeilingMap, DiceNet, ModelMeta, NetworkConfig, TrainedModel};
 use nalgebra::{DMatrix, DVector};
 
 /// ½(ln det R + eᵀ R⁻¹ e) with R built densely and inverted.
@@ -189,7 +189,7 @@ fn log_variance_limits_bound_the_prediction() {
 }
 
 #[test]
-fn the_variance_ceiling_caps_the_ensembles_covariance_by_d_r_d() {
+fn the_variance_ceiling_brings_the_ensembles_covariance_down_by_d_r_d() {
     let device = Device::flex();
     let network =
         NetworkConfig { input_height: 8, input_width: 8, conv_channels: vec![2], hidden: 6, ..Default::default() };
@@ -205,16 +205,28 @@ fn the_variance_ceiling_caps_the_ensembles_covariance_by_d_r_d() {
             v[v.len() / 2]
         })
         .collect();
-    let capped_meta = ModelMeta { variance_ceiling: Some(ceiling.clone()), ..meta };
-    let capped = TrainedModel::new(&nets, capped_meta).predict_covariances(&images, 4).unwrap();
-    let mut any = false;
-    for (r, got) in free.iter().zip(&capped) {
-        let d = DMatrix::from_fn(3, 3, |i, j| if i == j { (ceiling[i] / r[(i, i)]).sqrt().min(1.0) } else { 0.0 });
-        let want = &d * r * &d;
-        assert!((got - &want).abs().max() <= 1e-9 * want.abs().max(), "{got} vs {want}");
-        any |= (0..3).any(|k| r[(k, k)] > ceiling[k]);
+    // D_kk = min(1, √(c_k / R_kk)) for the clip, min(1, (c_k / R_kk)^¼) for the sqrt map,
+    // whose R'_kk = √(c_k R_kk) above the ceiling.
+    for (map, root) in [(CeilingMap::Clip, 2.0), (CeilingMap::Sqrt, 4.0)] {
+        let capped_meta =
+            ModelMeta { variance_ceiling: Some(ceiling.clone()), variance_ceiling_map: map, ..meta.clone() };
+        let capped = TrainedModel::new(&nets, capped_meta).predict_covariances(&images, 4).unwrap();
+        let mut any = false;
+        for (r, got) in free.iter().zip(&capped) {
+            let d =
+                DMatrix::from_fn(
+                    3,
+                    3,
+                    |i, j| {
+                        if i == j { (ceiling[i] / r[(i, i)]).powf(1.0 / root).min(1.0) } else { 0.0 }
+                    },
+                );
+            let want = &d * r * &d;
+            assert!((got - &want).abs().max() <= 1e-9 * want.abs().max(), "{map:?}: {got} vs {want}");
+            any |= (0..3).any(|k| r[(k, k)] > ceiling[k]);
+        }
+        assert!(any, "no frame over the ceiling");
     }
-    assert!(any, "no frame over the ceiling");
 }
 
 #[test]

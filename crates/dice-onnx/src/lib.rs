@@ -25,9 +25,9 @@
 pub mod proto;
 
 use dice_core::covariance::{lower_index, n_lower, n_params};
-use dice_model::TrainedModel;
 use dice_model::inference::{ExportedDense, ExportedNet};
 use dice_model::trained::LOG_VARIANCE_LIMIT;
+use dice_model::{CeilingMap, TrainedModel};
 use prost::Message;
 use proto::*;
 
@@ -72,7 +72,7 @@ pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
         g.node("Mul", &[&sum, &inv], vec![])
     };
     if let Some(ceiling) = &meta.variance_ceiling {
-        last = g.below_ceiling(&last, ceiling);
+        last = g.below_ceiling(&last, ceiling, meta.variance_ceiling_map);
     }
     g.nodes.push(NodeProto {
         input: vec![last],
@@ -123,6 +123,7 @@ pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
         ("ensemble", members.len().to_string()),
         ("error_scale", join(&meta.error_scale)),
         ("variance_ceiling", meta.variance_ceiling.as_deref().map_or_else(|| "none".into(), join)),
+        ("variance_ceiling_map", meta.variance_ceiling_map.name().into()),
     ];
     let model = ModelProto {
         ir_version: IR_VERSION,
@@ -201,8 +202,10 @@ impl Graph {
     }
 
     /// Member `m`'s covariance R_m in the data's units, `[N, p, p]`.
-    /// D R D with D = diag(min(1, √(c_k / R_kk))) for each R (N × p × p) of `r`.
-    fn below_ceiling(&mut self, r: &str, ceiling: &[f64]) -> String {
+    /// D R D for each R (N × p × p) of `r`, with D = diag(min(1, c_k / R_kk)^((1−γ)/2))
+    /// ([`dice_core::covariance::alpha_below_ceiling`]): the square root of the ratio for
+    /// the clip (γ = 0), its fourth root for the sqrt map (γ = ½).
+    fn below_ceiling(&mut self, r: &str, ceiling: &[f64], map: CeilingMap) -> String {
         let p = ceiling.len();
         // The diagonal as a column, (R ∘ I) 1, then D's diagonal as a column and a row.
         let mut identity = vec![0.0f32; p * p];
@@ -217,8 +220,11 @@ impl Graph {
         let diagonal = self.node("Mul", &[r, &identity], vec![]);
         let diagonal = self.node("MatMul", &[&diagonal, &ones], vec![]);
         let ratio = self.node("Div", &[&c, &diagonal], vec![]);
-        let root = self.node("Sqrt", &[&ratio], vec![]);
-        let column = self.node("Min", &[&root, &one], vec![]);
+        let below_one = self.node("Min", &[&ratio, &one], vec![]);
+        let mut column = self.node("Sqrt", &[&below_one], vec![]);
+        if map == CeilingMap::Sqrt {
+            column = self.node("Sqrt", &[&column], vec![]);
+        }
         let row = self.node("Transpose", &[&column], vec![ints("perm", &[0, 2, 1])]);
         let rows_scaled = self.node("Mul", &[r, &column], vec![]);
         self.node("Mul", &[&rows_scaled, &row], vec![])

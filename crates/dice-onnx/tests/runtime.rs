@@ -3,7 +3,7 @@
 //! (no convolutions) and an ensemble of pair networks.
 
 use burn::tensor::Device;
-use dice_model::{DiceNet, ModelMeta, NetworkConfig, TrainedModel};
+use dice_model::{CeilingMap, DiceNet, ModelMeta, NetworkConfig, TrainedModel};
 use tract_onnx::prelude::*;
 
 const FRAMES: usize = 256;
@@ -132,8 +132,11 @@ fn a_variance_ceiling_exports_to_the_capped_mixture() {
         })
         .collect();
     m.meta.variance_ceiling = Some(ceiling);
-    let gap = onnx_against_dice(&m, 4);
-    assert!(gap < 1e-5, "relative gap {gap}");
+    for map in [CeilingMap::Clip, CeilingMap::Sqrt] {
+        m.meta.variance_ceiling_map = map;
+        let gap = onnx_against_dice(&m, 4);
+        assert!(gap < 1e-5, "{map:?}: relative gap {gap}");
+    }
 }
 
 #[test]

@@ -7,7 +7,7 @@ use dice_core::FileError;
 use dice_data::Dataset;
 use std::path::{Path, PathBuf};
 
-use dice_model::NetworkConfig;
+use dice_model::{CeilingMap, NetworkConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
@@ -345,13 +345,29 @@ pub struct TrainConfig {
     /// Monte-Carlo dropout at prediction time (Gal and Ghahramani, 2016): this many
     /// draws of the dropout mask per frame, R the mean of their covariances (0: none).
     pub mc_dropout_samples: usize,
-    /// Cap each variance of the predicted R at the largest squared error the training
-    /// data (both splits) holds in that component (R' = D R D, D = diag(min(1, √(c_k / R_kk))),
-    /// stored in model.json): no frame unlike training gets more uncertainty than any
-    /// training frame showed. Off by default (the networks' R as they are, the paper):
-    /// on fresh tuning loops it costs the loop closure more than it gains
-    /// (results/tuning-ceiling-fresh.md).
-    pub variance_ceiling: bool,
+    /// Bring down each variance of the predicted R above the largest squared error the
+    /// training data (both splits) holds in that component, c_k (stored in model.json),
+    /// by R' = D R D, which keeps R's correlations: `"sqrt"` to √(c_k R_kk), which keeps
+    /// the order of the sizes above the ceiling (configs/vo.json's, adopted on the
+    /// tuning loops: results/tuning-variance-compression.md); `"clip"` (or `true`) to
+    /// c_k, which on fresh tuning loops cost the loop closure more than it gained
+    /// (results/tuning-ceiling-fresh.md); `false` or `null` (the default, the paper):
+    /// the networks' R as they are.
+    #[serde(deserialize_with = "ceiling_choice")]
+    pub variance_ceiling: Option<CeilingMap>,
+}
+
+/// `variance_ceiling` as a config writes it: `false` or `null`, `true` (the clip, as
+/// configs wrote it before there was a choice of map), or a map's name.
+fn ceiling_choice<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<CeilingMap>, D::Error> {
+    use serde_json::Value;
+    match Value::deserialize(d)? {
+        Value::Null | Value::Bool(false) => Ok(None),
+        Value::Bool(true) => Ok(Some(CeilingMap::Clip)),
+        other => CeilingMap::deserialize(other.clone()).map(Some).map_err(|_| {
+            serde::de::Error::custom(format!("variance_ceiling must be false, \"sqrt\" or \"clip\", got {other}"))
+        }),
+    }
 }
 
 impl Default for TrainConfig {
@@ -375,7 +391,7 @@ impl Default for TrainConfig {
             guard: GuardConfig::default(),
             ensemble: 1,
             mc_dropout_samples: 0,
-            variance_ceiling: false,
+            variance_ceiling: None,
         }
     }
 }
@@ -528,6 +544,18 @@ mod tests {
         )
         .unwrap();
         assert!(bad.validate().unwrap_err().contains("final_fraction"));
+    }
+
+    #[test]
+    fn the_variance_ceiling_reads_a_map_or_a_flag() {
+        let parse = |text: &str| serde_json::from_str::<TrainConfig>(text).map(|c| c.variance_ceiling);
+        assert_eq!(parse("{}").unwrap(), None);
+        assert_eq!(parse(r#"{"variance_ceiling": false}"#).unwrap(), None);
+        assert_eq!(parse(r#"{"variance_ceiling": null}"#).unwrap(), None);
+        assert_eq!(parse(r#"{"variance_ceiling": true}"#).unwrap(), Some(CeilingMap::Clip));
+        assert_eq!(parse(r#"{"variance_ceiling": "sqrt"}"#).unwrap(), Some(CeilingMap::Sqrt));
+        let err = parse(r#"{"variance_ceiling": "log"}"#).unwrap_err().to_string();
+        assert!(err.contains("variance_ceiling must be false, \"sqrt\" or \"clip\", got \"log\""), "{err}");
     }
 
     #[test]

@@ -693,7 +693,9 @@ fn start_run(
     }
     (meta.ensemble, meta.mc_dropout_samples) = (cfg.ensemble, cfg.mc_dropout_samples);
     let prep = prepare(cfg, data, &meta, device, observe)?;
-    meta.variance_ceiling = if cfg.variance_ceiling { variance_ceiling(data) } else { None };
+    if let Some(map) = cfg.variance_ceiling {
+        (meta.variance_ceiling, meta.variance_ceiling_map) = (variance_ceiling(data), map);
+    }
     check_guard_fits(&prep, &cfg.guard, data)?;
     let run = RunDir::create(out)?;
     let _lock = run.lock()?;
