@@ -214,13 +214,7 @@ fn the_variance_ceiling_brings_the_ensembles_covariance_down_by_d_r_d() {
         let mut any = false;
         for (r, got) in free.iter().zip(&capped) {
             let d =
-                DMatrix::from_fn(
-                    3,
-                    3,
-                    |i, j| {
-                        if i == j { (ceiling[i] / r[(i, i)]).powf(1.0 / root).min(1.0) } else { 0.0 }
-                    },
-                );
+                DMatrix::from_diagonal(&DVector::from_fn(3, |k, _| (ceiling[k] / r[(k, k)]).powf(1.0 / root).min(1.0)));
             let want = &d * r * &d;
             assert!((got - &want).abs().max() <= 1e-9 * want.abs().max(), "{map:?}: {got} vs {want}");
             any |= (0..3).any(|k| r[(k, k)] > ceiling[k]);

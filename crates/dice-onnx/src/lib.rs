@@ -201,7 +201,6 @@ impl Graph {
         self.node("Gemm", &[x, &w, &b], vec![])
     }
 
-    /// Member `m`'s covariance R_m in the data's units, `[N, p, p]`.
     /// D R D for each R (N × p × p) of `r`, with D = diag(min(1, c_k / R_kk)^((1−γ)/2))
     /// ([`dice_core::covariance::alpha_below_ceiling`]): the square root of the ratio for
     /// the clip (γ = 0), its fourth root for the sqrt map (γ = ½).
@@ -230,6 +229,7 @@ impl Graph {
         self.node("Mul", &[&rows_scaled, &row], vec![])
     }
 
+    /// Member `m`'s covariance R_m in the data's units, `[N, p, p]`.
     fn member_covariance(&mut self, m: usize, net: &ExportedNet, scale: &[f64]) -> String {
         let p = scale.len();
         let (q, nl) = (n_params(p), n_lower(p));
