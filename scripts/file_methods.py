@@ -42,6 +42,15 @@ def labelled_errors(data):
     return np.array([[float(r[f"e{k}"]) for k in range(3)] for r in rows]), rows
 
 
+def ceiling_and_bound_factor(run, train):
+    """The variance ceiling cₖ = maxₙ eₙₖ² of TRAIN's labels (printed), and the factor c
+    of the run's scaled Cramér–Rao bound."""
+    e, _ = labelled_errors(train)
+    cap = (e ** 2).max(axis=0)
+    print(f"variance ceiling {cap} (the training set's largest squared error per component)")
+    return cap, json.load(open(Path(run) / "cramer-rao.json"))["scale"]
+
+
 def loops(scored):
     """The loops scripts/score-loops.sh scored under SCORED."""
     return sorted(p for p in Path(scored).iterdir() if (p / "data/labels.csv").exists())

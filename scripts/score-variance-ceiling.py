@@ -31,13 +31,12 @@ the mixture without it (4 and 3 loops).
 
 Usage: scripts/score-variance-ceiling.py RUN TRAIN SCORED OUT   (needs target/release/dice, numpy)
 """
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from file_methods import each_loop, score_loop, labelled_errors
+from file_methods import ceiling_and_bound_factor, each_loop, score_loop
 
 run_dir, train, scored, out = (Path(a).resolve() for a in sys.argv[1:5])
 
@@ -48,10 +47,7 @@ def with_ceiling(r, cap):
     return d[:, None] * r * d[None, :]
 
 
-e, _ = labelled_errors(train)
-cap = (e ** 2).max(axis=0)
-c = json.load(open(run_dir / "cramer-rao.json"))["scale"]
-print(f"variance ceiling {cap} (the training set's largest squared error per component)")
+cap, c = ceiling_and_bound_factor(run_dir, train)
 for loop, dest, r, b in each_loop(run_dir, scored, out):
     ceiling = {f: with_ceiling(r[f], cap) for f in r}
     methods = {"ceiling": ceiling, "mixture": {f: 0.5 * (ceiling[f] + c * b[f]) for f in r}}

@@ -31,13 +31,12 @@ without (4 + 1 + 3 = 8).
 
 Usage: scripts/score-variance-compression.py RUN TRAIN SCORED OUT   (needs target/release/dice, numpy)
 """
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from file_methods import each_loop, score_loop, labelled_errors
+from file_methods import ceiling_and_bound_factor, each_loop, score_loop
 
 run_dir, train, scored, out = (Path(a).resolve() for a in sys.argv[1:5])
 
@@ -51,10 +50,7 @@ def compressed(r, cap, f):
     return d[:, None] * r * d[None, :]
 
 
-e, _ = labelled_errors(train)
-cap = (e ** 2).max(axis=0)
-c = json.load(open(run_dir / "cramer-rao.json"))["scale"]
-print(f"variance ceiling {cap} (the training set's largest squared error per component)")
+cap, c = ceiling_and_bound_factor(run_dir, train)
 for loop, dest, r, b in each_loop(run_dir, scored, out):
     methods = {}
     for name, f in MAPS.items():

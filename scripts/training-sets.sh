@@ -15,6 +15,7 @@ append_set() {
 loop_specs() {
     local l p n
     for l in $(ls "$1"); do
+        [[ -d "$1/$l" ]] || continue  # e.g. a final draw's drawn.txt
         IFS=- read -r -a p <<< "$l"
         n=${#p[@]}
         echo "$(IFS=-; echo "${p[*]:0:n-2}"):${p[n-2]}:${p[n-1]}"
@@ -23,7 +24,7 @@ loop_specs() {
 # loop_length DIR prints the frames per loop of the scored loops in DIR (its first loop's).
 loop_length() {
     local first
-    first=$(ls "$1" | head -1)
+    first=$(loop_specs "$1" | head -1 | tr : -)
     echo $(($(wc -l < "$1/$first/data/labels.csv") - 1))
 }
 # The protocol's loops (SCENARIO:SEED:FLOOR, as scripts/score-loops.sh takes them): the
