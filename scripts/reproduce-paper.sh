@@ -18,7 +18,8 @@
 # Each loop is scored by scripts/score-loops.sh (`dice eval`, `dice trajectory`).
 # Tables I–III (results/table1.md …) report, per scenario, the mean over the test
 # loops, the spread (min..max) and on how many loops each method beats the
-# constant; results/loops.md lists every loop, tuning and test.
+# constant; results/loops.md lists every loop, tuning and test, and the final loops of
+# each freeze (WORKDIR/final*, kept across reruns and scored again with the new run).
 # The loops' seeds are scripts/training-sets.sh's.
 # Usage: scripts/reproduce-paper.sh [--quick] [--crowded] [--sets-only] [WORKDIR]   (default:
 #        runs/paper, runs/paper-quick; with --crowded, runs/crowded, and only
@@ -36,6 +37,18 @@ if (( quick )); then n_train=300; n_test=200; epochs=20; suffix=-quick
 else n_train=1500; n_test=$loop_frames; epochs=100; suffix=; fi
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
+# Final draws (scripts/draw-final-loops.sh) outlive a rerun: their loops and drawn.txt
+# are kept, and scored again with the new run below, so that a rerun throws no draw away.
+finals=()
+for f in "$work"/final*/; do
+    [[ -d "$f" ]] || continue
+    drawn=$(cat "$f/drawn.txt" 2>/dev/null || echo "drawn once")
+    finals+=("$(basename "$f")|$drawn|$(loop_specs "$f" | tr '\n' ' ')")
+done
+if (( ${#finals[@]} && (sets_only || crowded) )); then
+    echo "$work holds final draws ($work/final*), which --sets-only and --crowded would delete without scoring them again: move them away or name another WORKDIR" >&2
+    exit 1
+fi
 rm -rf "$work"
 mkdir -p "$work/train" results
 : > "$work/sensor.txt"
@@ -83,4 +96,11 @@ if (( crowded )); then
 fi
 # shellcheck disable=SC2086
 bash scripts/score-loops.sh "$work/run" "$work/test" "$n_test" $test_loops
+for final in "${finals[@]}"; do
+    IFS='|' read -r name drawn specs <<< "$final"
+    mkdir -p "$work/$name"
+    echo "$drawn" > "$work/$name/drawn.txt"
+    # shellcheck disable=SC2086
+    bash scripts/score-loops.sh "$work/run" "$work/$name" "$n_test" $specs
+done
 python3 scripts/paper_tables.py "$work" "$suffix" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))"
