@@ -1,7 +1,7 @@
-# Sourced by scripts/reproduce-paper.sh, scripts/tune.sh, scripts/seed-spread.sh and
-# scripts/diagnose-ranking.py: one labelled data set made of several simulated ones, their
-# frames named relative to it; the loops a folder of scored loops holds; and the
-# protocol's loops.
+# Sourced by scripts/reproduce-paper.sh, scripts/tune.sh, scripts/seed-spread.sh, the lever
+# scripts and scripts/diagnose-ranking.py: one labelled data set made of several simulated
+# ones, their frames named relative to it; the loops a folder of scored loops holds; a
+# Python with numpy; and the protocol's loops.
 # append_set SET PREFIX DEST appends the rows of SET's labels.csv and cramer-rao.csv to
 # DEST's, every frame path (the `frame` and `previous` columns) prefixed by PREFIX/.
 append_set() {
@@ -26,6 +26,14 @@ loop_length() {
     local first
     first=$(loop_specs "$1" | head -1 | tr : -)
     echo $(($(wc -l < "$1/$first/data/labels.csv") - 1))
+}
+# numpy_python prints a Python with numpy for the lever scripts' measurements (a venv under
+# target/, made where absent: a fresh machine's python3 has no numpy).
+numpy_python() {
+    local venv=target/bound-factors-venv
+    [[ -x "$venv/bin/python" ]] || python3 -m venv "$venv" >&2 || return 1
+    "$venv/bin/pip" install -q --disable-pip-version-check 'numpy==2.4.6' >&2 || return 1
+    echo "$venv/bin/python"
 }
 # The protocol's loops (SCENARIO:SEED:FLOOR, as scripts/score-loops.sh takes them): the
 # TUNING loops, on which every choice is made, and the TEST loops, drawn apart and

@@ -23,9 +23,7 @@ work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/tuning" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
-venv=target/bound-factors-venv
-[[ -x "$venv/bin/python" ]] || python3 -m venv "$venv"
-"$venv/bin/pip" install -q --disable-pip-version-check 'numpy==2.4.6'
+python=$(numpy_python)
 dice=target/release/dice
 rows=()
 for seed in 0 "$@"; do
@@ -39,7 +37,7 @@ for seed in 0 "$@"; do
         bash scripts/score-loops.sh "$dir/run" "$dir/tuning" "$loop_frames" $tuning_loops
     fi
     for lever in bound-factors:factors variance-ceiling:ceiling; do
-        "$venv/bin/python" "scripts/score-${lever%:*}.py" "$dir/run" "$work/train" "$dir/tuning" "$dir/${lever#*:}"
+        "$python" "scripts/score-${lever%:*}.py" "$dir/run" "$work/train" "$dir/tuning" "$dir/${lever#*:}"
     done
     rows+=("\`configs/vo.json\`, training seed $seed=$dir/tuning"
         "the same with the scaled bound as one more member, ½(R + c·σ̂²(JᵀJ)⁻¹)=$dir/tuning@dice+cramer-rao"

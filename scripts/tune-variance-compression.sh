@@ -8,17 +8,16 @@
 # Usage: scripts/tune-variance-compression.sh WORKDIR FRESH
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/training-sets.sh
 work=$1 fresh=$2
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
-venv=target/bound-factors-venv
-[[ -x "$venv/bin/python" ]] || python3 -m venv "$venv"
-"$venv/bin/pip" install -q --disable-pip-version-check 'numpy==2.4.6'
+python=$(numpy_python)
 rows=()
 for set in "seed 0=$work/run=$work/tuning=$work/compression" \
            "seed 0, fresh loops 401-424=$work/run=$fresh=$work/compression-fresh" \
            "seed 2=$work/seed-2/run=$work/seed-2/tuning=$work/seed-2/compression"; do
     IFS== read -r name run scored out <<<"$set"
-    "$venv/bin/python" scripts/score-variance-compression.py "$run" "$work/train" "$scored" "$out"
+    "$python" scripts/score-variance-compression.py "$run" "$work/train" "$scored" "$out"
     rows+=("$name: dice=$scored"
         "$name: dice, variances above the ceiling log-compressed=$out@file:log.csv"
         "$name: dice, variances above the ceiling sqrt-compressed=$out@file:sqrt.csv"
