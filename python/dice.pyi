@@ -37,13 +37,19 @@ class Model:
         """The run directory."""
     @overload
     def predict(
-        self, images: Frames, *, previous: Optional[Frames] = None, guard: Literal[False] = False, batch_size: int = 256
+        self,
+        images: Frames,
+        *,
+        previous: Optional[Frames] = None,
+        guard: Literal[False] = False,
+        cramer_rao: Optional[npt.NDArray[np.float64]] = None,
+        batch_size: int = 256,
     ) -> npt.NDArray[np.float64]: ...
     @overload
     def predict(
         self, images: Frames, *, previous: Optional[Frames] = None, guard: Literal[True], batch_size: int = 256
     ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
-    def predict(self, images, *, previous=None, guard=False, batch_size=256):
+    def predict(self, images, *, previous=None, guard=False, cramer_rao=None, batch_size=256):
         """The covariance of each frame, an N×p×p float64 array in the data's units,
         equal to what `dice predict` writes for the same frames.
 
@@ -51,4 +57,7 @@ class Model:
         (resized as the CLI resizes), or a list of image paths (decoded as the CLI
         decodes them). For a pair network, previous gives each frame's previous frame
         in the same form. With guard=True, returns the guarded covariances and each
-        frame's familiarity φ (an N array)."""
+        frame's familiarity φ (an N array). With cramer_rao, an N×p×p float64 array of the
+        odometry's own bounds σ̂²(JᵀJ)⁻¹ for the same frames (what a data set's cramer-rao.csv
+        holds), returns ½(R + c·σ̂²(JᵀJ)⁻¹), c the factor fitted at training: what
+        `dice predict --cramer-rao` writes (not with guard=True)."""

@@ -3,7 +3,8 @@
 # at random (seeds 10000-99999, each on a floor 100-999 that no loop already under
 # WORKDIR shows), scores WORKDIR/run on them (scripts/score-loops.sh) into
 # WORKDIR/final-DATE, and records in its drawn.txt when and at which commit they were
-# drawn; scripts/paper_tables.py then lists them in results/loops.md. Run it once per
+# drawn; scripts/paper_tables.py then lists them in results/loops.md, and
+# scripts/seed-spread.sh scores the other training seeds' runs on them. Run it once per
 # freeze: a draw looked at and then redrawn is no longer a fresh draw.
 # Usage: scripts/draw-final-loops.sh [WORKDIR] WHY   (WORKDIR: reproduce-paper's, default runs/paper;
 #        WHY: what was frozen, for drawn.txt)

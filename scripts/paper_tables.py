@@ -116,7 +116,8 @@ lines = [
     f"networks that configs/vo.json trains, {ceiling}; the last rows score each network alone. Cramér–Rao (raw",
     "bound) is the alignment's own σ̂²(JᵀJ)⁻¹; Cramér–Rao (scaled) is the bound times the one factor",
     f"c = {factor['scale']:.3f} fitted on the {factor['n']} training samples (the paper's empirical factor);",
-    "dice+cramer-rao is ½(R + c·σ̂²(JᵀJ)⁻¹), the scaled bound as one more member of the ensemble:",
+    "dice+cramer-rao is ½(R + c·σ̂²(JᵀJ)⁻¹), the scaled bound as one more member of the ensemble, the",
+    "headline method (chosen on fresh tuning loops by scripts/tune-headline.sh):",
     "",
     *per_scenario(test, order + members, "ll", "{:.2f}", higher),
     "",
@@ -219,12 +220,32 @@ lines = [
     "and the APE ratio dice/constant, then the same two for dice with the scaled bound as one more",
     "member (`dice+cramer-rao`). Tuning loops are where choices are made; test loops are reported.",
 ]
-groups = [("Tuning loops", tuning), ("Test loops", test)]
+groups = [("Tuning loops", "tuning", tuning), ("Test loops", "test", test)]
 # scripts/score-loops.sh RUN WORK/final… after every choice was frozen; drawn.txt says when.
 for final in sorted(work.glob("final*")):
     drawn = (final / "drawn.txt").read_text().strip() if (final / "drawn.txt").exists() else "drawn once"
-    groups.append((f"Final loops on floors no other loop shows ({drawn})", loops(final.name)))
-for kind, results in groups:
+    groups.append((f"Final loops on floors no other loop shows ({drawn})", final.name, loops(final.name)))
+
+
+def bar(results, m):
+    """The fresh-loop bar for method m on a group of loops, per scenario (its LL at least the
+    constant's on every loop; its APE ratio to the constant below 1 on average and at most
+    1.25 on every loop), and whether it holds in all of them."""
+    cells, held = [], True
+    for s, _ in scenarios:
+        below = sum(ev[m]["ll"] < ev["constant"]["ll"] for _, ev, _, _ in results[s])
+        ratios = [tr[m]["ape_mean"] / tr["constant"]["ape_mean"] for _, _, tr, _ in results[s]]
+        mean = sum(ratios) / len(ratios)
+        held &= below == 0 and mean < 1 and max(ratios) <= 1.25
+        cells.append(f"LL below the constant's on {below} of {len(ratios)}; APE ratio {mean:.2f} (max {max(ratios):.2f})")
+    return cells + ["held" if held else "missed"]
+
+
+bar_rows = [[short, m, *bar(results, m)] for _, short, results in groups[1:] for m in ["dice", "dice+cramer-rao"]]
+lines += ["", "The fresh-loop bar on the test loops and on each final draw (WORK/final*): on every loop the",
+          "method's mean LL at least the constant's; per scenario its mean APE ratio to the constant below 1,",
+          "and at most 1.25 on every loop.", "", *markdown(["loops", "method", *(t for _, t in scenarios), "bar"], bar_rows)]
+for kind, _, results in groups:
     rows = []
     for s, t in scenarios:
         for name, ev, tr, _ in results[s]:

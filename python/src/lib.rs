@@ -4,9 +4,10 @@
 //! `Model.predict` gives the covariance R = g(ξ) of each frame, from a numpy
 //! array of grey frames of any size (resized exactly as the CLI resizes a
 //! frame read from a file) or from image paths (decoded as `dice predict`
-//! decodes them), optionally guarded. Errors are `dice.DiceError` with the
-//! CLI's message. The work is [`dice_train::Predictor`]'s; this crate only
-//! converts arrays.
+//! decodes them), optionally guarded or mixed with the odometry's own scaled
+//! Cramér–Rao bound (`dice predict --cramer-rao`). Errors are `dice.DiceError`
+//! with the CLI's message. The work is [`dice_train::Predictor`]'s; this crate
+//! only converts arrays.
 
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -14,6 +15,7 @@ use std::sync::OnceLock;
 use burn::tensor::Device;
 use dice_data::{Dataset, Sample};
 use dice_train::Predictor;
+use nalgebra::DMatrix;
 use numpy::ndarray::{Array1, Array3, ArrayView3};
 use numpy::{IntoPyArray, PyArray1, PyArray3, PyReadonlyArray3};
 use pyo3::exceptions::PyException;
@@ -77,6 +79,35 @@ struct Model {
 enum Frames {
     Pixels(Vec<f32>),
     Files(Dataset),
+}
+
+/// The odometry's Cramér–Rao bounds σ̂²(JᵀJ)⁻¹ given to `predict`, an N×p×p array, as
+/// matrices; an error unless there is one per frame, each symmetric positive definite.
+fn bounds(array: &Bound<'_, PyAny>, n: usize, p: usize) -> PyResult<Vec<DMatrix<f64>>> {
+    let array = array.extract::<PyReadonlyArray3<'_, f64>>().map_err(|_| {
+        DiceError::new_err(format!("cramer_rao: expected a float64 numpy array {n}×{p}×{p}, one bound per frame"))
+    })?;
+    let array = array.as_array();
+    if array.dim() != (n, p, p) {
+        let (a, b, c) = array.dim();
+        return Err(DiceError::new_err(format!(
+            "cramer_rao is {a}×{b}×{c}: expected {n}×{p}×{p}, one bound per frame"
+        )));
+    }
+    array
+        .outer_iter()
+        .enumerate()
+        .map(|(i, b)| {
+            let m = DMatrix::from_fn(p, p, |r, c| b[(r, c)]);
+            let asymmetry = (&m - m.transpose()).abs().max();
+            if !m.iter().all(|v| v.is_finite()) || asymmetry > 1e-9 * m.abs().max() || m.clone().cholesky().is_none() {
+                return Err(DiceError::new_err(format!(
+                    "cramer_rao[{i}] is not a symmetric positive definite covariance: {m}"
+                )));
+            }
+            Ok(m)
+        })
+        .collect()
 }
 
 /// Fails unless there is one previous frame per frame.
@@ -220,18 +251,25 @@ impl Model {
     /// any size (resized as the CLI resizes), or a list of image paths (decoded
     /// as the CLI decodes them). For a pair network, `previous` gives each frame's
     /// previous frame in the same form. With `guard=True`, returns the guarded
-    /// covariances and each frame's familiarity φ (an N array).
-    #[pyo3(signature = (images, *, previous=None, guard=false, batch_size=256))]
+    /// covariances and each frame's familiarity φ (an N array). With `cramer_rao`, an
+    /// N×p×p `float64` array of the odometry's own bounds σ̂²(JᵀJ)⁻¹ for the same frames
+    /// (what a data set's cramer-rao.csv holds), returns ½(R + c·σ̂²(JᵀJ)⁻¹), c the factor
+    /// fitted at training: what `dice predict --cramer-rao` writes.
+    #[pyo3(signature = (images, *, previous=None, guard=false, cramer_rao=None, batch_size=256))]
     fn predict<'py>(
         &self,
         py: Python<'py>,
         images: &Bound<'py, PyAny>,
         previous: Option<&Bound<'py, PyAny>>,
         guard: bool,
+        cramer_rao: Option<&Bound<'py, PyAny>>,
         batch_size: usize,
     ) -> PyResult<Py<PyAny>> {
         if batch_size == 0 {
             return Err(DiceError::new_err("batch_size must be at least 1"));
+        }
+        if guard && cramer_rao.is_some() {
+            return Err(DiceError::new_err("guard= and cramer_rao= are two ways to be cautious: give one"));
         }
         let predictor = self.predictor(guard)?;
         let frames = predictor.input_frames();
@@ -252,6 +290,14 @@ impl Model {
         }
         let (input, n) = self.frames(images, previous)?;
         let p = predictor.p();
+        // c·B_i, checked before any frame is predicted.
+        let scaled_bounds = match cramer_rao {
+            Some(b) => {
+                let c = self.plain.cramer_rao_factor().map_err(dice_error)?;
+                Some(bounds(b, n, p)?.into_iter().map(|b| b * c).collect::<Vec<_>>())
+            }
+            None => None,
+        };
         let (covariances, familiarity) = py
             .detach(|| -> Result<_, dice_train::TrainError> {
                 let mut covs = Vec::with_capacity(n);
@@ -273,6 +319,10 @@ impl Model {
                 Ok((covs, phi))
             })
             .map_err(dice_error)?;
+        let covariances = match scaled_bounds {
+            Some(b) => dice_train::predictor::mix_with_bounds(&covariances, &b),
+            None => covariances,
+        };
         let values: Vec<f64> =
             covariances.iter().flat_map(|r| r.transpose().iter().copied().collect::<Vec<_>>()).collect();
         let array = Array3::from_shape_vec((n, p, p), values).expect("n covariances of p×p");

@@ -1,5 +1,7 @@
 """dice.Model against the CLI: the same covariances from arrays and from paths."""
 
+import csv
+import json
 import os
 import pathlib
 import shutil
@@ -9,7 +11,7 @@ import pytest
 from PIL import Image
 
 import dice
-from conftest import FIXTURES, dice as dice_cli, read_predict_csv
+from conftest import FIXTURES, dice as dice_cli, read_predict_csv, tiny_config
 
 LIGHT = FIXTURES / "light-test"
 
@@ -117,3 +119,43 @@ def test_wgpu_predicts_what_flex_predicts(light_run):
     # differences between the two forward passes move d by about 1e-4 of the threshold
     # (6e-5 measured), so compare 1/φ, on which the guard's weight clamp(1/φ − 1, 0, 1) moves.
     np.testing.assert_allclose(1 / phi, 1 / want_phi, rtol=0, atol=1e-3)
+
+
+def read_bounds(path, frames):
+    """cramer-rao.csv's covariances (upper triangles) for `frames`, as an N×3×3 array."""
+    rows = {r["frame"]: r for r in csv.DictReader(open(path))}
+    bounds = np.zeros((len(frames), 3, 3))
+    for n, f in enumerate(frames):
+        for i in range(3):
+            for j in range(i, 3):
+                bounds[n, i, j] = bounds[n, j, i] = float(rows[f][f"cov_{i}_{j}"])
+    return bounds
+
+
+def test_the_odometrys_bound_mixes_in_as_dice_predict_cramer_rao_does(light_run, tmp_path):
+    data, run = tmp_path / "vo", tmp_path / "run"
+    dice_cli("simulate", "vo", "--out", data, "--scenario", "dynamic", "--n", "200", "--seed", "11")
+    dice_cli("train", "--config", tiny_config(tmp_path), "--data", data, "--out", run)
+    model = dice.Model(run)
+    names, cli, _ = read_predict_csv(dice_cli("predict", "--model", run, "--cramer-rao", data), 3)
+    bounds = read_bounds(data / "cramer-rao.csv", names)
+    paths = [str(data / n) for n in names]
+    mixed = model.predict(paths, cramer_rao=bounds)
+    # ½(R + c·B), with the factor c the run stores and R the networks' own prediction.
+    c = json.loads((run / "cramer-rao.json").read_text())["scale"]
+    want = 0.5 * (model.predict(paths) + c * bounds)
+    assert_close(mixed, want)
+    assert_close(mixed, cli)
+    # The bound is not a no-op here: the mixture differs from R alone by far more than the tolerance.
+    assert np.abs(mixed - model.predict(paths)).max() > 1e-3 * np.abs(mixed).max()
+    with pytest.raises(dice.DiceError, match=r"cramer_rao is 199×3×3: expected 200×3×3"):
+        model.predict(paths, cramer_rao=bounds[1:])
+    bad = bounds.copy()
+    bad[4] = -bad[4]
+    with pytest.raises(dice.DiceError, match=r"cramer_rao\[4\] is not a symmetric positive definite"):
+        model.predict(paths, cramer_rao=bad)
+    with pytest.raises(dice.DiceError, match="give one"):
+        model.predict(paths, guard=True, cramer_rao=bounds)
+    # A run trained without bounds has no factor to scale them by.
+    with pytest.raises(dice.DiceError, match="no cramer-rao.json"):
+        dice.Model(light_run).predict(np.zeros((1, 48, 64), dtype=np.uint8), cramer_rao=np.eye(2)[None])

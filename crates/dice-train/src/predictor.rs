@@ -310,15 +310,22 @@ impl Predictor {
         Ok(all)
     }
 
-    /// c·B_i for each sample of `data`: B_i its Cramér–Rao covariance (the data set's
-    /// cramer-rao.csv), c the factor fitted on the run's training split (cramer-rao.json).
-    pub fn scaled_bounds(&self, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+    /// The factor c that scales the odometry's Cramér–Rao bound to its errors, fitted on
+    /// the run's training split (cramer-rao.json), or an error where the run has none.
+    pub fn cramer_rao_factor(&self) -> Result<f64, TrainError> {
         if !self.run.file(CRAMER_RAO_SCALE).exists() {
             return Err(TrainError::Mismatch(format!(
                 "{}: no {CRAMER_RAO_SCALE}: the run's training data had no cramer-rao.csv to fit the factor on",
                 self.run.path.display()
             )));
         }
+        Ok(self.run.read_json::<CramerRaoScale>(CRAMER_RAO_SCALE)?.scale)
+    }
+
+    /// c·B_i for each sample of `data`: B_i its Cramér–Rao covariance (the data set's
+    /// cramer-rao.csv), c the factor fitted on the run's training split (cramer-rao.json).
+    pub fn scaled_bounds(&self, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+        let scale = self.cramer_rao_factor()?;
         let path = data.root.join(CRAMER_RAO_FILE);
         if !path.is_file() {
             return Err(TrainError::Mismatch(format!(
@@ -327,8 +334,7 @@ impl Predictor {
                 path.display()
             )));
         }
-        let factor: CramerRaoScale = self.run.read_json(CRAMER_RAO_SCALE)?;
-        Ok(file_covariances(&path, data)?.into_iter().map(|b| b * factor.scale).collect())
+        Ok(file_covariances(&path, data)?.into_iter().map(|b| b * scale).collect())
     }
 }
 
