@@ -48,8 +48,8 @@ seeds = [("0", work)] + sorted(((d.name[5:], d) for d in work.glob("seed-[0-9]*"
 scenarios = ["dynamic", "white-wall", "unseen-dynamic"]
 lines = ["# The test loops under other training seeds", "",
          "Produced by `scripts/seed-spread.sh`: configs/vo.json trained again on reproduce-paper's training set with",
-         "each seed (seed 0: the tables' run), scored on the same test loops and on the final draws",
-         "(`scripts/draw-final-loops.sh` scores every training seed's run on them). Per method and scenario:",
+         "each seed (seed 0: the tables' run), scored on the same test loops and on each final draw",
+         "(`scripts/draw-final-loops.sh`'s; this script scores the other seeds' runs on them). Per method and scenario:",
          "the loops failing the bar (the method's mean LL below the constant's, or its APE above 1.25 times",
          "the constant's), the mean APE ratio to the constant, and the smallest margin of the method's mean",
          "LL over the constant's.", "",
