@@ -65,6 +65,11 @@ pub struct Export {
     /// units; an ensemble's is the mean of its members'. The guard stays in dice.
     #[arg(long)]
     pub onnx: PathBuf,
+    /// Export `dice+cramer-rao` (what `predict --cramer-rao` writes): a second input
+    /// `cramer_rao`, float32 N×p×p, each frame's Cramér–Rao bound from the odometry, and
+    /// the output ½(R + c·B), c the factor the run fitted at training.
+    #[arg(long)]
+    pub cramer_rao: bool,
 }
 
 #[derive(Args, Debug)]

@@ -1,5 +1,7 @@
 //! `dice export --onnx`: a trained run's graph, run by an independent ONNX runtime
-//! (tract) on the frames `dice predict` reads, gives `dice predict`'s covariances.
+//! (tract) on the frames `dice predict` reads, gives `dice predict`'s covariances
+//! (the bound mixture's, `export --cramer-rao`, is checked in pipeline.rs, on a
+//! simulated odometry that has bounds).
 
 mod common;
 use common::*;
@@ -41,6 +43,12 @@ fn an_exported_run_predicts_what_dice_predict_writes() {
             assert!(gap < 1e-5, "{frame} R[{a},{b}]: ONNX {} against {want}", out[[i, a, b]]);
         }
     }
+
+    // The bound mixture needs the factor that a run trained without bounds does not have.
+    let mixture = tmp.path().join("mixture.onnx");
+    let err = fails(&["export", "--model", s(&run), "--onnx", s(&mixture), "--cramer-rao"]);
+    assert!(err.contains("no cramer-rao.json"), "{err}");
+    assert!(!mixture.exists());
 
     // A corrupt run is refused as every command refuses it, and the file is not replaced.
     let before = std::fs::read(&onnx).unwrap();

@@ -622,6 +622,34 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     let (method, file) = (&report["methods"][1], &report["methods"][2]);
     assert_eq!(method["method"], "dice+cramer-rao");
     assert!((method["ll"].as_f64().unwrap() - file["ll"].as_f64().unwrap()).abs() < 1e-9, "{method} vs {file}");
+    // The ONNX graph of the same mixture (`export --cramer-rao`), run by tract on the
+    // frames and their bounds, gives `predict --cramer-rao`'s covariances.
+    let onnx = tmp.path().join("mixture.onnx");
+    ok(&["export", "--model", s(&run), "--onnx", s(&onnx), "--cramer-rao"]);
+    let size = |k: &str| meta["network"][k].as_u64().unwrap() as usize;
+    let (h, w, n) = (size("input_height"), size("input_width"), mixed.len());
+    let (mut images, mut bounds) = (Vec::new(), Vec::new());
+    for frame in mixed.keys() {
+        images.extend(dice_data::frames::load_frame(&data.join(frame), h, w).unwrap());
+        let b = &bound[frame]; // the upper triangle, row-major
+        bounds.extend([b[0], b[1], b[2], b[1], b[3], b[4], b[2], b[4], b[5]].map(|v| v as f32));
+    }
+    use tract_onnx::prelude::*;
+    let graph = tract_onnx::onnx().model_for_path(&onnx).unwrap().into_optimized().unwrap().into_runnable().unwrap();
+    let inputs = tvec!(
+        Tensor::from_shape(&[n, 1, h, w], &images).unwrap().into_tvalue(),
+        Tensor::from_shape(&[n, 3, 3], &bounds).unwrap().into_tvalue()
+    );
+    let out = graph.run(inputs).unwrap();
+    let out = out[0].to_plain_array_view::<f32>().unwrap();
+    for (i, (frame, m)) in mixed.iter().enumerate() {
+        let upper = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+        for (k, (a, b)) in upper.into_iter().enumerate() {
+            let scale = (m[[0, 3, 5][a]] * m[[0, 3, 5][b]]).sqrt();
+            let gap = (out[[i, a, b]] as f64 - m[k]).abs() / scale;
+            assert!(gap < 1e-5, "{frame} R[{a},{b}]: ONNX {} against {}", out[[i, a, b]], m[k]);
+        }
+    }
     // The mixture reads the frames' bounds: a folder of bare images has none, and the
     // guard's widening is not mixed in.
     let err = fails(&["predict", "--model", s(&run), "--cramer-rao", s(&data.join("frames"))]);

@@ -16,6 +16,9 @@
 //!   S = diag(s) the error scale, R = M Mᵀ = S L diag(exp d) Lᵀ S;
 //! - an ensemble's R = (1/M) Σ R_m (the moment-matched mixture);
 //! - with the run's variance ceiling c, R' = D R D, D = diag(min(1, √(c_k / R_kk)));
+//! - exported with [`export_onnx_with_bound`], a second input `cramer_rao`, N × p × p,
+//!   the odometry's own bound B = σ̂²(JᵀJ)⁻¹ per frame, and R'' = ½(R' + c·B) with c the
+//!   run's fitted factor (dice's `dice+cramer-rao`, `dice predict --cramer-rao`);
 //! - output `covariance`, N × p × p.
 //!
 //! What stays in dice: the familiarity guard, Monte-Carlo dropout (a model
@@ -38,8 +41,9 @@ pub const OPSET: i64 = 17;
 /// ONNX IR version 8, the one of opset 17 (ONNX 1.12).
 const IR_VERSION: i64 = 8;
 
-/// Names of the graph's input and output.
+/// Names of the graph's inputs and output.
 pub const INPUT: &str = "image";
+pub const BOUND: &str = "cramer_rao";
 pub const OUTPUT: &str = "covariance";
 
 /// Why a model cannot be exported.
@@ -55,6 +59,17 @@ pub enum ExportError {
 
 /// The model as the bytes of an ONNX file (see the crate's documentation).
 pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
+    export(model, None)
+}
+
+/// The model's `dice+cramer-rao` as the bytes of an ONNX file: a second input
+/// [`BOUND`], each frame's Cramér–Rao bound B, and the output ½(R + c·B) with c
+/// `cramer_rao_factor`, the factor the run fitted on its training split.
+pub fn export_onnx_with_bound(model: &TrainedModel, cramer_rao_factor: f64) -> Result<Vec<u8>, ExportError> {
+    export(model, Some(cramer_rao_factor))
+}
+
+fn export(model: &TrainedModel, cramer_rao_factor: Option<f64>) -> Result<Vec<u8>, ExportError> {
     let meta = &model.meta;
     if meta.mc_dropout_samples > 0 {
         return Err(ExportError::MonteCarloDropout(meta.mc_dropout_samples));
@@ -73,6 +88,14 @@ pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
     };
     if let Some(ceiling) = &meta.variance_ceiling {
         last = g.below_ceiling(&last, ceiling, meta.variance_ceiling_map);
+    }
+    if let Some(c) = cramer_rao_factor {
+        // ½(R + c·B): the scaled bound as one more member with the weight of all the networks.
+        let factor = g.scalar("cramer_rao_factor", c as f32);
+        let scaled = g.node("Mul", &[BOUND, &factor], vec![]);
+        let sum = g.node("Add", &[&last, &scaled], vec![]);
+        let half = g.scalar("one_half", 0.5);
+        last = g.node("Mul", &[&sum, &half], vec![]);
     }
     g.nodes.push(NodeProto {
         input: vec![last],
@@ -103,11 +126,19 @@ pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
         name: "dice".into(),
         initializer: g.constants,
         doc_string: "R = g(image): the covariance of the error of the measurement made from each frame".into(),
-        input: vec![tensor(
+        input: std::iter::once(tensor(
             INPUT,
             vec![dim(None), dim(Some(net.input_frames)), dim(Some(net.input_height)), dim(Some(net.input_width))],
             "grey frames in [0, 1] at the network's input size (channel 1: the previous frame, for a pair network)",
-        )],
+        ))
+        .chain(cramer_rao_factor.map(|_| {
+            tensor(
+                BOUND,
+                vec![dim(None), dim(Some(meta.p)), dim(Some(meta.p))],
+                "each frame's Cramér–Rao bound σ̂²(JᵀJ)⁻¹ from the odometry, in the units of the training errors",
+            )
+        }))
+        .collect(),
         output: vec![tensor(
             OUTPUT,
             vec![dim(None), dim(Some(p)), dim(Some(p))],
@@ -124,6 +155,7 @@ pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
         ("error_scale", join(&meta.error_scale)),
         ("variance_ceiling", meta.variance_ceiling.as_deref().map_or_else(|| "none".into(), join)),
         ("variance_ceiling_map", meta.variance_ceiling_map.name().into()),
+        ("cramer_rao_factor", cramer_rao_factor.map_or_else(|| "none".into(), |c| c.to_string())),
     ];
     let model = ModelProto {
         ir_version: IR_VERSION,

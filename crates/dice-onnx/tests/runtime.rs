@@ -1,6 +1,7 @@
 //! The exported graph run by an independent ONNX runtime (tract) against dice's
 //! own prediction, on 256 frames, for the paper's network, the reduced network
-//! (no convolutions) and an ensemble of pair networks.
+//! (no convolutions), an ensemble of pair networks, a variance ceiling, and the
+//! mixture with the odometry's bound.
 
 use burn::tensor::Device;
 use dice_model::{CeilingMap, DiceNet, ModelMeta, NetworkConfig, TrainedModel};
@@ -145,4 +146,50 @@ fn monte_carlo_dropout_is_refused() {
     m.meta.mc_dropout_samples = 8;
     let err = dice_onnx::export_onnx(&m).unwrap_err().to_string();
     assert!(err.contains("Monte-Carlo dropout"), "{err}");
+}
+
+#[test]
+fn the_bound_mixture_exports_to_half_the_sum_with_the_scaled_bound() {
+    let config =
+        NetworkConfig { conv_channels: vec![4], hidden: 8, input_height: 16, input_width: 16, ..Default::default() };
+    let m = model(config, vec![0.02, 0.015, 0.004], 2);
+    let (h, w, p) = (16, 16, 3);
+    let images = frames(FRAMES, 1, h, w, 6);
+    let free = m.predict_covariances(&images, 64).unwrap();
+    // A bound per frame, B = A Aᵀ + 10⁻⁶ I with A a speckle in the size of R, and a factor c
+    // that makes c·B as large as R: the mixture then differs from R in every entry.
+    let speckle = frames(FRAMES, 1, p, p, 7);
+    let c = 40.0;
+    let bounds: Vec<nalgebra::DMatrix<f64>> = (0..FRAMES)
+        .map(|n| {
+            let a = nalgebra::DMatrix::from_fn(p, p, |i, j| speckle[n * p * p + i * p + j] as f64 * 0.01);
+            (&a * a.transpose() + nalgebra::DMatrix::identity(p, p) * 1e-6) / c
+        })
+        .collect();
+    let bytes = dice_onnx::export_onnx_with_bound(&m, c).unwrap();
+    let runnable = tract_onnx::onnx()
+        .model_for_read(&mut bytes.as_slice())
+        .unwrap()
+        .into_optimized()
+        .unwrap()
+        .into_runnable()
+        .unwrap();
+    let image = Tensor::from_shape(&[FRAMES, 1, h, w], &images).unwrap();
+    let flat: Vec<f32> =
+        bounds.iter().flat_map(|b| b.transpose().iter().map(|&v| v as f32).collect::<Vec<_>>()).collect();
+    let bound = Tensor::from_shape(&[FRAMES, p, p], &flat).unwrap();
+    let out = runnable.run(tvec!(image.into_tvalue(), bound.into_tvalue())).unwrap();
+    let out = out[0].to_plain_array_view::<f32>().unwrap();
+    let mut worst = 0.0f64;
+    for (n, (r, b)) in free.iter().zip(&bounds).enumerate() {
+        let want = (r + b * c) * 0.5;
+        for i in 0..p {
+            for j in 0..p {
+                let gap = (out[[n, i, j]] as f64 - want[(i, j)]).abs() / (want[(i, i)] * want[(j, j)]).sqrt();
+                worst = worst.max(gap);
+            }
+        }
+        assert!((&want - r).abs().max() > 1e-2 * r.abs().max(), "the bound changes nothing on frame {n}");
+    }
+    assert!(worst < 1e-5, "relative gap {worst}");
 }
