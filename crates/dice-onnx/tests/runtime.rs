@@ -41,6 +41,12 @@ fn model(config: NetworkConfig, scale: Vec<f64>, members: usize) -> TrainedModel
     TrainedModel::new(&nets, meta)
 }
 
+/// The outputs of the ONNX graph `bytes` on `inputs`, as tract runs it.
+fn run_in_tract(bytes: &[u8], inputs: TVec<TValue>) -> TVec<TValue> {
+    let graph = tract_onnx::onnx().model_for_read(&mut &bytes[..]).unwrap().into_optimized().unwrap();
+    graph.into_runnable().unwrap().run(inputs).unwrap()
+}
+
 /// The largest |R_onnx − R_dice|_ij / √(R_ii R_jj) over all frames (scale-free in every entry).
 fn onnx_against_dice(model: &TrainedModel, seed: u64) -> f64 {
     let net = &model.meta.network;
@@ -48,16 +54,8 @@ fn onnx_against_dice(model: &TrainedModel, seed: u64) -> f64 {
     let images = frames(FRAMES, c, h, w, seed);
     let expected = model.predict_covariances(&images, 64).unwrap();
 
-    let bytes = dice_onnx::export_onnx(model).unwrap();
-    let runnable = tract_onnx::onnx()
-        .model_for_read(&mut bytes.as_slice())
-        .unwrap()
-        .into_optimized()
-        .unwrap()
-        .into_runnable()
-        .unwrap();
     let input = Tensor::from_shape(&[FRAMES, c, h, w], &images).unwrap();
-    let out = runnable.run(tvec!(input.into_tvalue())).unwrap();
+    let out = run_in_tract(&dice_onnx::export_onnx(model).unwrap(), tvec!(input.into_tvalue()));
     let out = out[0].to_plain_array_view::<f32>().unwrap();
     assert_eq!(out.shape(), &[FRAMES, p, p]);
     let mut worst = 0.0f64;
@@ -166,19 +164,12 @@ fn the_bound_mixture_exports_to_half_the_sum_with_the_scaled_bound() {
             (&a * a.transpose() + nalgebra::DMatrix::identity(p, p) * 1e-6) / c
         })
         .collect();
-    let bytes = dice_onnx::export_onnx_with_bound(&m, c).unwrap();
-    let runnable = tract_onnx::onnx()
-        .model_for_read(&mut bytes.as_slice())
-        .unwrap()
-        .into_optimized()
-        .unwrap()
-        .into_runnable()
-        .unwrap();
     let image = Tensor::from_shape(&[FRAMES, 1, h, w], &images).unwrap();
     let flat: Vec<f32> =
         bounds.iter().flat_map(|b| b.transpose().iter().map(|&v| v as f32).collect::<Vec<_>>()).collect();
     let bound = Tensor::from_shape(&[FRAMES, p, p], &flat).unwrap();
-    let out = runnable.run(tvec!(image.into_tvalue(), bound.into_tvalue())).unwrap();
+    let bytes = dice_onnx::export_onnx_with_bound(&m, c).unwrap();
+    let out = run_in_tract(&bytes, tvec!(image.into_tvalue(), bound.into_tvalue()));
     let out = out[0].to_plain_array_view::<f32>().unwrap();
     let mut worst = 0.0f64;
     for (n, (r, b)) in free.iter().zip(&bounds).enumerate() {
