@@ -40,12 +40,13 @@ for final in "$work"/final-*; do
     done
 done
 python3 - "$work" <<'PY'
-import json, sys
+import sys
 from pathlib import Path
+sys.path.insert(0, "scripts")
+from tuning_table import SCENARIOS as scenarios, bar_misses, loops
 work = Path(sys.argv[1])
 seeds = [("0", work)] + sorted(((d.name[5:], d) for d in work.glob("seed-[0-9]*") if (d / "test").is_dir()),
                                key=lambda r: int(r[0]))
-scenarios = ["dynamic", "white-wall", "unseen-dynamic"]
 lines = ["# The test loops under other training seeds", "",
          "Produced by `scripts/seed-spread.sh`: configs/vo.json trained again on reproduce-paper's training set with",
          "each seed (seed 0: the tables' run), scored on the same test loops and on each final draw",
@@ -58,16 +59,11 @@ for seed, d in seeds:
     for group in [d / "test", *sorted(d.glob("final-*"))]:
         for method in ["dice", "dice+cramer-rao"]:
             cells = []
-            for s in scenarios:
-                rows = []
-                for loop in sorted(group.glob(f"{s}-[0-9]*-[0-9]*")):
-                    ev = {m["method"]: m for m in json.load(open(loop / "eval.json"))["methods"]}
-                    tr = {m["method"]: m for m in json.load(open(loop / "trajectory.json"))["methods"]}
-                    rows.append((ev[method]["ll"] - ev["constant"]["ll"],
-                                 tr[method]["ape_mean"] / tr["constant"]["ape_mean"]))
-                failed = sum(m < 0 or r > 1.25 for m, r in rows)
-                cells.append(f"{failed} of {len(rows)} fail; APE {sum(r for _, r in rows) / len(rows):.2f}; "
-                             f"LL margin ≥ {min(m for m, _ in rows):+.2f}")
+            for v in loops(group).values():
+                failed = sum(bool(bar_misses(e, t, method)) for e, t in v)
+                ratio = sum(t[method]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v) / len(v)
+                margin = min(e[method]["ll"] - e["constant"]["ll"] for e, _ in v)
+                cells.append(f"{failed} of {len(v)} fail; APE {ratio:.2f}; LL margin ≥ {margin:+.2f}")
             lines.append(f"| {seed} | {group.name} | {method} | " + " | ".join(cells) + " |")
 Path("results/seed-spread.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

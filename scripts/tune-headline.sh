@@ -54,15 +54,14 @@ python3 - results/tuning-headline.md "${dirs[@]}" <<'PY'
 import sys
 from pathlib import Path
 sys.path.insert(0, "scripts")
-from tuning_table import loops
+from tuning_table import bar_misses, loops
 
 def misses(d, m):
     """Places method m misses the bar on the loops of d: failing loops, then scenarios whose mean APE ratio is >= 1."""
     count = 0
     for v in loops(d).values():
-        ratios = [t[m]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v]
-        count += sum(e[m]["ll"] < e["constant"]["ll"] or r > 1.25 for (e, _), r in zip(v, ratios))
-        count += sum(ratios) / len(ratios) >= 1
+        count += sum(bool(bar_misses(e, t, m)) for e, t in v)
+        count += sum(t[m]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v) / len(v) >= 1
     return count
 
 out, dirs = Path(sys.argv[1]), sys.argv[2:]

@@ -22,12 +22,23 @@ SCENARIOS = ["dynamic", "white-wall", "unseen-dynamic"]
 
 
 def loops(d, named=False):
+    """Per scenario, each loop's (eval, trajectory) reports by method, from the loop folders in d
+    (a final draw's drawn.txt beside them is not a loop)."""
     out = {s: [] for s in SCENARIOS}
-    for loop in sorted(Path(d).iterdir()):
+    for loop in sorted(p for p in Path(d).iterdir() if p.is_dir()):
         ev = {m["method"]: m for m in json.load(open(loop / "eval.json"))["methods"]}
         tr = {m["method"]: m for m in json.load(open(loop / "trajectory.json"))["methods"]}
         out[loop.name.rsplit("-", 2)[0]].append((ev, tr, loop.name) if named else (ev, tr))
     return out
+
+
+def bar_misses(e, t, m):
+    """Why method m fails the per-loop bar on a loop whose eval and trajectory reports are e and
+    t (its mean LL below the constant's, its loop-closed APE above 1.25 times the constant's):
+    empty where it passes."""
+    return [w for w, bad in [("LL", e[m]["ll"] < e["constant"]["ll"]),
+                             (f"APE {t[m]['ape_mean'] / t['constant']['ape_mean']:.2f}",
+                              t[m]["ape_mean"] > 1.25 * t["constant"]["ape_mean"])] if bad]
 
 
 def failures(d, m):
@@ -36,9 +47,7 @@ def failures(d, m):
     for s, v in loops(d, named=True).items():
         failed = []
         for e, t, name in v:
-            why = [w for w, bad in [("LL", e[m]["ll"] < e["constant"]["ll"]),
-                                    (f"APE {t[m]['ape_mean'] / t['constant']['ape_mean']:.2f}",
-                                     t[m]["ape_mean"] > 1.25 * t["constant"]["ape_mean"])] if bad]
+            why = bar_misses(e, t, m)
             if why:
                 failed.append(f"{name.rsplit('-', 2)[1]}/{name.rsplit('-', 2)[2]}: {', '.join(why)}")
         cells.append(f"{len(failed)} of {len(v)}" + (f" ({'; '.join(failed)})" if failed else ""))
