@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+"""How often a final draw of the fresh-loop protocol would pass its bar, per method, from
+loops already scored (scripts/tune-headline.sh's WORKDIR/headline/seed-N).
+
+Usage: scripts/draw-odds.py OUT DIR...
+
+The final draw (scripts/draw-final-loops.sh) is three loops per scenario, each on a floor
+no training set shows. Its bar, per scenario: the method's mean LL at least the
+constant's on each loop, no loop's loop-closed APE above 1.25 times the constant's, and
+the mean APE ratio below 1. Over the loops of DIR that are not on the training floor 7
+(those a final draw is like), every set of three distinct loops of a scenario is one
+possible draw: the share of them that pass is that scenario's chance, and the product
+over the scenarios (drawn apart) the chance that a whole draw passes. The class oracle
+(class-oracle.csv: every frame of a class gets that class's second moment of error on
+the loop itself) is not a method, and has no LL; its APE half is what covariances that
+know each class's error size, and nothing finer, would achieve. The scaled bound and the
+oracle do not depend on the networks, so they are listed once.
+"""
+import sys
+from itertools import combinations
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tuning_table import SCENARIOS, bar_misses, loops  # noqa: E402
+
+METHODS = ["dice+cramer-rao", "dice", "cello"]
+# Fitted without the networks, so the same for every training seed: listed once.
+SEED_FREE = ["cramer-rao", "class oracle"]
+TRAINING_FLOOR = "7"
+
+
+def report_key(reports, method):
+    """The name method has in one loop's reports (the oracle's names its file), or None."""
+    if method == "class oracle":
+        return next((k for k in reports if k.endswith("class-oracle.csv")), None)
+    return method if method in reports else None
+
+
+def loop_outcome(e, t, method):
+    """(APE ratio to the constant, whether the loop fails the per-loop bar) for method on one loop;
+    the oracle, having no LL, is held to the APE half only."""
+    m = report_key(t, method)
+    ratio = t[m]["ape_mean"] / t["constant"]["ape_mean"]
+    if report_key(e, method) is None:
+        return ratio, ratio > 1.25
+    return ratio, bool(bar_misses(e, t, m))
+
+
+def draw_odds(outcomes, k=3):
+    """Share of the k-loop draws from outcomes that pass: no loop failing, mean ratio below 1."""
+    draws = list(combinations(outcomes, k))
+    ok = sum(not any(f for _, f in d) and sum(r for r, _ in d) / k < 1 for d in draws)
+    return ok / len(draws), len(draws)
+
+
+def rows(d, methods):
+    by_scenario = {s: [(e, t) for e, t, name in v if name.rsplit("-", 1)[1] != TRAINING_FLOOR]
+                   for s, v in loops(d, named=True).items()}
+    out = []
+    for method in methods:
+        cells, whole = [], 1.0
+        for s in SCENARIOS:
+            outcomes = [loop_outcome(e, t, method) for e, t in by_scenario[s]]
+            p, n = draw_odds(outcomes)
+            whole *= p
+            mean = sum(r for r, _ in outcomes) / len(outcomes)
+            cells.append(f"{sum(f for _, f in outcomes)} of {len(outcomes)} fail; "
+                         f"APE {mean:.2f}; draw passes {p:.2f}")
+        name = method if method in SEED_FREE else f"{method}, training seed {Path(d).name.removeprefix('seed-')}"
+        out.append(f"| {name} | "
+                   + " | ".join(cells) + f" | {whole:.2f} |")
+    return out, n
+
+
+if __name__ == "__main__":
+    out, dirs = Path(sys.argv[1]), sys.argv[2:]
+    body = []
+    for i, d in enumerate(dirs):
+        lines, n = rows(d, METHODS + (SEED_FREE if i == len(dirs) - 1 else []))
+        body += lines
+    lines = ["# The odds of a final draw, per method", "",
+             __doc__.split("\n\n")[2].replace("\n", " ").strip(), "",
+             f"Each cell: the loops failing the per-loop bar, the mean APE ratio, and the share of "
+             f"the {n} possible three-loop draws that pass; the last column, the product.", "",
+             "| method | " + " | ".join(SCENARIOS) + " | whole draw passes |",
+             "|---" * (len(SCENARIOS) + 2) + "|", *body]
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
