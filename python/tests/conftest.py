@@ -62,3 +62,25 @@ def light_run(tmp_path_factory) -> pathlib.Path:
     run = tmp / "run"
     dice("train", "--config", tiny_config(tmp), "--data", FIXTURES / "light-test", "--out", run)
     return run
+
+
+@pytest.fixture(scope="session")
+def vo_run(tmp_path_factory):
+    """(data, run): a simulated visual odometry with its Cramér–Rao bounds (p = 3, 320×240
+    frames) and a tiny run trained on it, which fits the bound's factor."""
+    tmp = tmp_path_factory.mktemp("vo")
+    data, run = tmp / "vo", tmp / "run"
+    dice("simulate", "vo", "--out", data, "--scenario", "dynamic", "--n", "200", "--seed", "11")
+    dice("train", "--config", tiny_config(tmp), "--data", data, "--out", run)
+    return data, run
+
+
+def read_bounds(path, frames):
+    """cramer-rao.csv's covariances (upper triangles) for `frames`, as an N×3×3 array."""
+    rows = {r["frame"]: r for r in csv.DictReader(open(path))}
+    bounds = np.zeros((len(frames), 3, 3))
+    for n, f in enumerate(frames):
+        for i in range(3):
+            for j in range(i, 3):
+                bounds[n, i, j] = bounds[n, j, i] = float(rows[f][f"cov_{i}_{j}"])
+    return bounds

@@ -1,6 +1,5 @@
 """dice.Model against the CLI: the same covariances from arrays and from paths."""
 
-import csv
 import json
 import os
 import pathlib
@@ -11,7 +10,7 @@ import pytest
 from PIL import Image
 
 import dice
-from conftest import FIXTURES, dice as dice_cli, read_predict_csv, tiny_config
+from conftest import FIXTURES, dice as dice_cli, read_bounds, read_predict_csv
 
 LIGHT = FIXTURES / "light-test"
 
@@ -121,21 +120,8 @@ def test_wgpu_predicts_what_flex_predicts(light_run):
     np.testing.assert_allclose(1 / phi, 1 / want_phi, rtol=0, atol=1e-3)
 
 
-def read_bounds(path, frames):
-    """cramer-rao.csv's covariances (upper triangles) for `frames`, as an N×3×3 array."""
-    rows = {r["frame"]: r for r in csv.DictReader(open(path))}
-    bounds = np.zeros((len(frames), 3, 3))
-    for n, f in enumerate(frames):
-        for i in range(3):
-            for j in range(i, 3):
-                bounds[n, i, j] = bounds[n, j, i] = float(rows[f][f"cov_{i}_{j}"])
-    return bounds
-
-
-def test_the_odometrys_bound_mixes_in_as_dice_predict_cramer_rao_does(light_run, tmp_path):
-    data, run = tmp_path / "vo", tmp_path / "run"
-    dice_cli("simulate", "vo", "--out", data, "--scenario", "dynamic", "--n", "200", "--seed", "11")
-    dice_cli("train", "--config", tiny_config(tmp_path), "--data", data, "--out", run)
+def test_the_odometrys_bound_mixes_in_as_dice_predict_cramer_rao_does(light_run, vo_run):
+    data, run = vo_run
     model = dice.Model(run)
     names, cli, _ = read_predict_csv(dice_cli("predict", "--model", run, "--cramer-rao", data), 3)
     bounds = read_bounds(data / "cramer-rao.csv", names)

@@ -10,7 +10,8 @@ import pytest
 import onnxruntime
 from PIL import Image
 
-from conftest import FIXTURES, dice as dice_cli, read_predict_csv
+import dice
+from conftest import FIXTURES, dice as dice_cli, read_bounds, read_predict_csv
 from test_model import assert_close
 
 
@@ -57,3 +58,31 @@ def test_a_variance_ceiling_is_d_r_d_in_dice_and_in_onnx_runtime(light_run, tmp_
     _, got, _ = read_predict_csv(dice_cli("predict", "--model", run, DATA), 2)
     assert_close(got, want, rtol=1e-9)
     assert_close(onnx_runtime_covariances(run, tmp_path, names), want, rtol=1e-5)
+
+
+def test_the_bound_graph_is_dice_cramer_rao_in_onnx_runtime(vo_run, tmp_path):
+    # `export --cramer-rao`: a second input, each frame's bound B, and the output ½(R + c·B),
+    # with R what dice.Model predicts for the same frames and c the run's fitted factor.
+    data, run = vo_run
+    path = tmp_path / "mixture.onnx"
+    dice_cli("export", "--model", run, "--onnx", path, "--cramer-rao")
+    model = onnx.load(str(path))
+    onnx.checker.check_model(model, full_check=True)
+    c = json.loads((run / "cramer-rao.json").read_text())["scale"]
+    meta = {p.key: p.value for p in model.metadata_props}
+    assert float(meta["cramer_rao_factor"]) == pytest.approx(c, rel=1e-12)
+    names, _, _ = read_predict_csv(dice_cli("predict", "--model", run, data), 3)
+    net = dice.Model(run)
+    h, w = net.input_shape
+    # Frames at the input size, so that the graph and the networks see the same pixels.
+    images = np.stack([np.asarray(Image.open(data / n).resize((w, h), Image.BILINEAR)) for n in names])
+    images = images.astype(np.float32) / 255
+    bounds = read_bounds(data / "cramer-rao.csv", names)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    (mixed,) = session.run(["covariance"], {"image": images[:, None], "cramer_rao": bounds.astype(np.float32)})
+    assert mixed.shape == (len(names), 3, 3)
+    network = net.predict(images)
+    want = 0.5 * (network + c * bounds)
+    assert_close(mixed.astype(np.float64), want, rtol=1e-5)
+    # The bound is not a no-op here: the mixture differs from R alone by far more than the tolerance.
+    assert np.abs(want - network).max() > 1e-3 * np.abs(want).max()
