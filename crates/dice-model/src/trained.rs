@@ -346,3 +346,17 @@ pub fn load_weights(net: DiceNet, path: &Path) -> Result<DiceNet, ModelError> {
 pub fn save_weights(net: &DiceNet, path: &Path) -> Result<(), ModelError> {
     net.clone().save_file(path).map_err(|e| ModelError::Io(path.to_path_buf(), std::io::Error::other(format!("{e:?}"))))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::CeilingMap;
+
+    #[test]
+    fn a_ceiling_maps_name_is_the_one_model_json_and_configs_spell() {
+        // name() writes the ONNX metadata; serde reads and writes model.json and configs.
+        for map in [CeilingMap::Clip, CeilingMap::Sqrt] {
+            assert_eq!(serde_json::to_string(&map).unwrap(), format!("\"{}\"", map.name()));
+            assert_eq!(serde_json::from_str::<CeilingMap>(&format!("\"{}\"", map.name())).unwrap(), map);
+        }
+    }
+}
