@@ -16,6 +16,7 @@ the loop itself) is not a method, and has no LL; its APE half is what covariance
 know each class's error size, and nothing finer, would achieve. The scaled bound and the
 oracle do not depend on the networks, so they are listed once.
 """
+import math
 import sys
 from itertools import combinations
 from pathlib import Path
@@ -64,8 +65,9 @@ def rows(d, methods):
             p, n = draw_odds(outcomes)
             whole *= p
             mean = sum(r for r, _ in outcomes) / len(outcomes)
+            geometric = math.exp(sum(math.log(r) for r, _ in outcomes) / len(outcomes))
             cells.append(f"{sum(f for _, f in outcomes)} of {len(outcomes)} fail; "
-                         f"APE {mean:.2f}; draw passes {p:.2f}")
+                         f"APE {mean:.2f} (geometric {geometric:.2f}); draw passes {p:.2f}")
         name = method if method in SEED_FREE else f"{method}, training seed {Path(d).name.removeprefix('seed-')}"
         out.append(f"| {name} | "
                    + " | ".join(cells) + f" | {whole:.2f} |")
@@ -80,7 +82,8 @@ if __name__ == "__main__":
         body += lines
     lines = ["# The odds of a final draw, per method", "",
              __doc__.split("\n\n")[2].replace("\n", " ").strip(), "",
-             f"Each cell: the loops failing the per-loop bar, the mean APE ratio, and the share of "
+             f"Each cell: the loops failing the per-loop bar, the mean APE ratio (the bar's) and its geometric "
+             f"mean (which a loop the constant happens to close almost exactly does not dominate), and the share of "
              f"the {n} possible three-loop draws that pass; the last column, the product.", "",
              "| method | " + " | ".join(SCENARIOS) + " | whole draw passes |",
              "|---" * (len(SCENARIOS) + 2) + "|", *body]
