@@ -2,7 +2,7 @@
 """How often a final draw of the fresh-loop protocol would pass its bar, per method, from
 loops already scored (scripts/tune-headline.sh's WORKDIR/headline/seed-N).
 
-Usage: scripts/draw-odds.py OUT DIR...
+Usage: scripts/draw-odds.py OUT TITLE (DIR | NAME=DIR@METHOD)...
 
 The final draw (scripts/draw-final-loops.sh) is three loops per scenario, each on a floor
 no training set shows. Its bar, per scenario: the method's mean LL at least the
@@ -14,7 +14,8 @@ over the scenarios (drawn apart) the chance that a whole draw passes. The class 
 (class-oracle.csv: every frame of a class gets that class's second moment of error on
 the loop itself) is not a method, and has no LL; its APE half is what covariances that
 know each class's error size, and nothing finer, would achieve. The scaled bound and the
-oracle do not depend on the networks, so they are listed once.
+oracle do not depend on the networks, so they are listed once. A NAME=DIR@METHOD
+argument is one row instead, METHOD as DIR's reports name it (e.g. `file:floor.csv`).
 """
 import math
 import sys
@@ -54,38 +55,44 @@ def draw_odds(outcomes, k=3):
     return ok / len(draws), len(draws)
 
 
-def rows(d, methods):
-    by_scenario = {s: [(e, t) for e, t, name in v if name.rsplit("-", 1)[1] != TRAINING_FLOOR]
-                   for s, v in loops(d, named=True).items()}
-    out = []
-    for method in methods:
-        cells, whole = [], 1.0
-        for s in SCENARIOS:
-            outcomes = [loop_outcome(e, t, method) for e, t in by_scenario[s]]
-            p, n = draw_odds(outcomes)
-            whole *= p
-            mean = sum(r for r, _ in outcomes) / len(outcomes)
-            geometric = math.exp(sum(math.log(r) for r, _ in outcomes) / len(outcomes))
-            cells.append(f"{sum(f for _, f in outcomes)} of {len(outcomes)} fail; "
-                         f"APE {mean:.2f} (geometric {geometric:.2f}); draw passes {p:.2f}")
-        name = method if method in SEED_FREE else f"{method}, training seed {Path(d).name.removeprefix('seed-')}"
-        out.append(f"| {name} | "
-                   + " | ".join(cells) + f" | {whole:.2f} |")
-    return out, n
+def row(name, d, method):
+    """One table row: method's odds on the loops of d a final draw is like."""
+    cells, whole = [], 1.0
+    for s, v in loops(d, named=True).items():
+        outcomes = [loop_outcome(e, t, method) for e, t, loop in v if loop.rsplit("-", 1)[1] != TRAINING_FLOOR]
+        p, n = draw_odds(outcomes)
+        whole *= p
+        mean = sum(r for r, _ in outcomes) / len(outcomes)
+        geometric = math.exp(sum(math.log(r) for r, _ in outcomes) / len(outcomes))
+        cells.append(f"{sum(f for _, f in outcomes)} of {len(outcomes)} fail; "
+                     f"APE {mean:.2f} (geometric {geometric:.2f}); draw passes {p:.2f}")
+    return f"| {name} | " + " | ".join(cells) + f" | {whole:.2f} |", n
+
+
+def rows(args):
+    """The rows the arguments name: each DIR's methods (the seed-free ones after the last DIR),
+    or one NAME=DIR@METHOD."""
+    dirs = [a for a in args if "=" not in a]
+    for a in args:
+        if "=" in a:
+            name, spec = a.split("=", 1)
+            yield row(name, *spec.rsplit("@", 1))
+            continue
+        seed = Path(a).name.removeprefix("seed-")
+        yield from (row(f"{m}, training seed {seed}", a, m) for m in METHODS)
+        if a == dirs[-1]:
+            yield from (row(m, a, m) for m in SEED_FREE)
 
 
 if __name__ == "__main__":
-    out, dirs = Path(sys.argv[1]), sys.argv[2:]
-    body = []
-    for i, d in enumerate(dirs):
-        lines, n = rows(d, METHODS + (SEED_FREE if i == len(dirs) - 1 else []))
-        body += lines
-    lines = ["# The odds of a final draw, per method", "",
+    out, title = Path(sys.argv[1]), sys.argv[2]
+    body = list(rows(sys.argv[3:]))
+    lines = [f"# {title}", "",
              __doc__.split("\n\n")[2].replace("\n", " ").strip(), "",
              f"Each cell: the loops failing the per-loop bar, the mean APE ratio (the bar's) and its geometric "
              f"mean (which a loop the constant happens to close almost exactly does not dominate), and the share of "
-             f"the {n} possible three-loop draws that pass; the last column, the product.", "",
+             f"the {body[0][1]} possible three-loop draws that pass; the last column, the product.", "",
              "| method | " + " | ".join(SCENARIOS) + " | whole draw passes |",
-             "|---" * (len(SCENARIOS) + 2) + "|", *body]
+             "|---" * (len(SCENARIOS) + 2) + "|", *(r for r, _ in body)]
     out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
