@@ -42,8 +42,10 @@ def loop_outcome(e, t, method):
     """(APE ratio to the constant, whether the loop fails the per-loop bar) for method on one loop;
     the oracle, having no LL, is held to the APE half only."""
     m = report_key(t, method)
+    if m is None:
+        sys.exit(f"draw-odds: no method {method} in a loop's trajectory.json")
     ratio = t[m]["ape_mean"] / t["constant"]["ape_mean"]
-    if report_key(e, method) is None:
+    if method == "class oracle":
         return ratio, ratio > 1.25
     return ratio, bool(bar_misses(e, t, m))
 

@@ -6,7 +6,8 @@
 # floor 1001-1036 of its own, which no training set, no other loop and no final draw,
 # floors 100-999, shows), scored with configs/vo.json trained with seed 0
 # (reproduce-paper's run) and with each SEED (WORKDIR/seed-SEED/run, trained here where
-# absent), into WORKDIR/headline/seed-SEED; writes results/tuning-headline.md.
+# absent), into WORKDIR/headline/seed-SEED; writes results/tuning-headline.md, and
+# results/draw-odds.md (scripts/draw-odds.py).
 #
 # The rule, written before any of these loops was scored: for each method and training
 # seed, count the places it misses the fresh-loop bar on these loops: each loop where its
@@ -81,3 +82,6 @@ lines += ["", "By the rule (scripts/tune-headline.sh): " + ("dice+cramer-rao bec
 out.write_text(out.read_text() + "\n".join(lines) + "\n")
 print(out.read_text())
 PY
+# How often a final draw would pass, per method, on the loops here that lie on unseen floors
+# (a measurement, after the rule: it chooses nothing).
+python3 scripts/draw-odds.py results/draw-odds.md "The odds of a final draw, per method" "${dirs[@]}" > /dev/null
