@@ -19,8 +19,8 @@
 #   <!-- tuning-variance-compression --> from results/tuning-variance-compression.md (scripts/tune-variance-compression.sh)
 #   <!-- tuning-headline --> from results/tuning-headline.md (scripts/tune-headline.sh)
 #   <!-- draw-odds -->    from results/draw-odds.md (scripts/draw-odds.py)
-#   <!-- tuning-bound-floor -->, <!-- tuning-bound-floor-margins -->
-#                         from results/NAME.md (scripts/tune-bound-floor.sh)
+#   <!-- headline-variants -->, <!-- headline-variants-margins -->, <!-- member-widths -->
+#                         from results/NAME.md (scripts/look-headline-variants.sh)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
 #   <!-- ranking-diagnosis --> from results/ranking-diagnosis.md (scripts/diagnose-ranking.py)
 #   <!-- ranking-diagnosis-crowded --> from results/ranking-diagnosis-crowded.md (scripts/diagnose-ranking.py --crowded)
@@ -55,7 +55,7 @@ sources["tuning-ceiling-fresh"] = (pathlib.Path("results/tuning-ceiling-fresh.md
 sources["tuning-variance-compression"] = (pathlib.Path("results/tuning-variance-compression.md"), without_title)
 sources["tuning-headline"] = (pathlib.Path("results/tuning-headline.md"), without_title)
 sources["draw-odds"] = (pathlib.Path("results/draw-odds.md"), without_title)
-for tag in ["tuning-bound-floor", "tuning-bound-floor-margins"]:
+for tag in ["headline-variants", "headline-variants-margins", "member-widths"]:
     sources[tag] = (pathlib.Path(f"results/{tag}.md"), without_title)
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)
 sources["ranking-diagnosis"] = (pathlib.Path("results/ranking-diagnosis.md"), without_title)
