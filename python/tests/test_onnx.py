@@ -1,5 +1,6 @@
 """`dice export --onnx` run by ONNX Runtime, the reference runtime, and checked by onnx's checker."""
 
+import csv
 import hashlib
 import json
 import shutil
@@ -71,7 +72,7 @@ def test_the_bound_graph_is_dice_cramer_rao_in_onnx_runtime(vo_run, tmp_path):
     c = json.loads((run / "cramer-rao.json").read_text())["scale"]
     meta = {p.key: p.value for p in model.metadata_props}
     assert float(meta["cramer_rao_factor"]) == pytest.approx(c, rel=1e-12)
-    names, _, _ = read_predict_csv(dice_cli("predict", "--model", run, data), 3)
+    names = [row["frame"] for row in csv.DictReader(open(data / "cramer-rao.csv"))]
     net = dice.Model(run)
     h, w = net.input_shape
     # Frames at the input size, so that the graph and the networks see the same pixels.
