@@ -19,6 +19,7 @@
 #   <!-- tuning-variance-compression --> from results/tuning-variance-compression.md (scripts/tune-variance-compression.sh)
 #   <!-- tuning-headline --> from results/tuning-headline.md (scripts/tune-headline.sh)
 #   <!-- draw-odds -->    from results/draw-odds.md (scripts/draw-odds.py)
+#   <!-- draw-odds-fresh --> from results/draw-odds-fresh.md (scripts/estimate-draw-odds.sh)
 #   <!-- headline-variants -->, <!-- headline-variants-margins -->, <!-- member-widths -->
 #                         from results/NAME.md (scripts/look-headline-variants.sh)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
@@ -55,6 +56,7 @@ sources["tuning-ceiling-fresh"] = (pathlib.Path("results/tuning-ceiling-fresh.md
 sources["tuning-variance-compression"] = (pathlib.Path("results/tuning-variance-compression.md"), without_title)
 sources["tuning-headline"] = (pathlib.Path("results/tuning-headline.md"), without_title)
 sources["draw-odds"] = (pathlib.Path("results/draw-odds.md"), without_title)
+sources["draw-odds-fresh"] = (pathlib.Path("results/draw-odds-fresh.md"), without_title)
 for tag in ["headline-variants", "headline-variants-margins", "member-widths"]:
     sources[tag] = (pathlib.Path(f"results/{tag}.md"), without_title)
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)

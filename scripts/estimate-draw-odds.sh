@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# The odds of a final draw on loops that chose nothing. results/draw-odds.md measures them
+# on the headline tuning loops, which chose the headline method, so the headline's odds
+# there lean its way. This draws 36 loops no choice has looked at (seeds 701-736, 12 per
+# scenario, each on a floor 1101-1136 of its own: no training set, tuning loop, headline
+# loop or final draw shows them), scores on them the tables' run and each SEED's
+# (WORKDIR/seed-SEED/run, which scripts/seed-spread.sh trains), into WORKDIR/odds/seed-N,
+# and writes results/draw-odds-fresh.md (scripts/draw-odds.py). It chooses nothing: no
+# config, method or rule may be judged on these loops, which are looked at once done.
+# Usage: scripts/estimate-draw-odds.sh [WORKDIR] SEED...   (WORKDIR: reproduce-paper's, default runs/paper)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/training-sets.sh
+work=runs/paper
+if [[ -d "${1:-}" ]]; then work=$1; shift; fi
+[[ -f "$work/run/manifest.json" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
+cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
+loops=()
+seed=700 floor=1100
+for scenario in dynamic white-wall unseen-dynamic; do
+    for _ in $(seq 12); do
+        seed=$((seed + 1)) floor=$((floor + 1))
+        loops+=("$scenario:$seed:$floor")
+    done
+done
+dirs=()
+for s in 0 "$@"; do
+    run=$work/seed-$s/run
+    [[ $s == 0 ]] && run=$work/run
+    [[ -f "$run/manifest.json" ]] || { echo "no $run: run scripts/seed-spread.sh $s" >&2; exit 1; }
+    out=$work/odds/seed-$s
+    [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) == "${#loops[@]}" ]] ||
+        bash scripts/score-loops.sh "$run" "$out" "$loop_frames" "${loops[@]}"
+    dirs+=("$out")
+done
+python3 scripts/draw-odds.py results/draw-odds-fresh.md \
+    "The odds of a final draw, per method, on 36 loops that chose nothing" "${dirs[@]}" > /dev/null
