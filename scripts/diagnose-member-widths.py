@@ -27,7 +27,7 @@ classes = [c for c in ["clean", "blank", "occluded"] if any(r["class"] == c for 
 
 def cells(covs):
     """Per class: e_k²/R_kk per component and the mean LL."""
-    out = []
+    row = []
     for c in classes:
         sel = [r for r in rows if r["class"] == c]
         e = np.array([[float(r[f"e{k}"]) for k in range(3)] for r in sel])
@@ -35,8 +35,8 @@ def cells(covs):
         ratio = (e ** 2 / np.einsum("nkk->nk", m)).mean(axis=0)
         nees = np.einsum("ni,nij,nj->n", e, np.linalg.inv(m), e)
         ll = -0.5 * (np.linalg.slogdet(m)[1] + nees + 3 * np.log(2 * np.pi))
-        out.append(f"{' / '.join(f'{v:.3f}' for v in ratio)}; LL {ll.mean():.2f}")
-    return out
+        row.append(f"{' / '.join(f'{v:.3f}' for v in ratio)}; LL {ll.mean():.2f}")
+    return row
 
 
 def epochs(member):
@@ -45,7 +45,7 @@ def epochs(member):
     return state["best"][1], state["epochs_done"]
 
 
-lines = [f"# How wide each network is on its training set's frames", "",
+lines = ["# How wide each network is on its training set's frames", "",
          __doc__.split("\n\n")[1].replace("\n", " ").strip(), "",
          "Each cell: e_k²/R_kk for x / y / yaw, then the mean LL.", "",
          "| predictor | epoch kept (stopped) | " + " | ".join(classes) + " |",

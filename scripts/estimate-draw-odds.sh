@@ -25,12 +25,10 @@ for scenario in dynamic white-wall unseen-dynamic; do
 done
 dirs=()
 for s in 0 "$@"; do
-    run=$work/seed-$s/run
-    [[ $s == 0 ]] && run=$work/run
+    run=$(seed_run "$work" "$s")
     [[ -f "$run/manifest.json" ]] || { echo "no $run: run scripts/seed-spread.sh $s" >&2; exit 1; }
     out=$work/odds/seed-$s
-    [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) == "${#loops[@]}" ]] ||
-        bash scripts/score-loops.sh "$run" "$out" "$loop_frames" "${loops[@]}"
+    score_loops_once "$run" "$out" "${loops[@]}"
     dirs+=("$out")
 done
 python3 scripts/draw-odds.py results/draw-odds-fresh.md \

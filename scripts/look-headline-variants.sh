@@ -27,8 +27,7 @@ cargo build --release -q --workspace  # target/release/dice, as the README's Ins
 python=$(numpy_python)
 rows=()
 for seed in 0 "$@"; do
-    run=$work/seed-$seed/run
-    [[ $seed == 0 ]] && run=$work/run
+    run=$(seed_run "$work" "$seed")
     scored=$work/headline/seed-$seed
     [[ -d "$scored" ]] || { echo "no $scored: run scripts/tune-headline.sh first" >&2; exit 1; }
     for variant in bound-floor ensemble-mean last-epoch; do

@@ -24,7 +24,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from file_methods import loops, predicted, read_covariances, score_loop
+from file_methods import each_loop, score_loop
 
 run_dir, scored, out = (Path(a).resolve() for a in sys.argv[1:4])
 
@@ -48,11 +48,7 @@ def last_epoch_copy(run, dest):
 last = out.with_name(out.name + "-run")
 last_epoch_copy(run_dir, last)
 c = json.load(open(run_dir / "cramer-rao.json"))["scale"]
-for loop in loops(scored):
-    dest = out / loop.name
-    dest.mkdir(parents=True, exist_ok=True)
-    r = predicted(last, loop / "data", dest / "last-epoch-predict.csv")
-    b = read_covariances(loop / "data/cramer-rao.csv")
+for loop, dest, r, b in each_loop(last, scored, out):
     methods = {"last-epoch": r, "last-epoch+cramer-rao": {f: 0.5 * (r[f] + c * b[f]) for f in r}}
     score_loop(run_dir, loop, dest, methods, "constant,dice+cramer-rao")
     print(f"scored {loop.name}")

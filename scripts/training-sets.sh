@@ -1,7 +1,7 @@
 # Sourced by scripts/reproduce-paper.sh, scripts/tune.sh, scripts/seed-spread.sh, the lever
 # scripts and scripts/diagnose-ranking.py: one labelled data set made of several simulated
-# ones, their frames named relative to it; the loops a folder of scored loops holds; a
-# Python with numpy; and the protocol's loops.
+# ones, their frames named relative to it; the loops a folder of scored loops holds; the
+# run of each training seed; a Python with numpy; and the protocol's loops.
 # append_set SET PREFIX DEST appends the rows of SET's labels.csv and cramer-rao.csv to
 # DEST's, every frame path (the `frame` and `previous` columns) prefixed by PREFIX/.
 append_set() {
@@ -26,6 +26,19 @@ loop_length() {
     local first
     first=$(loop_specs "$1" | head -1 | tr : -)
     echo $(($(wc -l < "$1/$first/data/labels.csv") - 1))
+}
+# seed_run WORKDIR SEED prints the run of configs/vo.json trained with SEED on WORKDIR's
+# training set: reproduce-paper's for 0, scripts/seed-spread.sh's for any other.
+seed_run() {
+    if [[ $2 == 0 ]]; then echo "$1/run"; else echo "$1/seed-$2/run"; fi
+}
+# score_loops_once RUN OUT LOOP... scores RUN on the loops (scripts/score-loops.sh, at
+# loop_frames frames) into OUT, unless OUT already holds a report for each.
+score_loops_once() {
+    local run=$1 out=$2
+    shift 2
+    [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) == "$#" ]] ||
+        bash scripts/score-loops.sh "$run" "$out" "$loop_frames" "$@"
 }
 # numpy_python prints a Python with numpy for the lever scripts' measurements (a venv under
 # target/, made where absent: a fresh machine's python3 has no numpy).

@@ -37,12 +37,10 @@ for scenario in dynamic white-wall unseen-dynamic; do
 done
 dirs=()
 for seed in 0 "$@"; do
-    run=$work/seed-$seed/run
-    [[ $seed == 0 ]] && run=$work/run
+    run=$(seed_run "$work" "$seed")
     [[ -f "$run/manifest.json" ]] || "$dice" train --config configs/vo.json --data "$work/train" --out "$run" --seed "$seed"
     out=$work/headline/seed-$seed
-    [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) == "${#loops[@]}" ]] ||
-        bash scripts/score-loops.sh "$run" "$out" "$loop_frames" "${loops[@]}"
+    score_loops_once "$run" "$out" "${loops[@]}"
     dirs+=("$out")
 done
 rows=()
