@@ -53,15 +53,7 @@ python3 - results/tuning-headline.md "${dirs[@]}" <<'PY'
 import sys
 from pathlib import Path
 sys.path.insert(0, "scripts")
-from tuning_table import bar_misses, loops
-
-def misses(d, m):
-    """Places method m misses the bar on the loops of d: failing loops, then scenarios whose mean APE ratio is >= 1."""
-    count = 0
-    for v in loops(d).values():
-        count += sum(bool(bar_misses(e, t, m)) for e, t in v)
-        count += sum(t[m]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v) / len(v) >= 1
-    return count
+from tuning_table import places_missed
 
 out, dirs = Path(sys.argv[1]), sys.argv[2:]
 lines = ["", "Places each method misses the bar (failing loops plus scenarios whose mean APE ratio is 1 or more):", "",
@@ -69,7 +61,7 @@ lines = ["", "Places each method misses the bar (failing loops plus scenarios wh
 total = {"dice": 0, "dice+cramer-rao": 0}
 worse_somewhere = False
 for d in dirs:
-    n = {m: misses(d, m) for m in total}
+    n = {m: places_missed(d, m) for m in total}
     lines.append(f"| {d.rsplit('seed-', 1)[1]} | {n['dice']} | {n['dice+cramer-rao']} |")
     total = {m: total[m] + n[m] for m in total}
     worse_somewhere |= n["dice+cramer-rao"] > n["dice"]

@@ -41,6 +41,16 @@ def bar_misses(e, t, m):
                               t[m]["ape_mean"] > 1.25 * t["constant"]["ape_mean"])] if bad]
 
 
+def places_missed(d, m):
+    """Places method m misses the bar on the loops of d: failing loops, then scenarios whose
+    mean APE ratio is 1 or more."""
+    count = 0
+    for v in loops(d).values():
+        count += sum(bool(bar_misses(e, t, m)) for e, t in v)
+        count += sum(t[m]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v) / len(v) >= 1
+    return count
+
+
 def failures(d, m):
     """Per scenario: how many loops fail the bar, and which (seed-floor, and why)."""
     cells = []

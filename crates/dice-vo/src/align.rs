@@ -17,6 +17,13 @@
 //! Gaussian: Σ = σ̂²(JᵀJ)⁻¹ with σ̂² = E/(n − 3), at full resolution. It is a
 //! lower bound: it knows nothing of occluders, blur or model error, which is why
 //! the paper finds it far too confident (Table I).
+//!
+//! A second estimate, `robust_motion`, minimises Σₚ ρ(r_p) with Tukey's biweight ρ
+//! instead, by iteratively reweighted least squares from ξ = 0 on the same pyramid:
+//! weights w(r) = (1 − (r/k)²)² for |r| < k, else 0, with k = 4.685 ŝ and
+//! ŝ = 1.4826 · median |r| (the usual 95 % efficiency under Gaussian residuals).
+//! Pixels that disagree with the rest, an occluder's, get no weight, so the
+//! difference of the two estimates is how far they pulled least squares.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -24,6 +31,9 @@ use crate::GreyImage;
 
 /// The most a single Levenberg–Marquardt step may move a pixel of its level.
 const MAX_STEP_PIXELS: f64 = 2.0;
+
+/// The most reweighted least-squares iterations per level of [`Alignment::robust_motion`].
+const ROBUST_ITERATIONS: usize = 20;
 
 /// Settings of [`align`].
 #[derive(Clone, Debug)]
@@ -55,6 +65,12 @@ pub struct Alignment {
     pub overlap: f64,
     /// Levenberg–Marquardt iterations over all levels.
     pub iterations: usize,
+    /// The motion estimated again, from ξ = 0 and coarse to fine on the same pyramid, by
+    /// iteratively reweighted least squares with Tukey's biweight (a robust M-estimator, as
+    /// DVO weights its residuals): pixels that disagree with the rest, an occluder's,
+    /// get no weight. `motion − robust_motion` is how far they pulled the least-squares
+    /// estimate, an estimate of its error that the two frames alone give.
+    pub robust_motion: [f64; 3],
 }
 
 /// W(p; ξ) for the image centre `c`, with the translation scaled by `s`.
@@ -74,7 +90,7 @@ struct Level {
     scale: f64,
 }
 
-/// JᵀJ, Jᵀr, Σr² and the number of pixels used, at `motion`.
+/// JᵀWJ, JᵀWr, Σ w r² and the number of pixels used, at `motion`.
 struct Normal {
     h: Matrix3<f64>,
     b: Vector3<f64>,
@@ -89,15 +105,13 @@ impl Level {
         Self { previous, current, scale }
     }
 
-    fn normal_equations(&self, motion: &[f64; 3]) -> Normal {
+    /// Calls `visit(r_p, J_p)` for every pixel p whose warp lands inside the previous
+    /// frame, at `motion`.
+    fn for_each_residual(&self, motion: &[f64; 3], mut visit: impl FnMut(f64, [f64; 3])) {
         let (w, h) = (self.current.width, self.current.height);
         let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
         let (sin, cos) = motion[2].sin_cos();
         let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
-        let mut out = Normal { h: Matrix3::zeros(), b: Vector3::zeros(), cost: 0.0, n: 0 };
-        // Accumulate in f64 over each row, from f32 samples.
-        let mut hh = [0.0f64; 6];
-        let mut bb = [0.0f64; 3];
         for y in 0..h {
             let dy = y as f64 - cy;
             let row = &self.current.data[y * w..(y + 1) * w];
@@ -117,23 +131,65 @@ impl Level {
                     |k: usize| (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy;
                 let r = (lerp(0) - cur) as f64;
                 let (gx, gy) = (lerp(1) as f64, lerp(2) as f64);
-                let j = [gx * self.scale, gy * self.scale, gx * (-sin * dx - cos * dy) + gy * (cos * dx - sin * dy)];
-                hh[0] += j[0] * j[0];
-                hh[1] += j[0] * j[1];
-                hh[2] += j[0] * j[2];
-                hh[3] += j[1] * j[1];
-                hh[4] += j[1] * j[2];
-                hh[5] += j[2] * j[2];
-                for k in 0..3 {
-                    bb[k] += j[k] * r;
-                }
-                out.cost += r * r;
-                out.n += 1;
+                visit(r, [gx * self.scale, gy * self.scale, gx * (-sin * dx - cos * dy) + gy * (cos * dx - sin * dy)]);
             }
         }
+    }
+
+    /// JᵀWJ, JᵀWr, Σ w r² and the pixels used at `motion`, with w = `weight(r)` per pixel
+    /// (1 for least squares).
+    fn normal_equations(&self, motion: &[f64; 3], weight: impl Fn(f64) -> f64) -> Normal {
+        let mut out = Normal { h: Matrix3::zeros(), b: Vector3::zeros(), cost: 0.0, n: 0 };
+        // Accumulate in f64, from f32 samples.
+        let mut hh = [0.0f64; 6];
+        let mut bb = [0.0f64; 3];
+        self.for_each_residual(motion, |r, j| {
+            let w = weight(r);
+            let wj = [w * j[0], w * j[1], w * j[2]];
+            hh[0] += wj[0] * j[0];
+            hh[1] += wj[0] * j[1];
+            hh[2] += wj[0] * j[2];
+            hh[3] += wj[1] * j[1];
+            hh[4] += wj[1] * j[2];
+            hh[5] += wj[2] * j[2];
+            for k in 0..3 {
+                bb[k] += wj[k] * r;
+            }
+            out.cost += w * r * r;
+            out.n += 1;
+        });
         out.h = Matrix3::new(hh[0], hh[1], hh[2], hh[1], hh[3], hh[4], hh[2], hh[4], hh[5]);
         out.b = Vector3::new(bb[0], bb[1], bb[2]);
         out
+    }
+
+    /// Iteratively reweighted least squares on this level from `motion`, with Tukey's
+    /// biweight w(r) = (1 − (r/k)²)² for |r| < k, else 0, k = 4.685 ŝ and
+    /// ŝ = 1.4826 · median |r| re-estimated at every iteration (95 % efficiency under
+    /// Gaussian residuals); each Gauss–Newton step limited as Levenberg–Marquardt's.
+    fn robust_motion(&self, motion: &[f64; 3]) -> [f64; 3] {
+        let mut motion = *motion;
+        let half_width = self.current.width as f64 / 2.0;
+        for _ in 0..ROBUST_ITERATIONS {
+            let mut abs = Vec::with_capacity(self.current.data.len());
+            self.for_each_residual(&motion, |r, _| abs.push(r.abs()));
+            if abs.len() < 4 {
+                break;
+            }
+            let mid = abs.len() / 2;
+            let k = 4.685 * 1.4826 * abs.select_nth_unstable_by(mid, f64::total_cmp).1.max(1e-12);
+            let at = self.normal_equations(&motion, |r| (1.0 - (r / k).powi(2)).max(0.0).powi(2));
+            let Some(mut step) = at.h.lu().solve(&-at.b) else { break };
+            let moved = ((step[0].powi(2) + step[1].powi(2)).sqrt() * self.scale).max(step[2].abs() * half_width);
+            if moved > MAX_STEP_PIXELS {
+                step *= MAX_STEP_PIXELS / moved;
+            }
+            motion = [motion[0] + step[0], motion[1] + step[1], motion[2] + step[2]];
+            if moved < 1e-3 {
+                break;
+            }
+        }
+        motion
     }
 }
 
@@ -155,13 +211,14 @@ pub fn align(previous: &GreyImage, current: &GreyImage, cfg: &AlignConfig) -> Al
     let mut motion = [0.0; 3];
     let mut iterations = 0;
     let pixels = |l: &Level| (l.current.width * l.current.height) as f64;
+    let levels: Vec<Level> =
+        pyramid.into_iter().enumerate().map(|(depth, (p, c))| Level::new(&p, c, 0.5f64.powi(depth as i32))).collect();
     let mut finest = None;
-    for (depth, (p, c)) in pyramid.into_iter().enumerate().rev() {
-        let level = Level::new(&p, c, 0.5f64.powi(depth as i32));
+    for level in levels.iter().rev() {
         let min_n = (cfg.min_overlap * pixels(&level)).max(4.0) as usize;
         let half_width = level.current.width as f64 / 2.0;
         let mut lambda = 1e-3;
-        let mut at = level.normal_equations(&motion);
+        let mut at = level.normal_equations(&motion, |_| 1.0);
         for _ in 0..cfg.max_iterations {
             iterations += 1;
             let damped = at.h + Matrix3::from_diagonal(&at.h.diagonal()) * lambda;
@@ -173,7 +230,7 @@ pub fn align(previous: &GreyImage, current: &GreyImage, cfg: &AlignConfig) -> Al
                 step *= MAX_STEP_PIXELS / moved;
             }
             let candidate = [motion[0] + step[0], motion[1] + step[1], motion[2] + step[2]];
-            let next = level.normal_equations(&candidate);
+            let next = level.normal_equations(&candidate, |_| 1.0);
             let better = next.n >= min_n && next.cost / next.n as f64 <= at.cost / at.n.max(1) as f64;
             if better {
                 motion = candidate;
@@ -192,9 +249,10 @@ pub fn align(previous: &GreyImage, current: &GreyImage, cfg: &AlignConfig) -> Al
                 }
             }
         }
-        finest = Some((level, at));
+        finest = Some(at);
     }
-    let (level, at) = finest.expect("at least one level");
+    let (level, at) = (&levels[0], finest.expect("at least one level"));
+    let robust_motion = levels.iter().rev().fold([0.0; 3], |m, l| l.robust_motion(&m));
     let dof = at.n.saturating_sub(3).max(1) as f64;
     let sigma2 = at.cost / dof;
     // A tiny ridge keeps (JᵀJ)⁻¹ finite on a blank frame, where it is huge anyway.
@@ -204,7 +262,8 @@ pub fn align(previous: &GreyImage, current: &GreyImage, cfg: &AlignConfig) -> Al
         motion,
         covariance,
         rms_residual: (at.cost / at.n.max(1) as f64).sqrt(),
-        overlap: at.n as f64 / pixels(&level),
+        overlap: at.n as f64 / pixels(level),
         iterations,
+        robust_motion,
     }
 }

@@ -89,3 +89,28 @@ fn a_blank_frame_gives_a_huge_bound() {
     let a = align(&flat, &noisy, &AlignConfig::default());
     assert!(a.covariance[(0, 0)] > 1.0, "{}", a.covariance);
 }
+
+#[test]
+fn the_robust_motion_ignores_an_occluder_that_pulls_least_squares() {
+    // An occluder: a quarter of the current frame shows the texture moved by another
+    // motion (a person walking across). Least squares splits the difference; Tukey's
+    // biweight gives the occluder's pixels no weight and finds the camera's motion.
+    let src = texture();
+    let origin = (120.0, 90.0);
+    let previous = view(&src, origin, 320, 240, &[0.0; 3]);
+    let truth = [4.0, -3.0, 0.02];
+    let mut current = view(&src, origin, 320, 240, &truth);
+    let walker = view(&src, origin, 320, 240, &[7.0, -1.0, 0.02]);
+    for y in 60..180 {
+        for x in 80..240 {
+            current.data[y * 320 + x] = walker.data[y * 320 + x];
+        }
+    }
+    let a = align(&previous, &current, &AlignConfig::default());
+    let off = |m: &[f64; 3]| ((m[0] - truth[0]).powi(2) + (m[1] - truth[1]).powi(2)).sqrt();
+    assert!(off(&a.motion) > 0.5, "the occluder should pull least squares: {:?}", a.motion);
+    assert!(off(&a.robust_motion) < 0.05 && (a.robust_motion[2] - truth[2]).abs() < 5e-4, "{:?}", a.robust_motion);
+    // Without the occluder both estimates agree with the truth.
+    let clean = align(&previous, &view(&src, origin, 320, 240, &truth), &AlignConfig::default());
+    assert!(off(&clean.robust_motion) < 0.05 && off(&clean.motion) < 0.05, "{clean:?}");
+}

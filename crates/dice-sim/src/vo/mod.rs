@@ -23,6 +23,9 @@
 //!                     `class`: occluded, blank (≥ 5 %) or clean, and the
 //!                     `previous` frame k−1 (the pair the alignment read)
 //! cramer-rao.csv      the alignment's own covariance σ̂²(JᵀJ)⁻¹ (covariance CSV)
+//! robust-shift.csv    frame, d0, d1, d2: δ = z − z_robust, the measured motion
+//!                     minus the alignment's robust re-estimate (Tukey's
+//!                     biweight), in the units of e
 //! tum/                the same sequence as TUM files: rgb.txt, rgb/ (hard links
 //!                     to frames/), groundtruth.txt, estimate.txt (the measured
 //!                     motions chained from the first true pose), and
@@ -106,6 +109,8 @@ pub struct Measurement {
     pub truth: [f64; 3],
     /// The alignment's Cramér–Rao covariance of z.
     pub cramer_rao: nalgebra::Matrix3<f64>,
+    /// z minus the alignment's robust re-estimate of it (m, m, rad).
+    pub robust_shift: [f64; 3],
     /// What frame k shows.
     pub content: FrameContent,
 }
@@ -189,6 +194,11 @@ pub fn measure(
                         z: [g * al.motion[0], g * al.motion[1], al.motion[2]],
                         truth: poses[k - 1].relative(&poses[k]),
                         cramer_rao: d * al.covariance * d,
+                        robust_shift: [
+                            g * (al.motion[0] - al.robust_motion[0]),
+                            g * (al.motion[1] - al.robust_motion[1]),
+                            al.motion[2] - al.robust_motion[2],
+                        ],
                         content: current.1,
                     }
                 })
@@ -241,6 +251,8 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
     cr.write_record(header).expect("in memory");
     let mut cr_tum = csv::Writer::from_writer(Vec::new());
     cr_tum.write_record(header).expect("in memory");
+    let mut shift = csv::Writer::from_writer(Vec::new());
+    shift.write_record(["frame", "d0", "d1", "d2"]).expect("in memory");
     for m in &measurements {
         let e = m.error();
         let name = format!("frames/{:06}.png", m.k);
@@ -262,12 +274,14 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
         .expect("in memory");
         let c = &m.cramer_rao;
         let upper = [c[(0, 0)], c[(0, 1)], c[(0, 2)], c[(1, 1)], c[(1, 2)], c[(2, 2)]].map(f);
-        cr.write_record(std::iter::once(name).chain(upper.iter().cloned())).expect("in memory");
+        cr.write_record(std::iter::once(name.clone()).chain(upper.iter().cloned())).expect("in memory");
         cr_tum.write_record(std::iter::once(format!("rgb/{:06}.png", m.k)).chain(upper)).expect("in memory");
+        shift.write_record(std::iter::once(name).chain(m.robust_shift.map(f))).expect("in memory");
     }
     let write = |path: &Path, bytes: &[u8]| dice_data::atomic::write_atomic(path, bytes).map_err(io(path));
     write(&out.join("cramer-rao.csv"), &cr.into_inner().expect("in memory"))?;
     write(&out.join("tum/cramer-rao.csv"), &cr_tum.into_inner().expect("in memory"))?;
+    write(&out.join("robust-shift.csv"), &shift.into_inner().expect("in memory"))?;
 
     // TUM files: poses with yaw about z, and the measured motions chained from the first true pose.
     let tum_pose = |t: f64, p: &Pose| planar_pose_line(t, p.x, p.y, p.theta);
