@@ -5,10 +5,15 @@
 # alone, LL per class of frames) and `dice trajectory` (Eq. 17's loop closure with
 # each method's covariances, and a class oracle), as JSON under
 # OUT/SCENARIO-SEED-FLOOR/.
-# Usage: scripts/score-loops.sh RUN OUT N SCENARIO:SEED:FLOOR...
+# --data-from SCORED copies each loop's simulated data from SCORED/LOOP (another run's
+# scoring of the same loops) where it holds N frames, instead of simulating it again: the
+# simulation is deterministic in the scenario, seed, floor and N.
+# Usage: scripts/score-loops.sh [--data-from SCORED] RUN OUT N SCENARIO:SEED:FLOOR...
 #   e.g. scripts/score-loops.sh runs/paper/run runs/fresh 500 dynamic:901:7 white-wall:902:8
 set -euo pipefail
 cd "$(dirname "$0")/.."
+from=
+if [[ "${1:-}" == "--data-from" ]]; then from=$2; shift 2; fi
 run=$1 out=$2 n=$3
 shift 3
 dice=target/release/dice
@@ -18,7 +23,12 @@ for loop in "$@"; do
     dir="$out/$scenario-$seed-$floor"
     rm -rf "$dir"
     mkdir -p "$dir"
-    "$dice" simulate vo --out "$dir/data" --scenario "$scenario" --n "$n" --seed "$seed" --floor-seed "$floor" > "$dir/sensor.txt"
+    simulated=$from/$scenario-$seed-$floor
+    if [[ -n "$from" && -f "$simulated/data/labels.csv" && $(wc -l < "$simulated/data/labels.csv") == $((n + 1)) ]]; then
+        cp -a "$simulated/data" "$simulated/sensor.txt" "$dir/"
+    else
+        "$dice" simulate vo --out "$dir/data" --scenario "$scenario" --n "$n" --seed "$seed" --floor-seed "$floor" > "$dir/sensor.txt"
+    fi
     "$dice" eval --model "$run" --data "$dir/data" --guard --group-by class --each-member \
         --baseline "constant,file:$dir/data/cramer-rao.csv,cramer-rao,dice+cramer-rao,cello" --json > "$dir/eval.json"
     # Not a method: each class's second moment E[eeᵀ] measured on this very loop, what a

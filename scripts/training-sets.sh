@@ -32,13 +32,16 @@ loop_length() {
 seed_run() {
     if [[ $2 == 0 ]]; then echo "$1/run"; else echo "$1/seed-$2/run"; fi
 }
-# score_loops_once RUN OUT LOOP... scores RUN on the loops (scripts/score-loops.sh, at
-# loop_frames frames) into OUT, unless OUT already holds a report for each.
+# score_loops_once [--data-from SCORED] RUN OUT LOOP... scores RUN on the loops
+# (scripts/score-loops.sh, at loop_frames frames, copying their data from SCORED where it
+# is there) into OUT, unless OUT already holds a report for each.
 score_loops_once() {
+    local from=()
+    if [[ $1 == --data-from ]]; then from=(--data-from "$2"); shift 2; fi
     local run=$1 out=$2
     shift 2
     [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) == "$#" ]] ||
-        bash scripts/score-loops.sh "$run" "$out" "$loop_frames" "$@"
+        bash scripts/score-loops.sh "${from[@]}" "$run" "$out" "$loop_frames" "$@"
 }
 # numpy_python prints a Python with numpy for the lever scripts' measurements (a venv under
 # target/, made where absent: a fresh machine's python3 has no numpy).

@@ -11,7 +11,9 @@
 # SEED (WORKDIR/seed-SEED/run, trained here where absent), into
 # WORKDIR/shift/seed-SEED/{loops,methods}; writes results/tuning-robust-shift.md (the
 # margins over the constant, scripts/tuning_table.py, then the rule) and
-# results/robust-shift-odds.md (the odds of a final draw, scripts/draw-odds.py).
+# results/robust-shift-odds.md (the odds of a final draw, scripts/draw-odds.py) and
+# results/robust-shift-explained.md (how much of the error δ explains, per class;
+# scripts/diagnose-robust-shift.py).
 #
 # The rule, written before any of these loops was scored: for each method and training
 # seed, count the places it misses the fresh-loop bar on these loops (each loop where its
@@ -42,7 +44,10 @@ for s in 0 "$@"; do
     run=$(seed_run "$work" "$s")
     [[ -f "$run/manifest.json" ]] || target/release/dice train --config configs/vo.json --data "$work/train" --out "$run" --seed "$s"
     scored=$work/shift/seed-$s/loops methods=$work/shift/seed-$s/methods
-    score_loops_once "$run" "$scored" "${loops[@]}"
+    # The other seeds' loops are seed 0's, copied rather than simulated again.
+    from=()
+    [[ $s == 0 ]] || from=(--data-from "$work/shift/seed-0/loops")
+    score_loops_once "${from[@]}" "$run" "$scored" "${loops[@]}"
     [[ $(find "$methods" -name trajectory.json 2>/dev/null | wc -l) == "${#loops[@]}" ]] ||
         "$python" scripts/score-robust-shift.py "$run" "$scored" "$methods"
     rows+=("dice+cramer-rao, training seed $s=$methods@dice+cramer-rao"
@@ -83,3 +88,4 @@ print(out.read_text())
 PY
 python3 scripts/draw-odds.py results/robust-shift-odds.md \
     "The odds of a final draw with the robust shift, on 36 fresh tuning loops" "${rows[@]}" > /dev/null
+"$python" scripts/diagnose-robust-shift.py results/robust-shift-explained.md "$work/shift/seed-0/loops" > /dev/null

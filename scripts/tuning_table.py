@@ -23,9 +23,13 @@ SCENARIOS = ["dynamic", "white-wall", "unseen-dynamic"]
 
 def loops(d, named=False):
     """Per scenario, each loop's (eval, trajectory) reports by method, from the loop folders in d
-    (a final draw's drawn.txt beside them is not a loop)."""
+    (a final draw's drawn.txt, or a folder with neither report, beside them is not a loop; a
+    folder with only one of them is an error)."""
     out = {s: [] for s in SCENARIOS}
-    for loop in sorted(p for p in Path(d).iterdir() if p.is_dir()):
+    reports = lambda p: [(p / r).exists() for r in ("eval.json", "trajectory.json")]
+    for loop in sorted(p for p in Path(d).iterdir() if p.is_dir() and any(reports(p))):
+        if not all(reports(loop)):
+            sys.exit(f"tuning_table: {loop} holds only one of eval.json and trajectory.json: score it again")
         ev = {m["method"]: m for m in json.load(open(loop / "eval.json"))["methods"]}
         tr = {m["method"]: m for m in json.load(open(loop / "trajectory.json"))["methods"]}
         out[loop.name.rsplit("-", 2)[0]].append((ev, tr, loop.name) if named else (ev, tr))

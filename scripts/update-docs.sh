@@ -22,6 +22,8 @@
 #   <!-- draw-odds-fresh --> from results/draw-odds-fresh.md (scripts/estimate-draw-odds.sh)
 #   <!-- headline-variants -->, <!-- headline-variants-margins -->, <!-- member-widths -->
 #                         from results/NAME.md (scripts/look-headline-variants.sh)
+#   <!-- tuning-robust-shift -->, <!-- robust-shift-odds -->, <!-- robust-shift-explained -->
+#                         from results/NAME.md (scripts/tune-robust-shift.sh)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
 #   <!-- ranking-diagnosis --> from results/ranking-diagnosis.md (scripts/diagnose-ranking.py)
 #   <!-- ranking-diagnosis-crowded --> from results/ranking-diagnosis-crowded.md (scripts/diagnose-ranking.py --crowded)
@@ -57,7 +59,8 @@ sources["tuning-variance-compression"] = (pathlib.Path("results/tuning-variance-
 sources["tuning-headline"] = (pathlib.Path("results/tuning-headline.md"), without_title)
 sources["draw-odds"] = (pathlib.Path("results/draw-odds.md"), without_title)
 sources["draw-odds-fresh"] = (pathlib.Path("results/draw-odds-fresh.md"), without_title)
-for tag in ["headline-variants", "headline-variants-margins", "member-widths"]:
+for tag in ["headline-variants", "headline-variants-margins", "member-widths",
+            "tuning-robust-shift", "robust-shift-odds", "robust-shift-explained"]:
     sources[tag] = (pathlib.Path(f"results/{tag}.md"), without_title)
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)
 sources["ranking-diagnosis"] = (pathlib.Path("results/ranking-diagnosis.md"), without_title)
