@@ -15,14 +15,7 @@ work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/run/manifest.json" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
-loops=()
-seed=700 floor=1100
-for scenario in dynamic white-wall unseen-dynamic; do
-    for _ in $(seq 12); do
-        seed=$((seed + 1)) floor=$((floor + 1))
-        loops+=("$scenario:$seed:$floor")
-    done
-done
+mapfile -t loops < <(fresh_loops 700 1100)
 dirs=()
 for s in 0 "$@"; do
     run=$(seed_run "$work" "$s")

@@ -43,6 +43,17 @@ score_loops_once() {
     [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) == "$#" ]] ||
         bash scripts/score-loops.sh "${from[@]}" "$run" "$out" "$loop_frames" "$@"
 }
+# fresh_loops SEED FLOOR prints 12 loops per scenario (SCENARIO:SEED:FLOOR, as
+# scripts/score-loops.sh takes them), seeds SEED+1.. and each on a floor FLOOR+1.. of its own.
+fresh_loops() {
+    local seed=$1 floor=$2 scenario
+    for scenario in dynamic white-wall unseen-dynamic; do
+        for _ in $(seq 12); do
+            seed=$((seed + 1)) floor=$((floor + 1))
+            echo "$scenario:$seed:$floor"
+        done
+    done
+}
 # numpy_python prints a Python with numpy for the lever scripts' measurements (a venv under
 # target/, made where absent: a fresh machine's python3 has no numpy).
 numpy_python() {

@@ -31,14 +31,7 @@ if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -f "$work/run/manifest.json" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 python=$(numpy_python)
-loops=()
-seed=850 floor=1250
-for scenario in dynamic white-wall unseen-dynamic; do
-    for _ in $(seq 12); do
-        seed=$((seed + 1)) floor=$((floor + 1))
-        loops+=("$scenario:$seed:$floor")
-    done
-done
+mapfile -t loops < <(fresh_loops 850 1250)
 rows=() dirs=()
 for s in 0 "$@"; do
     run=$(seed_run "$work" "$s")

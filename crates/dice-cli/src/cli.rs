@@ -346,6 +346,11 @@ pub struct Predict {
     /// confident as the bound, even on what the networks have not seen.
     #[arg(long, conflicts_with = "guard")]
     pub cramer_rao: bool,
+    /// Add δδᵀ to what is written, δ = z − z_robust each frame's robust shift (each data
+    /// set's robust-shift.csv): with --cramer-rao the method `dice+cramer-rao+shift` of
+    /// `eval` and `trajectory`, ½(R + c·B) + δδᵀ.
+    #[arg(long, conflicts_with = "guard")]
+    pub robust_shift: bool,
     /// Write network M of the ensemble alone (1-based; `eval --each-member` scores it
     /// as `dice#M`) instead of the ensemble's mean, to see which network says what.
     #[arg(long, value_name = "M", conflicts_with = "guard",

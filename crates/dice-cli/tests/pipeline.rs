@@ -657,6 +657,58 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     let out = dice(&["predict", "--model", s(&run), "--cramer-rao", "--guard", s(&data)]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.code() == Some(2) && err.contains("cannot be used with"), "{err}");
+    // The +shift methods add δδᵀ, δ the frame's row of robust-shift.csv:
+    // `predict --cramer-rao --robust-shift` against ½(R + c·B) + δδᵀ computed here from
+    // the mixture checked above, and eval's two methods against theirs as files.
+    let shifts = covariances_by_frame(&std::fs::read_to_string(data.join("robust-shift.csv")).unwrap());
+    let shifted =
+        covariances_by_frame(&ok(&["predict", "--model", s(&run), "--cramer-rao", "--robust-shift", s(&data)]));
+    let header = "frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2\n";
+    let (mut want_mixed, mut want_bound) = (String::from(header), String::from(header));
+    let row = |frame: &str, v: &[f64]| {
+        format!("{frame},{}\n", v.iter().map(|v| format!("{v:e}")).collect::<Vec<_>>().join(","))
+    };
+    for (frame, m) in &mixed {
+        let d = &shifts[frame];
+        let outer: Vec<f64> =
+            [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)].iter().map(|&(a, b)| d[a] * d[b]).collect();
+        let want: Vec<f64> = m.iter().zip(&outer).map(|(m, o)| m + o).collect();
+        for (got, w) in shifted[frame].iter().zip(&want) {
+            assert!((got - w).abs() <= 1e-12 * w.abs().max(1e-30), "{frame}: {got} vs {w}");
+        }
+        want_mixed += &row(frame, &want);
+        let b: Vec<f64> = bound[frame].iter().zip(&outer).map(|(b, o)| c * b + o).collect();
+        want_bound += &row(frame, &b);
+    }
+    let (mixed_file, bound_file) = (tmp.path().join("shifted.csv"), tmp.path().join("bound-shifted.csv"));
+    std::fs::write(&mixed_file, want_mixed).unwrap();
+    std::fs::write(&bound_file, want_bound).unwrap();
+    let methods = format!("dice+cramer-rao+shift,file:{},cramer-rao+shift,file:{}", s(&mixed_file), s(&bound_file));
+    let json = ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", &methods, "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(
+        (&report["methods"][1]["method"], &report["methods"][3]["method"]),
+        (&"dice+cramer-rao+shift".into(), &"cramer-rao+shift".into())
+    );
+    for (method, file) in [(1, 2), (3, 4)] {
+        let (a, b) = (&report["methods"][method]["ll"], &report["methods"][file]["ll"]);
+        assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() < 1e-9, "{a} vs {b}");
+    }
+    // The TUM copy of the sequence has its own robust-shift.csv, keyed by its rgb/ names;
+    // a folder of bare frames has none.
+    let json = ok(&[
+        "trajectory",
+        "--model",
+        s(&run),
+        "--data",
+        s(&data.join("tum")),
+        "--baseline",
+        "dice+cramer-rao+shift",
+        "--json",
+    ]);
+    assert!(json.contains("\"dice+cramer-rao+shift\""), "{json}");
+    let err = fails(&["predict", "--model", s(&run), "--robust-shift", s(&data.join("frames"))]);
+    assert!(err.contains("robust-shift.csv: no such file"), "{err}");
     // A run whose training data had no bound says so.
     let (bound, aside) = (data.join("cramer-rao.csv"), tmp.path().join("cramer-rao.csv"));
     std::fs::rename(&bound, &aside).unwrap();

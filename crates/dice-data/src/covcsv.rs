@@ -2,13 +2,16 @@
 //! (the upper triangle, row-major), one row per frame. Columns after the
 //! covariance (such as `dice predict --guard`'s `familiarity`) are written by
 //! [`CovarianceWriter::with_extra`] and ignored by the reader.
+//!
+//! Also the shift CSV, `frame,d0,…,d{p-1}`: one vector per frame, in the units of
+//! the errors, such as `dice simulate vo`'s robust-shift.csv ([`read_shifts`]).
 
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
 
 use dice_core::covariance::{cov_column_names, dim_from_n_params, from_upper_triangle, upper_triangle};
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 
 use dice_core::FileError;
 
@@ -55,6 +58,69 @@ impl<W: Write> CovarianceWriter<W> {
 /// Reads a covariance CSV into frame → covariance, checking every matrix is
 /// positive definite. p is taken from the header.
 pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f64>>), FileError> {
+    read_rows(
+        path,
+        |headers| {
+            let q = headers.iter().skip(1).take_while(|h| h.starts_with("cov_")).count();
+            let p = dim_from_n_params(q)
+                .filter(|&p| p <= 6)
+                .ok_or_else(|| format!("{q} covariance columns; expected p(p+1)/2 for some p from 1 to 6"))?;
+            for (k, name) in cov_column_names(p).iter().enumerate() {
+                if &headers[k + 1] != name {
+                    return Err(format!("column {} is `{}`, expected `{name}`", k + 2, &headers[k + 1]));
+                }
+            }
+            Ok(p)
+        },
+        |record, p| {
+            let upper = cov_column_names(p)
+                .iter()
+                .enumerate()
+                .map(|(k, name)| crate::dataset::parse_in_range(&record[k + 1], &format!("column `{name}`")))
+                .collect::<Result<Vec<_>, _>>()?;
+            let r = from_upper_triangle(&upper, p);
+            if r.clone().cholesky().is_none() {
+                return Err("the covariance is not positive definite".into());
+            }
+            Ok(r)
+        },
+    )
+}
+
+/// Reads a shift CSV, `frame,d0,…,d{p-1}`, into frame → vector. p is taken from the
+/// header.
+pub fn read_shifts(path: &Path) -> Result<(usize, HashMap<String, DVector<f64>>), FileError> {
+    read_rows(
+        path,
+        |headers| {
+            let p = headers.len() - 1;
+            for k in 0..p {
+                if headers[k + 1] != format!("d{k}") {
+                    return Err(format!("column {} is `{}`, expected `d{k}`", k + 2, &headers[k + 1]));
+                }
+            }
+            if p == 0 {
+                return Err("no shift columns: expected frame,d0,…,d{p-1}".into());
+            }
+            Ok(p)
+        },
+        |record, p| {
+            let d = (0..p)
+                .map(|k| crate::dataset::parse_in_range(&record[k + 1], &format!("column `d{k}`")))
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok(DVector::from_vec(d))
+        },
+    )
+}
+
+/// The rows of a per-frame CSV whose first column is `frame`, by frame: `dimension`
+/// checks the header and gives p, `parse` reads one row's value. Errors name the file,
+/// and the line where there is one; a frame may appear once.
+fn read_rows<T>(
+    path: &Path,
+    dimension: impl FnOnce(&csv::StringRecord) -> Result<usize, String>,
+    parse: impl Fn(&csv::StringRecord, usize) -> Result<T, String>,
+) -> Result<(usize, HashMap<String, T>), FileError> {
     let text = crate::dataset::CsvText::read(path)?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(&text.bytes[..]);
     let file_err = |m: String| FileError::File(path.to_path_buf(), m);
@@ -62,16 +128,7 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
     if headers.get(0) != Some("frame") {
         return Err(file_err("the first column must be `frame`".into()));
     }
-    let q = headers.iter().skip(1).take_while(|h| h.starts_with("cov_")).count();
-    let p = dim_from_n_params(q)
-        .filter(|&p| p <= 6)
-        .ok_or_else(|| file_err(format!("{q} covariance columns; expected p(p+1)/2 for some p from 1 to 6")))?;
-    let want = cov_column_names(p);
-    for (k, name) in want.iter().enumerate() {
-        if &headers[k + 1] != name {
-            return Err(file_err(format!("column {} is `{}`, expected `{name}`", k + 2, &headers[k + 1])));
-        }
-    }
+    let p = dimension(&headers).map_err(file_err)?;
     let mut out = HashMap::new();
     for record in reader.records() {
         let record = record.map_err(|e| FileError::Line {
@@ -81,15 +138,8 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
         })?;
         let line = text.line(record.position());
         let line_err = |message: String| FileError::Line { path: path.to_path_buf(), line, message };
-        let mut upper = Vec::with_capacity(q);
-        for (k, name) in want.iter().enumerate() {
-            upper.push(crate::dataset::parse_in_range(&record[k + 1], &format!("column `{name}`")).map_err(line_err)?);
-        }
-        let r = from_upper_triangle(&upper, p);
-        if r.clone().cholesky().is_none() {
-            return Err(line_err("the covariance is not positive definite".into()));
-        }
-        if out.insert(record[0].to_string(), r).is_some() {
+        let value = parse(&record, p).map_err(line_err)?;
+        if out.insert(record[0].to_string(), value).is_some() {
             return Err(line_err(format!("frame `{}` appears twice", &record[0])));
         }
     }
@@ -115,6 +165,25 @@ pub fn match_frames(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_shift_csv_reads_back_and_names_the_bad_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("robust-shift.csv");
+        std::fs::write(&path, "frame,d0,d1\na.png,1e-3,-2.5e-4\nb.png,0,3\n").unwrap();
+        let (p, map) = read_shifts(&path).unwrap();
+        assert_eq!(p, 2);
+        assert_eq!(map["a.png"].as_slice(), &[1e-3, -2.5e-4]);
+        assert_eq!(map["b.png"].as_slice(), &[0.0, 3.0]);
+        std::fs::write(&path, "frame,d0,d1\na.png,1e-3,-2.5e-4\nb.png,x,3\n").unwrap();
+        let err = read_shifts(&path).unwrap_err().to_string();
+        assert!(err.contains("robust-shift.csv") && err.contains("line 3") && err.contains("`d0`"), "{err}");
+        std::fs::write(&path, "frame,d1\na.png,1\n").unwrap();
+        let err = read_shifts(&path).unwrap_err().to_string();
+        assert!(err.contains("expected `d0`"), "{err}");
+        std::fs::write(&path, "frame,d0\na.png,1\na.png,2\n").unwrap();
+        assert!(read_shifts(&path).unwrap_err().to_string().contains("appears twice"));
+    }
 
     #[test]
     fn write_then_read_is_exact() {

@@ -14,6 +14,12 @@
 //!   with the weight of the whole ensemble: ½(R + c·B), the moment-matched mixture
 //!   of the two Gaussians (an ensemble's covariance is its members' mean). It is
 //!   ⪰ ½R and ⪰ ½c·B, so it is never more than twice as confident as either;
+//! - `cramer-rao+shift` and `dice+cramer-rao+shift`: `cramer-rao` and
+//!   `dice+cramer-rao` plus δδᵀ, δ = z − z_robust the odometry's robust shift (the
+//!   data set's `robust-shift.csv`): how far the pixels a robust re-estimate rejects
+//!   pulled the measurement. With e = δ + (e − δ) and the second part independent of
+//!   δ, E[eeᵀ | δ] = δδᵀ + Cov(e − δ): the shift's outer product at weight 1, nothing
+//!   fitted, on top of a covariance of the rest;
 //! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
 
 use std::path::PathBuf;
@@ -40,12 +46,17 @@ pub enum Method {
     CramerRao,
     /// dice's covariance and the scaled bound as two equal members of one mixture.
     DiceCramerRao,
+    /// The scaled bound plus the outer product of the robust shift, c·B + δδᵀ.
+    CramerRaoShift,
+    /// The mixture plus the outer product of the robust shift, ½(R + c·B) + δδᵀ.
+    DiceCramerRaoShift,
     /// Covariances read from a CSV file.
     File(PathBuf),
 }
 
 impl Method {
-    /// Parses `constant`, `cello`, `oracle`, `cramer-rao`, `dice+cramer-rao` or `file:PATH`.
+    /// Parses `constant`, `cello`, `oracle`, `cramer-rao`, `dice+cramer-rao`,
+    /// `cramer-rao+shift`, `dice+cramer-rao+shift` or `file:PATH`.
     pub fn parse(text: &str) -> Result<Self, String> {
         match text.trim() {
             "constant" => Ok(Method::Constant),
@@ -53,10 +64,13 @@ impl Method {
             "cello" => Ok(Method::Cello),
             "cramer-rao" => Ok(Method::CramerRao),
             "dice+cramer-rao" => Ok(Method::DiceCramerRao),
+            "cramer-rao+shift" => Ok(Method::CramerRaoShift),
+            "dice+cramer-rao+shift" => Ok(Method::DiceCramerRaoShift),
             t => match t.strip_prefix("file:") {
                 Some(p) if !p.is_empty() => Ok(Method::File(PathBuf::from(p))),
                 _ => Err(format!(
-                    "unknown baseline `{t}`: expected constant, cello, oracle, cramer-rao, dice+cramer-rao or file:PATH"
+                    "unknown baseline `{t}`: expected constant, cello, oracle, cramer-rao, dice+cramer-rao, \
+                     cramer-rao+shift, dice+cramer-rao+shift or file:PATH"
                 )),
             },
         }
@@ -70,6 +84,8 @@ impl Method {
             Method::Oracle => "oracle".into(),
             Method::CramerRao => "cramer-rao".into(),
             Method::DiceCramerRao => "dice+cramer-rao".into(),
+            Method::CramerRaoShift => "cramer-rao+shift".into(),
+            Method::DiceCramerRaoShift => "dice+cramer-rao+shift".into(),
             Method::File(p) => format!("file:{}", p.display()),
         }
     }

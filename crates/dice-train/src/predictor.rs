@@ -21,7 +21,7 @@ use std::path::Path;
 
 use burn::tensor::Device;
 use dice_core::covariance::alpha_to_cov;
-use dice_data::covcsv::{match_frames, read_covariances};
+use dice_data::covcsv::{match_frames, read_covariances, read_shifts};
 use dice_data::{DataError, Dataset};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
@@ -38,6 +38,9 @@ pub const CRAMER_RAO_FILE: &str = "cramer-rao.csv";
 
 /// The run's factor for them ([`CramerRaoScale`]).
 pub const CRAMER_RAO_SCALE: &str = "cramer-rao.json";
+
+/// The data set's robust shifts δ = z − z_robust, one row per frame (`frame,d0,…`).
+pub const ROBUST_SHIFT_FILE: &str = "robust-shift.csv";
 
 /// Frames decoded and predicted at a time: bounds memory on any data set size.
 pub const PREDICT_CHUNK: usize = 4096;
@@ -304,6 +307,10 @@ impl Predictor {
                 Method::File(path) => file_covariances(path, data)?,
                 Method::CramerRao => self.scaled_bounds(data)?,
                 Method::DiceCramerRao => mix_with_bounds(&all[0].1, &self.scaled_bounds(data)?),
+                Method::CramerRaoShift => add_shift_terms(self.scaled_bounds(data)?, &shift_terms(data)?),
+                Method::DiceCramerRaoShift => {
+                    add_shift_terms(mix_with_bounds(&all[0].1, &self.scaled_bounds(data)?), &shift_terms(data)?)
+                }
             };
             all.push((m.label(), covs));
         }
@@ -342,6 +349,42 @@ impl Predictor {
 /// all its networks (the `dice+cramer-rao` method).
 pub fn mix_with_bounds(dice: &[DMatrix<f64>], scaled_bounds: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
     dice.iter().zip(scaled_bounds).map(|(r, b)| (r + b) * 0.5).collect()
+}
+
+/// δ_i δ_iᵀ for each sample of `data`: δ_i its robust shift, the odometry's measurement
+/// minus its robust re-estimate (the data set's robust-shift.csv, which `dice simulate vo`
+/// writes).
+pub fn shift_terms(data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+    let path = data.root.join(ROBUST_SHIFT_FILE);
+    if !path.is_file() {
+        return Err(TrainError::Mismatch(format!(
+            "{}: no such file: the +shift methods read the data set's robust shifts (`dice simulate vo` writes \
+             them; another odometry writes frame,d0,…,d{{p-1}}: its measurement minus a robust re-estimate)",
+            path.display()
+        )));
+    }
+    let (p, map) = read_shifts(&path)?;
+    if p != data.p {
+        return Err(TrainError::Mismatch(format!(
+            "{} holds {p}-dimensional shifts but the data's errors are {}-dimensional",
+            path.display(),
+            data.p
+        )));
+    }
+    (0..data.len())
+        .map(|i| {
+            let f = frame_key(data, i);
+            let d = map.get(&f).ok_or_else(|| {
+                TrainError::Mismatch(format!("{}: no row for frame `{f}` of the dataset", path.display()))
+            })?;
+            Ok(d * d.transpose())
+        })
+        .collect()
+}
+
+/// R_i + δ_i δ_iᵀ for each covariance and shift term ([`shift_terms`]).
+pub fn add_shift_terms(covs: Vec<DMatrix<f64>>, terms: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
+    covs.into_iter().zip(terms).map(|(r, t)| r + t).collect()
 }
 
 /// The covariances of a covariance CSV for the samples of `data`, matched by frame path.

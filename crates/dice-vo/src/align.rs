@@ -215,7 +215,7 @@ pub fn align(previous: &GreyImage, current: &GreyImage, cfg: &AlignConfig) -> Al
         pyramid.into_iter().enumerate().map(|(depth, (p, c))| Level::new(&p, c, 0.5f64.powi(depth as i32))).collect();
     let mut finest = None;
     for level in levels.iter().rev() {
-        let min_n = (cfg.min_overlap * pixels(&level)).max(4.0) as usize;
+        let min_n = (cfg.min_overlap * pixels(level)).max(4.0) as usize;
         let half_width = level.current.width as f64 / 2.0;
         let mut lambda = 1e-3;
         let mut at = level.normal_equations(&motion, |_| 1.0);

@@ -9,7 +9,7 @@ use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::{Dataset, Sample};
 use dice_train::Predictor;
-use dice_train::predictor::{frame_key, mix_with_bounds};
+use dice_train::predictor::{add_shift_terms, frame_key, mix_with_bounds, shift_terms};
 use nalgebra::DMatrix;
 
 use crate::cli::{Compute, Predict};
@@ -57,7 +57,9 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
         let pb = progress::bar(total as u64, "predicting");
         for set in &sets {
             let bounds = if args.cramer_rao { Some(predictor.scaled_bounds(set)?) } else { None };
-            predict_into(&predictor, set, bounds.as_deref(), args.run.batch_size, &mut csv, &pb)?;
+            let shifts = if args.robust_shift { Some(shift_terms(set)?) } else { None };
+            let combine = Extra { scaled_bounds: bounds.as_deref(), shift_terms: shifts.as_deref() };
+            predict_into(&predictor, set, combine, args.run.batch_size, &mut csv, &pb)?;
         }
         pb.finish_and_clear();
         csv.finish()?;
@@ -83,12 +85,20 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     Ok(())
 }
 
-/// Writes the covariances of `set`'s frames: dice's, guarded ones with the guard, or with
-/// `scaled_bounds` (c·B_i of every frame) the mixture ½(R_i + c·B_i).
+/// What is combined with dice's covariances of a data set's frames, each per frame.
+struct Extra<'a> {
+    /// c·B_i, mixed in as ½(R_i + c·B_i).
+    scaled_bounds: Option<&'a [DMatrix<f64>]>,
+    /// δ_i δ_iᵀ, added.
+    shift_terms: Option<&'a [DMatrix<f64>]>,
+}
+
+/// Writes the covariances of `set`'s frames: dice's, guarded ones with the guard, with
+/// `scaled_bounds` the mixture ½(R_i + c·B_i), and with `shift_terms` plus δ_i δ_iᵀ.
 fn predict_into(
     predictor: &Predictor,
     set: &Dataset,
-    scaled_bounds: Option<&[DMatrix<f64>]>,
+    combine: Extra,
     batch: usize,
     csv: &mut CovarianceWriter<&mut dyn Write>,
     pb: &indicatif::ProgressBar,
@@ -96,8 +106,12 @@ fn predict_into(
     predictor.for_each_chunk(set, batch, |start, _, covs| -> Result<()> {
         // With the guard: its covariances, and each frame's φ as the extra column.
         let (mut covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
-        if let Some(bounds) = scaled_bounds {
-            covs = mix_with_bounds(&covs, &bounds[start..start + covs.len()]);
+        let chunk = start..start + covs.len();
+        if let Some(bounds) = combine.scaled_bounds {
+            covs = mix_with_bounds(&covs, &bounds[chunk.clone()]);
+        }
+        if let Some(terms) = combine.shift_terms {
+            covs = add_shift_terms(covs, &terms[chunk]);
         }
         for (k, r) in covs.iter().enumerate() {
             csv.write(&frame_key(set, start + k), r, phi.get(k..=k).unwrap_or(&[]))?;

@@ -29,7 +29,7 @@
 //! tum/                the same sequence as TUM files: rgb.txt, rgb/ (hard links
 //!                     to frames/), groundtruth.txt, estimate.txt (the measured
 //!                     motions chained from the first true pose), and
-//!                     cramer-rao.csv keyed by the rgb/ names
+//!                     cramer-rao.csv and robust-shift.csv keyed by the rgb/ names
 //! ```
 
 mod world;
@@ -253,6 +253,8 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
     cr_tum.write_record(header).expect("in memory");
     let mut shift = csv::Writer::from_writer(Vec::new());
     shift.write_record(["frame", "d0", "d1", "d2"]).expect("in memory");
+    let mut shift_tum = csv::Writer::from_writer(Vec::new());
+    shift_tum.write_record(["frame", "d0", "d1", "d2"]).expect("in memory");
     for m in &measurements {
         let e = m.error();
         let name = format!("frames/{:06}.png", m.k);
@@ -276,12 +278,15 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
         let upper = [c[(0, 0)], c[(0, 1)], c[(0, 2)], c[(1, 1)], c[(1, 2)], c[(2, 2)]].map(f);
         cr.write_record(std::iter::once(name.clone()).chain(upper.iter().cloned())).expect("in memory");
         cr_tum.write_record(std::iter::once(format!("rgb/{:06}.png", m.k)).chain(upper)).expect("in memory");
-        shift.write_record(std::iter::once(name).chain(m.robust_shift.map(f))).expect("in memory");
+        let d = m.robust_shift.map(f);
+        shift.write_record(std::iter::once(name).chain(d.iter().cloned())).expect("in memory");
+        shift_tum.write_record(std::iter::once(format!("rgb/{:06}.png", m.k)).chain(d)).expect("in memory");
     }
     let write = |path: &Path, bytes: &[u8]| dice_data::atomic::write_atomic(path, bytes).map_err(io(path));
     write(&out.join("cramer-rao.csv"), &cr.into_inner().expect("in memory"))?;
     write(&out.join("tum/cramer-rao.csv"), &cr_tum.into_inner().expect("in memory"))?;
     write(&out.join("robust-shift.csv"), &shift.into_inner().expect("in memory"))?;
+    write(&out.join("tum/robust-shift.csv"), &shift_tum.into_inner().expect("in memory"))?;
 
     // TUM files: poses with yaw about z, and the measured motions chained from the first true pose.
     let tum_pose = |t: f64, p: &Pose| planar_pose_line(t, p.x, p.y, p.theta);
