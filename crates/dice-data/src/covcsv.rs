@@ -146,12 +146,9 @@ fn read_rows<T>(
     Ok((p, out))
 }
 
-/// Looks up the covariance of each of `frames` in a covariance CSV read into `map`.
-pub fn match_frames(
-    path: &Path,
-    map: &HashMap<String, DMatrix<f64>>,
-    frames: &[String],
-) -> Result<Vec<DMatrix<f64>>, FileError> {
+/// Looks up the row of each of `frames` in a per-frame CSV (covariances or shifts) read
+/// into `map`.
+pub fn match_frames<T: Clone>(path: &Path, map: &HashMap<String, T>, frames: &[String]) -> Result<Vec<T>, FileError> {
     frames
         .iter()
         .map(|f| {

@@ -371,15 +371,8 @@ pub fn shift_terms(data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
             data.p
         )));
     }
-    (0..data.len())
-        .map(|i| {
-            let f = frame_key(data, i);
-            let d = map.get(&f).ok_or_else(|| {
-                TrainError::Mismatch(format!("{}: no row for frame `{f}` of the dataset", path.display()))
-            })?;
-            Ok(d * d.transpose())
-        })
-        .collect()
+    let frames: Vec<String> = (0..data.len()).map(|i| frame_key(data, i)).collect();
+    Ok(match_frames(&path, &map, &frames)?.iter().map(|d| d * d.transpose()).collect())
 }
 
 /// R_i + δ_i δ_iᵀ for each covariance and shift term ([`shift_terms`]).

@@ -163,13 +163,24 @@ impl Level {
         out
     }
 
+    /// `step` within the trust region (on each step, not on the motion): at most
+    /// MAX_STEP_PIXELS of this level's pixels, translation or rotation at the image's
+    /// half-width; with how far the unlimited step would have moved a pixel.
+    fn within_trust_region(&self, mut step: Vector3<f64>) -> (Vector3<f64>, f64) {
+        let half_width = self.current.width as f64 / 2.0;
+        let moved = ((step[0].powi(2) + step[1].powi(2)).sqrt() * self.scale).max(step[2].abs() * half_width);
+        if moved > MAX_STEP_PIXELS {
+            step *= MAX_STEP_PIXELS / moved;
+        }
+        (step, moved)
+    }
+
     /// Iteratively reweighted least squares on this level from `motion`, with Tukey's
     /// biweight w(r) = (1 − (r/k)²)² for |r| < k, else 0, k = 4.685 ŝ and
     /// ŝ = 1.4826 · median |r| re-estimated at every iteration (95 % efficiency under
     /// Gaussian residuals); each Gauss–Newton step limited as Levenberg–Marquardt's.
     fn robust_motion(&self, motion: &[f64; 3]) -> [f64; 3] {
         let mut motion = *motion;
-        let half_width = self.current.width as f64 / 2.0;
         for _ in 0..ROBUST_ITERATIONS {
             let mut abs = Vec::with_capacity(self.current.data.len());
             self.for_each_residual(&motion, |r, _| abs.push(r.abs()));
@@ -179,11 +190,8 @@ impl Level {
             let mid = abs.len() / 2;
             let k = 4.685 * 1.4826 * abs.select_nth_unstable_by(mid, f64::total_cmp).1.max(1e-12);
             let at = self.normal_equations(&motion, |r| (1.0 - (r / k).powi(2)).max(0.0).powi(2));
-            let Some(mut step) = at.h.lu().solve(&-at.b) else { break };
-            let moved = ((step[0].powi(2) + step[1].powi(2)).sqrt() * self.scale).max(step[2].abs() * half_width);
-            if moved > MAX_STEP_PIXELS {
-                step *= MAX_STEP_PIXELS / moved;
-            }
+            let Some(step) = at.h.lu().solve(&-at.b) else { break };
+            let (step, moved) = self.within_trust_region(step);
             motion = [motion[0] + step[0], motion[1] + step[1], motion[2] + step[2]];
             if moved < 1e-3 {
                 break;
@@ -216,19 +224,13 @@ pub fn align(previous: &GreyImage, current: &GreyImage, cfg: &AlignConfig) -> Al
     let mut finest = None;
     for level in levels.iter().rev() {
         let min_n = (cfg.min_overlap * pixels(level)).max(4.0) as usize;
-        let half_width = level.current.width as f64 / 2.0;
         let mut lambda = 1e-3;
         let mut at = level.normal_equations(&motion, |_| 1.0);
         for _ in 0..cfg.max_iterations {
             iterations += 1;
             let damped = at.h + Matrix3::from_diagonal(&at.h.diagonal()) * lambda;
-            let Some(mut step) = damped.lu().solve(&-at.b) else { break };
-            // A trust region on each step (not on the motion): at most MAX_STEP_PIXELS
-            // of this level's pixels, translation or rotation at the image's half-width.
-            let moved = ((step[0].powi(2) + step[1].powi(2)).sqrt() * level.scale).max(step[2].abs() * half_width);
-            if moved > MAX_STEP_PIXELS {
-                step *= MAX_STEP_PIXELS / moved;
-            }
+            let Some(step) = damped.lu().solve(&-at.b) else { break };
+            let (step, _) = level.within_trust_region(step);
             let candidate = [motion[0] + step[0], motion[1] + step[1], motion[2] + step[2]];
             let next = level.normal_equations(&candidate, |_| 1.0);
             let better = next.n >= min_n && next.cost / next.n as f64 <= at.cost / at.n.max(1) as f64;
