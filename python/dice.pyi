@@ -43,13 +43,14 @@ class Model:
         previous: Optional[Frames] = None,
         guard: Literal[False] = False,
         cramer_rao: Optional[npt.NDArray[np.float64]] = None,
+        robust_shift: Optional[npt.NDArray[np.float64]] = None,
         batch_size: int = 256,
     ) -> npt.NDArray[np.float64]: ...
     @overload
     def predict(
         self, images: Frames, *, previous: Optional[Frames] = None, guard: Literal[True], batch_size: int = 256
     ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
-    def predict(self, images, *, previous=None, guard=False, cramer_rao=None, batch_size=256):
+    def predict(self, images, *, previous=None, guard=False, cramer_rao=None, robust_shift=None, batch_size=256):
         """The covariance of each frame, an N×p×p float64 array in the data's units,
         equal to what `dice predict` writes for the same frames.
 
@@ -60,4 +61,8 @@ class Model:
         frame's familiarity φ (an N array). With cramer_rao, an N×p×p float64 array of the
         odometry's own bounds σ̂²(JᵀJ)⁻¹ for the same frames (what a data set's cramer-rao.csv
         holds), returns ½(R + c·σ̂²(JᵀJ)⁻¹), c the factor fitted at training: what
-        `dice predict --cramer-rao` writes (not with guard=True)."""
+        `dice predict --cramer-rao` writes (not with guard=True). With robust_shift, an N×p
+        float64 array of the odometry's robust shifts δ = z − z_robust (what a data set's
+        robust-shift.csv holds), adds δδᵀ: what `dice predict --robust-shift` writes, and with
+        cramer_rao too the headline method dice+cramer-rao+shift, ½(R + c·B) + δδᵀ (not with
+        guard=True)."""

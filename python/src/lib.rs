@@ -17,7 +17,7 @@ use dice_data::{Dataset, Sample};
 use dice_train::Predictor;
 use nalgebra::DMatrix;
 use numpy::ndarray::{Array1, Array3, ArrayView3};
-use numpy::{IntoPyArray, PyArray1, PyArray3, PyReadonlyArray3};
+use numpy::{IntoPyArray, PyArray1, PyArray3, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use pyo3::types::PyList;
@@ -106,6 +106,31 @@ fn bounds(array: &Bound<'_, PyAny>, n: usize, p: usize) -> PyResult<Vec<DMatrix<
                 )));
             }
             Ok(m)
+        })
+        .collect()
+}
+
+/// δ_i δ_iᵀ for the odometry's robust shifts δ = z − z_robust given to `predict`, an N×p
+/// array (what a data set's robust-shift.csv holds); an error unless there is one finite
+/// shift per frame.
+fn shift_terms(array: &Bound<'_, PyAny>, n: usize, p: usize) -> PyResult<Vec<DMatrix<f64>>> {
+    let array = array.extract::<PyReadonlyArray2<'_, f64>>().map_err(|_| {
+        DiceError::new_err(format!("robust_shift: expected a float64 numpy array {n}×{p}, one shift per frame"))
+    })?;
+    let array = array.as_array();
+    if array.dim() != (n, p) {
+        let (a, b) = array.dim();
+        return Err(DiceError::new_err(format!("robust_shift is {a}×{b}: expected {n}×{p}, one shift per frame")));
+    }
+    array
+        .outer_iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let d = DMatrix::from_iterator(p, 1, d.iter().copied());
+            if !d.iter().all(|v| v.is_finite()) {
+                return Err(DiceError::new_err(format!("robust_shift[{i}] is not finite: {}", d.transpose())));
+            }
+            Ok(&d * d.transpose())
         })
         .collect()
 }
@@ -254,8 +279,12 @@ impl Model {
     /// covariances and each frame's familiarity φ (an N array). With `cramer_rao`, an
     /// N×p×p `float64` array of the odometry's own bounds σ̂²(JᵀJ)⁻¹ for the same frames
     /// (what a data set's cramer-rao.csv holds), returns ½(R + c·σ̂²(JᵀJ)⁻¹), c the factor
-    /// fitted at training: what `dice predict --cramer-rao` writes.
-    #[pyo3(signature = (images, *, previous=None, guard=false, cramer_rao=None, batch_size=256))]
+    /// fitted at training: what `dice predict --cramer-rao` writes. With `robust_shift`, an
+    /// N×p `float64` array of the odometry's robust shifts δ = z − z_robust (what a data set's
+    /// robust-shift.csv holds), adds δδᵀ: what `dice predict --robust-shift` writes, and with
+    /// `cramer_rao` too the headline method `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ.
+    #[pyo3(signature = (images, *, previous=None, guard=false, cramer_rao=None, robust_shift=None, batch_size=256))]
+    #[allow(clippy::too_many_arguments)] // each is one of Python's keyword arguments
     fn predict<'py>(
         &self,
         py: Python<'py>,
@@ -263,13 +292,16 @@ impl Model {
         previous: Option<&Bound<'py, PyAny>>,
         guard: bool,
         cramer_rao: Option<&Bound<'py, PyAny>>,
+        robust_shift: Option<&Bound<'py, PyAny>>,
         batch_size: usize,
     ) -> PyResult<Py<PyAny>> {
         if batch_size == 0 {
             return Err(DiceError::new_err("batch_size must be at least 1"));
         }
-        if guard && cramer_rao.is_some() {
-            return Err(DiceError::new_err("guard= and cramer_rao= are two ways to be cautious: give one"));
+        if guard && (cramer_rao.is_some() || robust_shift.is_some()) {
+            return Err(DiceError::new_err(
+                "guard= and cramer_rao= or robust_shift= are two ways to be cautious: give one",
+            ));
         }
         let predictor = self.predictor(guard)?;
         let frames = predictor.input_frames();
@@ -298,6 +330,7 @@ impl Model {
             }
             None => None,
         };
+        let shifts = robust_shift.map(|d| shift_terms(d, n, p)).transpose()?;
         let (covariances, familiarity) = py
             .detach(|| -> Result<_, dice_train::TrainError> {
                 let mut covs = Vec::with_capacity(n);
@@ -321,6 +354,10 @@ impl Model {
             .map_err(dice_error)?;
         let covariances = match scaled_bounds {
             Some(b) => dice_train::predictor::mix_with_bounds(&covariances, &b),
+            None => covariances,
+        };
+        let covariances = match shifts {
+            Some(terms) => dice_train::predictor::add_shift_terms(covariances, &terms),
             None => covariances,
         };
         let values: Vec<f64> =

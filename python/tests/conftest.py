@@ -84,3 +84,9 @@ def read_bounds(path, frames):
             for j in range(i, 3):
                 bounds[n, i, j] = bounds[n, j, i] = float(rows[f][f"cov_{i}_{j}"])
     return bounds
+
+
+def read_shifts(path, frames):
+    """robust-shift.csv's δ = z − z_robust for `frames`, as an N×3 array."""
+    rows = {r["frame"]: r for r in csv.DictReader(open(path))}
+    return np.array([[float(rows[f][f"d{k}"]) for k in range(3)] for f in frames])

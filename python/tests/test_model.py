@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 import dice
-from conftest import FIXTURES, dice as dice_cli, read_bounds, read_predict_csv
+from conftest import FIXTURES, dice as dice_cli, read_bounds, read_predict_csv, read_shifts
 
 LIGHT = FIXTURES / "light-test"
 
@@ -142,6 +142,35 @@ def test_the_odometrys_bound_mixes_in_as_dice_predict_cramer_rao_does(light_run,
         model.predict(paths, cramer_rao=bad)
     with pytest.raises(dice.DiceError, match="give one"):
         model.predict(paths, guard=True, cramer_rao=bounds)
+    with pytest.raises(dice.DiceError, match="give one"):
+        model.predict(paths, guard=True, robust_shift=np.zeros((len(paths), 3)))
     # A run trained without bounds has no factor to scale them by.
     with pytest.raises(dice.DiceError, match="no cramer-rao.json"):
         dice.Model(light_run).predict(np.zeros((1, 48, 64), dtype=np.uint8), cramer_rao=np.eye(2)[None])
+
+
+def test_the_robust_shift_adds_as_dice_predict_robust_shift_does(vo_run):
+    data, run = vo_run
+    model = dice.Model(run)
+    names, cli, _ = read_predict_csv(dice_cli("predict", "--model", run, "--cramer-rao", "--robust-shift", data), 3)
+    bounds = read_bounds(data / "cramer-rao.csv", names)
+    shifts = read_shifts(data / "robust-shift.csv", names)
+    paths = [str(data / n) for n in names]
+    r = model.predict(paths)
+    outer = np.einsum("ni,nj->nij", shifts, shifts)
+    # The headline method dice+cramer-rao+shift, ½(R + c·B) + δδᵀ, from the files by numpy.
+    c = json.loads((run / "cramer-rao.json").read_text())["scale"]
+    headline = model.predict(paths, cramer_rao=bounds, robust_shift=shifts)
+    assert_close(headline, 0.5 * (r + c * bounds) + outer)
+    assert_close(headline, cli)
+    assert_close(model.predict(paths, robust_shift=shifts), r + outer)
+    # The shift is not a no-op here: on some frame δδᵀ is far above the tolerance of R.
+    assert (np.einsum("nii->ni", outer) / np.einsum("nii->ni", r)).max() > 1e-3
+    with pytest.raises(dice.DiceError, match=r"robust_shift is 200×2: expected 200×3"):
+        model.predict(paths, robust_shift=shifts[:, :2])
+    bad = shifts.copy()
+    bad[7, 1] = np.nan
+    with pytest.raises(dice.DiceError, match=r"robust_shift\[7\] is not finite"):
+        model.predict(paths, robust_shift=bad)
+    with pytest.raises(dice.DiceError, match="robust_shift: expected a float64 numpy array 200×3"):
+        model.predict(paths, robust_shift=shifts.astype(np.float32))

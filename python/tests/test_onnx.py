@@ -12,7 +12,7 @@ import onnxruntime
 from PIL import Image
 
 import dice
-from conftest import FIXTURES, dice as dice_cli, read_bounds, read_predict_csv
+from conftest import FIXTURES, dice as dice_cli, read_bounds, read_predict_csv, read_shifts
 from test_model import assert_close
 
 
@@ -87,3 +87,17 @@ def test_the_bound_graph_is_dice_cramer_rao_in_onnx_runtime(vo_run, tmp_path):
     assert_close(mixed.astype(np.float64), want, rtol=1e-5)
     # The bound is not a no-op here: the mixture differs from R alone by far more than the tolerance.
     assert np.abs(want - network).max() > 1e-3 * np.abs(want).max()
+    # `export --cramer-rao --robust-shift`: one more input, each frame's robust shift δ, and the
+    # headline ½(R + c·B) + δδᵀ, δ from the data set's robust-shift.csv.
+    path = tmp_path / "headline.onnx"
+    dice_cli("export", "--model", run, "--onnx", path, "--cramer-rao", "--robust-shift")
+    model = onnx.load(str(path))
+    onnx.checker.check_model(model, full_check=True)
+    assert {p.key: p.value for p in model.metadata_props}["robust_shift"] == "true"
+    shifts = read_shifts(data / "robust-shift.csv", names)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    inputs = {"image": images[:, None], "cramer_rao": bounds.astype(np.float32), "robust_shift": shifts.astype(np.float32)}
+    (headline,) = session.run(["covariance"], inputs)
+    outer = np.einsum("ni,nj->nij", shifts, shifts)
+    assert_close(headline.astype(np.float64), want + outer, rtol=1e-5)
+    assert (np.einsum("nii->ni", outer) / np.einsum("nii->ni", want)).max() > 1e-3

@@ -70,6 +70,11 @@ pub struct Export {
     /// the output ½(R + c·B), c the factor the run fitted at training.
     #[arg(long)]
     pub cramer_rao: bool,
+    /// Add δδᵀ (what `predict --robust-shift` adds): an input `robust_shift`, float32 N×p,
+    /// each frame's δ = z − z_robust from the odometry (a data set's robust-shift.csv). With
+    /// --cramer-rao, the headline `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ.
+    #[arg(long)]
+    pub robust_shift: bool,
 }
 
 #[derive(Args, Debug)]

@@ -16,9 +16,12 @@
 //!   S = diag(s) the error scale, R = M Mᵀ = S L diag(exp d) Lᵀ S;
 //! - an ensemble's R = (1/M) Σ R_m (the moment-matched mixture);
 //! - with the run's variance ceiling c, R' = D R D, D = diag(min(1, √(c_k / R_kk)));
-//! - exported with [`export_onnx_with_bound`], a second input `cramer_rao`, N × p × p,
-//!   the odometry's own bound B = σ̂²(JᵀJ)⁻¹ per frame, and R'' = ½(R' + c·B) with c the
+//! - with [`Additions::cramer_rao_factor`], an input `cramer_rao`, N × p × p, the
+//!   odometry's own bound B = σ̂²(JᵀJ)⁻¹ per frame, and R'' = ½(R' + c·B) with c the
 //!   run's fitted factor (dice's `dice+cramer-rao`, `dice predict --cramer-rao`);
+//! - with [`Additions::robust_shift`], an input `robust_shift`, N × p, the odometry's
+//!   shift δ = z − z_robust per frame, and δδᵀ added to the above (`dice predict
+//!   --robust-shift`; with the bound, the headline `dice+cramer-rao+shift`);
 //! - output `covariance`, N × p × p.
 //!
 //! What stays in dice: the familiarity guard, Monte-Carlo dropout (a model
@@ -44,6 +47,7 @@ const IR_VERSION: i64 = 8;
 /// Names of the graph's inputs and output.
 pub const INPUT: &str = "image";
 pub const BOUND: &str = "cramer_rao";
+pub const SHIFT: &str = "robust_shift";
 pub const OUTPUT: &str = "covariance";
 
 /// Why a model cannot be exported.
@@ -57,19 +61,21 @@ pub enum ExportError {
     MonteCarloDropout(usize),
 }
 
-/// The model as the bytes of an ONNX file (see the crate's documentation).
-pub fn export_onnx(model: &TrainedModel) -> Result<Vec<u8>, ExportError> {
-    export(model, None)
+/// What the graph adds to the networks' covariance R, each through an input of its own
+/// (none by default: the graph is R = g(image)).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Additions {
+    /// The factor c the run fitted on its training split: an input [`BOUND`], each frame's
+    /// Cramér–Rao bound B, and ½(R + c·B), dice's `dice+cramer-rao`.
+    pub cramer_rao_factor: Option<f64>,
+    /// An input [`SHIFT`], each frame's robust shift δ = z − z_robust, and δδᵀ added last:
+    /// with the bound, dice's headline `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ.
+    pub robust_shift: bool,
 }
 
-/// The model's `dice+cramer-rao` as the bytes of an ONNX file: a second input
-/// [`BOUND`], each frame's Cramér–Rao bound B, and the output ½(R + c·B) with c
-/// `cramer_rao_factor`, the factor the run fitted on its training split.
-pub fn export_onnx_with_bound(model: &TrainedModel, cramer_rao_factor: f64) -> Result<Vec<u8>, ExportError> {
-    export(model, Some(cramer_rao_factor))
-}
-
-fn export(model: &TrainedModel, cramer_rao_factor: Option<f64>) -> Result<Vec<u8>, ExportError> {
+/// The model, with `additions`, as the bytes of an ONNX file (see the crate's documentation).
+pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>, ExportError> {
+    let cramer_rao_factor = additions.cramer_rao_factor;
     let meta = &model.meta;
     if meta.mc_dropout_samples > 0 {
         return Err(ExportError::MonteCarloDropout(meta.mc_dropout_samples));
@@ -96,6 +102,15 @@ fn export(model: &TrainedModel, cramer_rao_factor: Option<f64>) -> Result<Vec<u8
         let sum = g.node("Add", &[&last, &scaled], vec![]);
         let half = g.scalar("one_half", 0.5);
         last = g.node("Mul", &[&sum, &half], vec![]);
+    }
+    if additions.robust_shift {
+        // + δδᵀ: δ as N × p × 1 times δ as N × 1 × p, broadcast to N × p × p.
+        let column_axis = g.int64s("shift_column_axis".into(), &[2]);
+        let row_axis = g.int64s("shift_row_axis".into(), &[1]);
+        let column = g.node("Unsqueeze", &[SHIFT, &column_axis], vec![]);
+        let row = g.node("Unsqueeze", &[SHIFT, &row_axis], vec![]);
+        let outer = g.node("Mul", &[&column, &row], vec![]);
+        last = g.node("Add", &[&last, &outer], vec![]);
     }
     g.nodes.push(NodeProto {
         input: vec![last],
@@ -138,6 +153,13 @@ fn export(model: &TrainedModel, cramer_rao_factor: Option<f64>) -> Result<Vec<u8
                 "each frame's Cramér–Rao bound σ̂²(JᵀJ)⁻¹ from the odometry, in the units of the training errors",
             )
         }))
+        .chain(additions.robust_shift.then(|| {
+            tensor(
+                SHIFT,
+                vec![dim(None), dim(Some(meta.p))],
+                "each frame's robust shift δ = z − z_robust from the odometry, in the units of the training errors",
+            )
+        }))
         .collect(),
         output: vec![tensor(
             OUTPUT,
@@ -156,6 +178,7 @@ fn export(model: &TrainedModel, cramer_rao_factor: Option<f64>) -> Result<Vec<u8
         ("variance_ceiling", meta.variance_ceiling.as_deref().map_or_else(|| "none".into(), join)),
         ("variance_ceiling_map", meta.variance_ceiling_map.name().into()),
         ("cramer_rao_factor", cramer_rao_factor.map_or_else(|| "none".into(), |c| c.to_string())),
+        ("robust_shift", additions.robust_shift.to_string()),
     ];
     let model = ModelProto {
         ir_version: IR_VERSION,

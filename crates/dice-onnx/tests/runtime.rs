@@ -1,7 +1,7 @@
 //! The exported graph run by an independent ONNX runtime (tract) against dice's
 //! own prediction, on 256 frames, for the paper's network, the reduced network
-//! (no convolutions), an ensemble of pair networks, a variance ceiling, and the
-//! mixture with the odometry's bound.
+//! (no convolutions), an ensemble of pair networks, a variance ceiling, the
+//! mixture with the odometry's bound, and that mixture plus the robust shift's δδᵀ.
 
 use burn::tensor::Device;
 use dice_model::{CeilingMap, DiceNet, ModelMeta, NetworkConfig, TrainedModel};
@@ -55,7 +55,7 @@ fn onnx_against_dice(model: &TrainedModel, seed: u64) -> f64 {
     let expected = model.predict_covariances(&images, 64).unwrap();
 
     let input = Tensor::from_shape(&[FRAMES, c, h, w], &images).unwrap();
-    let out = run_in_tract(&dice_onnx::export_onnx(model).unwrap(), tvec!(input.into_tvalue()));
+    let out = run_in_tract(&dice_onnx::export_onnx(model, Default::default()).unwrap(), tvec!(input.into_tvalue()));
     let out = out[0].to_plain_array_view::<f32>().unwrap();
     assert_eq!(out.shape(), &[FRAMES, p, p]);
     let mut worst = 0.0f64;
@@ -111,7 +111,10 @@ fn an_ensemble_of_pair_networks_exports_to_its_mixture() {
     assert!(gap < 1e-5, "relative gap {gap}");
     // Each member alone differs from the mixture: the graph does average them.
     let single = m.member(1).unwrap();
-    let bytes = (dice_onnx::export_onnx(&single).unwrap(), dice_onnx::export_onnx(&m).unwrap());
+    let bytes = (
+        dice_onnx::export_onnx(&single, Default::default()).unwrap(),
+        dice_onnx::export_onnx(&m, Default::default()).unwrap(),
+    );
     assert!(bytes.0.len() * 2 < bytes.1.len());
 }
 
@@ -142,12 +145,14 @@ fn a_variance_ceiling_exports_to_the_capped_mixture() {
 fn monte_carlo_dropout_is_refused() {
     let mut m = model(NetworkConfig { conv_channels: vec![], hidden: 4, ..Default::default() }, vec![1.0], 1);
     m.meta.mc_dropout_samples = 8;
-    let err = dice_onnx::export_onnx(&m).unwrap_err().to_string();
+    let err = dice_onnx::export_onnx(&m, Default::default()).unwrap_err().to_string();
     assert!(err.contains("Monte-Carlo dropout"), "{err}");
 }
 
-#[test]
-fn the_bound_mixture_exports_to_half_the_sum_with_the_scaled_bound() {
+/// The largest gap, relative to √(want_ii want_jj), of the graph exported with the scaled
+/// bound, and with the robust shift if `shift`, from ½(R + c·B) (+ δδᵀ) computed here by
+/// nalgebra on 256 frames; fails unless each addition changes every frame by over 1 %.
+fn mixture_against_formula(shift: bool) -> f64 {
     let config =
         NetworkConfig { conv_channels: vec![4], hidden: 8, input_height: 16, input_width: 16, ..Default::default() };
     let m = model(config, vec![0.02, 0.015, 0.004], 2);
@@ -155,7 +160,8 @@ fn the_bound_mixture_exports_to_half_the_sum_with_the_scaled_bound() {
     let images = frames(FRAMES, 1, h, w, 6);
     let free = m.predict_covariances(&images, 64).unwrap();
     // A bound per frame, B = A Aᵀ + 10⁻⁶ I with A a speckle in the size of R, and a factor c
-    // that makes c·B as large as R: the mixture then differs from R in every entry.
+    // that makes c·B as large as R: the mixture then differs from R in every entry. A shift
+    // δ per frame, 0.5 to 1.5 times R's standard deviations.
     let speckle = frames(FRAMES, 1, p, p, 7);
     let c = 40.0;
     let bounds: Vec<nalgebra::DMatrix<f64>> = (0..FRAMES)
@@ -164,23 +170,46 @@ fn the_bound_mixture_exports_to_half_the_sum_with_the_scaled_bound() {
             (&a * a.transpose() + nalgebra::DMatrix::identity(p, p) * 1e-6) / c
         })
         .collect();
+    let shifts: Vec<nalgebra::DVector<f64>> = (0..FRAMES)
+        .map(|n| nalgebra::DVector::from_fn(p, |i, _| (speckle[n * p * p + i] as f64 + 0.5) * free[n][(i, i)].sqrt()))
+        .collect();
     let image = Tensor::from_shape(&[FRAMES, 1, h, w], &images).unwrap();
     let flat: Vec<f32> =
         bounds.iter().flat_map(|b| b.transpose().iter().map(|&v| v as f32).collect::<Vec<_>>()).collect();
-    let bound = Tensor::from_shape(&[FRAMES, p, p], &flat).unwrap();
-    let bytes = dice_onnx::export_onnx_with_bound(&m, c).unwrap();
-    let out = run_in_tract(&bytes, tvec!(image.into_tvalue(), bound.into_tvalue()));
+    let mut inputs = tvec!(image.into_tvalue(), Tensor::from_shape(&[FRAMES, p, p], &flat).unwrap().into_tvalue());
+    if shift {
+        let flat: Vec<f32> = shifts.iter().flat_map(|d| d.iter().map(|&v| v as f32)).collect();
+        inputs.push(Tensor::from_shape(&[FRAMES, p], &flat).unwrap().into_tvalue());
+    }
+    let additions = dice_onnx::Additions { cramer_rao_factor: Some(c), robust_shift: shift };
+    let out = run_in_tract(&dice_onnx::export_onnx(&m, additions).unwrap(), inputs);
     let out = out[0].to_plain_array_view::<f32>().unwrap();
     let mut worst = 0.0f64;
     for (n, (r, b)) in free.iter().zip(&bounds).enumerate() {
-        let want = (r + b * c) * 0.5;
+        let mixed = (r + b * c) * 0.5;
+        assert!((&mixed - r).abs().max() > 1e-2 * r.abs().max(), "the bound changes nothing on frame {n}");
+        let want = if shift { &mixed + &shifts[n] * shifts[n].transpose() } else { mixed.clone() };
+        if shift {
+            assert!((&want - &mixed).abs().max() > 1e-2 * mixed.abs().max(), "the shift changes nothing on frame {n}");
+        }
         for i in 0..p {
             for j in 0..p {
                 let gap = (out[[n, i, j]] as f64 - want[(i, j)]).abs() / (want[(i, i)] * want[(j, j)]).sqrt();
                 worst = worst.max(gap);
             }
         }
-        assert!((&want - r).abs().max() > 1e-2 * r.abs().max(), "the bound changes nothing on frame {n}");
     }
+    worst
+}
+
+#[test]
+fn the_bound_mixture_exports_to_half_the_sum_with_the_scaled_bound() {
+    let worst = mixture_against_formula(false);
+    assert!(worst < 1e-5, "relative gap {worst}");
+}
+
+#[test]
+fn the_headline_exports_to_the_bound_mixture_plus_the_shifts_outer_product() {
+    let worst = mixture_against_formula(true);
     assert!(worst < 1e-5, "relative gap {worst}");
 }

@@ -7,18 +7,24 @@ use crate::cli::{Compute, Export};
 pub fn export(args: Export, compute: &Compute) -> Result<()> {
     let device = crate::backend::device(compute.backend, compute.threads)?;
     let predictor = dice_train::Predictor::open(&args.model, &device)?;
-    let bytes = if args.cramer_rao {
-        dice_onnx::export_onnx_with_bound(predictor.model(), predictor.cramer_rao_factor()?)
-    } else {
-        dice_onnx::export_onnx(predictor.model())
-    }
-    .with_context(|| format!("exporting {}", args.model.display()))?;
+    let additions = dice_onnx::Additions {
+        cramer_rao_factor: if args.cramer_rao { Some(predictor.cramer_rao_factor()?) } else { None },
+        robust_shift: args.robust_shift,
+    };
+    let bytes = dice_onnx::export_onnx(predictor.model(), additions)
+        .with_context(|| format!("exporting {}", args.model.display()))?;
     dice_data::atomic::write_atomic(&args.onnx, &bytes).with_context(|| format!("writing {}", args.onnx.display()))?;
     let (h, w) = predictor.input_shape();
     let p = predictor.p();
-    let bound = if args.cramer_rao { format!(" and `{}` N×{p}×{p}", dice_onnx::BOUND) } else { String::new() };
+    let mut extra = String::new();
+    if args.cramer_rao {
+        extra += &format!(", `{}` N×{p}×{p}", dice_onnx::BOUND);
+    }
+    if args.robust_shift {
+        extra += &format!(", `{}` N×{p}", dice_onnx::SHIFT);
+    }
     eprintln!(
-        "wrote {} ({} bytes, ONNX opset {}): input `{}` N×{}×{h}×{w}{bound}, output `{}` N×{p}×{p}",
+        "wrote {} ({} bytes, ONNX opset {}): inputs `{}` N×{}×{h}×{w}{extra}, output `{}` N×{p}×{p}",
         args.onnx.display(),
         bytes.len(),
         dice_onnx::OPSET,
