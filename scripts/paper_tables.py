@@ -13,6 +13,9 @@ import shutil
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tuning_table import HEADLINE, HEADLINE_HISTORY, bar_misses  # noqa: E402
+
 work, suffix, n_train, n_test, t_sim, t_train = sys.argv[1:7]
 work = Path(work)
 scenarios = [("dynamic", "Dynamic"), ("white-wall", "White-wall"), ("unseen-dynamic", "Unseen-Dynamic")]
@@ -81,7 +84,8 @@ def per_scenario(results, methods, key, fmt, better, where="ev"):
 test, tuning = loops("test"), loops("tuning")
 any_loop = next(iter(test["dynamic"]))
 members = sorted(m for m in any_loop[1] if m.startswith("dice, network"))
-order = ["constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "CELLO", "dice", "dice+guard", "dice+cramer-rao"]
+order = ["constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "cramer-rao+shift", "CELLO", "dice", "dice+guard",
+         "dice+cramer-rao", "dice+cramer-rao+shift"]
 n_test_loops = {s: len(test[s]) for s, _ in scenarios}
 higher = lambda a, b: a > b
 lower = lambda a, b: a < b
@@ -116,8 +120,11 @@ lines = [
     f"networks that configs/vo.json trains, {ceiling}; the last rows score each network alone. Cramér–Rao (raw",
     "bound) is the alignment's own σ̂²(JᵀJ)⁻¹; Cramér–Rao (scaled) is the bound times the one factor",
     f"c = {factor['scale']:.3f} fitted on the {factor['n']} training samples (the paper's empirical factor);",
-    "dice+cramer-rao is ½(R + c·σ̂²(JᵀJ)⁻¹), the scaled bound as one more member of the ensemble, the",
-    "headline method (chosen on fresh tuning loops by scripts/tune-headline.sh):",
+    "dice+cramer-rao is ½(R + c·σ̂²(JᵀJ)⁻¹), the scaled bound as one more member of the ensemble",
+    "(chosen over dice alone on fresh tuning loops by scripts/tune-headline.sh); the +shift methods add",
+    "δδᵀ, δ = z − z_robust the odometry's own shift from its robust re-estimate (robust-shift.csv), and",
+    f"{HEADLINE} is the headline method (chosen over dice+cramer-rao on fresh tuning loops by",
+    "scripts/tune-robust-shift.sh):",
     "",
     *per_scenario(test, order + members, "ll", "{:.2f}", higher),
     "",
@@ -140,8 +147,8 @@ lines += markdown(["method"] + [t for _, t in scenarios], spearman_rows)
 Path(f"results/table1{suffix}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
 
-traj_order = ["odometry", "constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "CELLO", "dice", "dice+cramer-rao",
-              "class oracle"]
+traj_order = ["odometry", "constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "cramer-rao+shift", "CELLO", "dice",
+              "dice+cramer-rao", "dice+cramer-rao+shift", "class oracle"]
 figs = Path("results") if not suffix else work
 for s, _ in scenarios:
     first = test[s][0][3] / "fig7.png"
@@ -216,9 +223,10 @@ print("\n".join(lines))
 lines = [
     "# Every loop of scripts/reproduce-paper.sh",
     "",
-    "Mean LL (nats) of the constant, CELLO and dice, dice's worst-decile LL against the constant's,",
-    "and the APE ratio dice/constant, then the same two for dice with the scaled bound as one more",
-    "member (`dice+cramer-rao`). Tuning loops are where choices are made; test loops are reported.",
+    "Mean LL (nats) of the constant and CELLO, then for dice, `dice+cramer-rao` (the scaled bound as one",
+    f"more member) and `{HEADLINE}` (that plus the robust shift's δδᵀ, the headline method) the mean",
+    "LL and the APE ratio to the constant, and the headline's worst-decile LL against the constant's.",
+    "Tuning loops are where choices are made; test loops are reported.",
 ]
 groups = [("Tuning loops", "tuning", tuning), ("Test loops", "test", test)]
 # scripts/score-loops.sh RUN WORK/final… after every choice was frozen; drawn.txt says when.
@@ -228,20 +236,20 @@ for final in sorted(work.glob("final*")):
 
 
 def bar(results, m):
-    """The fresh-loop bar for method m on a group of loops, per scenario (its LL at least the
-    constant's on every loop; its APE ratio to the constant below 1 on average and at most
-    1.25 on every loop), and whether it holds in all of them."""
+    """The fresh-loop bar for method m on a group of loops, per scenario (no loop failing it,
+    tuning_table.bar_misses; its APE ratio to the constant below 1 on average), and whether it
+    holds in all of them."""
     cells, held = [], True
     for s, _ in scenarios:
         below = sum(ev[m]["ll"] < ev["constant"]["ll"] for _, ev, _, _ in results[s])
         ratios = [tr[m]["ape_mean"] / tr["constant"]["ape_mean"] for _, _, tr, _ in results[s]]
         mean = sum(ratios) / len(ratios)
-        held &= below == 0 and mean < 1 and max(ratios) <= 1.25
+        held &= mean < 1 and not any(bar_misses(ev, tr, m) for _, ev, tr, _ in results[s])
         cells.append(f"LL below the constant's on {below} of {len(ratios)}; APE ratio {mean:.2f} (max {max(ratios):.2f})")
     return cells + ["held" if held else "missed"]
 
 
-bar_rows = [[short, m, *bar(results, m)] for _, short, results in groups[1:] for m in ["dice", "dice+cramer-rao"]]
+bar_rows = [[short, m, *bar(results, m)] for _, short, results in groups[1:] for m in HEADLINE_HISTORY]
 lines += ["", "The fresh-loop bar on the test loops and on each final draw (WORK/final*): on every loop the",
           "method's mean LL at least the constant's; per scenario its mean APE ratio to the constant below 1,",
           "and at most 1.25 on every loop.", "", *markdown(["loops", "method", *(t for _, t in scenarios), "bar"], bar_rows)]
@@ -249,13 +257,13 @@ for kind, _, results in groups:
     rows = []
     for s, t in scenarios:
         for name, ev, tr, _ in results[s]:
-            rows.append([t, name, f"{ev['constant']['ll']:.2f}", f"{ev['CELLO']['ll']:.2f}", f"{ev['dice']['ll']:.2f}",
-                         f"{ev['dice']['ll_worst_decile']:.2f} / {ev['constant']['ll_worst_decile']:.2f}",
-                         f"{tr['dice']['ape_mean'] / tr['constant']['ape_mean']:.2f}",
-                         f"{ev['dice+cramer-rao']['ll']:.2f}",
-                         f"{tr['dice+cramer-rao']['ape_mean'] / tr['constant']['ape_mean']:.2f}"])
+            rows.append([t, name, f"{ev['constant']['ll']:.2f}", f"{ev['CELLO']['ll']:.2f}",
+                         *(cell for m in HEADLINE_HISTORY for cell in (
+                             f"{ev[m]['ll']:.2f}", f"{tr[m]['ape_mean'] / tr['constant']['ape_mean']:.2f}")),
+                         f"{ev[HEADLINE]['ll_worst_decile']:.2f} / {ev['constant']['ll_worst_decile']:.2f}"])
     lines += ["", f"{kind}:", "", *markdown(
-        ["scenario", "loop", "LL constant", "LL CELLO", "LL dice", "worst decile dice / constant", "APE dice / constant",
-         "LL dice+cramer-rao", "APE dice+cramer-rao / constant"], rows)]
+        ["scenario", "loop", "LL constant", "LL CELLO",
+         *(h for m in HEADLINE_HISTORY for h in (f"LL {m}", f"APE {m} / constant")),
+         f"worst decile {HEADLINE} / constant"], rows)]
 Path(f"results/loops{suffix}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

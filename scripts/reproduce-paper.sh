@@ -37,19 +37,19 @@ if (( quick )); then n_train=300; n_test=200; epochs=20; suffix=-quick
 else n_train=1500; n_test=$loop_frames; epochs=100; suffix=; fi
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
-# Final draws (scripts/draw-final-loops.sh) outlive a rerun: their loops and drawn.txt
-# are kept, and scored again with the new run below, so that a rerun throws no draw away.
+# Final draws (scripts/draw-final-loops.sh) outlive a rerun: their folders (a loop folder
+# each, and drawn.txt) stay on disk, even if the rerun is stopped, and are scored again with
+# the new run below, so that a rerun throws no draw away. Everything else goes.
 finals=()
 for f in "$work"/final*/; do
-    [[ -d "$f" ]] || continue
-    drawn=$(cat "$f/drawn.txt" 2>/dev/null || echo "drawn once")
-    finals+=("$(basename "$f")|$drawn|$(loop_specs "$f" | tr '\n' ' ')")
+    if [[ -d "$f" ]]; then finals+=("${f%/}"); fi
 done
 if (( ${#finals[@]} && (sets_only || crowded) )); then
-    echo "$work holds final draws ($work/final*), which --sets-only and --crowded would delete without scoring them again: move them away or name another WORKDIR" >&2
+    echo "$work holds final draws ($work/final*), which --sets-only and --crowded would not score again: move them away or name another WORKDIR" >&2
     exit 1
 fi
-rm -rf "$work"
+mkdir -p "$work"
+find "$work" -mindepth 1 -maxdepth 1 ! -name 'final*' -exec rm -rf {} +
 mkdir -p "$work/train" results
 : > "$work/sensor.txt"
 start=$(date +%s)
@@ -97,10 +97,7 @@ fi
 # shellcheck disable=SC2086
 bash scripts/score-loops.sh "$work/run" "$work/test" "$n_test" $test_loops
 for final in "${finals[@]}"; do
-    IFS='|' read -r name drawn specs <<< "$final"
-    mkdir -p "$work/$name"
-    echo "$drawn" > "$work/$name/drawn.txt"
-    # shellcheck disable=SC2086
-    bash scripts/score-loops.sh "$work/run" "$work/$name" "$n_test" $specs
+    # shellcheck disable=SC2046 # the loop list is words
+    bash scripts/score-loops.sh "$work/run" "$final" "$n_test" $(loop_specs "$final")
 done
 python3 scripts/paper_tables.py "$work" "$suffix" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))"

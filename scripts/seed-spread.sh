@@ -3,14 +3,15 @@
 # again with each SEED on the training set scripts/reproduce-paper.sh made (nothing
 # else changes: data, config, epochs), scores each run on the same test loops
 # and on each final draw of WORKDIR (scripts/draw-final-loops.sh's) with
-# scripts/score-loops.sh, and writes results/seed-spread.md: per training seed, method
-# (dice, dice+cramer-rao) and scenario, on the test loops and on each final draw, the
+# scripts/score-loops.sh, copying the loops' data from seed 0's scoring of them, and writes
+# results/seed-spread.md: per training seed, method (dice, dice+cramer-rao and the
+# headline dice+cramer-rao+shift) and scenario, on the test loops and on each final draw, the
 # loops that fail the fresh-loop bar (the method's mean LL below the constant's, or its
 # loop-closed APE above 1.25 times the constant's), the mean APE ratio and the smallest
 # LL margin.
 # Seed 0 is reproduce-paper's own run. No choice is made on these loops; the seeds are
 # fixed by whoever runs it, not chosen on a result. With no SEED it scores the seeds
-# already trained on final draws they lack, and rewrites the report.
+# already trained on the loops they lack, and rewrites the report.
 # Usage: scripts/seed-spread.sh [WORKDIR] SEED...   (WORKDIR: reproduce-paper's, default runs/paper)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,30 +21,27 @@ if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ -f "$work/train/labels.csv" && -d "$work/test" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
-n_test=$(loop_length "$work/test")
-specs=$(loop_specs "$work/test")
 for seed in "$@"; do
     rm -rf "$work/seed-$seed"
     "$dice" train --config configs/vo.json --data "$work/train" --out "$work/seed-$seed/run" --seed "$seed"
-    # shellcheck disable=SC2086
-    bash scripts/score-loops.sh "$work/seed-$seed/run" "$work/seed-$seed/test" "$n_test" $specs
 done
-# Every final draw under WORKDIR (scripts/draw-final-loops.sh's), for each other training
-# seed's run not yet scored on it.
-for final in "$work"/final-*; do
-    [[ -d "$final" ]] || continue
-    for run in "$work"/seed-[0-9]*/run; do
-        out=${run%/run}/${final##*/}
-        [[ -f "$run/manifest.json" && ! -d "$out" ]] || continue
+# The test loops and every final draw under WORKDIR (scripts/draw-final-loops.sh's), for each
+# other training seed's run not yet scored on all of a group's loops.
+for run in "$work"/seed-[0-9]*/run; do
+    [[ -f "$run/manifest.json" ]] || continue
+    for group in "$work/test" "$work"/final*; do
+        [[ -d "$group" ]] || continue
+        out=${run%/run}/${group##*/}
+        [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) != $(loop_specs "$group" | wc -l) ]] || continue
         # shellcheck disable=SC2046 # the loop list is words
-        bash scripts/score-loops.sh "$run" "$out" "$(loop_length "$final")" $(loop_specs "$final")
+        bash scripts/score-loops.sh --data-from "$group" "$run" "$out" "$(loop_length "$group")" $(loop_specs "$group")
     done
 done
 python3 - "$work" <<'PY'
 import sys
 from pathlib import Path
 sys.path.insert(0, "scripts")
-from tuning_table import SCENARIOS as scenarios, bar_misses, loops
+from tuning_table import SCENARIOS as scenarios, HEADLINE_HISTORY, bar_misses, loops
 work = Path(sys.argv[1])
 seeds = [("0", work)] + sorted(((d.name[5:], d) for d in work.glob("seed-[0-9]*") if (d / "test").is_dir()),
                                key=lambda r: int(r[0]))
@@ -56,8 +54,8 @@ lines = ["# The test loops under other training seeds", "",
          "LL over the constant's.", "",
          "| training seed | loops | method | " + " | ".join(scenarios) + " |", "|---" * (len(scenarios) + 3) + "|"]
 for seed, d in seeds:
-    for group in [d / "test", *sorted(d.glob("final-*"))]:
-        for method in ["dice", "dice+cramer-rao"]:
+    for group in [d / "test", *sorted(d.glob("final*"))]:
+        for method in HEADLINE_HISTORY:
             cells = []
             for v in loops(group).values():
                 failed = sum(bool(bar_misses(e, t, method)) for e, t in v)

@@ -2,14 +2,16 @@
 # The lever for the loop closure on unseen floors: the odometry's robust second estimate.
 # `dice simulate vo` writes, per frame, δ = z − z_robust (robust-shift.csv), how far the
 # pixels that Tukey's biweight rejects (an occluder's) pulled the least-squares motion;
-# scripts/score-robust-shift.py adds δδᵀ to the headline, ½(R + c·B) + δδᵀ
-# (`dice+cramer-rao+shift`), and to the scaled bound, c·B + δδᵀ (no network; reported, not
-# a candidate). Measured on 36 fresh tuning loops that no earlier choice or look has
-# seen (seeds 851-886, 12 per scenario, each on a floor 1251-1286 of its own: no training
-# set, tuning, headline or odds loop and no final draw, floors 100-999, shows them),
-# scored with configs/vo.json trained with seed 0 (reproduce-paper's run) and with each
+# the method `dice+cramer-rao+shift` of `dice eval` and `dice trajectory` adds δδᵀ to the
+# headline, ½(R + c·B) + δδᵀ, and `cramer-rao+shift` to the scaled bound, c·B + δδᵀ (no
+# network; reported, not a candidate); scripts/score-loops.sh scores both on every loop.
+# With e = δ + (e − δ) and the second part independent of δ, E[eeᵀ | δ] = δδᵀ + Cov(e − δ):
+# δδᵀ is added at weight 1, nothing is fitted. Measured on 36 fresh tuning loops that no
+# earlier choice or look has seen (seeds 851-886, 12 per scenario, each on a floor
+# 1251-1286 of its own: no training set, tuning, headline or odds loop and no final draw,
+# floors 100-999, shows them), scored with configs/vo.json trained with seed 0 (reproduce-paper's run) and with each
 # SEED (WORKDIR/seed-SEED/run, trained here where absent), into
-# WORKDIR/shift/seed-SEED/{loops,methods}; writes results/tuning-robust-shift.md (the
+# WORKDIR/shift/seed-SEED/loops; writes results/tuning-robust-shift.md (the
 # margins over the constant, scripts/tuning_table.py, then the rule) and
 # results/robust-shift-odds.md (the odds of a final draw, scripts/draw-odds.py) and
 # results/robust-shift-explained.md (how much of the error δ explains, per class;
@@ -36,18 +38,16 @@ rows=() dirs=()
 for s in 0 "$@"; do
     run=$(seed_run "$work" "$s")
     [[ -f "$run/manifest.json" ]] || target/release/dice train --config configs/vo.json --data "$work/train" --out "$run" --seed "$s"
-    scored=$work/shift/seed-$s/loops methods=$work/shift/seed-$s/methods
+    scored=$work/shift/seed-$s/loops
     # The other seeds' loops are seed 0's, copied rather than simulated again.
     from=()
     [[ $s == 0 ]] || from=(--data-from "$work/shift/seed-0/loops")
     score_loops_once "${from[@]}" "$run" "$scored" "${loops[@]}"
-    [[ $(find "$methods" -name trajectory.json 2>/dev/null | wc -l) == "${#loops[@]}" ]] ||
-        "$python" scripts/score-robust-shift.py "$run" "$scored" "$methods"
-    rows+=("dice+cramer-rao, training seed $s=$methods@dice+cramer-rao"
-           "dice+cramer-rao+shift, ½(R + c·B) + δδᵀ, training seed $s=$methods@file:dice+cramer-rao+shift.csv")
-    dirs+=("$methods")
+    rows+=("dice+cramer-rao, training seed $s=$scored@dice+cramer-rao"
+           "dice+cramer-rao+shift, ½(R + c·B) + δδᵀ, training seed $s=$scored@dice+cramer-rao+shift")
+    dirs+=("$scored")
 done
-rows+=("cramer-rao+shift, c·B + δδᵀ (no network)=$work/shift/seed-0/methods@file:cramer-rao+shift.csv")
+rows+=("cramer-rao+shift, c·B + δδᵀ (no network)=$work/shift/seed-0/loops@cramer-rao+shift")
 python3 scripts/tuning_table.py results/tuning-robust-shift.md \
     "The robust shift on 36 fresh tuning loops: dice+cramer-rao or dice+cramer-rao+shift" "${rows[@]}" > /dev/null
 python3 - results/tuning-robust-shift.md "${dirs[@]}" <<'PY'
@@ -57,7 +57,7 @@ sys.path.insert(0, "scripts")
 from tuning_table import places_missed
 
 out, dirs = Path(sys.argv[1]), sys.argv[2:]
-base, lever = "dice+cramer-rao", "file:dice+cramer-rao+shift.csv"
+base, lever = "dice+cramer-rao", "dice+cramer-rao+shift"
 lines = ["", "Places each method misses the bar (failing loops plus scenarios whose mean APE ratio is 1 or more):", "",
          "| training seed | dice+cramer-rao | dice+cramer-rao+shift |", "|---|---|---|"]
 total, worse_somewhere, seeds = [0, 0], False, []

@@ -19,6 +19,11 @@ import sys
 from pathlib import Path
 
 SCENARIOS = ["dynamic", "white-wall", "unseen-dynamic"]
+# The method the tables lead with and the fresh-loop bar is judged on: ½(R + c·B) + δδᵀ, which
+# scripts/tune-robust-shift.sh's rule chose over dice+cramer-rao, ½(R + c·B), which
+# scripts/tune-headline.sh's had chosen over dice alone. The tables list all three.
+HEADLINE = "dice+cramer-rao+shift"
+HEADLINE_HISTORY = ["dice", "dice+cramer-rao", HEADLINE]
 
 
 def loops(d, named=False):

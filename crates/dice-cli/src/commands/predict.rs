@@ -58,8 +58,8 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
         for set in &sets {
             let bounds = if args.cramer_rao { Some(predictor.scaled_bounds(set)?) } else { None };
             let shifts = if args.robust_shift { Some(shift_terms(set)?) } else { None };
-            let combine = Extra { scaled_bounds: bounds.as_deref(), shift_terms: shifts.as_deref() };
-            predict_into(&predictor, set, combine, args.run.batch_size, &mut csv, &pb)?;
+            let additions = Additions { scaled_bounds: bounds.as_deref(), shift_terms: shifts.as_deref() };
+            predict_into(&predictor, set, additions, args.run.batch_size, &mut csv, &pb)?;
         }
         pb.finish_and_clear();
         csv.finish()?;
@@ -86,7 +86,7 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
 }
 
 /// What is combined with dice's covariances of a data set's frames, each per frame.
-struct Extra<'a> {
+struct Additions<'a> {
     /// c·B_i, mixed in as ½(R_i + c·B_i).
     scaled_bounds: Option<&'a [DMatrix<f64>]>,
     /// δ_i δ_iᵀ, added.
@@ -98,7 +98,7 @@ struct Extra<'a> {
 fn predict_into(
     predictor: &Predictor,
     set: &Dataset,
-    combine: Extra,
+    additions: Additions,
     batch: usize,
     csv: &mut CovarianceWriter<&mut dyn Write>,
     pb: &indicatif::ProgressBar,
@@ -107,10 +107,10 @@ fn predict_into(
         // With the guard: its covariances, and each frame's φ as the extra column.
         let (mut covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
         let chunk = start..start + covs.len();
-        if let Some(bounds) = combine.scaled_bounds {
+        if let Some(bounds) = additions.scaled_bounds {
             covs = mix_with_bounds(&covs, &bounds[chunk.clone()]);
         }
-        if let Some(terms) = combine.shift_terms {
+        if let Some(terms) = additions.shift_terms {
             covs = add_shift_terms(covs, &terms[chunk]);
         }
         for (k, r) in covs.iter().enumerate() {
