@@ -16,7 +16,7 @@
 //! ```
 
 use dice_core::FileError;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use burn::tensor::Device;
@@ -363,16 +363,8 @@ pub fn shift_terms(data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
             path.display()
         )));
     }
-    let (p, map) = read_shifts(&path)?;
-    if p != data.p {
-        return Err(TrainError::Mismatch(format!(
-            "{} holds {p}-dimensional shifts but the data's errors are {}-dimensional",
-            path.display(),
-            data.p
-        )));
-    }
-    let frames: Vec<String> = (0..data.len()).map(|i| frame_key(data, i)).collect();
-    Ok(match_frames(&path, &map, &frames)?.iter().map(|d| d * d.transpose()).collect())
+    let shifts = rows_for_samples(&path, data, read_shifts(&path)?, |p| format!("{p}-dimensional shifts"))?;
+    Ok(shifts.iter().map(|d| d * d.transpose()).collect())
 }
 
 /// R_i + δ_i δ_iᵀ for each covariance and shift term ([`shift_terms`]).
@@ -382,11 +374,22 @@ pub fn add_shift_terms(covs: Vec<DMatrix<f64>>, terms: &[DMatrix<f64>]) -> Vec<D
 
 /// The covariances of a covariance CSV for the samples of `data`, matched by frame path.
 pub(crate) fn file_covariances(path: &Path, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
-    let (p, map) = read_covariances(path)?;
+    rows_for_samples(path, data, read_covariances(path)?, |p| format!("{p}x{p} covariances"))
+}
+
+/// The rows of the per-frame CSV at `path`, read as (p, frame → row), for the samples of
+/// `data`, matched by frame path; an error unless p is the data's (`what` names p's rows).
+fn rows_for_samples<T: Clone>(
+    path: &Path,
+    data: &Dataset,
+    (p, map): (usize, HashMap<String, T>),
+    what: impl Fn(usize) -> String,
+) -> Result<Vec<T>, TrainError> {
     if p != data.p {
         return Err(TrainError::Mismatch(format!(
-            "{} holds {p}x{p} covariances but the data's errors are {}-dimensional",
+            "{} holds {} but the data's errors are {}-dimensional",
             path.display(),
+            what(p),
             data.p
         )));
     }
