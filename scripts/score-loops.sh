@@ -2,8 +2,9 @@
 # Simulates visual-odometry loops and scores a trained run on each: `dice eval`
 # (constant, the raw Cramér–Rao bound, the scaled bound, CELLO, dice, dice with
 # the guard, dice with the scaled bound as one more member, both plus the robust
-# shift's δδᵀ (cramer-rao+shift, dice+cramer-rao+shift), each ensemble member
-# alone, LL per class of frames) and `dice trajectory` (Eq. 17's loop closure with
+# shift's δδᵀ (cramer-rao+shift, dice+cramer-rao+shift), the latter with the networks
+# gated off where δ is too large for the bound (dice+cramer-rao+shift+gate), each
+# ensemble member alone, LL per class of frames) and `dice trajectory` (Eq. 17's loop closure with
 # each method's covariances, and a class oracle), as JSON under
 # OUT/SCENARIO-SEED-FLOOR/.
 # --data-from SCORED copies each loop's simulated data from SCORED/LOOP (another run's
@@ -31,7 +32,7 @@ for loop in "$@"; do
         "$dice" simulate vo --out "$dir/data" --scenario "$scenario" --n "$n" --seed "$seed" --floor-seed "$floor" > "$dir/sensor.txt"
     fi
     "$dice" eval --model "$run" --data "$dir/data" --guard --group-by class --each-member \
-        --baseline "constant,file:$dir/data/cramer-rao.csv,cramer-rao,dice+cramer-rao,cramer-rao+shift,dice+cramer-rao+shift,cello" --json > "$dir/eval.json"
+        --baseline "constant,file:$dir/data/cramer-rao.csv,cramer-rao,dice+cramer-rao,cramer-rao+shift,dice+cramer-rao+shift,dice+cramer-rao+shift+gate,cello" --json > "$dir/eval.json"
     # Not a method: each class's second moment E[eeᵀ] measured on this very loop, what a
     # covariance that knows only a frame's class gives (Table II's last row).
     python3 - "$dir/data" <<'ORACLE'
@@ -50,7 +51,7 @@ with open(f"{d}/tum/class-oracle.csv", "w") as out:
         out.write(r["frame"].replace("frames/", "rgb/") + "," + ",".join(f"{v:e}" for v in second[r["class"]]) + "\n")
 ORACLE
     "$dice" trajectory --model "$run" --data "$dir/data/tum" \
-        --baseline "constant,file:$dir/data/tum/cramer-rao.csv,cramer-rao,dice+cramer-rao,cramer-rao+shift,dice+cramer-rao+shift,cello,file:$dir/data/tum/class-oracle.csv" \
+        --baseline "constant,file:$dir/data/tum/cramer-rao.csv,cramer-rao,dice+cramer-rao,cramer-rao+shift,dice+cramer-rao+shift,dice+cramer-rao+shift+gate,cello,file:$dir/data/tum/class-oracle.csv" \
         --plot "$dir/fig7.png" --json > "$dir/trajectory.json"
     echo "scored $scenario loop $seed (floor $floor)"
 done

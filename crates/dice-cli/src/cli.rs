@@ -395,7 +395,9 @@ pub struct Scoring {
     #[arg(long)]
     pub data: PathBuf,
     /// Baselines beside dice, comma-separated: constant, cello, oracle (where the
-    /// data has true covariances), file:PATH (a covariance CSV).
+    /// data has true covariances), cramer-rao, dice+cramer-rao, cramer-rao+shift,
+    /// dice+cramer-rao+shift, dice+cramer-rao+shift+gate (where it has cramer-rao.csv
+    /// and robust-shift.csv), file:PATH (a covariance CSV).
     #[arg(long, value_delimiter = ',')]
     pub baseline: Vec<String>,
     /// Print JSON instead of the table.

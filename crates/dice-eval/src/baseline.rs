@@ -20,6 +20,9 @@
 //!   pulled the measurement. With e = δ + (e − δ) and the second part independent of
 //!   δ, E[eeᵀ | δ] = δδᵀ + Cov(e − δ): the shift's outer product at weight 1, nothing
 //!   fitted, on top of a covariance of the rest;
+//! - `dice+cramer-rao+shift+gate`: `dice+cramer-rao+shift`, with the networks' half
+//!   dropped (`cramer-rao+shift`) on frames whose shift the bound cannot explain,
+//!   δᵀ(c·B)⁻¹δ > χ²_p(0.999): there δδᵀ carries the error;
 //! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
 
 use std::path::PathBuf;
@@ -50,13 +53,15 @@ pub enum Method {
     CramerRaoShift,
     /// The mixture plus the outer product of the robust shift, ½(R + c·B) + δδᵀ.
     DiceCramerRaoShift,
+    /// The same with the networks gated off where δᵀ(c·B)⁻¹δ exceeds χ²_p(0.999).
+    DiceCramerRaoShiftGate,
     /// Covariances read from a CSV file.
     File(PathBuf),
 }
 
 impl Method {
     /// Parses `constant`, `cello`, `oracle`, `cramer-rao`, `dice+cramer-rao`,
-    /// `cramer-rao+shift`, `dice+cramer-rao+shift` or `file:PATH`.
+    /// `cramer-rao+shift`, `dice+cramer-rao+shift`, `dice+cramer-rao+shift+gate` or `file:PATH`.
     pub fn parse(text: &str) -> Result<Self, String> {
         match text.trim() {
             "constant" => Ok(Method::Constant),
@@ -66,11 +71,12 @@ impl Method {
             "dice+cramer-rao" => Ok(Method::DiceCramerRao),
             "cramer-rao+shift" => Ok(Method::CramerRaoShift),
             "dice+cramer-rao+shift" => Ok(Method::DiceCramerRaoShift),
+            "dice+cramer-rao+shift+gate" => Ok(Method::DiceCramerRaoShiftGate),
             t => match t.strip_prefix("file:") {
                 Some(p) if !p.is_empty() => Ok(Method::File(PathBuf::from(p))),
                 _ => Err(format!(
                     "unknown baseline `{t}`: expected constant, cello, oracle, cramer-rao, dice+cramer-rao, \
-                     cramer-rao+shift, dice+cramer-rao+shift or file:PATH"
+                     cramer-rao+shift, dice+cramer-rao+shift, dice+cramer-rao+shift+gate or file:PATH"
                 )),
             },
         }
@@ -86,6 +92,7 @@ impl Method {
             Method::DiceCramerRao => "dice+cramer-rao".into(),
             Method::CramerRaoShift => "cramer-rao+shift".into(),
             Method::DiceCramerRaoShift => "dice+cramer-rao+shift".into(),
+            Method::DiceCramerRaoShiftGate => "dice+cramer-rao+shift+gate".into(),
             Method::File(p) => format!("file:{}", p.display()),
         }
     }
