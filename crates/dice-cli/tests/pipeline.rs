@@ -664,7 +664,9 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     let shifted =
         covariances_by_frame(&ok(&["predict", "--model", s(&run), "--cramer-rao", "--robust-shift", s(&data)]));
     let header = "frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2\n";
-    let (mut want_mixed, mut want_bound) = (String::from(header), String::from(header));
+    let (mut want_mixed, mut want_bound, mut want_gated) =
+        (String::from(header), String::from(header), String::from(header));
+    let mut gated = 0;
     let row = |frame: &str, v: &[f64]| {
         format!("{frame},{}\n", v.iter().map(|v| format!("{v:e}")).collect::<Vec<_>>().join(","))
     };
@@ -679,18 +681,43 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
         want_mixed += &row(frame, &want);
         let b: Vec<f64> = bound[frame].iter().zip(&outer).map(|(b, o)| c * b + o).collect();
         want_bound += &row(frame, &b);
+        // The gate: c·B + δδᵀ where δᵀ(c·B)⁻¹δ exceeds χ²₃(0.999) = 16.266 (the tables'
+        // value), by the explicit inverse here.
+        let u = &bound[frame];
+        let cb = nalgebra::Matrix3::new(u[0], u[1], u[2], u[1], u[3], u[4], u[2], u[4], u[5]) * c;
+        let dv = nalgebra::Vector3::new(d[0], d[1], d[2]);
+        let distance = (dv.transpose() * cb.try_inverse().unwrap() * dv)[0];
+        gated += usize::from(distance > 16.266);
+        want_gated += &row(frame, if distance > 16.266 { &b } else { &want });
     }
-    let (mixed_file, bound_file) = (tmp.path().join("shifted.csv"), tmp.path().join("bound-shifted.csv"));
+    // Both branches are taken here (the blank floor's shifts fire it on a few frames).
+    assert!(gated > 0 && gated < mixed.len(), "the gate fires on {gated} of {} frames", mixed.len());
+    let (mixed_file, bound_file, gated_file) =
+        (tmp.path().join("shifted.csv"), tmp.path().join("bound-shifted.csv"), tmp.path().join("gated.csv"));
     std::fs::write(&mixed_file, want_mixed).unwrap();
     std::fs::write(&bound_file, want_bound).unwrap();
-    let methods = format!("dice+cramer-rao+shift,file:{},cramer-rao+shift,file:{}", s(&mixed_file), s(&bound_file));
+    std::fs::write(&gated_file, want_gated).unwrap();
+    let predicted = ok(&["predict", "--model", s(&run), "--cramer-rao", "--robust-shift", "--shift-gate", s(&data)]);
+    let want = covariances_by_frame(&std::fs::read_to_string(&gated_file).unwrap());
+    for (frame, got) in covariances_by_frame(&predicted) {
+        for (got, w) in got.iter().zip(&want[&frame]) {
+            assert!((got - w).abs() <= 1e-12 * w.abs().max(1e-30), "{frame}: {got} vs {w}");
+        }
+    }
+    let methods = format!(
+        "dice+cramer-rao+shift,file:{},cramer-rao+shift,file:{},dice+cramer-rao+shift+gate,file:{}",
+        s(&mixed_file),
+        s(&bound_file),
+        s(&gated_file)
+    );
     let json = ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", &methods, "--json"]);
     let report: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(
         (&report["methods"][1]["method"], &report["methods"][3]["method"]),
         (&"dice+cramer-rao+shift".into(), &"cramer-rao+shift".into())
     );
-    for (method, file) in [(1, 2), (3, 4)] {
+    assert_eq!(report["methods"][5]["method"], "dice+cramer-rao+shift+gate");
+    for (method, file) in [(1, 2), (3, 4), (5, 6)] {
         let (a, b) = (&report["methods"][method]["ll"], &report["methods"][file]["ll"]);
         assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() < 1e-9, "{a} vs {b}");
     }

@@ -312,7 +312,9 @@ impl Predictor {
                     add_shift_terms(mix_with_bounds(&all[0].1, &self.scaled_bounds(data)?), &shift_terms(data)?)
                 }
                 Method::DiceCramerRaoShiftGate => {
-                    gate_networks_by_shift(data, &all[0].1, &self.scaled_bounds(data)?, &shift_terms(data)?)?
+                    let (bounds, terms) = (self.scaled_bounds(data)?, shift_terms(data)?);
+                    let gated = frames_the_shift_gates(data, &bounds, &terms)?;
+                    gate_networks_by_shift(&all[0].1, &bounds, &terms, &gated)
                 }
             };
             all.push((m.label(), covs));
@@ -378,37 +380,51 @@ pub fn add_shift_terms(covs: Vec<DMatrix<f64>>, terms: &[DMatrix<f64>]) -> Vec<D
 /// The level of the test that gates the networks off in `dice+cramer-rao+shift+gate`.
 pub const SHIFT_GATE_LEVEL: f64 = 0.999;
 
-/// The gated headline `dice+cramer-rao+shift+gate`, per frame of `data`:
-///
-/// - c·B_i + δ_i δ_iᵀ (`cramer-rao+shift`, the networks' half dropped) where the shift is
-///   too large for the bound, δ_iᵀ (c·B_i)⁻¹ δ_i > χ²_p(SHIFT_GATE_LEVEL);
-/// - ½(R_i + c·B_i) + δ_i δ_iᵀ (`dice+cramer-rao+shift`) elsewhere.
+/// The frames of `data` on which `dice+cramer-rao+shift+gate` drops the networks: those
+/// whose shift is too large for the bound, δ_iᵀ (c·B_i)⁻¹ δ_i > χ²_p(SHIFT_GATE_LEVEL),
+/// the statistic computed as tr((c·B_i)⁻¹ δ_i δ_iᵀ) from `shift_terms`.
 ///
 /// Without an occluder both estimates see the same pixels and δ is their difference, whose
 /// covariance Var(z_robust) − Var(z) is a small part of the bound's (Tukey's biweight is
 /// near-efficient on Gaussian noise), so the test fires on a frame the robust pass saw
 /// pixels to reject in. There δ δᵀ already carries the error (it removes 99.9 % of Σe² on
 /// occluded frames, results/robust-shift-explained.md), and the networks, which have not
-/// seen every occluder, set only how wide the rest is. The statistic is tr((c·B_i)⁻¹ δ_i δ_iᵀ).
-pub fn gate_networks_by_shift(
+/// seen every occluder, would only set how wide the rest is.
+pub fn frames_the_shift_gates(
     data: &Dataset,
-    dice: &[DMatrix<f64>],
     scaled_bounds: &[DMatrix<f64>],
     shift_terms: &[DMatrix<f64>],
-) -> Result<Vec<DMatrix<f64>>, TrainError> {
+) -> Result<Vec<bool>, TrainError> {
     let p = scaled_bounds.first().map_or(1, DMatrix::nrows);
     let threshold = dice_eval::metrics::chi2_quantile(p, SHIFT_GATE_LEVEL);
-    (0..dice.len())
+    (0..scaled_bounds.len())
         .map(|i| {
-            let (r, b, t) = (&dice[i], &scaled_bounds[i], &shift_terms[i]);
-            let distance = b.clone().cholesky().map(|c| c.solve(t).trace()).ok_or_else(|| {
+            let distance = scaled_bounds[i].clone().cholesky().map(|c| c.solve(&shift_terms[i]).trace());
+            let distance = distance.ok_or_else(|| {
                 TrainError::Mismatch(format!(
                     "{}: the scaled Cramér–Rao bound of frame {} is not positive definite",
                     data.root.join(CRAMER_RAO_FILE).display(),
                     frame_key(data, i)
                 ))
             })?;
-            Ok(if distance > threshold { b + t } else { (r + b) * 0.5 + t })
+            Ok(distance > threshold)
+        })
+        .collect()
+}
+
+/// The gated headline `dice+cramer-rao+shift+gate`, per frame: c·B_i + δ_i δ_iᵀ
+/// (`cramer-rao+shift`) on the frames `gated` marks ([`frames_the_shift_gates`]), and
+/// ½(R_i + c·B_i) + δ_i δ_iᵀ (`dice+cramer-rao+shift`) elsewhere.
+pub fn gate_networks_by_shift(
+    dice: &[DMatrix<f64>],
+    scaled_bounds: &[DMatrix<f64>],
+    shift_terms: &[DMatrix<f64>],
+    gated: &[bool],
+) -> Vec<DMatrix<f64>> {
+    (0..dice.len())
+        .map(|i| {
+            let (r, b, t) = (&dice[i], &scaled_bounds[i], &shift_terms[i]);
+            if gated[i] { b + t } else { (r + b) * 0.5 + t }
         })
         .collect()
 }
@@ -495,7 +511,9 @@ mod tests {
         let bounds = vec![b1.clone(), b1, b2.clone(), b2];
         let shifts = [[4.9, 4.9, 0.0], [5.0, 5.0, 0.0], [4.0, 0.0, 0.0], [4.04, 0.0, 0.0]].map(outer).to_vec();
         let dice: Vec<_> = (1..=4).map(|k| DMatrix::identity(3, 3) * (100.0 * k as f64)).collect();
-        let gated = gate_networks_by_shift(&frames(4), &dice, &bounds, &shifts).unwrap();
+        let marked = frames_the_shift_gates(&frames(4), &bounds, &shifts).unwrap();
+        assert_eq!(marked, [false, true, false, true]);
+        let gated = gate_networks_by_shift(&dice, &bounds, &shifts, &marked);
         for (i, kept) in [true, false, true, false].into_iter().enumerate() {
             let want = if kept { (&dice[i] + &bounds[i]) * 0.5 } else { bounds[i].clone() } + &shifts[i];
             assert!((&gated[i] - &want).abs().max() < 1e-12, "frame {i}: {} against {want}", gated[i]);
@@ -505,15 +523,9 @@ mod tests {
     #[test]
     fn a_bound_that_is_not_positive_definite_is_named_by_frame() {
         let singular = DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&[1.0, 0.0, 1.0]));
-        let eye = DMatrix::identity(3, 3);
-        let err = gate_networks_by_shift(
-            &frames(2),
-            &[eye.clone(), eye.clone()],
-            &[eye.clone(), singular],
-            &[outer([0.1, 0.0, 0.0]), outer([0.1, 0.0, 0.0])],
-        )
-        .unwrap_err()
-        .to_string();
+        let eye = DMatrix::<f64>::identity(3, 3);
+        let shifts = [outer([0.1, 0.0, 0.0]), outer([0.1, 0.0, 0.0])];
+        let err = frames_the_shift_gates(&frames(2), &[eye, singular], &shifts).unwrap_err().to_string();
         assert!(err.contains("cramer-rao.csv") && err.contains("frame frames/1.png"), "{err}");
     }
 }
