@@ -4,8 +4,8 @@
 # else changes: data, config, epochs), scores each run on the same test loops
 # and on each final draw of WORKDIR (scripts/draw-final-loops.sh's) with
 # scripts/score-loops.sh, copying the loops' data from seed 0's scoring of them, and writes
-# results/seed-spread.md: per training seed, method (dice, dice+cramer-rao and the
-# headline dice+cramer-rao+shift) and scenario, on the test loops and on each final draw, the
+# results/seed-spread.md: per training seed, method (tuning_table.HEADLINE_HISTORY: dice,
+# dice+cramer-rao and each headline since) and scenario, on the test loops and on each final draw, the
 # loops that fail the fresh-loop bar (the method's mean LL below the constant's, or its
 # loop-closed APE above 1.25 times the constant's), the mean APE ratio and the smallest
 # LL margin.
@@ -26,13 +26,15 @@ for seed in "$@"; do
     "$dice" train --config configs/vo.json --data "$work/train" --out "$work/seed-$seed/run" --seed "$seed"
 done
 # The test loops and every final draw under WORKDIR (scripts/draw-final-loops.sh's), for each
-# other training seed's run not yet scored on all of a group's loops.
+# other training seed's run not yet scored on all of a group's loops with the headline
+# (a report from before the headline's method was scored counts as missing).
+headline=$(python3 -c 'import sys; sys.path.insert(0, "scripts"); from tuning_table import HEADLINE; print(HEADLINE)')
 for run in "$work"/seed-[0-9]*/run; do
     [[ -f "$run/manifest.json" ]] || continue
     for group in "$work/test" "$work"/final*; do
         [[ -d "$group" ]] || continue
         out=${run%/run}/${group##*/}
-        [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) != $(loop_specs "$group" | wc -l) ]] || continue
+        [[ $(grep -rlF --include=trajectory.json "\"$headline\"" "$out" 2>/dev/null | wc -l) != $(loop_specs "$group" | wc -l) ]] || continue
         # shellcheck disable=SC2046 # the loop list is words
         bash scripts/score-loops.sh --data-from "$group" "$run" "$out" "$(loop_length "$group")" $(loop_specs "$group")
     done

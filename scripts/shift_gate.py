@@ -4,7 +4,7 @@ Appends to OUT, for loops scored by scripts/score-loops.sh under each DIR (one p
 training seed, DIR = WORK/gate/seed-SEED/loops):
 
 - the places dice+cramer-rao+shift and dice+cramer-rao+shift+gate miss the bar, per
-  training seed, and the verdict of the rule in tune-shift-gate.sh;
+  training seed, and the verdict of the rule in tune-shift-gate.sh (tuning_table.rule_lines);
 - per scenario and class of frames, the share of frames on which the gate fires,
   δᵀ(c·B)⁻¹δ > χ²₃(0.999), computed here from each loop's robust-shift.csv and
   cramer-rao.csv and the run's factor c (an independent check of what the Rust method
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from tuning_table import loops, places_missed  # noqa: E402
+from tuning_table import rule_lines  # noqa: E402
 
 BASE, GATE = "dice+cramer-rao+shift", "dice+cramer-rao+shift+gate"
 PAIRS = [(i, j) for i in range(3) for j in range(i, 3)]
@@ -57,34 +57,9 @@ def gate_distances(data, scale):
     return out
 
 
-def mean_ape_ratio(d, m):
-    ratios = [t[m]["ape_mean"] / t["constant"]["ape_mean"] for v in loops(d).values() for _, t in v]
-    return sum(ratios) / len(ratios)
-
-
 def main(out, dirs):
     out = Path(out)
-    lines = ["", "Places each method misses the bar (failing loops plus scenarios whose mean APE ratio is 1 or more), "
-             "and its mean APE ratio to the constant over the loops:", "",
-             f"| training seed | {BASE} | {GATE} |", "|---|---|---|"]
-    total, ratio, worse, seeds = [0, 0], [0.0, 0.0], False, []
-    for d in dirs:
-        n = [places_missed(d, BASE), places_missed(d, GATE)]
-        r = [mean_ape_ratio(d, BASE), mean_ape_ratio(d, GATE)]
-        seeds.append(d.rsplit("seed-", 1)[1].split("/")[0])
-        lines.append(f"| {seeds[-1]} | {n[0]} (APE {r[0]:.3f}) | {n[1]} (APE {r[1]:.3f}) |")
-        total = [total[0] + n[0], total[1] + n[1]]
-        ratio = [ratio[0] + r[0] / len(dirs), ratio[1] + r[1] / len(dirs)]
-        worse |= n[1] > n[0]
-    lines.append(f"| all | {total[0]} (APE {ratio[0]:.3f}) | {total[1]} (APE {ratio[1]:.3f}) |")
-    if sorted(seeds) != ["0", "1", "2"]:
-        verdict = f"training seeds {', '.join(seeds)} only: the rule needs 0, 1 and 2, so nothing is decided."
-    elif not worse and (total[1] < total[0] or total[1] == total[0] and ratio[1] < ratio[0]):
-        verdict = f"{GATE} replaces {BASE} as the headline method."
-    else:
-        verdict = f"{BASE} stays the headline method."
-    lines += ["", "By the rule (scripts/tune-shift-gate.sh): " + verdict]
-
+    lines = rule_lines(dirs, BASE, GATE, "scripts/tune-shift-gate.sh")
     threshold = chi2_3_quantile(0.999)
     scale = json.load(open(Path(dirs[0]).parents[2] / "run/cramer-rao.json"))["scale"]
     fired = {}

@@ -60,6 +60,41 @@ def places_missed(d, m):
     return count
 
 
+def mean_ape_ratio(d, m):
+    """Method m's APE ratio to the constant, averaged over every loop of d."""
+    ratios = [t[m]["ape_mean"] / t["constant"]["ape_mean"] for v in loops(d).values() for _, t in v]
+    return sum(ratios) / len(ratios)
+
+
+def rule_lines(dirs, base, lever, script):
+    """The rule of the later lever scripts, as lines of markdown ending in its verdict: over
+    DIRS (one per training seed, each path holding `seed-SEED`), LEVER replaces BASE as the
+    headline if, summed over training seeds 0, 1 and 2, it misses the bar in fewer places
+    (places_missed) and for no single seed in more; on equal sums (and no seed worse), if
+    its mean APE ratio to the constant over the loops and seeds is lower. With other seeds
+    nothing is decided."""
+    lines = ["", "Places each method misses the bar (failing loops plus scenarios whose mean APE ratio is 1 or more), "
+             "and its mean APE ratio to the constant over the loops:", "",
+             f"| training seed | {base} | {lever} |", "|---|---|---|"]
+    total, ratio, worse, seeds = [0, 0], [0.0, 0.0], False, []
+    for d in dirs:
+        n = [places_missed(d, base), places_missed(d, lever)]
+        r = [mean_ape_ratio(d, base), mean_ape_ratio(d, lever)]
+        seeds.append(str(d).rsplit("seed-", 1)[1].split("/")[0])
+        lines.append(f"| {seeds[-1]} | {n[0]} (APE {r[0]:.3f}) | {n[1]} (APE {r[1]:.3f}) |")
+        total = [total[0] + n[0], total[1] + n[1]]
+        ratio = [ratio[0] + r[0] / len(dirs), ratio[1] + r[1] / len(dirs)]
+        worse |= n[1] > n[0]
+    lines.append(f"| all | {total[0]} (APE {ratio[0]:.3f}) | {total[1]} (APE {ratio[1]:.3f}) |")
+    if sorted(seeds) != ["0", "1", "2"]:
+        verdict = f"training seeds {', '.join(seeds)} only: the rule needs 0, 1 and 2, so nothing is decided."
+    elif not worse and (total[1] < total[0] or total[1] == total[0] and ratio[1] < ratio[0]):
+        verdict = f"{lever} replaces {base} as the headline method."
+    else:
+        verdict = f"{base} stays the headline method."
+    return lines + ["", f"By the rule ({script}): " + verdict]
+
+
 def failures(d, m):
     """Per scenario: how many loops fail the bar, and which (seed-floor, and why)."""
     cells = []

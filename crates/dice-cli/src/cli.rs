@@ -356,11 +356,6 @@ pub struct Predict {
     /// `eval` and `trajectory`, ½(R + c·B) + δδᵀ.
     #[arg(long, conflicts_with = "guard")]
     pub robust_shift: bool,
-    /// With --cramer-rao and --robust-shift: on the frames whose shift the bound cannot
-    /// explain, δᵀ(c·B)⁻¹δ > χ²_p(0.999), write c·B + δδᵀ (the networks' half dropped):
-    /// the method `dice+cramer-rao+shift+gate` of `eval` and `trajectory`.
-    #[arg(long, requires_all = ["cramer_rao", "robust_shift"])]
-    pub shift_gate: bool,
     /// Write network M of the ensemble alone (1-based; `eval --each-member` scores it
     /// as `dice#M`) instead of the ensemble's mean, to see which network says what.
     #[arg(long, value_name = "M", conflicts_with = "guard",

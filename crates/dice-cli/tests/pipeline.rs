@@ -697,13 +697,6 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     std::fs::write(&mixed_file, want_mixed).unwrap();
     std::fs::write(&bound_file, want_bound).unwrap();
     std::fs::write(&gated_file, want_gated).unwrap();
-    let predicted = ok(&["predict", "--model", s(&run), "--cramer-rao", "--robust-shift", "--shift-gate", s(&data)]);
-    let want = covariances_by_frame(&std::fs::read_to_string(&gated_file).unwrap());
-    for (frame, got) in covariances_by_frame(&predicted) {
-        for (got, w) in got.iter().zip(&want[&frame]) {
-            assert!((got - w).abs() <= 1e-12 * w.abs().max(1e-30), "{frame}: {got} vs {w}");
-        }
-    }
     let methods = format!(
         "dice+cramer-rao+shift,file:{},cramer-rao+shift,file:{},dice+cramer-rao+shift+gate,file:{}",
         s(&mixed_file),

@@ -378,7 +378,7 @@ pub fn add_shift_terms(covs: Vec<DMatrix<f64>>, terms: &[DMatrix<f64>]) -> Vec<D
 }
 
 /// The level of the test that gates the networks off in `dice+cramer-rao+shift+gate`.
-pub const SHIFT_GATE_LEVEL: f64 = 0.999;
+const SHIFT_GATE_LEVEL: f64 = 0.999;
 
 /// The frames of `data` on which `dice+cramer-rao+shift+gate` drops the networks: those
 /// whose shift is too large for the bound, δ_iᵀ (c·B_i)⁻¹ δ_i > χ²_p(SHIFT_GATE_LEVEL),
@@ -390,7 +390,7 @@ pub const SHIFT_GATE_LEVEL: f64 = 0.999;
 /// pixels to reject in. There δ δᵀ already carries the error (it removes 99.9 % of Σe² on
 /// occluded frames, results/robust-shift-explained.md), and the networks, which have not
 /// seen every occluder, would only set how wide the rest is.
-pub fn frames_the_shift_gates(
+fn frames_the_shift_gates(
     data: &Dataset,
     scaled_bounds: &[DMatrix<f64>],
     shift_terms: &[DMatrix<f64>],
@@ -415,7 +415,7 @@ pub fn frames_the_shift_gates(
 /// The gated headline `dice+cramer-rao+shift+gate`, per frame: c·B_i + δ_i δ_iᵀ
 /// (`cramer-rao+shift`) on the frames `gated` marks ([`frames_the_shift_gates`]), and
 /// ½(R_i + c·B_i) + δ_i δ_iᵀ (`dice+cramer-rao+shift`) elsewhere.
-pub fn gate_networks_by_shift(
+fn gate_networks_by_shift(
     dice: &[DMatrix<f64>],
     scaled_bounds: &[DMatrix<f64>],
     shift_terms: &[DMatrix<f64>],

@@ -9,9 +9,7 @@ use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::{Dataset, Sample};
 use dice_train::Predictor;
-use dice_train::predictor::{
-    add_shift_terms, frame_key, frames_the_shift_gates, gate_networks_by_shift, mix_with_bounds, shift_terms,
-};
+use dice_train::predictor::{add_shift_terms, frame_key, mix_with_bounds, shift_terms};
 use nalgebra::DMatrix;
 
 use crate::cli::{Compute, Predict};
@@ -60,12 +58,7 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
         for set in &sets {
             let bounds = if args.cramer_rao { Some(predictor.scaled_bounds(set)?) } else { None };
             let shifts = if args.robust_shift { Some(shift_terms(set)?) } else { None };
-            let gated = match (&bounds, &shifts) {
-                (Some(b), Some(t)) if args.shift_gate => Some(frames_the_shift_gates(set, b, t)?),
-                _ => None,
-            };
-            let additions =
-                Additions { scaled_bounds: bounds.as_deref(), shift_terms: shifts.as_deref(), gated: gated.as_deref() };
+            let additions = Additions { scaled_bounds: bounds.as_deref(), shift_terms: shifts.as_deref() };
             predict_into(&predictor, set, additions, args.run.batch_size, &mut csv, &pb)?;
         }
         pb.finish_and_clear();
@@ -93,19 +86,15 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
 }
 
 /// What is combined with dice's covariances of a data set's frames, each per frame.
-#[derive(Clone, Copy)]
 struct Additions<'a> {
     /// c·B_i, mixed in as ½(R_i + c·B_i).
     scaled_bounds: Option<&'a [DMatrix<f64>]>,
     /// δ_i δ_iᵀ, added.
     shift_terms: Option<&'a [DMatrix<f64>]>,
-    /// The frames on which c·B_i + δ_i δ_iᵀ replaces the mixture (with both of the above).
-    gated: Option<&'a [bool]>,
 }
 
 /// Writes the covariances of `set`'s frames: dice's, guarded ones with the guard, with
-/// `scaled_bounds` the mixture ½(R_i + c·B_i), with `shift_terms` plus δ_i δ_iᵀ, and with
-/// `gated` c·B_i + δ_i δ_iᵀ on the frames it marks.
+/// `scaled_bounds` the mixture ½(R_i + c·B_i), and with `shift_terms` plus δ_i δ_iᵀ.
 fn predict_into(
     predictor: &Predictor,
     set: &Dataset,
@@ -118,18 +107,11 @@ fn predict_into(
         // With the guard: its covariances, and each frame's φ as the extra column.
         let (mut covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
         let chunk = start..start + covs.len();
-        match additions {
-            Additions { scaled_bounds: Some(bounds), shift_terms: Some(terms), gated: Some(gated) } => {
-                covs = gate_networks_by_shift(&covs, &bounds[chunk.clone()], &terms[chunk.clone()], &gated[chunk]);
-            }
-            _ => {
-                if let Some(bounds) = additions.scaled_bounds {
-                    covs = mix_with_bounds(&covs, &bounds[chunk.clone()]);
-                }
-                if let Some(terms) = additions.shift_terms {
-                    covs = add_shift_terms(covs, &terms[chunk]);
-                }
-            }
+        if let Some(bounds) = additions.scaled_bounds {
+            covs = mix_with_bounds(&covs, &bounds[chunk.clone()]);
+        }
+        if let Some(terms) = additions.shift_terms {
+            covs = add_shift_terms(covs, &terms[chunk]);
         }
         for (k, r) in covs.iter().enumerate() {
             csv.write(&frame_key(set, start + k), r, phi.get(k..=k).unwrap_or(&[]))?;
