@@ -18,8 +18,8 @@ with RUN by scripts/score-loops.sh), beside RUN's constant and headline, the met
 `rest+shift`, R_rest + δδᵀ, and `rest+cramer-rao+shift`, ½(R_rest + c_rest·B) + δδᵀ,
 R_rest REST_RUN's covariances, into OUT/LOOP (file:NAME.csv methods, scripts/file_methods.py).
 
-`rest_target.py diagnose RUN TRAIN SCORED OUT REPORT` asks, before any network is trained on
-e − δ, what covariances of the rest could give at best, on the loops under SCORED (scored
+`rest_target.py diagnose RUN TRAIN SCORED OUT REPORT` asks, before any network trained on
+e − δ is scored, what covariances of the rest could give at best, on the loops under SCORED (scored
 with RUN), into OUT/LOOP, with a table of mean APE ratios and LL per scenario in REPORT:
 `oracle-rest+shift`, each class's second moment of e − δ on the loop itself plus δδᵀ (not
 a method: it knows the loop's errors), and `constant-rest+shift`, the second moment of
@@ -74,7 +74,7 @@ def make_set(train, out):
 
 
 def score(rest_run, run, scored, out):
-    c_rest = json.load(open(Path(rest_run).parent.parent / "train-rest/rest-factor.json"))["scale"]
+    c_rest = json.load(open(Path(rest_run).parents[2] / "train-rest/rest-factor.json"))["scale"]  # WORK/rest/seed-S/run
     for loop, dest, rest, bounds in each_loop(Path(rest_run).resolve(), scored, out):
         d = shifts(loop / "data/robust-shift.csv")
         methods = {
@@ -116,7 +116,7 @@ def diagnose(run, train, scored, out, report):
         print(f"scored {loop.name}", flush=True)
     scenarios = ["dynamic", "white-wall", "unseen-dynamic"]
     lines = [f"# Covariances of the rest e − δ at best, on {scored}", "",
-             "Produced by `scripts/rest_target.py diagnose` before any network was trained on e − δ (no choice is made on it). "
+             "Produced by `scripts/rest_target.py diagnose` before any network trained on e − δ was scored (no choice is made on it). "
              "Per scenario: the mean APE ratio to the constant (worst loop), then the mean LL margin over the constant. "
              "oracle-rest+shift knows each class's second moment of e − δ on the loop itself (not a method); "
              "constant-rest+shift is the training set's second moment of e − δ, the same on every frame, plus δδᵀ.", "",

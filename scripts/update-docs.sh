@@ -24,6 +24,10 @@
 #                         from results/NAME.md (scripts/look-headline-variants.sh)
 #   <!-- tuning-robust-shift -->, <!-- robust-shift-odds -->, <!-- robust-shift-explained -->
 #                         from results/NAME.md (scripts/tune-robust-shift.sh)
+#   <!-- tuning-shift-gate --> from results/tuning-shift-gate.md (scripts/tune-shift-gate.sh)
+#   <!-- rest-oracle -->, <!-- tuning-rest-target -->, <!-- rest-target-loops -->
+#                         from results/NAME.md (scripts/rest_target.py diagnose, scripts/tune-rest-target.sh,
+#                         scripts/score-rest-target.sh)
 #   <!-- closure-diagnosis --> from results/closure-diagnosis.md (scripts/diagnose-closure.py)
 #   <!-- ranking-diagnosis --> from results/ranking-diagnosis.md (scripts/diagnose-ranking.py)
 #   <!-- ranking-diagnosis-crowded --> from results/ranking-diagnosis-crowded.md (scripts/diagnose-ranking.py --crowded)
@@ -60,7 +64,8 @@ sources["tuning-headline"] = (pathlib.Path("results/tuning-headline.md"), withou
 sources["draw-odds"] = (pathlib.Path("results/draw-odds.md"), without_title)
 sources["draw-odds-fresh"] = (pathlib.Path("results/draw-odds-fresh.md"), without_title)
 for tag in ["headline-variants", "headline-variants-margins", "member-widths",
-            "tuning-robust-shift", "robust-shift-odds", "robust-shift-explained"]:
+            "tuning-robust-shift", "robust-shift-odds", "robust-shift-explained", "tuning-shift-gate",
+            "rest-oracle", "tuning-rest-target", "rest-target-loops"]:
     sources[tag] = (pathlib.Path(f"results/{tag}.md"), without_title)
 sources["closure-diagnosis"] = (pathlib.Path("results/closure-diagnosis.md"), without_title)
 sources["ranking-diagnosis"] = (pathlib.Path("results/ranking-diagnosis.md"), without_title)

@@ -22,7 +22,9 @@
 //!   fitted, on top of a covariance of the rest;
 //! - `dice+cramer-rao+shift+gate`: `dice+cramer-rao+shift`, with the networks' half
 //!   dropped (`cramer-rao+shift`) on frames whose shift the bound cannot explain,
-//!   δᵀ(c·B)⁻¹δ > χ²_p(0.999): there δδᵀ carries the error;
+//!   δᵀ(c·B)⁻¹δ > χ²_p(0.999): there δδᵀ carries the error. Measured on fresh tuning
+//!   loops and not kept (docs/experiments.md, "The shift gate"): scored, not offered
+//!   by `predict`;
 //! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
 
 use std::path::PathBuf;
