@@ -12,7 +12,7 @@ source scripts/training-sets.sh
 work=${1:-runs/paper}
 python=$(numpy_python)
 for rest in "$work"/rest/seed-[0-9]*/run; do
-    [[ -f "$rest/manifest.json" ]] || continue
+    [[ -f "$rest/manifest.json" && ! -e "$rest/lock" ]] || continue  # trained, not in training
     s=${rest%/run}; s=${s##*seed-}
     base=$work; [[ $s == 0 ]] || base=$work/seed-$s
     for group in "$work/test" "$work"/final*; do
@@ -27,7 +27,7 @@ python3 - "$work" <<'PY'
 import sys
 from pathlib import Path
 sys.path.insert(0, "scripts")
-from tuning_table import SCENARIOS, bar_misses, loops
+from tuning_table import SCENARIOS, bar_cells
 work = Path(sys.argv[1])
 methods = ["dice+cramer-rao+shift", "file:rest+cramer-rao+shift.csv", "file:rest+shift.csv"]
 lines = ["# The networks trained on e − δ on the test loops and the final draws", "",
@@ -41,14 +41,8 @@ for seed_dir in sorted(work.glob("rest/seed-[0-9]*"), key=lambda d: int(d.name[5
         if not group.is_dir():
             continue
         for m in methods:
-            cells = []
-            for v in loops(group).values():
-                failed = sum(bool(bar_misses(e, t, m)) for e, t in v)
-                ratio = sum(t[m]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v) / len(v)
-                margin = min(e[m]["ll"] - e["constant"]["ll"] for e, _ in v)
-                cells.append(f"{failed} of {len(v)} fail; APE {ratio:.2f}; LL margin ≥ {margin:+.2f}")
             name = m.removeprefix("file:").removesuffix(".csv")
-            lines.append(f"| {seed_dir.name[5:]} | {group.name} | {name} | " + " | ".join(cells) + " |")
+            lines.append(f"| {seed_dir.name[5:]} | {group.name} | {name} | " + " | ".join(bar_cells(group, m)) + " |")
 Path("results/rest-target-loops.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY

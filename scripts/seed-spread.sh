@@ -43,7 +43,7 @@ python3 - "$work" <<'PY'
 import sys
 from pathlib import Path
 sys.path.insert(0, "scripts")
-from tuning_table import SCENARIOS as scenarios, HEADLINE_HISTORY, bar_misses, loops
+from tuning_table import SCENARIOS as scenarios, HEADLINE_HISTORY, bar_cells
 work = Path(sys.argv[1])
 seeds = [("0", work)] + sorted(((d.name[5:], d) for d in work.glob("seed-[0-9]*") if (d / "test").is_dir()),
                                key=lambda r: int(r[0]))
@@ -58,13 +58,7 @@ lines = ["# The test loops under other training seeds", "",
 for seed, d in seeds:
     for group in [d / "test", *sorted(d.glob("final*"))]:
         for method in HEADLINE_HISTORY:
-            cells = []
-            for v in loops(group).values():
-                failed = sum(bool(bar_misses(e, t, method)) for e, t in v)
-                ratio = sum(t[method]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v) / len(v)
-                margin = min(e[method]["ll"] - e["constant"]["ll"] for e, _ in v)
-                cells.append(f"{failed} of {len(v)} fail; APE {ratio:.2f}; LL margin ≥ {margin:+.2f}")
-            lines.append(f"| {seed} | {group.name} | {method} | " + " | ".join(cells) + " |")
+            lines.append(f"| {seed} | {group.name} | {method} | " + " | ".join(bar_cells(group, method)) + " |")
 Path("results/seed-spread.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY

@@ -43,6 +43,20 @@ score_loops_once() {
     [[ $(find "$out" -name trajectory.json 2>/dev/null | wc -l) == "$#" ]] ||
         bash scripts/score-loops.sh "${from[@]}" "$run" "$out" "$loop_frames" "$@"
 }
+# score_seed_loops WORKDIR SEED ROOT LOOP... trains configs/vo.json with SEED on WORKDIR's
+# training set where its run (seed_run) is absent, and scores it on the loops into
+# ROOT/seed-SEED/loops (score_loops_once), copying the loops' data from seed 0's scoring
+# for any other seed; it prints that folder.
+score_seed_loops() {
+    local work=$1 seed=$2 root=$3 run from=()
+    shift 3
+    run=$(seed_run "$work" "$seed")
+    [[ -f "$run/manifest.json" ]] ||
+        target/release/dice train --config configs/vo.json --data "$work/train" --out "$run" --seed "$seed" >&2
+    [[ $seed == 0 ]] || from=(--data-from "$root/seed-0/loops")
+    score_loops_once "${from[@]}" "$run" "$root/seed-$seed/loops" "$@" >&2
+    echo "$root/seed-$seed/loops"
+}
 # fresh_loops SEED FLOOR prints 12 loops per scenario (SCENARIO:SEED:FLOOR, as
 # scripts/score-loops.sh takes them), seeds SEED+1.. and each on a floor FLOOR+1.. of its own.
 fresh_loops() {

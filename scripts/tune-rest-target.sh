@@ -35,17 +35,12 @@ python=$(numpy_python)
 mapfile -t loops < <(fresh_loops 900 1300)
 rows=() dirs=()
 for s in 0 "$@"; do
-    run=$(seed_run "$work" "$s")
-    [[ -f "$run/manifest.json" ]] || target/release/dice train --config configs/vo.json --data "$work/train" --out "$run" --seed "$s"
+    gate=$(score_seed_loops "$work" "$s" "$work/gate" "${loops[@]}")
     rest=$work/rest/seed-$s/run
     [[ -f "$rest/manifest.json" ]] || target/release/dice train --config configs/vo.json --data "$work/train-rest" --out "$rest" --seed "$s"
-    gate=$work/gate/seed-$s/loops
-    from=()
-    [[ $s == 0 ]] || from=(--data-from "$work/gate/seed-0/loops")
-    score_loops_once "${from[@]}" "$run" "$gate" "${loops[@]}"
     scored=$work/rest/seed-$s/loops
     [[ $(find "$scored" -name trajectory.json 2>/dev/null | wc -l) == "${#loops[@]}" ]] ||
-        "$python" scripts/rest_target.py score "$rest" "$run" "$gate" "$scored"
+        "$python" scripts/rest_target.py score "$rest" "$(seed_run "$work" "$s")" "$gate" "$scored"
     rows+=("dice+cramer-rao+shift, training seed $s=$scored@dice+cramer-rao+shift"
            "rest+cramer-rao+shift, ½(R_rest + c_rest·B) + δδᵀ, training seed $s=$scored@file:rest+cramer-rao+shift.csv"
            "rest+shift, R_rest + δδᵀ (not a candidate), training seed $s=$scored@file:rest+shift.csv")

@@ -36,13 +36,7 @@ python=$(numpy_python)
 mapfile -t loops < <(fresh_loops 850 1250)
 rows=() dirs=()
 for s in 0 "$@"; do
-    run=$(seed_run "$work" "$s")
-    [[ -f "$run/manifest.json" ]] || target/release/dice train --config configs/vo.json --data "$work/train" --out "$run" --seed "$s"
-    scored=$work/shift/seed-$s/loops
-    # The other seeds' loops are seed 0's, copied rather than simulated again.
-    from=()
-    [[ $s == 0 ]] || from=(--data-from "$work/shift/seed-0/loops")
-    score_loops_once "${from[@]}" "$run" "$scored" "${loops[@]}"
+    scored=$(score_seed_loops "$work" "$s" "$work/shift" "${loops[@]}")
     rows+=("dice+cramer-rao, training seed $s=$scored@dice+cramer-rao"
            "dice+cramer-rao+shift, ½(R + c·B) + δδᵀ, training seed $s=$scored@dice+cramer-rao+shift")
     dirs+=("$scored")

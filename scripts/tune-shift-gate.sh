@@ -36,12 +36,7 @@ python=$(numpy_python)
 mapfile -t loops < <(fresh_loops 900 1300)
 rows=() dirs=()
 for s in 0 "$@"; do
-    run=$(seed_run "$work" "$s")
-    [[ -f "$run/manifest.json" ]] || target/release/dice train --config configs/vo.json --data "$work/train" --out "$run" --seed "$s"
-    scored=$work/gate/seed-$s/loops
-    from=()
-    [[ $s == 0 ]] || from=(--data-from "$work/gate/seed-0/loops")
-    score_loops_once "${from[@]}" "$run" "$scored" "${loops[@]}"
+    scored=$(score_seed_loops "$work" "$s" "$work/gate" "${loops[@]}")
     rows+=("dice+cramer-rao+shift, training seed $s=$scored@dice+cramer-rao+shift"
            "dice+cramer-rao+shift+gate, training seed $s=$scored@dice+cramer-rao+shift+gate")
     dirs+=("$scored")

@@ -95,6 +95,18 @@ def rule_lines(dirs, base, lever, script):
     return lines + ["", f"By the rule ({script}): " + verdict]
 
 
+def bar_cells(d, m):
+    """Per scenario, over the loops in d: how many fail the bar for method m, its mean APE
+    ratio to the constant, and the smallest margin of its mean LL over the constant's."""
+    cells = []
+    for v in loops(d).values():
+        failed = sum(bool(bar_misses(e, t, m)) for e, t in v)
+        ratio = sum(t[m]["ape_mean"] / t["constant"]["ape_mean"] for _, t in v) / len(v)
+        margin = min(e[m]["ll"] - e["constant"]["ll"] for e, _ in v)
+        cells.append(f"{failed} of {len(v)} fail; APE {ratio:.2f}; LL margin ≥ {margin:+.2f}")
+    return cells
+
+
 def failures(d, m):
     """Per scenario: how many loops fail the bar, and which (seed-floor, and why)."""
     cells = []
