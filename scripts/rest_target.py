@@ -37,8 +37,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from file_methods import each_loop, labelled_errors, loops, read_covariances, score_loop  # noqa: E402
+from tuning_table import SCENARIOS  # noqa: E402
 
 SETS = ["static", "white-wall", "dynamic", "dynamic-2"]
+# The methods `diagnose` compares, as the loops' reports name them.
+DIAGNOSED = ["dice+cramer-rao+shift", "cramer-rao+shift", "file:oracle-rest+shift.csv", "file:constant-rest+shift.csv"]
 
 
 def shifts(path):
@@ -85,11 +88,11 @@ def score(rest_run, run, scored, out):
         print(f"scored {loop.name}", flush=True)
 
 
-def rest_errors(data, frames=lambda f: f):
-    """A data set's e − δ, N×3, with its labels.csv rows, δ from its robust-shift.csv."""
+def rest_errors(data):
+    """A data set's e − δ, N×3, with its labels.csv rows and its shifts by frame (robust-shift.csv)."""
     e, rows = labelled_errors(data)
     d = shifts(Path(data) / "robust-shift.csv")
-    return e - np.array([d[frames(r["frame"])] for r in rows]), rows, d
+    return e - np.array([d[r["frame"]] for r in rows]), rows, d
 
 
 def diagnose(run, train, scored, out, report):
@@ -111,19 +114,18 @@ def diagnose(run, train, scored, out, report):
         ape = {m["method"]: m["ape_mean"] for m in tr["methods"]}
         ll = {m["method"]: m["ll"] for m in ev["methods"]}
         scenario = loop.name.rsplit("-", 2)[0]
-        for m in ["dice+cramer-rao+shift", "cramer-rao+shift", "file:oracle-rest+shift.csv", "file:constant-rest+shift.csv"]:
+        for m in DIAGNOSED:
             ratios.setdefault((m, scenario), []).append((ape[m] / ape["constant"], ll.get(m, float("nan")) - ll["constant"]))
         print(f"scored {loop.name}", flush=True)
-    scenarios = ["dynamic", "white-wall", "unseen-dynamic"]
     lines = [f"# Covariances of the rest e − δ at best, on {scored}", "",
              "Produced by `scripts/rest_target.py diagnose` before any network trained on e − δ was scored (no choice is made on it). "
              "Per scenario: the mean APE ratio to the constant (worst loop), then the mean LL margin over the constant. "
              "oracle-rest+shift knows each class's second moment of e − δ on the loop itself (not a method); "
              "constant-rest+shift is the training set's second moment of e − δ, the same on every frame, plus δδᵀ.", "",
-             "| method | " + " | ".join(scenarios) + " |", "|---" * 4 + "|"]
-    for m in ["dice+cramer-rao+shift", "cramer-rao+shift", "file:oracle-rest+shift.csv", "file:constant-rest+shift.csv"]:
+             "| method | " + " | ".join(SCENARIOS) + " |", "|---" * 4 + "|"]
+    for m in DIAGNOSED:
         cells = []
-        for sc in scenarios:
+        for sc in SCENARIOS:
             v = np.array(ratios[(m, sc)])
             cells.append(f"APE {v[:, 0].mean():.2f} ({v[:, 0].max():.2f}); LL {v[:, 1].mean():+.2f}")
         lines.append(f"| {m.removeprefix('file:').removesuffix('.csv')} | " + " | ".join(cells) + " |")
