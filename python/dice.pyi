@@ -33,6 +33,10 @@ class Model:
     def input_frames(self) -> int:
         """Frames per sample: 1, or 2 for a network that reads the pair the odometry aligned."""
     @property
+    def target(self) -> str:
+        """What the networks give the covariance of: "error", or "error_less_shift",
+        the rest e − δ after the robust shift (predict then needs robust_shift)."""
+    @property
     def path(self) -> str:
         """The run directory."""
     @overload

@@ -263,6 +263,13 @@ impl Model {
         self.plain.input_frames()
     }
 
+    /// What the networks give the covariance of: `"error"`, or `"error_less_shift"`, the
+    /// rest e − δ after the robust shift (`predict` then needs `robust_shift`).
+    #[getter]
+    fn target(&self) -> &'static str {
+        self.plain.target().name()
+    }
+
     /// The run directory.
     #[getter]
     fn path(&self) -> PathBuf {
@@ -282,7 +289,9 @@ impl Model {
     /// fitted at training: what `dice predict --cramer-rao` writes. With `robust_shift`, an
     /// N×p `float64` array of the odometry's robust shifts δ = z − z_robust (what a data set's
     /// robust-shift.csv holds), adds δδᵀ: what `dice predict --robust-shift` writes, and with
-    /// `cramer_rao` too the headline method `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ.
+    /// `cramer_rao` too the headline method `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ. A
+    /// model trained on e − δ (`target`: `error_less_shift`) needs `robust_shift`, and
+    /// mixes in c_rest·B, the bound scaled to the rest.
     #[pyo3(signature = (images, *, previous=None, guard=false, cramer_rao=None, robust_shift=None, batch_size=256))]
     #[allow(clippy::too_many_arguments)] // each is one of Python's keyword arguments
     fn predict<'py>(
@@ -304,6 +313,7 @@ impl Model {
             ));
         }
         let predictor = self.predictor(guard)?;
+        predictor.check_shift_given(robust_shift.is_some()).map_err(dice_error)?;
         let frames = predictor.input_frames();
         match (frames, previous.is_some()) {
             (2, false) => {
@@ -325,7 +335,7 @@ impl Model {
         // c·B_i, checked before any frame is predicted.
         let scaled_bounds = match cramer_rao {
             Some(b) => {
-                let c = self.plain.cramer_rao_factor().map_err(dice_error)?;
+                let c = self.plain.mixed_bound_factor().map_err(dice_error)?;
                 Some(bounds(b, n, p)?.into_iter().map(|b| b * c).collect::<Vec<_>>())
             }
             None => None,

@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 import dice
-from conftest import FIXTURES, dice as dice_cli, read_bounds, read_predict_csv, read_shifts
+from conftest import FIXTURES, dice as dice_cli, read_bounds, read_predict_csv, read_shifts, tiny_config
 
 LIGHT = FIXTURES / "light-test"
 
@@ -174,3 +174,31 @@ def test_the_robust_shift_adds_as_dice_predict_robust_shift_does(vo_run):
         model.predict(paths, robust_shift=bad)
     with pytest.raises(dice.DiceError, match="robust_shift: expected a float64 numpy array 200×3"):
         model.predict(paths, robust_shift=shifts.astype(np.float32))
+
+
+def test_a_run_trained_on_the_rest_mixes_c_rest_and_needs_the_shifts(vo_run, tmp_path):
+    data, _ = vo_run
+    cfg = json.loads(tiny_config(tmp_path).read_text())
+    path = tmp_path / "rest.json"
+    path.write_text(json.dumps({**cfg, "target": "error_less_shift"}))
+    run = tmp_path / "run"
+    dice_cli("train", "--config", path, "--data", data, "--out", run)
+    model = dice.Model(run)
+    assert model.target == "error_less_shift"
+    names, cli, _ = read_predict_csv(dice_cli("predict", "--model", run, "--cramer-rao", "--robust-shift", data), 3)
+    bounds = read_bounds(data / "cramer-rao.csv", names)
+    shifts = read_shifts(data / "robust-shift.csv", names)
+    paths = [str(data / n) for n in names]
+    outer = np.einsum("ni,nj->nij", shifts, shifts)
+    # R + δδᵀ less δδᵀ is R, the networks' covariance of e − δ; the mixture takes c_rest.
+    r = model.predict(paths, robust_shift=shifts) - outer
+    c_rest = json.loads((run / "cramer-rao-rest.json").read_text())["scale"]
+    c = json.loads((run / "cramer-rao.json").read_text())["scale"]
+    assert c_rest < c
+    headline = model.predict(paths, cramer_rao=bounds, robust_shift=shifts)
+    assert_close(headline, 0.5 * (r + c_rest * bounds) + outer, rtol=1e-5)
+    assert_close(headline, cli)
+    with pytest.raises(dice.DiceError, match="error_less_shift"):
+        model.predict(paths)
+    with pytest.raises(dice.DiceError, match="error_less_shift"):
+        model.predict(paths, cramer_rao=bounds)

@@ -72,7 +72,8 @@ pub struct Export {
     pub cramer_rao: bool,
     /// Add δδᵀ (what `predict --robust-shift` adds): an input `robust_shift`, float32 N×p,
     /// each frame's δ = z − z_robust from the odometry (a data set's robust-shift.csv). With
-    /// --cramer-rao, the headline `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ.
+    /// --cramer-rao, the headline `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ. Needed for a
+    /// run trained on e − δ (`target`: `error_less_shift`; its c is c_rest).
     #[arg(long)]
     pub robust_shift: bool,
 }
@@ -353,7 +354,9 @@ pub struct Predict {
     pub cramer_rao: bool,
     /// Add δδᵀ to what is written, δ = z − z_robust each frame's robust shift (each data
     /// set's robust-shift.csv): with --cramer-rao the method `dice+cramer-rao+shift` of
-    /// `eval` and `trajectory`, ½(R + c·B) + δδᵀ.
+    /// `eval` and `trajectory`, ½(R + c·B) + δδᵀ. Needed for a run trained on e − δ
+    /// (`target`: `error_less_shift`), whose R is the covariance of the rest and whose
+    /// mixture takes c_rest, the bound's factor fitted on e − δ.
     #[arg(long, conflicts_with = "guard")]
     pub robust_shift: bool,
     /// Write network M of the ensemble alone (1-based; `eval --each-member` scores it

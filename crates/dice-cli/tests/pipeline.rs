@@ -1052,3 +1052,132 @@ fn solve_g2o(text: &str) -> Vec<[f64; 3]> {
     }
     x
 }
+
+/// The rows of a per-frame CSV (`frame,` then numbers, as labels.csv's e0… or
+/// robust-shift.csv's d0…), the columns named `cols`, by frame.
+fn columns_by_frame(csv: &str, cols: &[&str]) -> std::collections::BTreeMap<String, Vec<f64>> {
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let at: Vec<usize> = cols.iter().map(|c| header.iter().position(|h| h == c).unwrap()).collect();
+    csv.lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v[0].to_string(), at.iter().map(|&k| v[k].parse().unwrap()).collect())
+        })
+        .collect()
+}
+
+#[test]
+fn a_run_trained_on_the_rest_of_the_error_learns_e_less_the_shift_and_keeps_its_baselines_on_e() {
+    use nalgebra::{DMatrix, DVector};
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("vo");
+    ok(&["simulate", "vo", "--out", s(&data), "--scenario", "dynamic", "--n", "60", "--seed", "7"]);
+    let labels = std::fs::read_to_string(data.join("labels.csv")).unwrap();
+    let e = columns_by_frame(&labels, &["e0", "e1", "e2"]);
+    let d = columns_by_frame(&std::fs::read_to_string(data.join("robust-shift.csv")).unwrap(), &["d0", "d1", "d2"]);
+    assert!(d.values().any(|d| d[0].abs() > 1e-4), "the people crossing shifts some frames");
+    // The same data set with its labels e − δ, computed here, beside the same frames.
+    let copy = tmp.path().join("vo-rest");
+    std::fs::create_dir_all(copy.join("frames")).unwrap();
+    for f in std::fs::read_dir(data.join("frames")).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, copy.join("frames").join(f.file_name().unwrap())).unwrap();
+    }
+    let mut rows = labels.lines();
+    let mut rest_labels = format!("{}\n", rows.next().unwrap());
+    for l in rows {
+        let mut v: Vec<String> = l.split(',').map(String::from).collect();
+        for k in 0..3 {
+            v[k + 1] = format!("{:e}", e[&v[0]][k] - d[&v[0]][k]);
+        }
+        rest_labels += &(v.join(",") + "\n");
+    }
+    std::fs::write(copy.join("labels.csv"), rest_labels).unwrap();
+    // No validation split: the training split is the whole set.
+    let cfg_copy = tiny_config(tmp.path(), 3);
+    let text = std::fs::read_to_string(&cfg_copy)
+        .unwrap()
+        .replace("\"validation_fraction\": 0.2", "\"validation_fraction\": 0.0");
+    std::fs::write(&cfg_copy, &text).unwrap();
+    let cfg_rest = tmp.path().join("rest.json");
+    std::fs::write(&cfg_rest, text.replacen('{', "{\"target\": \"error_less_shift\", ", 1)).unwrap();
+    let (run, run_copy) = (tmp.path().join("run"), tmp.path().join("run-copy"));
+    ok(&["train", "--config", s(&cfg_rest), "--data", s(&data), "--out", s(&run)]);
+    ok(&["train", "--config", s(&cfg_copy), "--data", s(&copy), "--out", s(&run_copy)]);
+    let json = |path: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    assert_eq!(json(run.join("model.json"))["target"], "error_less_shift");
+
+    // The networks are those trained on the copy: `predict --robust-shift` is their R plus δδᵀ.
+    let outer = |v: &[f64]| {
+        let v = DVector::from_row_slice(v);
+        &v * v.transpose()
+    };
+    let upper = |m: &DMatrix<f64>| vec![m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 1)], m[(1, 2)], m[(2, 2)]];
+    let full = |r: &[f64]| DMatrix::from_row_slice(3, 3, &[r[0], r[1], r[2], r[1], r[3], r[4], r[2], r[4], r[5]]);
+    let rest_r = covariances_by_frame(&ok(&["predict", "--model", s(&run_copy), s(&copy)]));
+    let with_shift = covariances_by_frame(&ok(&["predict", "--model", s(&run), "--robust-shift", s(&data)]));
+    assert_eq!(with_shift.len(), 60);
+    for (frame, r) in &rest_r {
+        let want = upper(&(full(r) + outer(&d[frame])));
+        for (got, want) in with_shift[frame].iter().zip(&want) {
+            assert!((got - want).abs() <= 1e-12 * want.abs().max(1e-30), "{frame}: {got} vs {want}");
+        }
+    }
+    // The constant and c stay fitted on e; c_rest is (1/Np) Σ rᵀB⁻¹r over r = e − δ, by
+    // an explicit inverse.
+    let bounds = covariances_by_frame(&std::fs::read_to_string(data.join("cramer-rao.csv")).unwrap());
+    let (mut second, mut nees, mut nees_rest) = (DMatrix::<f64>::zeros(3, 3), 0.0, 0.0);
+    for (frame, e) in &e {
+        let (ev, rv) = (DVector::from_row_slice(e), DVector::from_row_slice(e) - DVector::from_row_slice(&d[frame]));
+        let b_inv = full(&bounds[frame]).try_inverse().unwrap();
+        second += &ev * ev.transpose() / 60.0;
+        nees += (ev.transpose() * &b_inv * &ev)[0];
+        nees_rest += (rv.transpose() * &b_inv * &rv)[0];
+    }
+    let factor = |file: &str| json(run.join(file))["scale"].as_f64().unwrap();
+    assert!((factor("cramer-rao.json") - nees / 180.0).abs() < 1e-9 * nees / 180.0, "c");
+    assert!((factor("cramer-rao-rest.json") - nees_rest / 180.0).abs() < 1e-9 * nees_rest / 180.0, "c_rest");
+    assert!(factor("cramer-rao-rest.json") < 0.5 * factor("cramer-rao.json"), "δ carries much of e");
+    let constant: Vec<f64> = serde_json::from_value(json(run.join("constant.json"))["cov"].clone()).unwrap();
+    for (k, (got, want)) in constant.iter().zip(upper(&second)).enumerate() {
+        assert!((got - want).abs() <= 1e-12 * want.abs().max(1e-30), "C[{k}]: {got} vs {want}");
+    }
+    // eval's dice+cramer-rao+shift of the run is ½(R + c_rest·B) + δδᵀ, computed here.
+    let c_rest = factor("cramer-rao-rest.json");
+    let mut want = String::from("frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2\n");
+    for (frame, r) in &rest_r {
+        let m = (full(r) + full(&bounds[frame]) * c_rest) * 0.5 + outer(&d[frame]);
+        want += &format!("{frame},{}\n", upper(&m).iter().map(|v| format!("{v:e}")).collect::<Vec<_>>().join(","));
+    }
+    let file = tmp.path().join("mixture.csv");
+    std::fs::write(&file, want).unwrap();
+    let baselines = format!("dice+cramer-rao+shift,file:{}", s(&file));
+    let report: serde_json::Value = serde_json::from_str(&ok(&[
+        "eval",
+        "--model",
+        s(&run),
+        "--data",
+        s(&data),
+        "--baseline",
+        &baselines,
+        "--json",
+    ]))
+    .unwrap();
+    let (method, file) = (&report["methods"][1], &report["methods"][2]);
+    assert_eq!(method["method"], "dice+cramer-rao+shift");
+    assert!((method["ll"].as_f64().unwrap() - file["ll"].as_f64().unwrap()).abs() < 1e-9, "{method} vs {file}");
+
+    // R alone is not a covariance of e: refused without the shifts, with the guard, and
+    // in the mixture without them.
+    let err = fails(&["predict", "--model", s(&run), s(&data)]);
+    assert!(err.contains("error_less_shift") && err.contains("--robust-shift"), "{err}");
+    let err = fails(&["predict", "--model", s(&run), "--guard", s(&data)]);
+    assert!(err.contains("guard") && err.contains("e − δ"), "{err}");
+    let err = fails(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", "dice+cramer-rao"]);
+    assert!(err.contains("dice+cramer-rao+shift"), "{err}");
+    let err = fails(&["export", "--model", s(&run), "--onnx", s(&tmp.path().join("m.onnx"))]);
+    assert!(err.contains("--robust-shift"), "{err}");
+}

@@ -19,7 +19,10 @@
 //!   data set's `robust-shift.csv`): how far the pixels a robust re-estimate rejects
 //!   pulled the measurement. With e = δ + (e − δ) and the second part independent of
 //!   δ, E[eeᵀ | δ] = δδᵀ + Cov(e − δ): the shift's outer product at weight 1, nothing
-//!   fitted, on top of a covariance of the rest;
+//!   fitted, on top of a covariance of the rest. For a run whose networks were trained
+//!   on e − δ (`target: error_less_shift`) that covariance of the rest is theirs:
+//!   `dice+cramer-rao+shift` is ½(R + c_rest·B) + δδᵀ, c_rest the bound's factor
+//!   fitted on e − δ, and `dice` itself is R + δδᵀ;
 //! - `dice+cramer-rao+shift+gate`: `dice+cramer-rao+shift`, with the networks' half
 //!   dropped (`cramer-rao+shift`) on frames whose shift the bound cannot explain,
 //!   δᵀ(c·B)⁻¹δ > χ²_p(0.999): there δδᵀ carries the error. Measured on fresh tuning

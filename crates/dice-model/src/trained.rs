@@ -61,6 +61,34 @@ pub struct ModelMeta {
     /// ceiling before the choice existed).
     #[serde(default)]
     pub variance_ceiling_map: CeilingMap,
+    /// What the networks' R is the covariance of ([`Target`]; `error` for runs trained
+    /// before the choice existed).
+    #[serde(default)]
+    pub target: Target,
+}
+
+/// What a model's networks were trained to give the covariance of.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Target {
+    /// The error e = z − z* of the measurement (the paper): R = Cov(e).
+    #[default]
+    Error,
+    /// The rest of the error after the odometry's robust shift, e − δ with
+    /// δ = z − z_robust (the data set's robust-shift.csv): R = Cov(e − δ), the second
+    /// term of E[eeᵀ | δ] = δδᵀ + Cov(e − δ), so the covariance of e is R + δδᵀ and a
+    /// frame's own shift is needed to use it.
+    ErrorLessShift,
+}
+
+impl Target {
+    /// Its name in model.json and in a config.
+    pub fn name(self) -> &'static str {
+        match self {
+            Target::Error => "error",
+            Target::ErrorLessShift => "error_less_shift",
+        }
+    }
 }
 
 /// How a predicted variance R_kk above its ceiling c_k is brought down, by the
@@ -121,6 +149,7 @@ impl ModelMeta {
             mc_dropout_samples: 0,
             variance_ceiling: None,
             variance_ceiling_map: CeilingMap::Clip,
+            target: Target::Error,
         })
     }
 }
@@ -168,8 +197,8 @@ impl TrainedModel {
                 format!("format version {} (this dice reads version {MODEL_FORMAT_VERSION})", meta.format_version),
             ));
         }
-        let (ensemble, mc, ceiling, map) =
-            (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map);
+        let (ensemble, mc, ceiling, map, target) =
+            (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map, meta.target);
         let mut meta = ModelMeta::new(meta.network, meta.error_scale)
             .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
         if ensemble == 0 {
@@ -183,8 +212,8 @@ impl TrainedModel {
                 format!("variance_ceiling must hold {} positive variances, got {c:?}", meta.p),
             ));
         }
-        (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map) =
-            (ensemble, mc, ceiling, map);
+        (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map, meta.target) =
+            (ensemble, mc, ceiling, map, target);
         let members = (1..=ensemble)
             .map(|m| {
                 let net = DiceNet::new(&meta.network, meta.p, device);

@@ -33,7 +33,7 @@ pub mod proto;
 use dice_core::covariance::{lower_index, n_lower, n_params};
 use dice_model::inference::{ExportedDense, ExportedNet};
 use dice_model::trained::LOG_VARIANCE_LIMIT;
-use dice_model::{CeilingMap, TrainedModel};
+use dice_model::{CeilingMap, Target, TrainedModel};
 use prost::Message;
 use proto::*;
 
@@ -59,14 +59,21 @@ pub enum ExportError {
          cannot reproduce; export a model trained without mc_dropout_samples"
     )]
     MonteCarloDropout(usize),
+    /// The networks give the covariance of e − δ, which is one of the error only with δδᵀ added.
+    #[error(
+        "the model was trained on e − δ (model.json's target is error_less_shift): its graph needs the \
+         robust shift as an input (--robust-shift) to give the covariance of the error, R + δδᵀ"
+    )]
+    ShiftNeeded,
 }
 
 /// What the graph adds to the networks' covariance R, each through an input of its own
 /// (none by default: the graph is R = g(image)).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Additions {
-    /// The factor c the run fitted on its training split: an input [`BOUND`], each frame's
-    /// Cramér–Rao bound B, and ½(R + c·B), dice's `dice+cramer-rao`.
+    /// The factor c the run fitted on its training split (c_rest for a model trained on
+    /// e − δ): an input [`BOUND`], each frame's Cramér–Rao bound B, and ½(R + c·B), dice's
+    /// `dice+cramer-rao`.
     pub cramer_rao_factor: Option<f64>,
     /// An input [`SHIFT`], each frame's robust shift δ = z − z_robust, and δδᵀ added last:
     /// with the bound, dice's headline `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ.
@@ -79,6 +86,9 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
     let meta = &model.meta;
     if meta.mc_dropout_samples > 0 {
         return Err(ExportError::MonteCarloDropout(meta.mc_dropout_samples));
+    }
+    if meta.target == Target::ErrorLessShift && !additions.robust_shift {
+        return Err(ExportError::ShiftNeeded);
     }
     let net = &meta.network;
     let mut g = Graph::default();
@@ -177,6 +187,7 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
         ("error_scale", join(&meta.error_scale)),
         ("variance_ceiling", meta.variance_ceiling.as_deref().map_or_else(|| "none".into(), join)),
         ("variance_ceiling_map", meta.variance_ceiling_map.name().into()),
+        ("target", meta.target.name().into()),
         ("cramer_rao_factor", cramer_rao_factor.map_or_else(|| "none".into(), |c| c.to_string())),
         ("robust_shift", additions.robust_shift.to_string()),
     ];

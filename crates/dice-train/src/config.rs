@@ -7,7 +7,7 @@ use dice_core::FileError;
 use dice_data::Dataset;
 use std::path::{Path, PathBuf};
 
-use dice_model::{CeilingMap, NetworkConfig};
+use dice_model::{CeilingMap, NetworkConfig, Target};
 use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
@@ -355,6 +355,13 @@ pub struct TrainConfig {
     /// the networks' R as they are.
     #[serde(deserialize_with = "ceiling_choice")]
     pub variance_ceiling: Option<CeilingMap>,
+    /// What the networks learn the covariance of: `"error"` (the default, the paper), or
+    /// `"error_less_shift"`, the rest e − δ after the odometry's robust shift δ (the data
+    /// set's robust-shift.csv), whose covariance R gives E[eeᵀ | δ] = R + δδᵀ: the occluder's
+    /// error is then carried by δδᵀ alone, not counted again in R ([`Target`]). The
+    /// constant, CELLO and the Cramér–Rao factor c stay fitted on e; the factor of the
+    /// rest, c_rest, is fitted beside it (cramer-rao-rest.json).
+    pub target: Target,
 }
 
 /// `variance_ceiling` as a config writes it: `false` or `null`, `true` (the clip, as
@@ -392,6 +399,7 @@ impl Default for TrainConfig {
             ensemble: 1,
             mc_dropout_samples: 0,
             variance_ceiling: None,
+            target: Target::Error,
         }
     }
 }

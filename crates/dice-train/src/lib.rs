@@ -51,6 +51,7 @@ pub mod run;
 
 pub use config::{GuardConfig, LearningRateSchedule, Loss, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
 pub use dice_data::run::{MetricsRow, RunDir};
+pub use dice_model::Target;
 pub use fit::{Event, fit};
 pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
 pub use predictor::{Calibration, Covariances, Predictor};

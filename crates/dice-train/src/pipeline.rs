@@ -5,7 +5,11 @@
 //! error scaling s_k = sqrt(mean e_k²) over the training errors (so the network
 //! learns S⁻¹ R S⁻¹ with S = diag(s)), the constant covariance C = (1/N) Σ e eᵀ
 //! of the training split, and CELLO fitted on the training split with its
-//! hyper-parameters chosen on the validation split. Then each ensemble member
+//! hyper-parameters chosen on the validation split. The networks learn the
+//! covariance of the config's target: the errors e, or the rest e − δ after
+//! each frame's robust shift (`Target::ErrorLessShift`), whose scaling, starting
+//! covariance and ceiling are then those of e − δ while the baselines stay
+//! fitted on e. Then each ensemble member
 //! is trained (from the constant covariance, or from a pre-trained run's
 //! weights), and the whole model is calibrated (the scale c maximising the
 //! held-out LL of c·R, per method) and summarised for the familiarity guard.
@@ -13,6 +17,7 @@
 //! Progress is reported through a [`Progress`] callback; nothing here prints.
 
 use dice_core::FileError;
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -25,15 +30,15 @@ use dice_data::tum::{CameraMount, MotionError, TumOptions};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
 use dice_model::trained::{load_weights, member_dir, weights_path};
-use dice_model::{DiceNet, Familiarity, ModelMeta, TrainedModel};
+use dice_model::{DiceNet, Familiarity, ModelMeta, Target, TrainedModel};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::fit::{Event, FitData};
 use crate::predictor::{
-    CRAMER_RAO_FILE, CRAMER_RAO_SCALE, Calibration, DEFAULT_BATCH, check_dimension, file_covariances, frame_features,
-    load_cello,
+    CRAMER_RAO_FILE, CRAMER_RAO_REST_SCALE, CRAMER_RAO_SCALE, Calibration, DEFAULT_BATCH, check_dimension,
+    file_covariances, frame_features, load_cello, robust_shifts,
 };
 use crate::run::{TrainState, load_checkpoint};
 use crate::{GuardConfig, RunDir, TrainConfig, TrainError, ValidationSplit};
@@ -194,10 +199,11 @@ pub struct Job<'a> {
 /// Trains `job.config` on `job.data` into the new run directory `job.out`.
 pub fn train(job: Job, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
     let Job { config: cfg, data, tum, out } = job;
-    let (train_idx, _) = cfg.member_split(1, data)?;
-    let meta = ModelMeta::new(cfg.network.clone(), error_scale(data, &train_idx))
+    let net = network_data(cfg.target, data)?;
+    let (train_idx, _) = cfg.member_split(1, &net)?;
+    let meta = ModelMeta::new(cfg.network.clone(), error_scale(&net, &train_idx))
         .map_err(|e| FileError::File(data.source.clone(), format!("training on it: {e}")))?;
-    start_run(cfg, data, meta, out, RunInfo::new(tum, None), None, device, observe)
+    start_run(cfg, data, &net, meta, out, RunInfo::new(tum, None), None, device, observe)
 }
 
 /// `path` with every link and `..` resolved, for the part of it that exists (the rest appended).
@@ -228,9 +234,19 @@ pub fn fine_tune(pretrained: &Path, job: Job, device: &Device, observe: Observer
             old.path.display()
         )));
     }
+    if cfg.target != model.meta.target {
+        return Err(TrainError::Mismatch(format!(
+            "the config's target is {} but the model in {} was trained on {}: fine-tuning keeps what the \
+             networks give the covariance of",
+            cfg.target.name(),
+            old.path.display(),
+            model.meta.target.name()
+        )));
+    }
     let cfg = TrainConfig { network: model.meta.network.clone(), ..cfg.clone() };
     let info = RunInfo::new(tum, Some(old_real));
-    start_run(&cfg, data, model.meta.clone(), out, info, Some(&old.path), device, observe)
+    let net = network_data(cfg.target, data)?;
+    start_run(&cfg, data, &net, model.meta.clone(), out, info, Some(&old.path), device, observe)
 }
 
 /// Goes on with the stopped run `dir` from its checkpoints.
@@ -270,13 +286,14 @@ pub fn resume(
             format!("now has {}-dimensional errors; the run was trained on {}", data.p, meta.p),
         )));
     }
-    let prep = prepare(&cfg, &data, &meta, device, observe)?;
+    let net = network_data(meta.target, &data)?;
+    let prep = prepare(&cfg, &data, &net, &meta, device, observe)?;
     check_inputs_unchanged(&info, &prep.inputs, &data)?;
     if overrides.epochs.is_some() || overrides.learning_rate.is_some() {
         run.write_json("config.json", &cfg)?;
     }
     observe(Progress::Resuming { run: dir });
-    train_members(&prep, &data, &cfg, &meta, &run, info.fine_tuned_from.as_deref(), device, observe)
+    train_members(&prep, (&data, &net), &cfg, &meta, &run, info.fine_tuned_from.as_deref(), device, observe)
 }
 
 /// Refuses a resume whose `config.json` was edited since the run began (its checksum is
@@ -363,11 +380,30 @@ fn error_scale(data: &Dataset, train: &[usize]) -> Vec<f64> {
         .collect()
 }
 
+/// What the networks learn the covariance of, per sample ([`Target`]): `data` itself, or a
+/// copy whose errors are the rest e − δ after each frame's robust shift (its true
+/// covariances, of e, dropped).
+fn network_data(target: Target, data: &Dataset) -> Result<Cow<'_, Dataset>, TrainError> {
+    match target {
+        Target::Error => Ok(Cow::Borrowed(data)),
+        Target::ErrorLessShift => {
+            let mut rest = data.clone();
+            for (sample, shift) in rest.samples.iter_mut().zip(robust_shifts(data)?) {
+                sample.error.iter_mut().zip(shift.iter()).for_each(|(e, d)| *e -= d);
+                sample.true_cov = None;
+            }
+            Ok(Cow::Owned(rest))
+        }
+    }
+}
+
 /// What the baselines are fitted or tuned on, per split; the split's frames
 /// themselves live only in its batcher (one copy of the data set in memory).
 #[derive(Clone)]
 struct Split {
     errors: Vec<Vec<f64>>,
+    /// What the networks learn the covariance of (`errors`, or e − δ: [`network_data`]).
+    targets: Vec<Vec<f64>>,
     cello_features: Vec<[f64; N_FEATURES]>,
     truth: Option<Vec<DMatrix<f64>>>,
 }
@@ -378,6 +414,8 @@ struct Prepared {
     fit: FitData,
     /// The constant covariance of the training split.
     constant: ConstantBaseline,
+    /// That of the networks' targets, which each network starts from (`constant` for [`Target::Error`]).
+    start: ConstantBaseline,
     /// The training split (CELLO's neighbours).
     train: Split,
     /// Its samples' indices in the data set.
@@ -419,26 +457,30 @@ fn over_frames<T>(
 fn prepare(
     cfg: &TrainConfig,
     data: &Dataset,
+    net: &Dataset,
     meta: &ModelMeta,
     device: &Device,
     observe: Observer,
 ) -> Result<Prepared, TrainError> {
     let (train_idx, valid_idx) = cfg.member_split(1, data)?;
-    let constant = ConstantBaseline::fit(&train_idx.iter().map(|&i| data.samples[i].error.clone()).collect::<Vec<_>>())
-        .map_err(|e| {
-            TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}")))
-        })?;
-    let (fit, train, valid, inputs) = decode_split(data, meta, &train_idx, &valid_idx, device, observe)?;
+    let constant_of = |set: &Dataset| {
+        ConstantBaseline::fit(&train_idx.iter().map(|&i| set.samples[i].error.clone()).collect::<Vec<_>>()).map_err(
+            |e| TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}"))),
+        )
+    };
+    let (constant, start) = (constant_of(data)?, constant_of(net)?);
+    let (fit, train, valid, inputs) = decode_split((data, net), meta, &train_idx, &valid_idx, device, observe)?;
     let (holdout, holdout_name) = if fit.valid.is_some() { (valid, "validation") } else { (train.clone(), "training") };
-    Ok(Prepared { fit, constant, train, train_indices: train_idx, holdout, holdout_name, inputs })
+    Ok(Prepared { fit, constant, start, train, train_indices: train_idx, holdout, holdout_name, inputs })
 }
 
-/// The tensors of the split (`train_idx`, `valid_idx`) of `data` and both splits'
-/// errors and CELLO features, and the digests of what was read. Each split is decoded
+/// The tensors of the split (`train_idx`, `valid_idx`) of `data` (its errors, the networks'
+/// targets: those of `net`) and both splits' errors, targets and CELLO features, and the
+/// digests of what was read. Each split is decoded
 /// straight into the buffer its batcher keeps, so one call holds the data set once, as
 /// the prepared tensors.
 fn decode_split(
-    data: &Dataset,
+    (data, net): (&Dataset, &Dataset),
     meta: &ModelMeta,
     train_idx: &[usize],
     valid_idx: &[usize],
@@ -454,12 +496,11 @@ fn decode_split(
         digest_split(&mut labels, &mut frames, data, idx, &images);
         let split = Split {
             errors: idx.iter().map(|&i| data.samples[i].error.clone()).collect(),
+            targets: idx.iter().map(|&i| net.samples[i].error.clone()).collect(),
             cello_features: frame_features(&images, c, h, w),
-            truth: data
-                .has_true_cov()
-                .then(|| idx.iter().map(|&i| data.samples[i].true_cov.clone().unwrap()).collect()),
+            truth: net.has_true_cov().then(|| idx.iter().map(|&i| net.samples[i].true_cov.clone().unwrap()).collect()),
         };
-        let errors = split.errors.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
+        let errors = split.targets.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
         Ok((split, TensorBatcher::new(images, [c, h, w], errors, data.p, device)))
     };
     let (train, train_frames) = split(train_idx)?;
@@ -495,7 +536,8 @@ fn variance_ceiling(data: &Dataset) -> Option<Vec<f64>> {
 
 /// The factor c of the data set's own Cramér–Rao covariances (its `cramer-rao.csv`,
 /// if it has one), fitted on the training split `train`: the c maximising the LL of
-/// c·R_CR there, c = (1/Np) Σ eᵀR_CR⁻¹e ([`fit_scale`]).
+/// c·R_CR there, c = (1/Np) Σ eᵀR_CR⁻¹e ([`fit_scale`]), e `data`'s errors (for the
+/// factor of the rest, c_rest, those of [`network_data`], e − δ).
 fn fit_cramer_rao(data: &Dataset, train: &[usize]) -> Result<Option<CramerRaoScale>, TrainError> {
     let path = data.root.join(CRAMER_RAO_FILE);
     if !path.is_file() {
@@ -523,6 +565,15 @@ fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<(), 
     let all: Vec<usize> = (0..errors.len()).collect();
     let dice =
         over_frames(prep.holdout_frames(), &all, |images| Ok(model.predict_covariances(images, DEFAULT_BATCH)?))?;
+    // dice's covariance of e: R + δδᵀ, δ = e − (the target), zero for a run trained on e.
+    let dice: Vec<DMatrix<f64>> = dice
+        .into_iter()
+        .zip(errors.iter().zip(&prep.holdout.targets))
+        .map(|(r, (e, target))| {
+            let d = nalgebra::DVector::from_iterator(e.len(), e.iter().zip(target).map(|(e, t)| e - t));
+            r + &d * d.transpose()
+        })
+        .collect();
     let mut scales = BTreeMap::new();
     scales.insert("dice".to_string(), fit_scale(errors, &dice)?);
     scales.insert("constant".to_string(), fit_scale(errors, &vec![prep.constant.matrix(); errors.len()])?);
@@ -609,8 +660,8 @@ fn initial_net(
             load_weights(net, &if member.exists() { member } else { weights_path(old) })?
         }
         None => {
-            // Start at the training set's constant covariance, in scaled units: C_s = S⁻¹ C S⁻¹.
-            let c = prep.constant.matrix();
+            // Start at the training set's constant covariance of the targets, in scaled units: C_s = S⁻¹ C S⁻¹.
+            let c = prep.start.matrix();
             let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (meta.error_scale[i] * meta.error_scale[j]));
             let alpha: Vec<f32> = cov_to_alpha(&cs)
                 .expect("the constant covariance is positive definite")
@@ -628,7 +679,7 @@ fn initial_net(
 #[allow(clippy::too_many_arguments)]
 fn train_members(
     prep: &Prepared,
-    data: &Dataset,
+    (data, targets): (&Dataset, &Dataset),
     cfg: &TrainConfig,
     meta: &ModelMeta,
     run: &RunDir,
@@ -658,7 +709,7 @@ fn train_members(
         let own_split = m > 1 && cfg.validation_split == ValidationSplit::PerMember && cfg.validation_fraction > 0.0;
         let own = if own_split && !state.finished(member_cfg.epochs, member_cfg.patience) {
             let (train_idx, valid_idx) = cfg.member_split(m, data)?;
-            Some(decode_split(data, meta, &train_idx, &valid_idx, device, observe)?.0)
+            Some(decode_split((data, targets), meta, &train_idx, &valid_idx, device, observe)?.0)
         } else {
             None
         };
@@ -680,6 +731,7 @@ fn train_members(
 fn start_run(
     cfg: &TrainConfig,
     data: &Dataset,
+    net: &Dataset,
     mut meta: ModelMeta,
     out: &Path,
     info: RunInfo,
@@ -691,10 +743,10 @@ fn start_run(
         m.check_dimension(data.p)
             .map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("the config's {e}"))))?;
     }
-    (meta.ensemble, meta.mc_dropout_samples) = (cfg.ensemble, cfg.mc_dropout_samples);
-    let prep = prepare(cfg, data, &meta, device, observe)?;
+    (meta.ensemble, meta.mc_dropout_samples, meta.target) = (cfg.ensemble, cfg.mc_dropout_samples, cfg.target);
+    let prep = prepare(cfg, data, net, &meta, device, observe)?;
     if let Some(map) = cfg.variance_ceiling {
-        (meta.variance_ceiling, meta.variance_ceiling_map) = (variance_ceiling(data), map);
+        (meta.variance_ceiling, meta.variance_ceiling_map) = (variance_ceiling(net), map);
     }
     check_guard_fits(&prep, &cfg.guard, data)?;
     let run = RunDir::create(out)?;
@@ -712,10 +764,15 @@ fn start_run(
     if let Some(factor) = fit_cramer_rao(data, &prep.train_indices)? {
         run.write_json(CRAMER_RAO_SCALE, &factor)?;
     }
+    if meta.target == Target::ErrorLessShift
+        && let Some(factor) = fit_cramer_rao(net, &prep.train_indices)?
+    {
+        run.write_json(CRAMER_RAO_REST_SCALE, &factor)?;
+    }
     let cello = fit_cello(&prep)?;
     observe(Progress::CelloFitted { cello: &cello, split: prep.holdout_name });
     run.write_json("cello.json", &cello)?;
     let validation = prep.fit.valid.as_ref().map_or(0, |v| v.len());
     observe(Progress::Starting { samples: prep.fit.train.len() + validation, validation, source: &data.source });
-    train_members(&prep, data, cfg, &meta, &run, init_from, device, observe)
+    train_members(&prep, (data, net), cfg, &meta, &run, init_from, device, observe)
 }

@@ -26,8 +26,8 @@ use dice_data::{DataError, Dataset};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
 use dice_model::familiarity::guarded_covariance;
-use dice_model::{Familiarity, TrainedModel};
-use nalgebra::DMatrix;
+use dice_model::{Familiarity, Target, TrainedModel};
+use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -38,6 +38,9 @@ pub const CRAMER_RAO_FILE: &str = "cramer-rao.csv";
 
 /// The run's factor for them ([`CramerRaoScale`]).
 pub const CRAMER_RAO_SCALE: &str = "cramer-rao.json";
+
+/// A run trained on e − δ: the factor c_rest fitted on the rest e − δ instead of e.
+pub const CRAMER_RAO_REST_SCALE: &str = "cramer-rao-rest.json";
 
 /// The data set's robust shifts δ = z − z_robust, one row per frame (`frame,d0,…`).
 pub const ROBUST_SHIFT_FILE: &str = "robust-shift.csv";
@@ -106,6 +109,13 @@ impl Predictor {
 
     /// The same predictor with the run's familiarity guard applied to every prediction.
     pub fn with_guard(mut self) -> Result<Self, TrainError> {
+        if self.target() == Target::ErrorLessShift {
+            return Err(TrainError::Mismatch(format!(
+                "{}: the guard widens R toward the constant covariance of e, and this run's R is of e − δ \
+                 (model.json's target is error_less_shift): use --robust-shift instead",
+                self.run.path.display()
+            )));
+        }
         self.guard = Some(Guard::load(&self.run)?);
         Ok(self)
     }
@@ -133,6 +143,25 @@ impl Predictor {
     /// The same run with only ensemble member `m` (1-based) and no guard.
     pub fn member(&self, m: usize) -> Option<Self> {
         Some(Self { run: self.run.clone(), model: self.model.member(m)?, guard: None })
+    }
+
+    /// What the networks' R is the covariance of (model.json's target).
+    pub fn target(&self) -> Target {
+        self.model.meta.target
+    }
+
+    /// Fails for a run trained on e − δ unless δδᵀ is added (`shift_given`): its R alone is
+    /// the covariance of the rest, not of the error.
+    pub fn check_shift_given(&self, shift_given: bool) -> Result<(), TrainError> {
+        if self.target() == Target::Error || shift_given {
+            return Ok(());
+        }
+        Err(TrainError::Mismatch(format!(
+            "the model in {} was trained on e − δ (model.json's target is error_less_shift): its R is the \
+             covariance of the rest after the robust shift, and that of the error is R + δδᵀ: give the robust \
+             shifts (--robust-shift, robust_shift=)",
+            self.run.path.display()
+        )))
     }
 
     /// The dimension p of the errors (R is p×p).
@@ -264,9 +293,10 @@ impl Predictor {
         load_cello(&self.run)
     }
 
-    /// The covariances of every sample of `data` by dice (first, labelled `dice`),
-    /// by the guarded dice (`dice+guard`) when the predictor has the guard, and by
-    /// each of `methods`, in data order.
+    /// The covariances of every sample of `data` by dice (first, labelled `dice`: the
+    /// networks' R, or R + δδᵀ for a run trained on e − δ), by the guarded dice
+    /// (`dice+guard`) when the predictor has the guard, and by each of `methods`, in data
+    /// order.
     pub fn method_covariances(
         &self,
         data: &Dataset,
@@ -284,6 +314,20 @@ impl Predictor {
             }
             Ok(())
         })?;
+        let networks = dice;
+        let rest = self.target() == Target::ErrorLessShift;
+        if rest
+            && let Some(m) =
+                methods.iter().find(|m| matches!(m, Method::DiceCramerRao | Method::DiceCramerRaoShiftGate))
+        {
+            return Err(TrainError::Mismatch(format!(
+                "--baseline {}: the model in {} was trained on e − δ, whose mixture with the bound is \
+                 dice+cramer-rao+shift",
+                m.label(),
+                self.run.path.display()
+            )));
+        }
+        let dice = if rest { add_shift_terms(networks.clone(), &shift_terms(data)?) } else { networks.clone() };
         let mut all: Vec<Labelled> = vec![("dice".into(), dice)];
         if self.guard.is_some() {
             all.push(("dice+guard".into(), guarded));
@@ -306,15 +350,15 @@ impl Predictor {
                 }
                 Method::File(path) => file_covariances(path, data)?,
                 Method::CramerRao => self.scaled_bounds(data)?,
-                Method::DiceCramerRao => mix_with_bounds(&all[0].1, &self.scaled_bounds(data)?),
+                Method::DiceCramerRao => mix_with_bounds(&networks, &self.mixed_bounds(data)?),
                 Method::CramerRaoShift => add_shift_terms(self.scaled_bounds(data)?, &shift_terms(data)?),
                 Method::DiceCramerRaoShift => {
-                    add_shift_terms(mix_with_bounds(&all[0].1, &self.scaled_bounds(data)?), &shift_terms(data)?)
+                    add_shift_terms(mix_with_bounds(&networks, &self.mixed_bounds(data)?), &shift_terms(data)?)
                 }
                 Method::DiceCramerRaoShiftGate => {
                     let (bounds, terms) = (self.scaled_bounds(data)?, shift_terms(data)?);
                     let gated = frames_the_shift_gates(data, &bounds, &terms)?;
-                    gate_networks_by_shift(&all[0].1, &bounds, &terms, &gated)
+                    gate_networks_by_shift(&networks, &bounds, &terms, &gated)
                 }
             };
             all.push((m.label(), covs));
@@ -325,19 +369,40 @@ impl Predictor {
     /// The factor c that scales the odometry's Cramér–Rao bound to its errors, fitted on
     /// the run's training split (cramer-rao.json), or an error where the run has none.
     pub fn cramer_rao_factor(&self) -> Result<f64, TrainError> {
-        if !self.run.file(CRAMER_RAO_SCALE).exists() {
+        self.factor(CRAMER_RAO_SCALE, "")
+    }
+
+    /// The factor of the bound that is mixed with the networks' R, ½(R + c·B): c, or for a
+    /// run trained on e − δ the factor of the rest, c_rest (cramer-rao-rest.json).
+    pub fn mixed_bound_factor(&self) -> Result<f64, TrainError> {
+        match self.target() {
+            Target::Error => self.cramer_rao_factor(),
+            Target::ErrorLessShift => self.factor(CRAMER_RAO_REST_SCALE, " (the factor of the rest e − δ)"),
+        }
+    }
+
+    fn factor(&self, file: &str, what: &str) -> Result<f64, TrainError> {
+        if !self.run.file(file).exists() {
             return Err(TrainError::Mismatch(format!(
-                "{}: no {CRAMER_RAO_SCALE}: the run's training data had no cramer-rao.csv to fit the factor on",
+                "{}: no {file}{what}: the run's training data had no cramer-rao.csv to fit the factor on",
                 self.run.path.display()
             )));
         }
-        Ok(self.run.read_json::<CramerRaoScale>(CRAMER_RAO_SCALE)?.scale)
+        Ok(self.run.read_json::<CramerRaoScale>(file)?.scale)
     }
 
     /// c·B_i for each sample of `data`: B_i its Cramér–Rao covariance (the data set's
     /// cramer-rao.csv), c the factor fitted on the run's training split (cramer-rao.json).
     pub fn scaled_bounds(&self, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
-        let scale = self.cramer_rao_factor()?;
+        self.bounds_times(self.cramer_rao_factor()?, data)
+    }
+
+    /// The bounds that are mixed with the networks' R ([`Predictor::mixed_bound_factor`] times B_i).
+    pub fn mixed_bounds(&self, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+        self.bounds_times(self.mixed_bound_factor()?, data)
+    }
+
+    fn bounds_times(&self, scale: f64, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
         let path = data.root.join(CRAMER_RAO_FILE);
         if !path.is_file() {
             return Err(TrainError::Mismatch(format!(
@@ -356,20 +421,24 @@ pub fn mix_with_bounds(dice: &[DMatrix<f64>], scaled_bounds: &[DMatrix<f64>]) ->
     dice.iter().zip(scaled_bounds).map(|(r, b)| (r + b) * 0.5).collect()
 }
 
-/// δ_i δ_iᵀ for each sample of `data`: δ_i its robust shift, the odometry's measurement
-/// minus its robust re-estimate (the data set's robust-shift.csv, which `dice simulate vo`
-/// writes).
-pub fn shift_terms(data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+/// δ_i for each sample of `data`: its robust shift, the odometry's measurement minus its
+/// robust re-estimate (the data set's robust-shift.csv, which `dice simulate vo` writes).
+pub fn robust_shifts(data: &Dataset) -> Result<Vec<DVector<f64>>, TrainError> {
     let path = data.root.join(ROBUST_SHIFT_FILE);
     if !path.is_file() {
         return Err(TrainError::Mismatch(format!(
-            "{}: no such file: the +shift methods read the data set's robust shifts (`dice simulate vo` writes \
-             them; another odometry writes frame,d0,…,d{{p-1}}: its measurement minus a robust re-estimate)",
+            "{}: no such file: the +shift methods and a run trained on e − δ read the data set's robust shifts \
+             (`dice simulate vo` writes them; another odometry writes frame,d0,…,d{{p-1}}: its measurement minus \
+             a robust re-estimate)",
             path.display()
         )));
     }
-    let shifts = rows_for_samples(&path, data, read_shifts(&path)?, |p| format!("{p}-dimensional shifts"))?;
-    Ok(shifts.iter().map(|d| d * d.transpose()).collect())
+    rows_for_samples(&path, data, read_shifts(&path)?, |p| format!("{p}-dimensional shifts"))
+}
+
+/// δ_i δ_iᵀ for each sample of `data` ([`robust_shifts`]).
+pub fn shift_terms(data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+    Ok(robust_shifts(data)?.iter().map(|d| d * d.transpose()).collect())
 }
 
 /// R_i + δ_i δ_iᵀ for each covariance and shift term ([`shift_terms`]).

@@ -8,7 +8,7 @@ pub fn export(args: Export, compute: &Compute) -> Result<()> {
     let device = crate::backend::device(compute.backend, compute.threads)?;
     let predictor = dice_train::Predictor::open(&args.model, &device)?;
     let additions = dice_onnx::Additions {
-        cramer_rao_factor: if args.cramer_rao { Some(predictor.cramer_rao_factor()?) } else { None },
+        cramer_rao_factor: if args.cramer_rao { Some(predictor.mixed_bound_factor()?) } else { None },
         robust_shift: args.robust_shift,
     };
     let bytes = dice_onnx::export_onnx(predictor.model(), additions)

@@ -48,6 +48,7 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
             format!("--member {m}: {} is an ensemble of {n} (members 1 to {n})", args.run.model.display())
         })?;
     }
+    predictor.check_shift_given(args.robust_shift)?;
     let sets = args.paths.iter().map(|p| frames_of(p, &args, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
     refuse_shared_names(&sets, &args.paths)?;
     let total: usize = sets.iter().map(Dataset::len).sum();
@@ -56,7 +57,7 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
         let mut csv = CovarianceWriter::with_extra(out, predictor.p(), extra)?;
         let pb = progress::bar(total as u64, "predicting");
         for set in &sets {
-            let bounds = if args.cramer_rao { Some(predictor.scaled_bounds(set)?) } else { None };
+            let bounds = if args.cramer_rao { Some(predictor.mixed_bounds(set)?) } else { None };
             let shifts = if args.robust_shift { Some(shift_terms(set)?) } else { None };
             let additions = Additions { scaled_bounds: bounds.as_deref(), shift_terms: shifts.as_deref() };
             predict_into(&predictor, set, additions, args.run.batch_size, &mut csv, &pb)?;
