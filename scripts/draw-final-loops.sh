@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The protocol's last step, once every choice is frozen: draws three loops per scenario
 # at random (seeds 10000-99999, each on a floor 100-999 that no loop already under
-# WORKDIR shows), scores WORKDIR/run on them (scripts/score-loops.sh) into
+# WORKDIR shows), scores WORKDIR/run (and WORKDIR/run-rest where there is one) on them
+# (scripts/score-loops.sh) into
 # WORKDIR/final-DATE, and records in its drawn.txt when and at which commit they were
 # drawn; scripts/paper_tables.py then lists them in results/loops.md, and
 # scripts/seed-spread.sh scores the other training seeds' runs on them. Run it once per
@@ -33,5 +34,7 @@ PY
 mkdir -p "$out"
 echo "drawn at random on $(date -u +%Y-%m-%d) at commit $(git rev-parse --short HEAD), $why" > "$out/drawn.txt"
 echo "final loops: $specs" | tr '\n' ' ' >&2; echo >&2
+rest=()
+if [[ -f "$work/run-rest/manifest.json" ]]; then rest=(--rest "$work/run-rest"); fi
 # shellcheck disable=SC2086 # the loop list is words
-bash scripts/score-loops.sh "$work/run" "$out" "$(loop_length "$work/test")" $specs
+bash scripts/score-loops.sh "${rest[@]}" "$work/run" "$out" "$(loop_length "$work/test")" $specs

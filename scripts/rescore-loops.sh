@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Scores WORKDIR/run again on every group of loops reproduce-paper scored (WORKDIR/tuning,
-# WORKDIR/test and each final draw WORKDIR/final*), copying each loop's simulated data
+# Scores WORKDIR/run (and WORKDIR/run-rest, the run trained on e − δ, where there is one)
+# again on every group of loops reproduce-paper scored (WORKDIR/tuning, WORKDIR/test and
+# each final draw WORKDIR/final*), copying each loop's simulated data
 # instead of simulating it again (scripts/score-loops.sh --data-from): for a method added
 # to score-loops.sh after the run was trained, without training it again. A final draw's
 # drawn.txt is kept. Then refresh the tables with scripts/paper_tables.py and the other
@@ -12,6 +13,8 @@ source scripts/training-sets.sh
 work=${1:-runs/paper}
 [[ -f "$work/run/manifest.json" && -d "$work/test" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
+rest=()
+if [[ -f "$work/run-rest/manifest.json" ]]; then rest=(--rest "$work/run-rest"); fi
 for group in "$work/tuning" "$work/test" "$work"/final*; do
     [[ -d "$group" && $group != *.scored-before ]] || continue
     aside=$group.scored-before
@@ -19,6 +22,6 @@ for group in "$work/tuning" "$work/test" "$work"/final*; do
     mkdir -p "$group"
     if [[ -f "$aside/drawn.txt" ]]; then cp "$aside/drawn.txt" "$group/"; fi
     # shellcheck disable=SC2046 # the loop list is words
-    bash scripts/score-loops.sh --data-from "$aside" "$work/run" "$group" "$(loop_length "$aside")" $(loop_specs "$aside")
+    bash scripts/score-loops.sh --data-from "$aside" "${rest[@]}" "$work/run" "$group" "$(loop_length "$aside")" $(loop_specs "$aside")
     rm -rf "$aside"
 done

@@ -10,12 +10,17 @@
 # --data-from SCORED copies each loop's simulated data from SCORED/LOOP (another run's
 # scoring of the same loops) where it holds N frames, instead of simulating it again: the
 # simulation is deterministic in the scenario, seed, floor and N.
-# Usage: scripts/score-loops.sh [--data-from SCORED] RUN OUT N SCENARIO:SEED:FLOOR...
+# --rest REST adds REST's headline, a run trained on e − δ, as rest+cramer-rao+shift
+# (scripts/score-rest-run.sh).
+# Usage: scripts/score-loops.sh [--data-from SCORED] [--rest REST] RUN OUT N SCENARIO:SEED:FLOOR...
 #   e.g. scripts/score-loops.sh runs/paper/run runs/fresh 500 dynamic:901:7 white-wall:902:8
 set -euo pipefail
 cd "$(dirname "$0")/.."
-from=
-if [[ "${1:-}" == "--data-from" ]]; then from=$2; shift 2; fi
+from= rest=
+while [[ "${1:-}" == --data-from || "${1:-}" == --rest ]]; do
+    if [[ $1 == --data-from ]]; then from=$2; else rest=$2; fi
+    shift 2
+done
 run=$1 out=$2 n=$3
 shift 3
 dice=target/release/dice
@@ -53,5 +58,6 @@ ORACLE
     "$dice" trajectory --model "$run" --data "$dir/data/tum" \
         --baseline "constant,file:$dir/data/tum/cramer-rao.csv,cramer-rao,dice+cramer-rao,cramer-rao+shift,dice+cramer-rao+shift,dice+cramer-rao+shift+gate,cello,file:$dir/data/tum/class-oracle.csv" \
         --plot "$dir/fig7.png" --json > "$dir/trajectory.json"
+    if [[ -n "$rest" ]]; then bash scripts/score-rest-run.sh "$rest" "$dir"; fi
     echo "scored $scenario loop $seed (floor $floor)"
 done

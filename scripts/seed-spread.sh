@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Does the test-loop result hold for another training seed? Trains configs/vo.json
-# again with each SEED on the training set scripts/reproduce-paper.sh made (nothing
-# else changes: data, config, epochs), scores each run on the same test loops
+# Does the test-loop result hold for another training seed? Trains configs/vo.json and
+# configs/vo-rest.json (the headline's run, trained on e − δ) again with each SEED on the
+# training set scripts/reproduce-paper.sh made (nothing else changes: data, config,
+# epochs), scores each run on the same test loops
 # and on each final draw of WORKDIR (scripts/draw-final-loops.sh's) with
 # scripts/score-loops.sh, copying the loops' data from seed 0's scoring of them, and writes
 # results/seed-spread.md: per training seed, method (tuning_table.HEADLINE_HISTORY: dice,
@@ -24,6 +25,7 @@ dice=target/release/dice
 for seed in "$@"; do
     rm -rf "$work/seed-$seed"
     "$dice" train --config configs/vo.json --data "$work/train" --out "$work/seed-$seed/run" --seed "$seed"
+    "$dice" train --config configs/vo-rest.json --data "$work/train" --out "$work/seed-$seed/run-rest" --seed "$seed"
 done
 # The test loops and every final draw under WORKDIR (scripts/draw-final-loops.sh's), for each
 # other training seed's run not yet scored on all of a group's loops with the headline
@@ -34,16 +36,19 @@ for run in "$work"/seed-[0-9]*/run; do
     for group in "$work/test" "$work"/final*; do
         [[ -d "$group" ]] || continue
         out=${run%/run}/${group##*/}
-        [[ $(grep -rlF --include=trajectory.json "\"$headline\"" "$out" 2>/dev/null | wc -l) != $(loop_specs "$group" | wc -l) ]] || continue
+        # The headline is the rest run's; a seed without one is scored up to the e run's last.
+        rest=() want=dice+cramer-rao+shift
+        if [[ -f ${run%/run}/run-rest/manifest.json ]]; then rest=(--rest "${run%/run}/run-rest") want=$headline; fi
+        [[ $(grep -rlF --include=trajectory.json "\"$want\"" "$out" 2>/dev/null | wc -l) != $(loop_specs "$group" | wc -l) ]] || continue
         # shellcheck disable=SC2046 # the loop list is words
-        bash scripts/score-loops.sh --data-from "$group" "$run" "$out" "$(loop_length "$group")" $(loop_specs "$group")
+        bash scripts/score-loops.sh --data-from "$group" "${rest[@]}" "$run" "$out" "$(loop_length "$group")" $(loop_specs "$group")
     done
 done
 python3 - "$work" <<'PY'
 import sys
 from pathlib import Path
 sys.path.insert(0, "scripts")
-from tuning_table import SCENARIOS as scenarios, HEADLINE_HISTORY, bar_cells
+from tuning_table import SCENARIOS as scenarios, HEADLINE_HISTORY, bar_cells, loops
 work = Path(sys.argv[1])
 seeds = [("0", work)] + sorted(((d.name[5:], d) for d in work.glob("seed-[0-9]*") if (d / "test").is_dir()),
                                key=lambda r: int(r[0]))
@@ -58,6 +63,9 @@ lines = ["# The test loops under other training seeds", "",
 for seed, d in seeds:
     for group in [d / "test", *sorted(d.glob("final*"))]:
         for method in HEADLINE_HISTORY:
+            if not all(method in e for v in loops(group).values() for e, _ in v):
+                lines.append(f"| {seed} | {group.name} | {method} | " + " | ".join(["not scored (no run-rest)"] * len(scenarios)) + " |")
+                continue
             lines.append(f"| {seed} | {group.name} | {method} | " + " | ".join(bar_cells(group, method)) + " |")
 Path("results/seed-spread.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

@@ -2,11 +2,13 @@
 # scripts and scripts/diagnose-ranking.py: one labelled data set made of several simulated
 # ones, their frames named relative to it; the loops a folder of scored loops holds; the
 # run of each training seed; a Python with numpy; and the protocol's loops.
-# append_set SET PREFIX DEST appends the rows of SET's labels.csv and cramer-rao.csv to
-# DEST's, every frame path (the `frame` and `previous` columns) prefixed by PREFIX/.
+# append_set SET PREFIX DEST appends the rows of SET's labels.csv, cramer-rao.csv and
+# robust-shift.csv to DEST's (begun with SET's header where DEST has none), every frame
+# path (the `frame` and `previous` columns) prefixed by PREFIX/.
 append_set() {
     local set=$1 prefix=$2 dest=$3 f
-    for f in labels.csv cramer-rao.csv; do
+    for f in labels.csv cramer-rao.csv robust-shift.csv; do
+        [[ -f "$dest/$f" ]] || head -1 "$set/$f" > "$dest/$f"
         tail -n +2 "$set/$f" | sed "s|frames/|$prefix/frames/|g" >> "$dest/$f"
     done
 }

@@ -34,9 +34,11 @@ for variant in "$@"; do
         train="$work/tune-$name/train"
         mkdir -p "$train"
         cp -al "$work/train/." "$train/"  # hard links: the frames stay inside the data set
-        # The two files appended to are copies, never the hard-linked originals.
-        rm "$train/labels.csv" "$train/cramer-rao.csv"
-        cp "$work/train/labels.csv" "$work/train/cramer-rao.csv" "$train/"
+        # The files appended to are copies, never the hard-linked originals.
+        for f in labels.csv cramer-rao.csv robust-shift.csv; do
+            rm -f "$train/$f"
+            if [[ -f "$work/train/$f" ]]; then cp "$work/train/$f" "$train/"; fi
+        done
         for set in ${extra//,/ }; do
             IFS=: read -r scenario seed floor <<< "$set"
             "$dice" simulate vo --out "$train/extra-$seed" --scenario "$scenario" --n "$n_train" --seed "$seed" \

@@ -1180,4 +1180,9 @@ fn a_run_trained_on_the_rest_of_the_error_learns_e_less_the_shift_and_keeps_its_
     assert!(err.contains("dice+cramer-rao+shift"), "{err}");
     let err = fails(&["export", "--model", s(&run), "--onnx", s(&tmp.path().join("m.onnx"))]);
     assert!(err.contains("--robust-shift"), "{err}");
+    // Fine-tuning keeps what the networks give the covariance of.
+    let out = tmp.path().join("tuned");
+    let err = fails(&["fine-tune", "--model", s(&run), "--config", s(&cfg_copy), "--data", s(&data), "--out", s(&out)]);
+    assert!(err.contains("target is error") && err.contains("error_less_shift"), "{err}");
+    assert!(!out.exists());
 }

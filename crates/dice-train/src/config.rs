@@ -360,7 +360,7 @@ pub struct TrainConfig {
     /// set's robust-shift.csv), whose covariance R gives E[eeᵀ | δ] = R + δδᵀ: the occluder's
     /// error is then carried by δδᵀ alone, not counted again in R ([`Target`]). The
     /// constant, CELLO and the Cramér–Rao factor c stay fitted on e; the factor of the
-    /// rest, c_rest, is fitted beside it (cramer-rao-rest.json).
+    /// rest, c_rest, is fitted beside it, over both splits (cramer-rao-rest.json).
     pub target: Target,
 }
 
@@ -576,5 +576,10 @@ mod tests {
         assert_eq!(paper.optimizer, OptimizerConfig::default());
         assert_eq!((paper.batch_size, paper.epochs), (500, 6000));
         TrainConfig::load(&dir.join("light.json")).unwrap();
+        // configs/vo-rest.json is configs/vo.json with the networks trained on e − δ.
+        let (vo, rest) =
+            (TrainConfig::load(&dir.join("vo.json")).unwrap(), TrainConfig::load(&dir.join("vo-rest.json")).unwrap());
+        assert_eq!((vo.target, rest.target), (Target::Error, Target::ErrorLessShift));
+        assert_eq!(TrainConfig { target: Target::Error, ..rest }, vo);
     }
 }

@@ -537,7 +537,7 @@ fn variance_ceiling(data: &Dataset) -> Option<Vec<f64>> {
 /// The factor c of the data set's own Cramér–Rao covariances (its `cramer-rao.csv`,
 /// if it has one), fitted on the training split `train`: the c maximising the LL of
 /// c·R_CR there, c = (1/Np) Σ eᵀR_CR⁻¹e ([`fit_scale`]), e `data`'s errors (for the
-/// factor of the rest, c_rest, those of [`network_data`], e − δ).
+/// factor of the rest, c_rest, those of [`network_data`], e − δ, over both splits).
 fn fit_cramer_rao(data: &Dataset, train: &[usize]) -> Result<Option<CramerRaoScale>, TrainError> {
     let path = data.root.join(CRAMER_RAO_FILE);
     if !path.is_file() {
@@ -764,8 +764,10 @@ fn start_run(
     if let Some(factor) = fit_cramer_rao(data, &prep.train_indices)? {
         run.write_json(CRAMER_RAO_SCALE, &factor)?;
     }
+    // c_rest over both splits, as scripts/tune-rest-target.sh chose it: (e − δ)ᵀB⁻¹(e − δ) is
+    // heavy-tailed, and the validation blocks' few large values double it on reproduce-paper's set.
     if meta.target == Target::ErrorLessShift
-        && let Some(factor) = fit_cramer_rao(net, &prep.train_indices)?
+        && let Some(factor) = fit_cramer_rao(net, &(0..net.len()).collect::<Vec<_>>())?
     {
         run.write_json(CRAMER_RAO_REST_SCALE, &factor)?;
     }
