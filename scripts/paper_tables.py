@@ -85,11 +85,12 @@ test, tuning = loops("test"), loops("tuning")
 any_loop = next(iter(test["dynamic"]))
 members = sorted(m for m in any_loop[1] if m.startswith("dice, network"))
 order = ["constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "cramer-rao+shift", "CELLO", "dice", "dice+guard",
-         "dice+cramer-rao", "dice+cramer-rao+shift"]
+         "dice+cramer-rao", "dice+cramer-rao+shift", HEADLINE]
 n_test_loops = {s: len(test[s]) for s, _ in scenarios}
 higher = lambda a, b: a > b
 lower = lambda a, b: a < b
 factor = json.load(open(work / "run" / "cramer-rao.json"))
+factor_rest = json.load(open(work / "run-rest" / "cramer-rao-rest.json"))
 meta = json.load(open(work / "run" / "model.json"))
 cap = meta.get("variance_ceiling")
 if cap:
@@ -122,9 +123,12 @@ lines = [
     f"c = {factor['scale']:.3f} fitted on the {factor['n']} training samples (the paper's empirical factor);",
     "dice+cramer-rao is ½(R + c·σ̂²(JᵀJ)⁻¹), the scaled bound as one more member of the ensemble",
     "(chosen over dice alone on fresh tuning loops by scripts/tune-headline.sh); the +shift methods add",
-    "δδᵀ, δ = z − z_robust the odometry's own shift from its robust re-estimate (robust-shift.csv), and",
-    f"{HEADLINE} is the headline method (chosen over dice+cramer-rao on fresh tuning loops by",
-    "scripts/tune-robust-shift.sh):",
+    "δδᵀ, δ = z − z_robust the odometry's own shift from its robust re-estimate (robust-shift.csv)",
+    "(dice+cramer-rao+shift chosen over dice+cramer-rao on fresh tuning loops by scripts/tune-robust-shift.sh);",
+    f"{HEADLINE} is the headline method, ½(R_rest + c_rest·B) + δδᵀ with R_rest the networks of configs/vo-rest.json,",
+    "trained on the rest e − δ of the same training set, and c_rest = "
+    f"{factor_rest['scale']:.3f} the bound's factor fitted on it (chosen over",
+    "dice+cramer-rao+shift on fresh tuning loops by scripts/tune-rest-target.sh):",
     "",
     *per_scenario(test, order + members, "ll", "{:.2f}", higher),
     "",
@@ -148,7 +152,7 @@ Path(f"results/table1{suffix}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
 
 traj_order = ["odometry", "constant", "Cramér–Rao (raw bound)", "Cramér–Rao (scaled)", "cramer-rao+shift", "CELLO", "dice",
-              "dice+cramer-rao", "dice+cramer-rao+shift", "class oracle"]
+              "dice+cramer-rao", "dice+cramer-rao+shift", HEADLINE, "class oracle"]
 figs = Path("results") if not suffix else work
 for s, _ in scenarios:
     first = test[s][0][3] / "fig7.png"
@@ -224,7 +228,8 @@ lines = [
     "# Every loop of scripts/reproduce-paper.sh",
     "",
     "Mean LL (nats) of the constant and CELLO, then for dice, `dice+cramer-rao` (the scaled bound as one",
-    f"more member) and `{HEADLINE}` (that plus the robust shift's δδᵀ, the headline method) the mean",
+    "more member), `dice+cramer-rao+shift` (that plus the robust shift's δδᵀ) and",
+    f"`{HEADLINE}` (the same with the networks trained on e − δ, the headline method) the mean",
     "LL and the APE ratio to the constant, and the headline's worst-decile LL against the constant's.",
     "Tuning loops are where choices are made; test loops are reported.",
 ]

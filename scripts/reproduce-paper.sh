@@ -3,7 +3,11 @@
 # sensor, under a protocol that cannot tune on its test data:
 # - training sets of the static, white-wall and dynamic (two) scenarios, one floor
 #   (seeds 101–104, floor 7), merged into one labelled data set with its Cramér–Rao
-#   bounds, trained with configs/vo.json; with --crowded, a lever measured on the
+#   bounds and robust shifts, trained with configs/vo.json (the networks learn the
+#   covariance of the error e, the paper's method) and with configs/vo-rest.json (the
+#   same config, the networks learning that of the rest e − δ after the robust shift:
+#   WORKDIR/run-rest, whose ½(R + c_rest·B) + δδᵀ, rest+cramer-rao+shift, is the headline,
+#   chosen on the tuning loops by scripts/tune-rest-target.sh); with --crowded, a lever measured on the
 #   tuning loops and not kept: the static and white-wall sets and four dynamic ones of
 #   two thirds the size with a crossing every 20–60 frames (seeds 103–106, floors 7,
 #   21, 22, 23), about 50 crossings over four floors instead of 18 on one;
@@ -15,7 +19,8 @@
 #   floors 12–15, White-wall 241–244 on 16–19, Unseen-Dynamic 251–254 on 24–27);
 # - TEST loops, drawn apart and reported, never looked at for a choice: per
 #   scenario four, seeds 301–312, two on floor 7 and two on floor 9.
-# Each loop is scored by scripts/score-loops.sh (`dice eval`, `dice trajectory`).
+# Each loop is scored by scripts/score-loops.sh (`dice eval`, `dice trajectory`), the rest
+# run's headline added by scripts/score-rest-run.sh.
 # Tables I–III (results/table1.md …) report, per scenario, the mean over the test
 # loops, the spread (min..max) and on how many loops each method beats the
 # constant; results/loops.md lists every loop, tuning and test, and the final loops of
@@ -71,18 +76,22 @@ for t in $train_sets; do
     "$dice" simulate vo --out "$work/train/$name" --scenario "$scenario" --n "$n" --seed "$seed" \
         --floor-seed "$floor" --crossing-gap "$gap" | tee -a "$work/sensor.txt"
 done
-# One labelled data set of them all, frames named relative to it, with its Cramér–Rao bounds.
-head -1 "$work/train/static/labels.csv" > "$work/train/labels.csv"
-head -1 "$work/train/static/cramer-rao.csv" > "$work/train/cramer-rao.csv"
+# One labelled data set of them all, frames named relative to it, with its Cramér–Rao bounds
+# and robust shifts.
 for t in $train_sets; do
     append_set "$work/train/${t%%:*}" "${t%%:*}" "$work/train"
 done
 simulated=$(date +%s)
 if (( sets_only )); then exit 0; fi
+rest=()
 "$dice" train --config configs/vo.json --data "$work/train" --out "$work/run" --epochs "$epochs"
+if (( ! crowded )); then
+    "$dice" train --config configs/vo-rest.json --data "$work/train" --out "$work/run-rest" --epochs "$epochs"
+    rest=(--rest "$work/run-rest")
+fi
 trained=$(date +%s)
 # shellcheck disable=SC2086 # the loop lists are words
-bash scripts/score-loops.sh "$work/run" "$work/tuning" "$n_test" $tuning_loops
+bash scripts/score-loops.sh "${rest[@]}" "$work/run" "$work/tuning" "$n_test" $tuning_loops
 # A lever measured on the tuning loops, not kept: its test loops are not drawn. Its tuning
 # loops against the one-floor run's, where that run is there (results/tuning-crowded.md).
 if (( crowded )); then
@@ -95,9 +104,9 @@ if (( crowded )); then
     exit 0
 fi
 # shellcheck disable=SC2086
-bash scripts/score-loops.sh "$work/run" "$work/test" "$n_test" $test_loops
+bash scripts/score-loops.sh "${rest[@]}" "$work/run" "$work/test" "$n_test" $test_loops
 for final in "${finals[@]}"; do
     # shellcheck disable=SC2046 # the loop list is words
-    bash scripts/score-loops.sh "$work/run" "$final" "$n_test" $(loop_specs "$final")
+    bash scripts/score-loops.sh "${rest[@]}" "$work/run" "$final" "$n_test" $(loop_specs "$final")
 done
 python3 scripts/paper_tables.py "$work" "$suffix" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))"

@@ -19,11 +19,13 @@ import sys
 from pathlib import Path
 
 SCENARIOS = ["dynamic", "white-wall", "unseen-dynamic"]
-# The method the tables lead with and the fresh-loop bar is judged on: ½(R + c·B) + δδᵀ, which
-# scripts/tune-robust-shift.sh's rule chose over dice+cramer-rao, ½(R + c·B), which
-# scripts/tune-headline.sh's had chosen over dice alone. The tables list all three.
-HEADLINE = "dice+cramer-rao+shift"
-HEADLINE_HISTORY = ["dice", "dice+cramer-rao", HEADLINE]
+# The method the tables lead with and the fresh-loop bar is judged on: ½(R_rest + c_rest·B) + δδᵀ,
+# the networks trained on e − δ (configs/vo-rest.json, scripts/score-rest-run.sh), which
+# scripts/tune-rest-target.sh's rule chose over dice+cramer-rao+shift, ½(R + c·B) + δδᵀ, which
+# scripts/tune-robust-shift.sh's had chosen over dice+cramer-rao, ½(R + c·B), which
+# scripts/tune-headline.sh's had chosen over dice alone. The tables list all four.
+HEADLINE = "rest+cramer-rao+shift"
+HEADLINE_HISTORY = ["dice", "dice+cramer-rao", "dice+cramer-rao+shift", HEADLINE]
 
 
 def loops(d, named=False):

@@ -9,10 +9,10 @@
 //! covariance of the config's target: the errors e, or the rest e − δ after
 //! each frame's robust shift (`Target::ErrorLessShift`), whose scaling, starting
 //! covariance and ceiling are then those of e − δ while the baselines stay
-//! fitted on e. Then each ensemble member
-//! is trained (from the constant covariance, or from a pre-trained run's
-//! weights), and the whole model is calibrated (the scale c maximising the
-//! held-out LL of c·R, per method) and summarised for the familiarity guard.
+//! fitted on e. Then each ensemble member is trained (from the constant
+//! covariance, or from a pre-trained run's weights), and the whole model is
+//! calibrated (the scale c maximising the held-out LL of c·R, per method) and
+//! summarised for the familiarity guard.
 //!
 //! Progress is reported through a [`Progress`] callback; nothing here prints.
 
@@ -476,9 +476,8 @@ fn prepare(
 
 /// The tensors of the split (`train_idx`, `valid_idx`) of `data` (its errors, the networks'
 /// targets: those of `net`) and both splits' errors, targets and CELLO features, and the
-/// digests of what was read. Each split is decoded
-/// straight into the buffer its batcher keeps, so one call holds the data set once, as
-/// the prepared tensors.
+/// digests of what was read. Each split is decoded straight into the buffer its batcher
+/// keeps, so one call holds the data set once, as the prepared tensors.
 fn decode_split(
     (data, net): (&Dataset, &Dataset),
     meta: &ModelMeta,
