@@ -468,7 +468,9 @@ fn prepare(
             |e| TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}"))),
         )
     };
-    let (constant, start) = (constant_of(data)?, constant_of(net)?);
+    let constant = constant_of(data)?;
+    // The networks' targets are the errors themselves unless the run learns e − δ.
+    let start = if meta.target == Target::Error { constant.clone() } else { constant_of(net)? };
     let (fit, train, valid, inputs) = decode_split((data, net), meta, &train_idx, &valid_idx, device, observe)?;
     let (holdout, holdout_name) = if fit.valid.is_some() { (valid, "validation") } else { (train.clone(), "training") };
     Ok(Prepared { fit, constant, start, train, train_indices: train_idx, holdout, holdout_name, inputs })

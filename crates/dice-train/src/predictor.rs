@@ -327,11 +327,13 @@ impl Predictor {
                 self.run.path.display()
             )));
         }
-        let dice = if rest { add_shift_terms(networks.clone(), &shift_terms(data)?) } else { networks.clone() };
-        let mut all: Vec<Labelled> = vec![("dice".into(), dice)];
-        if self.guard.is_some() {
-            all.push(("dice+guard".into(), guarded));
-        }
+        // δ_i δ_iᵀ, read once for every method that adds it.
+        let uses_shifts = rest
+            || methods.iter().any(|m| {
+                matches!(m, Method::CramerRaoShift | Method::DiceCramerRaoShift | Method::DiceCramerRaoShiftGate)
+            });
+        let terms = if uses_shifts { shift_terms(data)? } else { Vec::new() };
+        let mut baselines: Vec<Labelled> = Vec::with_capacity(methods.len());
         for m in methods {
             let covs = match m {
                 Method::Constant => {
@@ -351,18 +353,24 @@ impl Predictor {
                 Method::File(path) => file_covariances(path, data)?,
                 Method::CramerRao => self.scaled_bounds(data)?,
                 Method::DiceCramerRao => mix_with_bounds(&networks, &self.mixed_bounds(data)?),
-                Method::CramerRaoShift => add_shift_terms(self.scaled_bounds(data)?, &shift_terms(data)?),
+                Method::CramerRaoShift => add_shift_terms(self.scaled_bounds(data)?, &terms),
                 Method::DiceCramerRaoShift => {
-                    add_shift_terms(mix_with_bounds(&networks, &self.mixed_bounds(data)?), &shift_terms(data)?)
+                    add_shift_terms(mix_with_bounds(&networks, &self.mixed_bounds(data)?), &terms)
                 }
                 Method::DiceCramerRaoShiftGate => {
-                    let (bounds, terms) = (self.scaled_bounds(data)?, shift_terms(data)?);
+                    let bounds = self.scaled_bounds(data)?;
                     let gated = frames_the_shift_gates(data, &bounds, &terms)?;
                     gate_networks_by_shift(&networks, &bounds, &terms, &gated)
                 }
             };
-            all.push((m.label(), covs));
+            baselines.push((m.label(), covs));
         }
+        let dice = if rest { add_shift_terms(networks, &terms) } else { networks };
+        let mut all: Vec<Labelled> = vec![("dice".into(), dice)];
+        if self.guard.is_some() {
+            all.push(("dice+guard".into(), guarded));
+        }
+        all.extend(baselines);
         Ok(all)
     }
 
