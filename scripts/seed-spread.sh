@@ -53,8 +53,9 @@ work = Path(sys.argv[1])
 seeds = [("0", work)] + sorted(((d.name[5:], d) for d in work.glob("seed-[0-9]*") if (d / "test").is_dir()),
                                key=lambda r: int(r[0]))
 lines = ["# The test loops under other training seeds", "",
-         "Produced by `scripts/seed-spread.sh`: configs/vo.json trained again on reproduce-paper's training set with",
-         "each seed (seed 0: the tables' run), scored on the same test loops and on each final draw",
+         "Produced by `scripts/seed-spread.sh`: configs/vo.json and configs/vo-rest.json (the headline's networks, on",
+         "e − δ) trained again on reproduce-paper's training set with each seed (seed 0: the tables' run and",
+         "run-rest), scored on the same test loops and on each final draw",
          "(`scripts/draw-final-loops.sh`'s; this script scores the other seeds' runs on them). Per method and scenario:",
          "the loops failing the bar (the method's mean LL below the constant's, or its APE above 1.25 times",
          "the constant's), the mean APE ratio to the constant, and the smallest margin of the method's mean",
