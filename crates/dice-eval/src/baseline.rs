@@ -101,6 +101,11 @@ impl Method {
             Method::File(p) => format!("file:{}", p.display()),
         }
     }
+
+    /// Whether the method reads the data set's robust shifts δ (the `+shift` methods).
+    pub fn uses_shifts(&self) -> bool {
+        matches!(self, Method::CramerRaoShift | Method::DiceCramerRaoShift | Method::DiceCramerRaoShiftGate)
+    }
 }
 
 /// The constant covariance of the training errors, as stored in `constant.json`.
@@ -206,5 +211,15 @@ mod tests {
         assert!(Method::parse("magic").is_err());
         assert_eq!(Method::parse("cello").unwrap(), Method::Cello);
         assert_eq!(Method::parse("dice+cramer-rao").unwrap().label(), "dice+cramer-rao");
+    }
+
+    #[test]
+    fn the_methods_named_shift_are_those_that_read_the_shifts() {
+        let names = ["constant", "cello", "oracle", "cramer-rao", "dice+cramer-rao", "cramer-rao+shift"];
+        let names = names.iter().chain(&["dice+cramer-rao+shift", "dice+cramer-rao+shift+gate", "file:a+shift.csv"]);
+        for name in names {
+            let m = Method::parse(name).unwrap();
+            assert_eq!(m.uses_shifts(), name.contains("+shift") && !name.starts_with("file:"), "{name}");
+        }
     }
 }

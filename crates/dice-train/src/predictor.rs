@@ -328,10 +328,7 @@ impl Predictor {
             )));
         }
         // δ_i δ_iᵀ, read once for every method that adds it.
-        let uses_shifts = rest
-            || methods.iter().any(|m| {
-                matches!(m, Method::CramerRaoShift | Method::DiceCramerRaoShift | Method::DiceCramerRaoShiftGate)
-            });
+        let uses_shifts = rest || methods.iter().any(Method::uses_shifts);
         let terms = if uses_shifts { shift_terms(data)? } else { Vec::new() };
         let mut baselines: Vec<Labelled> = Vec::with_capacity(methods.len());
         for m in methods {
