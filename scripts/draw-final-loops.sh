@@ -15,7 +15,7 @@ source scripts/training-sets.sh
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 why=${1:?say what was frozen (for drawn.txt)}
-[[ -f "$work/run/manifest.json" && -d "$work/test" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
+trained "$work/run" && [[ -d "$work/test" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 out=$work/final-$(date -u +%Y%m%d-%H%M)
 [[ ! -e "$out" ]] || { echo "$out exists" >&2; exit 1; }
@@ -35,6 +35,6 @@ mkdir -p "$out"
 echo "drawn at random on $(date -u +%Y-%m-%d) at commit $(git rev-parse --short HEAD), $why" > "$out/drawn.txt"
 echo "final loops: $specs" | tr '\n' ' ' >&2; echo >&2
 rest=()
-if [[ -f "$work/run-rest/manifest.json" ]]; then rest=(--rest "$work/run-rest"); fi
+if trained "$work/run-rest"; then rest=(--rest "$work/run-rest"); fi
 # shellcheck disable=SC2086 # the loop list is words
 bash scripts/score-loops.sh "${rest[@]}" "$work/run" "$out" "$(loop_length "$work/test")" $specs

@@ -13,13 +13,13 @@ cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
-[[ -f "$work/run/manifest.json" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
+trained "$work/run" || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 mapfile -t loops < <(fresh_loops 700 1100)
 dirs=()
 for s in 0 "$@"; do
     run=$(seed_run "$work" "$s")
-    [[ -f "$run/manifest.json" ]] || { echo "no $run: run scripts/seed-spread.sh $s" >&2; exit 1; }
+    trained "$run" || { echo "no $run: run scripts/seed-spread.sh $s" >&2; exit 1; }
     out=$work/odds/seed-$s
     score_loops_once "$run" "$out" "${loops[@]}"
     dirs+=("$out")

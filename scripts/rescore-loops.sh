@@ -11,10 +11,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
 work=${1:-runs/paper}
-[[ -f "$work/run/manifest.json" && -d "$work/test" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
+trained "$work/run" && [[ -d "$work/test" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 rest=()
-if [[ -f "$work/run-rest/manifest.json" ]]; then rest=(--rest "$work/run-rest"); fi
+if trained "$work/run-rest"; then rest=(--rest "$work/run-rest"); fi
 for group in "$work/tuning" "$work/test" "$work"/final*; do
     [[ -d "$group" && $group != *.scored-before ]] || continue
     aside=$group.scored-before

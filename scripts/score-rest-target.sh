@@ -12,7 +12,7 @@ source scripts/training-sets.sh
 work=${1:-runs/paper}
 python=$(numpy_python)
 for rest in "$work"/rest/seed-[0-9]*/run; do
-    [[ -f "$rest/manifest.json" && ! -e "$rest/lock" ]] || continue  # trained, not in training
+    trained "$rest" || continue  # trained, not in training
     s=${rest%/run}; s=${s##*seed-}
     base=$work; [[ $s == 0 ]] || base=$work/seed-$s
     for group in "$work/test" "$work"/final*; do

@@ -9,6 +9,7 @@
 # Usage: scripts/seed-ensemble.sh [WORKDIR] SEED...   (WORKDIR: reproduce-paper's, default runs/paper)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/training-sets.sh
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
 [[ $# -ge 1 ]] || { echo "name the seeds whose runs scripts/seed-spread.sh trained" >&2; exit 1; }
@@ -17,7 +18,7 @@ dice=target/release/dice
 out=$work/seed-ensemble
 runs=("0:$work/run")
 for seed in "$@"; do
-    [[ -f "$work/seed-$seed/run/manifest.json" ]] || { echo "no $work/seed-$seed/run: run scripts/seed-spread.sh $seed" >&2; exit 1; }
+    trained "$work/seed-$seed/run" || { echo "no $work/seed-$seed/run: run scripts/seed-spread.sh $seed" >&2; exit 1; }
     runs+=("$seed:$work/seed-$seed/run")
 done
 for loop in "$work"/tuning/*-[0-9]*-[0-9]*/; do

@@ -32,13 +32,13 @@ done
 # (a report from before the headline's method was scored counts as missing).
 headline=$(python3 -c 'import sys; sys.path.insert(0, "scripts"); from tuning_table import HEADLINE; print(HEADLINE)')
 for run in "$work"/seed-[0-9]*/run; do
-    [[ -f "$run/manifest.json" ]] || continue
+    trained "$run" || continue
     for group in "$work/test" "$work"/final*; do
         [[ -d "$group" ]] || continue
         out=${run%/run}/${group##*/}
         # The headline is the rest run's; a seed without one is scored up to the e run's last.
         rest=() want=dice+cramer-rao+shift
-        if [[ -f ${run%/run}/run-rest/manifest.json ]]; then rest=(--rest "${run%/run}/run-rest") want=$headline; fi
+        if trained "${run%/run}/run-rest"; then rest=(--rest "${run%/run}/run-rest") want=$headline; fi
         [[ $(grep -rlF --include=trajectory.json "\"$want\"" "$out" 2>/dev/null | wc -l) != $(loop_specs "$group" | wc -l) ]] || continue
         # shellcheck disable=SC2046 # the loop list is words
         bash scripts/score-loops.sh --data-from "$group" "${rest[@]}" "$run" "$out" "$(loop_length "$group")" $(loop_specs "$group")

@@ -2,6 +2,12 @@
 # scripts and scripts/diagnose-ranking.py: one labelled data set made of several simulated
 # ones, their frames named relative to it; the loops a folder of scored loops holds; the
 # run of each training seed; a Python with numpy; and the protocol's loops.
+# trained RUN: whether RUN is a run `dice train` finished. manifest.json is written as
+# training starts, so it does not tell; familiarity.json is the last file written, and a
+# stopped training keeps its lock.
+trained() {
+    [[ -f "$1/familiarity.json" && ! -e "$1/lock" ]]
+}
 # append_set SET PREFIX DEST appends the rows of SET's labels.csv, cramer-rao.csv and
 # robust-shift.csv to DEST's (begun with SET's header where DEST has none), every frame
 # path (the `frame` and `previous` columns) prefixed by PREFIX/.
@@ -53,7 +59,7 @@ score_seed_loops() {
     local work=$1 seed=$2 root=$3 run from=()
     shift 3
     run=$(seed_run "$work" "$seed")
-    [[ -f "$run/manifest.json" ]] ||
+    trained "$run" ||
         target/release/dice train --config configs/vo.json --data "$work/train" --out "$run" --seed "$seed" >&2
     [[ $seed == 0 ]] || from=(--data-from "$root/seed-0/loops")
     score_loops_once "${from[@]}" "$run" "$root/seed-$seed/loops" "$@" >&2

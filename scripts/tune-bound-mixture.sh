@@ -29,7 +29,7 @@ rows=()
 for seed in 0 "$@"; do
     dir=$work/seed-$seed
     [[ $seed == 0 ]] && dir=$work
-    if [[ ! -f "$dir/run/manifest.json" ]]; then
+    if ! trained "$dir/run"; then
         "$dice" train --config configs/vo.json --data "$work/train" --out "$dir/run" --seed "$seed"
     fi
     if [[ ! -d "$dir/tuning" || -n "$(grep -L '"dice+cramer-rao"' "$dir"/tuning/*/eval.json)" ]]; then

@@ -24,7 +24,7 @@ cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
-[[ -f "$work/train/labels.csv" && -f "$work/run/manifest.json" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
+[[ -f "$work/train/labels.csv" ]] && trained "$work/run" || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 dice=target/release/dice
 loops=()
@@ -38,7 +38,7 @@ done
 dirs=()
 for seed in 0 "$@"; do
     run=$(seed_run "$work" "$seed")
-    [[ -f "$run/manifest.json" ]] || "$dice" train --config configs/vo.json --data "$work/train" --out "$run" --seed "$seed"
+    trained "$run" || "$dice" train --config configs/vo.json --data "$work/train" --out "$run" --seed "$seed"
     out=$work/headline/seed-$seed
     score_loops_once "$run" "$out" "${loops[@]}"
     dirs+=("$out")

@@ -28,7 +28,7 @@ cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
-[[ -f "$work/train/labels.csv" && -f "$work/run/manifest.json" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
+[[ -f "$work/train/labels.csv" ]] && trained "$work/run" || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 python=$(numpy_python)
 [[ -f "$work/train-rest/rest-factor.json" ]] || "$python" scripts/rest_target.py set "$work/train" "$work/train-rest"
@@ -37,7 +37,7 @@ rows=() dirs=()
 for s in 0 "$@"; do
     gate=$(score_seed_loops "$work" "$s" "$work/gate" "${loops[@]}")
     rest=$work/rest/seed-$s/run
-    [[ -f "$rest/manifest.json" ]] || target/release/dice train --config configs/vo.json --data "$work/train-rest" --out "$rest" --seed "$s"
+    trained "$rest" || target/release/dice train --config configs/vo.json --data "$work/train-rest" --out "$rest" --seed "$s"
     scored=$work/rest/seed-$s/loops
     [[ $(find "$scored" -name trajectory.json 2>/dev/null | wc -l) == "${#loops[@]}" ]] ||
         "$python" scripts/rest_target.py score "$rest" "$(seed_run "$work" "$s")" "$gate" "$scored"

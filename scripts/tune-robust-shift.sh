@@ -30,7 +30,7 @@ cd "$(dirname "$0")/.."
 source scripts/training-sets.sh
 work=runs/paper
 if [[ -d "${1:-}" ]]; then work=$1; shift; fi
-[[ -f "$work/train/labels.csv" && -f "$work/run/manifest.json" ]] || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
+[[ -f "$work/train/labels.csv" ]] && trained "$work/run" || { echo "run scripts/reproduce-paper.sh first ($work)" >&2; exit 1; }
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 python=$(numpy_python)
 mapfile -t loops < <(fresh_loops 850 1250)
