@@ -105,7 +105,7 @@ lines = [
     "",
     f"Produced by `scripts/reproduce-paper.sh` on {cpu()}: {n_train} measurements each of the",
     f"static, white-wall and two dynamic sets to train on (floor 7), {n_test} per loop.",
-    f"Simulation of the training sets took {t_sim} s, training (configs/vo.json) {t_train} s.",
+    f"Simulation of the training sets took {t_sim} s, training (configs/vo.json, then configs/vo-rest.json, the headline's networks) {t_train} s.",
     f"Test loops per scenario: {', '.join(f'{t} {n_test_loops[s]}' for s, t in scenarios)} (half on floor 7,",
     "half on floor 9, which no training set shows); they were drawn apart from the tuning loops and no",
     "choice was made on them. Each cell: the mean over the test loops (min..max), then on how many",
@@ -194,7 +194,8 @@ for m in traj_order:
         cells.append(summary([l[2][m]["rotation_mean"] * 57.29577951308232 for l in test[s]], "{:.3f}"))
     yaw.append(cells)
 lines += markdown(["method"] + [t for _, t in scenarios], yaw)
-lines += ["", "Trajectories of the first test loop of each scenario: " + ", ".join(
+lines += ["", "Trajectories of the first test loop of each scenario, closed with the constant, the scaled bound, CELLO, "
+          "dice, dice+cramer-rao+shift and the headline (`scripts/draw-fig7.sh`): " + ", ".join(
     f"[{t}]({os.path.relpath(figs / f'fig7-{s}.png', 'results')})" for s, t in scenarios) + "."]
 Path(f"results/table2{suffix}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))

@@ -109,4 +109,5 @@ for final in "${finals[@]}"; do
     # shellcheck disable=SC2046 # the loop list is words
     bash scripts/score-loops.sh "${rest[@]}" "$work/run" "$final" "$n_test" $(loop_specs "$final")
 done
+bash scripts/draw-fig7.sh "$work"
 python3 scripts/paper_tables.py "$work" "$suffix" "$n_train" "$n_test" "$((simulated - start))" "$((trained - simulated))"

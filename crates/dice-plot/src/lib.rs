@@ -30,8 +30,22 @@ pub struct PlotError {
 
 const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 const SIZE: (u32, u32) = (1000, 600);
-/// One colour per series, in order (dice, then the baselines).
-const PALETTE: [RGBColor; 6] = [RED, BLUE, RGBColor(0, 150, 0), MAGENTA, RGBColor(230, 140, 0), CYAN];
+/// One colour per series, in order (dice, then the baselines): twelve, so that a figure of
+/// every method `score-loops.sh` scores (eleven beside the ground truth) repeats none.
+const PALETTE: [RGBColor; 12] = [
+    RED,
+    BLUE,
+    RGBColor(0, 150, 0),
+    MAGENTA,
+    RGBColor(230, 140, 0),
+    CYAN,
+    RGBColor(120, 40, 160),
+    RGBColor(140, 80, 20),
+    RGBColor(0, 120, 120),
+    RGBColor(128, 128, 0),
+    RGBColor(240, 120, 180),
+    RGBColor(0, 0, 120),
+];
 
 fn register_font() {
     static ONCE: Once = Once::new();
