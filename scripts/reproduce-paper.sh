@@ -23,7 +23,8 @@
 # run's headline added by scripts/score-rest-run.sh.
 # Tables I–III (results/table1.md …) report, per scenario, the mean over the test
 # loops, the spread (min..max) and on how many loops each method beats the
-# constant; results/loops.md lists every loop, tuning and test, and the final loops of
+# constant, and Fig. 7 (scripts/draw-fig7.sh) draws each scenario's first test loop;
+# results/loops.md lists every loop, tuning and test, and the final loops of
 # each freeze (WORKDIR/final*, kept across reruns and scored again with the new run).
 # The loops' seeds are scripts/training-sets.sh's.
 # Usage: scripts/reproduce-paper.sh [--quick] [--crowded] [--sets-only] [WORKDIR]   (default:

@@ -4,7 +4,8 @@
 # each final draw WORKDIR/final*), copying each loop's simulated data
 # instead of simulating it again (scripts/score-loops.sh --data-from): for a method added
 # to score-loops.sh after the run was trained, without training it again. A final draw's
-# drawn.txt is kept. Then refresh the tables with scripts/paper_tables.py and the other
+# drawn.txt is kept; Fig. 7 is drawn again (scripts/draw-fig7.sh) where there is a rest
+# run. Then refresh the tables with scripts/paper_tables.py and the other
 # training seeds with scripts/seed-spread.sh (after removing their scored groups).
 # Usage: scripts/rescore-loops.sh [WORKDIR]   (WORKDIR: reproduce-paper's, default runs/paper)
 set -euo pipefail
@@ -25,3 +26,4 @@ for group in "$work/tuning" "$work/test" "$work"/final*; do
     bash scripts/score-loops.sh --data-from "$aside" "${rest[@]}" "$work/run" "$group" "$(loop_length "$aside")" $(loop_specs "$aside")
     rm -rf "$aside"
 done
+if (( ${#rest[@]} )); then bash scripts/draw-fig7.sh "$work"; fi
