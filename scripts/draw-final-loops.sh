@@ -4,7 +4,8 @@
 # WORKDIR shows), scores WORKDIR/run (and WORKDIR/run-rest where there is one) on them
 # (scripts/score-loops.sh) into
 # WORKDIR/final-DATE, and records in its drawn.txt when and at which commit they were
-# drawn; scripts/paper_tables.py then lists them in results/loops.md, and
+# drawn, and in results/final-draws/final-DATE.txt that line and the loops (to commit:
+# scripts/reproduce-paper.sh draws it again in a clean clone); scripts/paper_tables.py then lists them in results/loops.md, and
 # scripts/seed-spread.sh scores the other training seeds' runs on them. Run it once per
 # freeze: a draw looked at and then redrawn is no longer a fresh draw.
 # Usage: scripts/draw-final-loops.sh [WORKDIR] WHY   (WORKDIR: reproduce-paper's, default runs/paper;
@@ -33,6 +34,8 @@ PY
 )
 mkdir -p "$out"
 echo "drawn at random on $(date -u +%Y-%m-%d) at commit $(git rev-parse --short HEAD), $why" > "$out/drawn.txt"
+for spec in $specs; do mkdir -p "$out/$(tr : - <<< "$spec")"; done
+record_final_draw "$out"  # results/final-draws/: commit it, so that a clean clone scores this draw too
 echo "final loops: $specs" | tr '\n' ' ' >&2; echo >&2
 rest=()
 if trained "$work/run-rest"; then rest=(--rest "$work/run-rest"); fi

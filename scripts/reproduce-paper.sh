@@ -46,6 +46,9 @@ dice=target/release/dice
 # Final draws (scripts/draw-final-loops.sh) outlive a rerun: their folders (a loop folder
 # each, and drawn.txt) stay on disk, even if the rerun is stopped, and are scored again with
 # the new run below, so that a rerun throws no draw away. Everything else goes.
+# Draws recorded in results/final-draws/ are made again where the work folder lacks them
+# (a clean clone), for the full run only.
+if (( ! quick && ! crowded && ! sets_only )); then restore_final_draws "$work"; fi
 finals=()
 for f in "$work"/final*/; do
     if [[ -d "$f" ]]; then finals+=("${f%/}"); fi

@@ -29,6 +29,32 @@ loop_specs() {
         echo "$(IFS=-; echo "${p[*]:0:n-2}"):${p[n-2]}:${p[n-1]}"
     done
 }
+# record_final_draw DIR writes results/final-draws/NAME.txt for the final draw DIR
+# (WORKDIR/NAME, scripts/draw-final-loops.sh's): its drawn.txt line, then one
+# SCENARIO:SEED:FLOOR per loop. Committed, it lets a clean clone score the same draws.
+record_final_draw() {
+    local record
+    record=results/final-draws/$(basename "$1").txt
+    mkdir -p results/final-draws
+    { head -1 "$1/drawn.txt"; loop_specs "$1"; } > "$record.tmp"
+    mv "$record.tmp" "$record"
+}
+# restore_final_draws WORKDIR makes WORKDIR/NAME, its drawn.txt and a folder per loop, for
+# each draw recorded in results/final-draws/ that WORKDIR lacks (scripts/reproduce-paper.sh
+# then scores it as it scores the draws kept on disk).
+restore_final_draws() {
+    local record dir scenario seed floor
+    for record in results/final-draws/*.txt; do
+        [[ -f "$record" ]] || continue
+        dir=$1/$(basename "$record" .txt)
+        [[ -e "$dir" ]] && continue
+        mkdir -p "$dir"
+        head -1 "$record" > "$dir/drawn.txt"
+        tail -n +2 "$record" | while IFS=: read -r scenario seed floor; do
+            mkdir -p "$dir/$scenario-$seed-$floor"
+        done
+    done
+}
 # loop_length DIR prints the frames per loop of the scored loops in DIR (its first loop's).
 loop_length() {
     local first
