@@ -2,12 +2,12 @@
 # The protocol's last step, once every choice is frozen: draws three loops per scenario
 # at random (seeds 10000-99999, each on a floor 100-999 that no loop already under
 # WORKDIR shows), scores WORKDIR/run (and WORKDIR/run-rest where there is one) on them
-# (scripts/score-loops.sh) into
-# WORKDIR/final-DATE, and records in its drawn.txt when and at which commit they were
-# drawn, and in results/final-draws/final-DATE.txt that line and the loops (to commit:
-# scripts/reproduce-paper.sh draws it again in a clean clone); scripts/paper_tables.py then lists them in results/loops.md, and
-# scripts/seed-spread.sh scores the other training seeds' runs on them. Run it once per
-# freeze: a draw looked at and then redrawn is no longer a fresh draw.
+# (scripts/score-loops.sh) into WORKDIR/final-DATE, and records in its drawn.txt when and
+# at which commit they were drawn, and in results/final-draws/final-DATE.txt that line and
+# the loops (to commit: scripts/reproduce-paper.sh makes the draw again in a clean clone);
+# scripts/paper_tables.py then lists them in results/loops.md, and scripts/seed-spread.sh
+# scores the other training seeds' runs on them. Run it once per freeze: a draw looked at
+# and then redrawn is no longer a fresh draw.
 # Usage: scripts/draw-final-loops.sh [WORKDIR] WHY   (WORKDIR: reproduce-paper's, default runs/paper;
 #        WHY: what was frozen, for drawn.txt)
 set -euo pipefail
