@@ -1,7 +1,8 @@
 # Sourced by scripts/reproduce-paper.sh, scripts/tune.sh, scripts/seed-spread.sh, the lever
-# scripts and scripts/diagnose-ranking.py: one labelled data set made of several simulated
-# ones, their frames named relative to it; the loops a folder of scored loops holds; the
-# run of each training seed; a Python with numpy; and the protocol's loops.
+# scripts and scripts/diagnose-ranking.py: which runs are trained; one labelled data set
+# made of several simulated ones, their frames named relative to it; the loops a folder of
+# scored loops holds; the final draws' records; the run of each training seed; a Python
+# with numpy; and the protocol's loops.
 # trained RUN: whether RUN is a run `dice train` finished. manifest.json is written as
 # training starts, so it does not tell; familiarity.json is the last file written, and a
 # stopped training keeps its lock.
