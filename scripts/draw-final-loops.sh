@@ -34,8 +34,8 @@ PY
 )
 mkdir -p "$out"
 echo "drawn at random on $(date -u +%Y-%m-%d) at commit $(git rev-parse --short HEAD), $why" > "$out/drawn.txt"
-for spec in $specs; do mkdir -p "$out/$(tr : - <<< "$spec")"; done
-record_final_draw "$out"  # results/final-draws/: commit it, so that a clean clone scores this draw too
+# shellcheck disable=SC2086 # the loop list is words
+record_final_draw "$out" $specs  # results/final-draws/: commit it, so that a clean clone scores this draw too
 echo "final loops: $specs" | tr '\n' ' ' >&2; echo >&2
 rest=()
 if trained "$work/run-rest"; then rest=(--rest "$work/run-rest"); fi

@@ -30,14 +30,14 @@ loop_specs() {
         echo "$(IFS=-; echo "${p[*]:0:n-2}"):${p[n-2]}:${p[n-1]}"
     done
 }
-# record_final_draw DIR writes results/final-draws/NAME.txt for the final draw DIR
-# (WORKDIR/NAME, scripts/draw-final-loops.sh's): its drawn.txt line, then one
-# SCENARIO:SEED:FLOOR per loop. Committed, it lets a clean clone score the same draws.
+# record_final_draw DIR LOOP... writes results/final-draws/NAME.txt for the final draw DIR
+# (WORKDIR/NAME, scripts/draw-final-loops.sh's): its drawn.txt line, then each LOOP
+# (SCENARIO:SEED:FLOOR) on a line. Committed, it lets a clean clone score the same draws.
 record_final_draw() {
     local record
     record=results/final-draws/$(basename "$1").txt
     mkdir -p results/final-draws
-    { head -1 "$1/drawn.txt"; loop_specs "$1"; } > "$record.tmp"
+    { head -1 "$1/drawn.txt"; shift; printf '%s\n' "$@"; } > "$record.tmp"
     mv "$record.tmp" "$record"
 }
 # restore_final_draws WORKDIR makes WORKDIR/NAME, its drawn.txt and a folder per loop, for
