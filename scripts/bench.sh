@@ -6,13 +6,13 @@
 # guard's search adds to the latter), and end-to-end
 # `dice predict` frames/s on 640x480 PNG files against decoding them alone, with
 # the peak memory of that predict. Makes a venv with JAX (CPU, from PyPI) in
-# WORKDIR the first time. Writes results/bench.txt.
+# WORKDIR the first time. Writes experiments/speed/results/bench.txt.
 # Usage: scripts/bench.sh [WORKDIR]   (default: runs/bench)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${1:-runs/bench}
 venv=$work/jax-venv
-mkdir -p "$work" results
+mkdir -p "$work" experiments/speed/results
 cargo build --release -q --workspace  # target/release/dice, as the README's Install builds it
 if [[ ! -x $venv/bin/python ]]; then
     python3 -m venv "$venv"
@@ -42,7 +42,7 @@ dice=target/release/dice
 for i in 1 2 3; do
     /usr/bin/time -f "%e %M" -o "$work/predict-$i.txt" "$dice" predict --model "$work/run" "$work/frames" -o "$work/covs.csv" 2> /dev/null
 done
-python3 - "$work" <<'PY' | tee results/bench.txt
+python3 - "$work" <<'PY' | tee experiments/speed/results/bench.txt
 import sys, os, statistics
 work = sys.argv[1]
 read = lambda f: dict((k, float(v)) for k, v in (l.split() for l in open(f"{work}/{f}") if l.strip()))

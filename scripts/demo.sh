@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job: the paper's simulation experiment (Sec. IV) at its scale, in about a
 # minute after the build on two cores. Simulates 4000 training and 1000 test samples
-# of the light sensor (the fixed seeds of scripts/reproduce-sim.sh), trains
+# of the light sensor (the fixed seeds of experiments/light-sim/reproduce-sim.sh), trains
 # configs/light.json, predicts the test set's covariances, prints the comparison with
 # the constant, CELLO and oracle covariances and a one-line verdict computed from it.
 # Usage: scripts/demo.sh [OUT]   (default OUT: demo/, which is replaced)

@@ -10,9 +10,13 @@ A forward-looking optical camera on a robot driving a curve at 10 Hz:
 - /chatter            std_msgs/msg/String (not a pose, for the error messages);
 - /camera/yuv         one sensor_msgs/msg/Image in yuv422, an encoding dice does not read;
 - /empty              a geometry_msgs/msg/PoseStamped topic without messages.
-The labels are the planar motion errors of DESIGN's forward mount, computed here
-with dense matrices: for poses a → b, t = M R_aᵀ (t_b − t_a), yaw = atan2(G₁₀, G₀₀)
-with G = M R_aᵀ R_b Mᵀ, M = rows (0,0,1), (−1,0,0), (0,−1,0); e = estimate − truth.
+The labels are the planar motion errors of a forward mount (docs/guide.md, "TUM
+RGB-D sequence"), computed here with dense matrices: each trajectory's poses are
+projected on a level plane, normal to the up direction u (the truth's: z, REP 103;
+the estimate's: R_est,0 R_gt,0ᵀ z), its x axis the first camera's forward axis
+R_0 (0, 0, 1) made normal to u, y = u × x; a pose's planar pose is its position's
+projection from the first pose's and the heading of its forward axis; the motion
+a → b is the SE(2) motion P_a⁻¹ P_b, and e = estimate − truth.
 
 Usage: scripts/make-bag-fixture.sh (installs rosbags and numpy in a venv, runs this).
 """
@@ -133,20 +137,44 @@ with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
             w.write(ch, ns, ts.serialize_cdr(String(data=f"frame {k}"), String.__msgtype__))
 
 
-def planar(a, b):
-    """Planar motion a → b of a forward camera, by the formula above, from the poses as written."""
-    (pa, qa), (pb, qb) = a, b
-    ra, rb = rot(qa), rot(qb)
-    m = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    t = m @ ra.T @ (pb - pa)
-    g = m @ ra.T @ rb @ m.T
-    return np.array([t[0], t[1], math.atan2(g[1, 0], g[0, 0])])
+def level(first, up):
+    """The planar pose function of the level plane normal to `up` of a trajectory starting at `first`."""
+    p0, r0 = first[0], rot(first[1])
+    u = up / np.linalg.norm(up)
+    f0 = r0 @ np.array([0.0, 0.0, 1.0])
+    x = f0 - u * (u @ f0)
+    x /= np.linalg.norm(x)
+    y = np.cross(u, x)
+
+    def planar_pose(pose):
+        p, r = pose[0], rot(pose[1])
+        f = r @ np.array([0.0, 0.0, 1.0])
+        return np.array([x @ (p - p0), y @ (p - p0), math.atan2(y @ f, x @ f)])
+
+    return planar_pose
+
+
+def motion(pa, pb):
+    """The SE(2) motion from planar pose pa to pb, in pa's axes."""
+    c, s = math.cos(pa[2]), math.sin(pa[2])
+    d = pb[:2] - pa[:2]
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], pb[2] - pa[2]])
+
+
+up = np.array([0.0, 0.0, 1.0])
+on_truth = level(truth[0], up)
+on_estimate = level(estimate[0], rot(estimate[0][1]) @ rot(truth[0][1]).T @ up)
+
+
+def planar(on, a, b):
+    """Planar motion a → b of a forward camera in a level plane, from the poses as written."""
+    return motion(on(a), on(b))
 
 
 with open(out / "expected-labels.csv", "w") as f:
     f.write("frame,e0,e1,e2\n")
     for k in range(1, n + 1):
-        e = planar(estimate[k - 1], estimate[k]) - planar(truth[k - 1], truth[k])
+        e = planar(on_estimate, estimate[k - 1], estimate[k]) - planar(on_truth, truth[k - 1], truth[k])
         e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
         f.write(f"frames/{k:06d}.png,{float(e[0])!r},{float(e[1])!r},{float(e[2])!r}\n")
 print(f"wrote {bag} and {out / 'expected-labels.csv'}")

@@ -345,7 +345,7 @@ impl Model {
             .detach(|| -> Result<_, dice_train::TrainError> {
                 let mut covs = Vec::with_capacity(n);
                 let mut phi = Vec::new();
-                let mut keep = |c: dice_train::predictor::Covariances| match c.guarded {
+                let mut keep = |c: dice_train::Covariances| match c.guarded {
                     Some((g, f)) => {
                         covs.extend(g);
                         phi.extend(f);
@@ -363,11 +363,11 @@ impl Model {
             })
             .map_err(dice_error)?;
         let covariances = match scaled_bounds {
-            Some(b) => dice_train::predictor::mix_with_bounds(&covariances, &b),
+            Some(b) => dice_train::mix_with_bounds(&covariances, &b),
             None => covariances,
         };
         let covariances = match shifts {
-            Some(terms) => dice_train::predictor::add_shift_terms(covariances, &terms),
+            Some(terms) => dice_train::add_shift_terms(covariances, &terms),
             None => covariances,
         };
         let values: Vec<f64> =

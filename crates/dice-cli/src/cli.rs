@@ -1,8 +1,9 @@
-//! The command line (DESIGN.md's, made concrete). Flags override the config file.
+//! The command line (docs/guide.md, "Commands"). Flags override the config file.
 
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use dice_data::split::FrameRange;
 
 use crate::backend::Backend;
 
@@ -215,6 +216,11 @@ pub struct DataOptions {
     /// the sequences `dice simulate vo` writes (marked in rgb.txt), else forward.
     #[arg(long, value_enum)]
     pub camera_mount: Option<Mount>,
+    /// Only the samples A..B (0-based, B excluded; `A..` or `..B` leave an end open):
+    /// labels.csv's rows, or a sequence's motions (sample i ends at associated frame
+    /// i + 1), so that one recording can be trained on in part and scored on the rest.
+    #[arg(long, value_name = "A..B")]
+    pub frames: Option<FrameRange>,
 }
 
 /// Training flags shared by `train` and `fine-tune`.
@@ -305,10 +311,6 @@ pub struct Trajectory {
     /// component of its rotation vector).
     #[arg(long, default_value_t = 0.001, value_parser = finite)]
     pub closure_sigma_yaw: f64,
-    /// Close the loop in space (SE(3)) with the 6-DoF errors of a model trained with
-    /// --full-motion, instead of in the plane.
-    #[arg(long)]
-    pub full_motion: bool,
     /// Draw the loop-closed trajectories over the ground truth into this PNG (Fig. 7).
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -322,18 +324,11 @@ pub struct Trajectory {
     /// EDGE_SE2; VERTEX_SE3:QUAT and EDGE_SE3:QUAT with --full-motion).
     #[arg(long)]
     pub g2o: Option<PathBuf>,
-    /// Largest timestamp difference for an association, seconds.
-    #[arg(long, default_value_t = 0.02, value_parser = finite)]
-    pub max_time_difference: f64,
-    /// The estimated trajectory (default: estimate.txt, or the one estimate*.txt).
-    #[arg(long)]
-    pub estimate: Option<PathBuf>,
-    /// How the camera is mounted, which says what planar motion is
-    /// (forward: an optical camera looking ahead, ground axes forward = z, left = −x,
-    /// up = −y; down: the camera's own x, y and the yaw about its z). Default: down for
-    /// the sequences `dice simulate vo` writes (marked in rgb.txt), else forward.
-    #[arg(long, value_enum)]
-    pub camera_mount: Option<Mount>,
+    // How the sequence is read: with --full-motion the loop is closed in space (SE(3))
+    // with the 6-DoF errors of a model trained with it; with --frames A..B it is the
+    // part from associated frame A to frame B.
+    #[command(flatten)]
+    pub data_options: DataOptions,
 }
 
 #[derive(Args, Debug)]
@@ -399,8 +394,8 @@ pub struct Scoring {
     pub data: PathBuf,
     /// Baselines beside dice, comma-separated: constant, cello, oracle (where the
     /// data has true covariances), cramer-rao, dice+cramer-rao, cramer-rao+shift,
-    /// dice+cramer-rao+shift, dice+cramer-rao+shift+gate (where it has cramer-rao.csv
-    /// and robust-shift.csv), file:PATH (a covariance CSV).
+    /// dice+cramer-rao+shift (where it has cramer-rao.csv and robust-shift.csv),
+    /// file:PATH (a covariance CSV).
     #[arg(long, value_delimiter = ',')]
     pub baseline: Vec<String>,
     /// Print JSON instead of the table.

@@ -147,6 +147,49 @@ fn diverging_training_stops_and_keeps_the_last_good_epoch() {
 }
 
 #[test]
+fn frames_a_to_b_take_a_part_of_a_labelled_set_or_a_sequence() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A labelled set: rows A..B of labels.csv, as they are (after the header).
+    let light = fixtures().join("light-test");
+    let all = ok(&["labels", "--data", s(&light)]);
+    let all: Vec<&str> = all.lines().collect();
+    let part = ok(&["labels", "--data", s(&light), "--frames", "20..50"]);
+    assert_eq!(part.lines().collect::<Vec<_>>(), [&all[..1], &all[21..51]].concat());
+    let tail = ok(&["labels", "--data", s(&light), "--frames", "190.."]);
+    assert_eq!(tail.lines().collect::<Vec<_>>(), [&all[..1], &all[191..]].concat());
+    // A sequence: its motions A..B, each named by the frame it ends at.
+    let seq = fixtures().join("tum-fr1-xyz-37");
+    let all = label_rows(&ok(&["labels", "--data", s(&seq)]));
+    let part = label_rows(&ok(&["labels", "--data", s(&seq), "--frames", "5..15"]));
+    assert_eq!(part.iter().map(|r| &r.0).collect::<Vec<_>>(), all[5..15].iter().map(|r| &r.0).collect::<Vec<_>>());
+    // The same motions (the level planes are those of frame 5 now: the same up, so the
+    // same SE(2) motions up to the estimate's attitude error at frame 5, a milliradian).
+    for ((f, a), (_, b)) in part.iter().zip(&all[5..15]) {
+        assert!(a.iter().zip(b).all(|(a, b)| (a - b).abs() < 1e-3), "{f}: {a:?} against {b:?}");
+    }
+    // Trained on a part, the run records it, resumes on the same part and scores another.
+    let cfg = tiny_config(tmp.path(), 1);
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&cfg), "--data", s(&light), "--frames", "0..150", "--out", s(&run)]);
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap();
+    assert_eq!(info["frames"], "0..150");
+    ok(&["train", "--resume", s(&run), "--epochs", "2"]);
+    let json = ok(&["eval", "--model", s(&run), "--data", s(&light), "--frames", "150..", "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(report["methods"][0]["n"], 50);
+    // A range that does not fit is refused by name, with the set's size.
+    let err = fails(&["eval", "--model", s(&run), "--data", s(&light), "--frames", "150..300"]);
+    assert!(err.contains("labels.csv") && err.contains("150..300") && err.contains("200 samples"), "{err}");
+    let out = dice(&["labels", "--data", s(&light), "--frames", "7"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.code() == Some(2) && err.contains("'--frames <A..B>'") && err.contains("expected A..B"),
+        "{err}"
+    );
+}
+
+#[test]
 fn tum_sequence_trains_evaluates_and_predicts() {
     let tmp = tempfile::tempdir().unwrap();
     let seq = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data-fixtures/tum-fr1-xyz-37");
@@ -381,7 +424,7 @@ fn per_member_validation_splits_hold_back_each_members_own_frames() {
     let labels = std::fs::read_to_string(data.join("labels.csv")).unwrap();
     let rows: Vec<&str> = labels.lines().collect();
     for (run, seed) in [(&shared, 3), (&own, 4)] {
-        let (_, valid) = dice_data::split::train_validation_split(rows.len() - 1, 0.2, seed, 1, None);
+        let (_, valid) = dice_data::split::train_validation_split(rows.len() - 1, 0.2, seed, 1);
         let subset = tmp.path().join(format!("valid-{seed}"));
         std::fs::create_dir(&subset).unwrap();
         std::fs::create_dir(subset.join("frames")).unwrap();
@@ -664,9 +707,7 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     let shifted =
         covariances_by_frame(&ok(&["predict", "--model", s(&run), "--cramer-rao", "--robust-shift", s(&data)]));
     let header = "frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2\n";
-    let (mut want_mixed, mut want_bound, mut want_gated) =
-        (String::from(header), String::from(header), String::from(header));
-    let mut gated = 0;
+    let (mut want_mixed, mut want_bound) = (String::from(header), String::from(header));
     let row = |frame: &str, v: &[f64]| {
         format!("{frame},{}\n", v.iter().map(|v| format!("{v:e}")).collect::<Vec<_>>().join(","))
     };
@@ -681,36 +722,18 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
         want_mixed += &row(frame, &want);
         let b: Vec<f64> = bound[frame].iter().zip(&outer).map(|(b, o)| c * b + o).collect();
         want_bound += &row(frame, &b);
-        // The gate: c·B + δδᵀ where δᵀ(c·B)⁻¹δ exceeds χ²₃(0.999) = 16.266 (the tables'
-        // value), by the explicit inverse here.
-        let u = &bound[frame];
-        let cb = nalgebra::Matrix3::new(u[0], u[1], u[2], u[1], u[3], u[4], u[2], u[4], u[5]) * c;
-        let dv = nalgebra::Vector3::new(d[0], d[1], d[2]);
-        let distance = (dv.transpose() * cb.try_inverse().unwrap() * dv)[0];
-        gated += usize::from(distance > 16.266);
-        want_gated += &row(frame, if distance > 16.266 { &b } else { &want });
     }
-    // Both branches are taken here (the blank floor's shifts fire it on a few frames).
-    assert!(gated > 0 && gated < mixed.len(), "the gate fires on {gated} of {} frames", mixed.len());
-    let (mixed_file, bound_file, gated_file) =
-        (tmp.path().join("shifted.csv"), tmp.path().join("bound-shifted.csv"), tmp.path().join("gated.csv"));
+    let (mixed_file, bound_file) = (tmp.path().join("shifted.csv"), tmp.path().join("bound-shifted.csv"));
     std::fs::write(&mixed_file, want_mixed).unwrap();
     std::fs::write(&bound_file, want_bound).unwrap();
-    std::fs::write(&gated_file, want_gated).unwrap();
-    let methods = format!(
-        "dice+cramer-rao+shift,file:{},cramer-rao+shift,file:{},dice+cramer-rao+shift+gate,file:{}",
-        s(&mixed_file),
-        s(&bound_file),
-        s(&gated_file)
-    );
+    let methods = format!("dice+cramer-rao+shift,file:{},cramer-rao+shift,file:{}", s(&mixed_file), s(&bound_file));
     let json = ok(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", &methods, "--json"]);
     let report: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(
         (&report["methods"][1]["method"], &report["methods"][3]["method"]),
         (&"dice+cramer-rao+shift".into(), &"cramer-rao+shift".into())
     );
-    assert_eq!(report["methods"][5]["method"], "dice+cramer-rao+shift+gate");
-    for (method, file) in [(1, 2), (3, 4), (5, 6)] {
+    for (method, file) in [(1, 2), (3, 4)] {
         let (a, b) = (&report["methods"][method]["ll"], &report["methods"][file]["ll"]);
         assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() < 1e-9, "{a} vs {b}");
     }
@@ -944,24 +967,6 @@ fn an_ensemble_trains_its_members_in_turn_resumes_and_predicts_their_mean() {
 }
 
 #[test]
-fn a_split_by_whole_stretches_needs_the_class_column_and_trains_with_it() {
-    let tmp = tempfile::tempdir().unwrap();
-    let cfg = tiny_config_with(tmp.path(), 1, "whole", r#""validation_whole_stretches": true, "validation_block": 8"#);
-    // The light sensor's labels have no classes: refused by name, before the run exists.
-    let out = tmp.path().join("light");
-    let err = fails(&["train", "--config", s(&cfg), "--data", s(&fixtures().join("light-test")), "--out", s(&out)]);
-    assert!(
-        err.contains("labels.csv") && err.contains("`class`") && err.contains("validation_whole_stretches"),
-        "{err}"
-    );
-    assert!(!out.exists());
-    // A simulated sequence has them.
-    let sim = tmp.path().join("sim");
-    simulate_crowded_loop(&sim, 60, 6);
-    ok(&["train", "--config", s(&cfg), "--data", s(&sim), "--out", s(&tmp.path().join("run"))]);
-}
-
-#[test]
 fn labels_of_a_simulated_sequence_read_through_tum_equal_the_simulators() {
     let tmp = tempfile::tempdir().unwrap();
     let sim = tmp.path().join("sim");
@@ -980,9 +985,10 @@ fn labels_of_a_simulated_sequence_read_through_tum_equal_the_simulators() {
         assert_eq!(f, g);
         assert!(e.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-8), "{f}: {e:?} vs {want:?}");
     }
-    // Read as a forward camera (which it is not), the same files give other labels.
-    let forward = rows(&ok(&["labels", "--data", s(&sim.join("tum")), "--camera-mount", "forward"]));
-    assert!(forward.iter().zip(&simulated).any(|(a, b)| (a.1[0] - b.1[0]).abs() > 1e-5), "the mount is not read");
+    // Read as a forward camera (which it is not), its forward axis points at the floor:
+    // there is no level heading to take, and it is refused by name.
+    let err = fails(&["labels", "--data", s(&sim.join("tum")), "--camera-mount", "forward"]);
+    assert!(err.contains("rgb.txt") && err.contains("looks straight up or down"), "{err}");
     // Written into the data set, the labels make a labelled data set that reads to the same errors.
     let back = sim.join("tum/labels.csv");
     std::fs::copy(&out, &back).unwrap();

@@ -325,7 +325,17 @@ pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Re
         };
         return Err(err(format!("{problem}; the bag has {}", seen_list(&seen))));
     }
-    Ok(Recording { source: file_path.clone(), estimate_path: file_path, frames, truth, estimate, marked_down: false })
+    // REP 103: world frames are z up.
+    let up = nalgebra::Vector3::z();
+    Ok(Recording {
+        source: file_path.clone(),
+        estimate_path: file_path,
+        frames,
+        truth,
+        estimate,
+        marked_down: false,
+        up,
+    })
 }
 
 /// The bag's topics as `name (type, N messages)`, for error messages.

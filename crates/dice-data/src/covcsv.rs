@@ -1,4 +1,4 @@
-//! The covariance CSV of DESIGN.md: `frame,cov_0_0,cov_0_1,…,cov_{p-1}_{p-1}`
+//! The covariance CSV (docs/guide.md, "Covariance CSV"): `frame,cov_0_0,cov_0_1,…,cov_{p-1}_{p-1}`
 //! (the upper triangle, row-major), one row per frame. Columns after the
 //! covariance (such as `dice predict --guard`'s `familiarity`) are written by
 //! [`CovarianceWriter::with_extra`] and ignored by the reader.

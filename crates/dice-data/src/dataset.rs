@@ -1,5 +1,5 @@
 //! Labelled datasets: a directory with `labels.csv` and the frames it names
-//! (the file contract of DESIGN.md).
+//! (the file contract of docs/guide.md, "Data formats").
 //!
 //! `labels.csv` has a header row; `frame` (a path relative to the directory)
 //! and `e0` … `e{p-1}` are required, `timestamp` and the true covariance's
@@ -416,11 +416,12 @@ pub fn labels_csv(ds: &Dataset) -> Vec<u8> {
 }
 
 /// Reads a dataset directory: a labelled dataset when it has `labels.csv`, else a
-/// sequence (TUM's `rgb.txt` or KITTI's `times.txt` and `poses.txt`) read with `tum`.
-/// A TUM sequence's `rgb.txt` itself names its sequence, as the folder does.
-pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset, DataError> {
+/// sequence (TUM's `rgb.txt` or KITTI's `times.txt` and `poses.txt`) read with
+/// `options`; of either, the samples `options.frames` names. A TUM sequence's
+/// `rgb.txt` itself names its sequence, as the folder does.
+pub fn read_dataset(path: &Path, options: &crate::tum::ReadOptions) -> Result<Dataset, DataError> {
     if let Some(dir) = sequence_of_index(path) {
-        return crate::tum::read_sequence(dir, tum);
+        return crate::tum::read_sequence(dir, options);
     }
     if crate::bag::is_bag(path) {
         return Err(FileError::File(
@@ -432,9 +433,14 @@ pub fn read_dataset(path: &Path, tum: &crate::tum::TumOptions) -> Result<Dataset
         .into());
     }
     if path.is_dir() && !path.join("labels.csv").exists() && crate::tum::is_sequence(path) {
-        crate::tum::read_sequence(path, tum)
+        crate::tum::read_sequence(path, options)
     } else if path.is_dir() || path.is_file() {
-        read_labelled(path)
+        let mut data = read_labelled(path)?;
+        if let Some(range) = &options.frames {
+            let kept = range.resolve(data.len()).map_err(|m| FileError::File(data.source.clone(), m))?;
+            data.samples = data.samples.drain(kept).collect();
+        }
+        Ok(data)
     } else {
         Err(FileError::Io(
             path.to_path_buf(),

@@ -145,5 +145,7 @@ pub fn read_euroc(dir: &Path, estimate: Option<&Path>) -> Result<Recording, Data
         truth,
         estimate: to_camera(estimate),
         marked_down: false,
+        // The motion-capture world is gravity-aligned, z up.
+        up: nalgebra::Vector3::z(),
     })
 }

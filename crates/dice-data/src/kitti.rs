@@ -75,6 +75,8 @@ pub fn read_kitti(dir: &Path, estimate: Option<&Path>) -> Result<Recording, Data
         estimate_path,
         frames,
         marked_down: false,
+        // The poses are in the first camera's axes, whose y points down.
+        up: -nalgebra::Vector3::y(),
     })
 }
 

@@ -3,7 +3,7 @@
 //! and EuRoC (association by timestamp, frame-to-frame relative-motion errors
 //! for the camera's mounting), image preprocessing (greyscale,
 //! resize, [0, 1]), frames decoded in parallel once per run, the deterministic
-//! train/validation split, the batcher that feeds Burn, the covariance CSV, the
+//! train/validation split, the covariance CSV, the
 //! run directory (its manifest, lock, JSON files and `metrics.csv`): every file
 //! a user scripts against is read and written here (through `dice-core`'s atomic
 //! writes, re-exported as [`atomic`]).
@@ -11,7 +11,6 @@
 //! Every error names the file, and where there is one the line, that caused it.
 
 pub mod bag;
-pub mod batcher;
 pub mod covcsv;
 pub mod dataset;
 pub mod euroc;

@@ -7,11 +7,22 @@
 //! error of the motion from the previous associated frame:
 //!
 //! - planar (p = 3): the estimate's planar motion minus the truth's, yaw wrapped,
-//!   e = (Δx_est − Δx_gt, Δy_est − Δy_gt, wrap(Δψ_est − Δψ_gt)). The planar motion
-//!   of poses a → b (world from camera, R, t) is taken in the ground frame of the
-//!   camera's mounting ([`CameraMount`], matrix M from camera to ground axes):
-//!   (Δx, Δy) the first two components of M R_aᵀ (t_b − t_a), and
-//!   Δψ = atan2(G₁₀, G₀₀) with G = M R_aᵀ R_b Mᵀ;
+//!   e = (Δx_est − Δx_gt, Δy_est − Δy_gt, wrap(Δψ_est − Δψ_gt)), with the camera's
+//!   mounting ([`CameraMount`], matrix M from camera to ground axes: forward, left,
+//!   up). A forward camera's planar motion a → b (world from camera, R, t) is taken
+//!   in a level plane ([`GroundFrame`]): the truth's plane is normal to its world's
+//!   up direction u as the format defines it ([`Recording::up`]), the estimate's to
+//!   the same direction carried into its world by the first pose's true attitude,
+//!   u_est = R_est,0 R_gt,0ᵀ u; x̄ is the first pose's forward axis f_0 = R_0 Mᵀ x̂
+//!   made normal to u and ȳ = u × x̄; a pose's planar pose is
+//!   P = (x̄·(t − t_0), ȳ·(t − t_0), atan2(ȳ·f, x̄·f)), f = R Mᵀ x̂ its forward axis,
+//!   and the motion is the SE(2) one, P_a⁻¹ P_b. Because SE(2) motions chain, the
+//!   estimate chained from its motions lands on its projected poses, and a pitched
+//!   or rolling camera's exact odometry has zero labels and closes its loop exactly
+//!   (taking each motion in the earlier camera's own tilted axes would not). A
+//!   downward camera's motion is taken in the earlier camera's axes: (Δx, Δy) the
+//!   first two components of M R_aᵀ (t_b − t_a), and Δψ = atan2(G₁₀, G₀₀) with
+//!   G = M R_aᵀ R_b Mᵀ (the simulator's camera is level by construction);
 //! - full (p = 6): with T_rel = T_{i−1}⁻¹ T_i of each trajectory,
 //!   e = (t_est − t_gt, log(R_gtᵀ R_est)), the translation difference and the
 //!   rotation vector of the rotation error, in the camera's own axes.
@@ -23,7 +34,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use dice_core::se2::wrap_angle;
+use dice_core::se2::{relative, wrap_angle};
 
 use crate::FileError;
 use crate::dataset::{check_relative_path, parse_finite};
@@ -64,9 +75,10 @@ impl CameraMount {
     }
 }
 
-/// How a TUM sequence is read.
+/// How a data set is read: a sequence's association and labels, and the part of
+/// any data set that is used.
 #[derive(Clone, Debug)]
-pub struct TumOptions {
+pub struct ReadOptions {
     /// Largest timestamp difference for an association, seconds (TUM's default 0.02).
     pub max_difference: f64,
     /// Planar or full errors.
@@ -76,16 +88,64 @@ pub struct TumOptions {
     /// The camera's mounting for planar errors; `None`: `down` where rgb.txt carries
     /// [`CameraMount::DOWN_MARKER`] (sequences of `dice simulate vo`), else `forward`.
     pub mount: Option<CameraMount>,
+    /// The samples used (`--frames A..B`); `None`: all.
+    pub frames: Option<crate::split::FrameRange>,
 }
 
-impl Default for TumOptions {
+impl Default for ReadOptions {
     fn default() -> Self {
-        Self { max_difference: 0.02, motion: MotionError::Planar, estimate: None, mount: None }
+        Self { max_difference: 0.02, motion: MotionError::Planar, estimate: None, mount: None, frames: None }
     }
 }
 
-/// The planar motion of poses a → b (world from camera) in the ground frame of
-/// `mount` (see the module docs): (Δx, Δy, Δψ).
+/// The level plane a forward camera's planar poses are taken in (see the module
+/// docs): normal to the world's up direction, through the trajectory's first
+/// position, its x axis the first camera's forward axis made level.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GroundFrame {
+    /// t_0, the plane's origin.
+    origin: Vector3<f64>,
+    /// x̄ and ȳ, the plane's axes in world coordinates.
+    axes: [Vector3<f64>; 2],
+    /// Mᵀ x̂, the camera's forward ground axis in camera coordinates.
+    forward: Vector3<f64>,
+}
+
+impl GroundFrame {
+    /// The plane normal to `up` (world coordinates) of a trajectory whose first pose
+    /// is `first`, or `None` where that camera's forward axis is along `up`.
+    pub fn at(first: &Isometry3<f64>, up: &Vector3<f64>, mount: CameraMount) -> Option<Self> {
+        let forward = mount.ground_from_camera().row(0).transpose();
+        let (u, f) = (up.try_normalize(1e-12)?, first.rotation * forward);
+        let x = (f - u * u.dot(&f)).try_normalize(1e-9)?;
+        Some(Self { origin: first.translation.vector, axes: [x, u.cross(&x)], forward })
+    }
+
+    /// P = (x̄·(t − t_0), ȳ·(t − t_0), atan2(ȳ·f, x̄·f)), the planar pose of `pose`.
+    pub fn planar_pose(&self, pose: &Isometry3<f64>) -> [f64; 3] {
+        let [x, y] = &self.axes;
+        let d = pose.translation.vector - self.origin;
+        let f = pose.rotation * self.forward;
+        [x.dot(&d), y.dot(&d), y.dot(&f).atan2(x.dot(&f))]
+    }
+}
+
+/// Where a sequence's planar motions are taken (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PlanarFrames {
+    /// In the earlier camera's own ground axes, for a mounting (a downward camera).
+    Camera(CameraMount),
+    /// In level planes, one per trajectory (a forward camera).
+    Level {
+        /// The truth's.
+        truth: GroundFrame,
+        /// The estimate's.
+        estimate: GroundFrame,
+    },
+}
+
+/// The planar motion of poses a → b (world from camera) in the earlier camera's
+/// ground axes for `mount` (see the module docs): (Δx, Δy, Δψ).
 pub fn planar_motion(a: &Isometry3<f64>, b: &Isometry3<f64>, mount: CameraMount) -> [f64; 3] {
     let m = mount.ground_from_camera();
     let ra_t = a.rotation.to_rotation_matrix().into_inner().transpose();
@@ -220,11 +280,19 @@ pub fn relative_motion_error(
     gt_prev: &Isometry3<f64>,
     gt: &Isometry3<f64>,
     motion: MotionError,
-    mount: CameraMount,
+    planar: &PlanarFrames,
 ) -> Vec<f64> {
     match motion {
         MotionError::Planar => {
-            let (e, g) = (planar_motion(est_prev, est, mount), planar_motion(gt_prev, gt, mount));
+            let (e, g) = match planar {
+                PlanarFrames::Camera(mount) => {
+                    (planar_motion(est_prev, est, *mount), planar_motion(gt_prev, gt, *mount))
+                }
+                PlanarFrames::Level { truth, estimate } => (
+                    relative(&estimate.planar_pose(est_prev), &estimate.planar_pose(est)),
+                    relative(&truth.planar_pose(gt_prev), &truth.planar_pose(gt)),
+                ),
+            };
             vec![e[0] - g[0], e[1] - g[1], wrap_angle(e[2] - g[2])]
         }
         MotionError::Full => {
@@ -273,6 +341,10 @@ struct Associated {
     matched: Vec<(usize, usize, usize)>,
     /// The mounting planar errors are taken for.
     mount: CameraMount,
+    /// The truth's up direction ([`Recording::up`]).
+    up: Vector3<f64>,
+    /// Where they are taken.
+    planar: PlanarFrames,
 }
 
 /// Whether `dir` is a sequence dice reads: TUM (`rgb.txt`), KITTI (`times.txt`,
@@ -296,9 +368,13 @@ pub struct Recording {
     pub estimate: Vec<StampedPose>,
     /// Whether the sequence is marked as a downward camera's ([`CameraMount::DOWN_MARKER`]).
     pub marked_down: bool,
+    /// The truth's up direction, in its world coordinates, as the format defines it
+    /// (TUM, EuRoC and REP 103's odometry frames: z; KITTI, whose world is the first
+    /// camera's: −y).
+    pub up: Vector3<f64>,
 }
 
-fn read_tum_files(dir: &Path, options: &TumOptions) -> Result<Recording, DataError> {
+fn read_tum_files(dir: &Path, options: &ReadOptions) -> Result<Recording, DataError> {
     let rgb_path = dir.join("rgb.txt");
     // Read once: the frames, and whether a comment marks a downward camera.
     let rgb = dice_core::read_regular_to_string(&rgb_path)?;
@@ -310,10 +386,30 @@ fn read_tum_files(dir: &Path, options: &TumOptions) -> Result<Recording, DataErr
     };
     let est = read_trajectory(&est_path)?;
     let marked_down = rgb.lines().any(|l| l.trim() == CameraMount::DOWN_MARKER);
-    Ok(Recording { source: rgb_path, estimate_path: est_path, frames, truth: gt, estimate: est, marked_down })
+    Ok(Recording {
+        source: rgb_path,
+        estimate_path: est_path,
+        frames,
+        truth: gt,
+        estimate: est,
+        marked_down,
+        up: Vector3::z(),
+    })
 }
 
-fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, DataError> {
+/// Keeps the associated frames `options.frames` covers: samples A..B are the motions
+/// from associated frame A to frame B, so frames A..=B; the planar frames are those
+/// of its first frame, as if the sequence began there.
+fn keep_frames(mut a: Associated, options: &ReadOptions) -> Result<Associated, DataError> {
+    if let Some(range) = &options.frames {
+        let motions = range.resolve(a.matched.len() - 1).map_err(|m| FileError::File(a.rgb_path.clone(), m))?;
+        a.matched = a.matched[motions.start..=motions.end].to_vec();
+        a.planar = planar_frames(&a.gt, &a.est, a.matched[0], a.mount, a.up, &a.rgb_path, &a.est_path)?;
+    }
+    Ok(a)
+}
+
+fn associate_sequence(dir: &Path, options: &ReadOptions) -> Result<Associated, DataError> {
     let files = if dir.join("rgb.txt").is_file() {
         read_tum_files(dir, options)?
     } else if crate::kitti::is_kitti(dir) {
@@ -327,12 +423,12 @@ fn associate_sequence(dir: &Path, options: &TumOptions) -> Result<Associated, Da
         )
         .into());
     };
-    associate_files(files, options)
+    keep_frames(associate_files(files, options)?, options)
 }
 
 /// Associates a sequence's frames with both trajectories (see the module docs).
-fn associate_files(files: Recording, options: &TumOptions) -> Result<Associated, DataError> {
-    let Recording { source: rgb_path, estimate_path: est_path, mut frames, truth: gt, estimate: est, marked_down } =
+fn associate_files(files: Recording, options: &ReadOptions) -> Result<Associated, DataError> {
+    let Recording { source: rgb_path, estimate_path: est_path, mut frames, truth: gt, estimate: est, marked_down, up } =
         files;
     // In time order whatever the file's order (a stable sort: equal stamps keep theirs).
     frames.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -359,7 +455,37 @@ fn associate_files(files: Recording, options: &TumOptions) -> Result<Associated,
         )
         .into());
     }
-    Ok(Associated { rgb_path, est_path, frames, gt, est, matched, mount })
+    let planar = planar_frames(&gt, &est, matched[0], mount, up, &rgb_path, &est_path)?;
+    Ok(Associated { rgb_path, est_path, frames, gt, est, matched, mount, up, planar })
+}
+
+/// Where the planar motions of a sequence whose first associated frame is `first`
+/// (frame, truth, estimate indices) are taken (see the module docs).
+fn planar_frames(
+    gt: &[StampedPose],
+    est: &[StampedPose],
+    first: (usize, usize, usize),
+    mount: CameraMount,
+    up: Vector3<f64>,
+    rgb_path: &Path,
+    est_path: &Path,
+) -> Result<PlanarFrames, FileError> {
+    Ok(match mount {
+        CameraMount::Down => PlanarFrames::Camera(mount),
+        CameraMount::Forward => {
+            // The estimate's up: the truth's, carried by the first pose's true attitude into
+            // the estimate's world, u_est = R_est,0 R_gt,0ᵀ u (an estimate that starts at the
+            // identity, as a VO's does, has its up in the first camera's axes).
+            let (g0, e0) = (&gt[first.1].pose, &est[first.2].pose);
+            let est_up = e0.rotation * (g0.rotation.inverse() * up);
+            let level = |pose: &Isometry3<f64>, up: &Vector3<f64>, path: &Path| {
+                GroundFrame::at(pose, up, mount).ok_or_else(|| {
+                    FileError::File(path.to_path_buf(), "the first associated camera looks straight up or down".into())
+                })
+            };
+            PlanarFrames::Level { truth: level(g0, &up, rgb_path)?, estimate: level(e0, &est_up, est_path)? }
+        }
+    })
 }
 
 /// Reads a ROS 2 bag ([`crate::bag`]) into a labelled data set rooted at `out`: its
@@ -370,14 +496,14 @@ pub fn read_bag_sequence(
     topics: &crate::bag::BagTopics,
     out: &Path,
     frames_dir: &Path,
-    options: &TumOptions,
+    options: &ReadOptions,
 ) -> Result<Dataset, DataError> {
     let recording = crate::bag::read_bag(bag, topics, frames_dir)?;
-    Ok(sequence_dataset(out, &associate_files(recording, options)?, options.motion))
+    Ok(sequence_dataset(out, &keep_frames(associate_files(recording, options)?, options)?, options.motion))
 }
 
 /// Reads a TUM-style sequence directory into a labelled dataset.
-pub fn read_sequence(dir: &Path, options: &TumOptions) -> Result<Dataset, DataError> {
+pub fn read_sequence(dir: &Path, options: &ReadOptions) -> Result<Dataset, DataError> {
     Ok(sequence_dataset(dir, &associate_sequence(dir, options)?, options.motion))
 }
 
@@ -397,7 +523,7 @@ fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset 
                     &a.gt[g0].pose,
                     &a.gt[g1].pose,
                     motion,
-                    a.mount,
+                    &a.planar,
                 ),
                 timestamp: Some(a.frames[i].1),
                 true_cov: None,
@@ -441,14 +567,14 @@ pub type FullTrack = Track<Isometry3<f64>>;
 
 /// Reads a TUM-style sequence as a [`PlanarTrack`]. For a downward camera the
 /// poses are the world's x, y and the yaw about its z. For a forward camera the
-/// truth is each pose's planar motion from the first associated one (the ground
-/// frame the robot starts in), and the estimate chains its planar motions from
-/// there, so that consecutive estimated poses differ by exactly the motions the
-/// labels are taken of.
-pub fn read_planar_track(dir: &Path, options: &TumOptions) -> Result<PlanarTrack, DataError> {
+/// truth is each pose's planar pose in its level plane ([`GroundFrame`], the one
+/// the robot starts in), and the estimate chains its planar motions from there, so
+/// that consecutive estimated poses differ by exactly the motions the labels are
+/// taken of.
+pub fn read_planar_track(dir: &Path, options: &ReadOptions) -> Result<PlanarTrack, DataError> {
     let a = associate_sequence(dir, options)?;
-    let (truth, estimate) = match a.mount {
-        CameraMount::Down => {
+    let (truth, estimate) = match a.planar {
+        PlanarFrames::Camera(_) => {
             let planar = |p: &Isometry3<f64>| {
                 let m = p.rotation.to_rotation_matrix();
                 [p.translation.x, p.translation.y, m[(1, 0)].atan2(m[(0, 0)])]
@@ -458,15 +584,16 @@ pub fn read_planar_track(dir: &Path, options: &TumOptions) -> Result<PlanarTrack
                 a.matched.iter().map(|&(_, _, e)| planar(&a.est[e].pose)).collect(),
             )
         }
-        CameraMount::Forward => {
-            let g0 = a.matched[0].1;
-            let truth = a.matched.iter().map(|&(_, g, _)| planar_motion(&a.gt[g0].pose, &a.gt[g].pose, a.mount));
+        PlanarFrames::Level { truth, estimate } => {
+            let track = a.matched.iter().map(|&(_, g, _)| truth.planar_pose(&a.gt[g].pose));
             let motions: Vec<[f64; 3]> = a
                 .matched
                 .windows(2)
-                .map(|w| planar_motion(&a.est[w[0].2].pose, &a.est[w[1].2].pose, a.mount))
+                .map(|w| {
+                    relative(&estimate.planar_pose(&a.est[w[0].2].pose), &estimate.planar_pose(&a.est[w[1].2].pose))
+                })
                 .collect();
-            (truth.collect(), dice_core::se2::dead_reckon(&[0.0; 3], &motions))
+            (track.collect(), dice_core::se2::dead_reckon(&[0.0; 3], &motions))
         }
     };
     Ok(track(dir, &a, MotionError::Planar, truth, estimate))
@@ -475,7 +602,7 @@ pub fn read_planar_track(dir: &Path, options: &TumOptions) -> Result<PlanarTrack
 /// Reads a TUM-style sequence as a [`FullTrack`]: both trajectories' poses as
 /// recorded, the samples labelled with full errors (in the camera's axes, so
 /// the mounting plays no part).
-pub fn read_full_track(dir: &Path, options: &TumOptions) -> Result<FullTrack, DataError> {
+pub fn read_full_track(dir: &Path, options: &ReadOptions) -> Result<FullTrack, DataError> {
     let a = associate_sequence(dir, options)?;
     let truth = a.matched.iter().map(|&(_, g, _)| a.gt[g].pose).collect();
     let estimate = a.matched.iter().map(|&(_, _, e)| a.est[e].pose).collect();

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dice_data::tum::{TumOptions, associate, read_frame_list, read_sequence, read_trajectory};
+use dice_data::tum::{ReadOptions, associate, read_frame_list, read_sequence, read_trajectory};
 use nalgebra::Isometry3;
 
 fn slice() -> PathBuf {
@@ -20,7 +20,14 @@ fn kitti_row(p: &Isometry3<f64>) -> String {
 }
 
 /// The slice's frames that associate with both trajectories, as a KITTI sequence in `dir`.
+/// KITTI's world has its y down (its first camera's axes) where TUM's has z up, so the
+/// poses are written in the TUM world turned by W (x → x, y → z, z → −y): the same up,
+/// as KITTI defines it, and the same labels.
 fn write_kitti(dir: &Path) {
+    let w = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+        nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0),
+    ));
+    let kitti_world = |p: &Isometry3<f64>| Isometry3::from_parts(Default::default(), w) * p;
     let frames = read_frame_list(&slice().join("rgb.txt")).unwrap();
     let gt = read_trajectory(&slice().join("groundtruth.txt")).unwrap();
     let est = read_trajectory(&slice().join("estimate-rgbdslam.txt")).unwrap();
@@ -34,8 +41,8 @@ fn write_kitti(dir: &Path) {
     for (i, f) in frames.iter().enumerate() {
         let (Some(&g), Some(&e)) = (to_gt.get(&i), to_est.get(&i)) else { continue };
         times += &format!("{:.6}\n", f.1);
-        poses += &kitti_row(&gt[g].pose);
-        estimate += &kitti_row(&est[e].pose);
+        poses += &kitti_row(&kitti_world(&gt[g].pose));
+        estimate += &kitti_row(&kitti_world(&est[e].pose));
     }
     std::fs::write(dir.join("times.txt"), times).unwrap();
     std::fs::write(dir.join("poses.txt"), poses).unwrap();
@@ -47,8 +54,8 @@ fn a_kitti_sequence_reads_to_the_tum_readers_labels() {
     let tmp = tempfile::tempdir().unwrap();
     write_kitti(tmp.path());
     let (tum, kitti) = (
-        read_sequence(&slice(), &TumOptions::default()).unwrap(),
-        read_sequence(tmp.path(), &TumOptions::default()).unwrap(),
+        read_sequence(&slice(), &ReadOptions::default()).unwrap(),
+        read_sequence(tmp.path(), &ReadOptions::default()).unwrap(),
     );
     assert_eq!(kitti.len(), tum.len());
     assert_eq!(kitti.source, tmp.path().join("times.txt"));
@@ -62,7 +69,7 @@ fn a_kitti_sequence_reads_to_the_tum_readers_labels() {
 fn malformed_kitti_files_are_named() {
     let tmp = tempfile::tempdir().unwrap();
     write_kitti(tmp.path());
-    let read = || read_sequence(tmp.path(), &TumOptions::default()).unwrap_err().to_string();
+    let read = || read_sequence(tmp.path(), &ReadOptions::default()).unwrap_err().to_string();
     let poses = std::fs::read_to_string(tmp.path().join("poses.txt")).unwrap();
     let n = poses.lines().count();
     // One pose short of times.txt.
@@ -130,8 +137,8 @@ fn a_euroc_sequence_reads_to_the_tum_readers_labels() {
     let t_bs = Isometry3::new(nalgebra::Vector3::new(0.1, -0.02, 0.05), nalgebra::Vector3::new(0.02, -0.3, 0.1));
     write_euroc(tmp.path(), &t_bs);
     let (tum, euroc) = (
-        read_sequence(&slice(), &TumOptions::default()).unwrap(),
-        read_sequence(tmp.path(), &TumOptions::default()).unwrap(),
+        read_sequence(&slice(), &ReadOptions::default()).unwrap(),
+        read_sequence(tmp.path(), &ReadOptions::default()).unwrap(),
     );
     assert_eq!(euroc.len(), tum.len());
     assert!(euroc.source.ends_with("mav0/cam0/data.csv"));
@@ -140,11 +147,11 @@ fn a_euroc_sequence_reads_to_the_tum_readers_labels() {
         assert!(a.error.iter().zip(&b.error).all(|(x, y)| (x - y).abs() < 1e-9), "{:?} vs {:?}", a.error, b.error);
     }
     // The same sequence read from inside mav0/ (the estimate then named).
-    let inner = TumOptions { estimate: Some(tmp.path().join("estimate.csv")), ..Default::default() };
+    let inner = ReadOptions { estimate: Some(tmp.path().join("estimate.csv")), ..Default::default() };
     assert_eq!(read_sequence(&tmp.path().join("mav0"), &inner).unwrap().len(), tum.len());
     // A T_BS that is not 4×4 is named.
     let yaml = tmp.path().join("mav0/cam0/sensor.yaml");
     std::fs::write(&yaml, "T_BS:\n  data: [1, 0, 0, 0]\n").unwrap();
-    let msg = read_sequence(tmp.path(), &TumOptions::default()).unwrap_err().to_string();
+    let msg = read_sequence(tmp.path(), &ReadOptions::default()).unwrap_err().to_string();
     assert!(msg.contains("sensor.yaml") && msg.contains("`T_BS` has 4 numbers"), "{msg}");
 }

@@ -3,7 +3,7 @@
 //! estimate), each the median of 7 timed runs after a warm-up, and the ratio to
 //! a brute-force scan over all samples measured in the same run.
 //!
-//! Run with `cargo bench --workspace --bench cello` (or `scripts/bench-cello.sh`).
+//! Run with `cargo bench --workspace --bench cello` (or `experiments/speed/bench-cello.sh`).
 
 use std::time::Instant;
 

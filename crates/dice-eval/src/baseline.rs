@@ -23,11 +23,6 @@
 //!   on e − δ (`target: error_less_shift`) that covariance of the rest is theirs:
 //!   `dice+cramer-rao+shift` is ½(R + c_rest·B) + δδᵀ, c_rest the bound's factor
 //!   fitted on e − δ, and `dice` itself is R + δδᵀ;
-//! - `dice+cramer-rao+shift+gate`: `dice+cramer-rao+shift`, with the networks' half
-//!   dropped (`cramer-rao+shift`) on frames whose shift the bound cannot explain,
-//!   δᵀ(c·B)⁻¹δ > χ²_p(0.999): there δδᵀ carries the error. Measured on fresh tuning
-//!   loops and not kept (docs/experiments.md, "The shift gate"): scored, not offered
-//!   by `predict`;
 //! - `file:PATH`: a covariance CSV, matched to the samples by frame path.
 
 use std::path::PathBuf;
@@ -58,15 +53,13 @@ pub enum Method {
     CramerRaoShift,
     /// The mixture plus the outer product of the robust shift, ½(R + c·B) + δδᵀ.
     DiceCramerRaoShift,
-    /// The same with the networks gated off where δᵀ(c·B)⁻¹δ exceeds χ²_p(0.999).
-    DiceCramerRaoShiftGate,
     /// Covariances read from a CSV file.
     File(PathBuf),
 }
 
 impl Method {
     /// Parses `constant`, `cello`, `oracle`, `cramer-rao`, `dice+cramer-rao`,
-    /// `cramer-rao+shift`, `dice+cramer-rao+shift`, `dice+cramer-rao+shift+gate` or `file:PATH`.
+    /// `cramer-rao+shift`, `dice+cramer-rao+shift` or `file:PATH`.
     pub fn parse(text: &str) -> Result<Self, String> {
         match text.trim() {
             "constant" => Ok(Method::Constant),
@@ -76,12 +69,11 @@ impl Method {
             "dice+cramer-rao" => Ok(Method::DiceCramerRao),
             "cramer-rao+shift" => Ok(Method::CramerRaoShift),
             "dice+cramer-rao+shift" => Ok(Method::DiceCramerRaoShift),
-            "dice+cramer-rao+shift+gate" => Ok(Method::DiceCramerRaoShiftGate),
             t => match t.strip_prefix("file:") {
                 Some(p) if !p.is_empty() => Ok(Method::File(PathBuf::from(p))),
                 _ => Err(format!(
                     "unknown baseline `{t}`: expected constant, cello, oracle, cramer-rao, dice+cramer-rao, \
-                     cramer-rao+shift, dice+cramer-rao+shift, dice+cramer-rao+shift+gate or file:PATH"
+                     cramer-rao+shift, dice+cramer-rao+shift or file:PATH"
                 )),
             },
         }
@@ -97,14 +89,13 @@ impl Method {
             Method::DiceCramerRao => "dice+cramer-rao".into(),
             Method::CramerRaoShift => "cramer-rao+shift".into(),
             Method::DiceCramerRaoShift => "dice+cramer-rao+shift".into(),
-            Method::DiceCramerRaoShiftGate => "dice+cramer-rao+shift+gate".into(),
             Method::File(p) => format!("file:{}", p.display()),
         }
     }
 
     /// Whether the method reads the data set's robust shifts δ (the `+shift` methods).
     pub fn uses_shifts(&self) -> bool {
-        matches!(self, Method::CramerRaoShift | Method::DiceCramerRaoShift | Method::DiceCramerRaoShiftGate)
+        matches!(self, Method::CramerRaoShift | Method::DiceCramerRaoShift)
     }
 }
 
@@ -216,7 +207,7 @@ mod tests {
     #[test]
     fn the_methods_named_shift_are_those_that_read_the_shifts() {
         let names = ["constant", "cello", "oracle", "cramer-rao", "dice+cramer-rao", "cramer-rao+shift"];
-        let names = names.iter().chain(&["dice+cramer-rao+shift", "dice+cramer-rao+shift+gate", "file:a+shift.csv"]);
+        let names = names.iter().chain(&["dice+cramer-rao+shift", "file:a+shift.csv"]);
         for name in names {
             let m = Method::parse(name).unwrap();
             assert_eq!(m.uses_shifts(), name.contains("+shift") && !name.starts_with("file:"), "{name}");

@@ -1,5 +1,5 @@
 //! `dice-eval` owns how covariances are judged and what they are compared
-//! with: the metrics of DESIGN.md (mean log-likelihood, KL divergence of Eq. 5,
+//! with: the metrics of docs/guide.md (mean log-likelihood, KL divergence of Eq. 5,
 //! NEES and χ² coverage), the baselines (the constant covariance fitted on the
 //! training errors, the `oracle` true covariance, a covariance CSV such as a
 //! sensor's own Cramér–Rao bound), CELLO (Vega-Brown et al., ICRA 2013, in

@@ -1,4 +1,4 @@
-//! The metrics of DESIGN.md, for errors e_i and predicted covariances R_i:
+//! The metrics (docs/guide.md, "Metrics"), for errors e_i and predicted covariances R_i:
 //!
 //! - LL: mean ln N(e_i; 0, R_i) = −½(p ln 2π + ln|R_i| + e_iᵀR_i⁻¹e_i), in nats;
 //! - KLD: mean KL(N(0, R_i) ‖ N(0, R*_i)) (Eq. 5), where true covariances exist;

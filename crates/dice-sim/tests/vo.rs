@@ -1,7 +1,7 @@
 //! The simulated visual-odometry sensor end to end: its files agree with each
 //! other through dice's own readers, and its errors come from what is in view.
 
-use dice_data::tum::{TumOptions, read_sequence};
+use dice_data::tum::{ReadOptions, read_sequence};
 use dice_sim::vo::{Scenario, VoConfig, simulate_vo};
 
 fn simulate(scenario: Scenario, n: usize, seed: u64) -> (tempfile::TempDir, dice_sim::vo::VoSummary) {
@@ -18,7 +18,7 @@ fn labels_tum_files_and_cramer_rao_agree() {
     assert_eq!((labels.p, labels.len(), summary.n), (3, 90, 90));
     // The TUM files give the same errors: the estimate chains the measured motions,
     // so its relative motions are the measurements, and the ground truth's are z*.
-    let tum = read_sequence(&dir.path().join("tum"), &TumOptions::default()).unwrap();
+    let tum = read_sequence(&dir.path().join("tum"), &ReadOptions::default()).unwrap();
     assert_eq!(tum.len(), labels.len());
     for (a, b) in labels.samples.iter().zip(&tum.samples) {
         assert_eq!(a.frame.file_name(), b.frame.file_name());

@@ -320,10 +320,6 @@ pub struct TrainConfig {
     /// frames are near copies, and a random split would validate on copies of
     /// training frames.
     pub validation_block: usize,
-    /// Blocks end only between two clean frames (labels.csv's `class` column), so
-    /// that a people crossing or a blank stretch, whose errors are alike, is held
-    /// back whole or trained on whole, never cut between the two.
-    pub validation_whole_stretches: bool,
     /// Whether the members of an ensemble share one validation split or each
     /// holds back its own ([`ValidationSplit`]).
     pub validation_split: ValidationSplit,
@@ -349,9 +345,9 @@ pub struct TrainConfig {
     /// training data (both splits) holds in that component, c_k (stored in model.json),
     /// by R' = D R D, which keeps R's correlations: `"sqrt"` to √(c_k R_kk), which keeps
     /// the order of the sizes above the ceiling (configs/vo.json's, adopted on the
-    /// tuning loops: results/tuning-variance-compression.md); `"clip"` (or `true`) to
+    /// tuning loops: experiments/vo-sim/results/tuning-variance-compression.md); `"clip"` (or `true`) to
     /// c_k, which on fresh tuning loops cost the loop closure more than it gained
-    /// (results/tuning-ceiling-fresh.md); `false` or `null` (the default, the paper):
+    /// (experiments/vo-sim/results/tuning-ceiling-fresh.md); `false` or `null` (the default, the paper):
     /// the networks' R as they are.
     #[serde(deserialize_with = "ceiling_choice")]
     pub variance_ceiling: Option<CeilingMap>,
@@ -390,7 +386,6 @@ impl Default for TrainConfig {
             patience: None,
             validation_fraction: 0.1,
             validation_block: 1,
-            validation_whole_stretches: false,
             validation_split: ValidationSplit::Shared,
             mirror: None,
             seed: 0,
@@ -422,28 +417,13 @@ impl TrainConfig {
 
     /// The (training, validation) indices of member `m` (1-based) among `data`'s
     /// samples: the split drawn with `seed`, or with the member's own seed under
-    /// [`ValidationSplit::PerMember`]; with `validation_whole_stretches`, cut only
-    /// between clean frames (an error if `data` has no `class` column).
+    /// [`ValidationSplit::PerMember`].
     pub fn member_split(&self, m: usize, data: &Dataset) -> Result<(Vec<usize>, Vec<usize>), TrainError> {
         let seed = match self.validation_split {
             ValidationSplit::Shared => self.seed,
             ValidationSplit::PerMember => self.for_member(m).seed,
         };
-        let clean: Option<Vec<bool>> = if self.validation_whole_stretches {
-            let class = dice_data::dataset::read_column(data, "class").map_err(|e| {
-                TrainError::Mismatch(format!("validation_whole_stretches splits by labels.csv's `class` column: {e}"))
-            })?;
-            Some(class.iter().map(|c| c == "clean").collect())
-        } else {
-            None
-        };
-        Ok(dice_data::split::train_validation_split(
-            data.len(),
-            self.validation_fraction,
-            seed,
-            self.validation_block,
-            clean.as_deref(),
-        ))
+        Ok(dice_data::split::train_validation_split(data.len(), self.validation_fraction, seed, self.validation_block))
     }
 
     /// Checks the values make sense, naming the field that does not.

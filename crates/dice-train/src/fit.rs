@@ -21,13 +21,13 @@
 
 use std::time::Instant;
 
+use crate::batcher::{Batch, TensorBatcher};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Device;
 use burn::tensor::{Tensor, TensorData};
 use dice_core::covariance::{alpha_to_cov, kl_divergence};
 use dice_data::atomic::crash_point;
-use dice_data::batcher::{Batch, TensorBatcher};
 use dice_data::split::epoch_order;
 use dice_model::DiceNet;
 use dice_model::ldl::{beta_nll_loss, ldl_nll, ldl_nll_loss};

@@ -19,15 +19,15 @@
 //! # let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
 //! # let out = tempfile::tempdir()?;
 //! use burn::tensor::Device;
-//! use dice_data::{dataset::read_dataset, tum::TumOptions};
+//! use dice_data::{dataset::read_dataset, tum::ReadOptions};
 //! use dice_train::{Job, Predictor, TrainConfig};
 //!
 //! let device = Device::flex();
 //! let mut config = TrainConfig::load(&root.join("configs/light.json"))?;
 //! config.epochs = 2;
-//! let data = read_dataset(&root.join("data-fixtures/light-train"), &TumOptions::default())?;
+//! let data = read_dataset(&root.join("data-fixtures/light-train"), &ReadOptions::default())?;
 //! let run = out.path().join("run");
-//! let job = Job { config: &config, data: &data, tum: &TumOptions::default(), out: &run };
+//! let job = Job { config: &config, data: &data, read: &ReadOptions::default(), out: &run };
 //! dice_train::train(job, &device, &mut |_progress| {})?;
 //!
 //! let predictor = Predictor::open(&run, &device)?.with_guard()?;
@@ -43,18 +43,19 @@
 #[doc = include_str!("../../../README.md")]
 pub struct ReadmeExamples;
 
-pub mod config;
-pub mod fit;
-pub mod pipeline;
-pub mod predictor;
-pub mod run;
+mod batcher;
+mod config;
+mod fit;
+mod pipeline;
+mod predictor;
+mod run;
 
 pub use config::{GuardConfig, LearningRateSchedule, Loss, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
-pub use dice_data::run::{MetricsRow, RunDir};
+pub use dice_data::run::RunDir;
 pub use dice_model::Target;
-pub use fit::{Event, fit};
+pub use fit::Event;
 pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
-pub use predictor::{Calibration, Covariances, Predictor};
+pub use predictor::{Calibration, Covariances, Predictor, add_shift_terms, frame_key, mix_with_bounds, shift_terms};
 
 /// What can go wrong training.
 #[derive(Debug, thiserror::Error)]

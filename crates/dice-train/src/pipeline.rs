@@ -21,12 +21,13 @@ use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use crate::batcher::TensorBatcher;
 use burn::tensor::Device;
 use dice_core::covariance::cov_to_alpha;
 use dice_data::Dataset;
-use dice_data::batcher::TensorBatcher;
 use dice_data::run::file_digest;
-use dice_data::tum::{CameraMount, MotionError, TumOptions};
+use dice_data::split::FrameRange;
+use dice_data::tum::{CameraMount, MotionError, ReadOptions};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
 use dice_model::trained::{load_weights, member_dir, weights_path};
@@ -143,30 +144,35 @@ pub struct RunInfo {
     /// `--camera-mount` as given (`forward`, `down`); absent: the sequence's default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera_mount: Option<CameraMount>,
+    /// `--frames A..B` as given: the part of the data set trained on; absent: all of it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames: Option<FrameRange>,
 }
 
 impl RunInfo {
-    /// The record of data read with `tum`.
-    pub fn new(tum: &TumOptions, fine_tuned_from: Option<PathBuf>) -> Self {
+    /// The record of data read with `read`.
+    pub fn new(read: &ReadOptions, fine_tuned_from: Option<PathBuf>) -> Self {
         Self {
-            full_motion: tum.motion == MotionError::Full,
-            max_time_difference: tum.max_difference,
-            estimate: tum.estimate.clone(),
+            full_motion: read.motion == MotionError::Full,
+            max_time_difference: read.max_difference,
+            estimate: read.estimate.clone(),
             fine_tuned_from,
             data_sha256: None,
             labels_sha256: None,
             frames_sha256: None,
-            camera_mount: tum.mount,
+            camera_mount: read.mount,
+            frames: read.frames,
         }
     }
 
     /// How to read the data again.
-    pub fn tum_options(&self) -> TumOptions {
-        TumOptions {
+    pub fn read_options(&self) -> ReadOptions {
+        ReadOptions {
             max_difference: self.max_time_difference,
             motion: if self.full_motion { MotionError::Full } else { MotionError::Planar },
             estimate: self.estimate.clone(),
             mount: self.camera_mount,
+            frames: self.frames,
         }
     }
 }
@@ -190,20 +196,20 @@ pub struct Job<'a> {
     pub config: &'a TrainConfig,
     /// The data set.
     pub data: &'a Dataset,
-    /// How a TUM sequence was read (kept in `run.json`).
-    pub tum: &'a TumOptions,
+    /// How the data set was read (kept in `run.json`).
+    pub read: &'a ReadOptions,
     /// The new run directory.
     pub out: &'a Path,
 }
 
 /// Trains `job.config` on `job.data` into the new run directory `job.out`.
 pub fn train(job: Job, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
-    let Job { config: cfg, data, tum, out } = job;
+    let Job { config: cfg, data, read, out } = job;
     let net = network_data(cfg.target, data)?;
     let (train_idx, _) = cfg.member_split(1, &net)?;
     let meta = ModelMeta::new(cfg.network.clone(), error_scale(&net, &train_idx))
         .map_err(|e| FileError::File(data.source.clone(), format!("training on it: {e}")))?;
-    start_run(cfg, data, &net, meta, out, RunInfo::new(tum, None), None, device, observe)
+    start_run(cfg, data, &net, meta, out, RunInfo::new(read, None), None, device, observe)
 }
 
 /// `path` with every link and `..` resolved, for the part of it that exists (the rest appended).
@@ -221,7 +227,7 @@ fn resolved(path: &Path) -> Result<std::path::PathBuf, TrainError> {
 /// `job.out`: the pre-trained run fixes the architecture and the error scaling, and
 /// stays untouched.
 pub fn fine_tune(pretrained: &Path, job: Job, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
-    let Job { config: cfg, data, tum, out } = job;
+    let Job { config: cfg, data, read, out } = job;
     let old = RunDir::open(pretrained)?;
     let model = TrainedModel::load(&old.path, device)?;
     check_dimension(data, model.meta.p, &old.path)?;
@@ -244,7 +250,7 @@ pub fn fine_tune(pretrained: &Path, job: Job, device: &Device, observe: Observer
         )));
     }
     let cfg = TrainConfig { network: model.meta.network.clone(), ..cfg.clone() };
-    let info = RunInfo::new(tum, Some(old_real));
+    let info = RunInfo::new(read, Some(old_real));
     let net = network_data(cfg.target, data)?;
     start_run(&cfg, data, &net, model.meta.clone(), out, info, Some(&old.path), device, observe)
 }
@@ -278,7 +284,7 @@ pub fn resume(
     let Some(source) = cfg.data.as_deref() else {
         return Err(TrainError::File(FileError::File(run.file("config.json"), "config.json names no data".into())));
     };
-    let data = dice_data::dataset::read_dataset(source, &info.tum_options())?;
+    let data = dice_data::dataset::read_dataset(source, &info.read_options())?;
     check_unchanged_since_start(&run, &info, &data)?;
     if data.p != meta.p {
         return Err(TrainError::File(FileError::File(
@@ -715,7 +721,8 @@ fn train_members(
             None
         };
         let fit = own.as_ref().unwrap_or(&prep.fit);
-        let state = crate::fit(net, optim, state, fit, &member_cfg, &member, &ad, &mut |e| observe(Progress::Fit(e)))?;
+        let state =
+            crate::fit::fit(net, optim, state, fit, &member_cfg, &member, &ad, &mut |e| observe(Progress::Fit(e)))?;
         let Some((best_nll, best_epoch)) = state.best else {
             return Ok(TrainOutcome::NoEpoch { member: member.path });
         };
@@ -765,7 +772,7 @@ fn start_run(
     if let Some(factor) = fit_cramer_rao(data, &prep.train_indices)? {
         run.write_json(CRAMER_RAO_SCALE, &factor)?;
     }
-    // c_rest over both splits, as scripts/tune-rest-target.sh chose it: (e − δ)ᵀB⁻¹(e − δ) is
+    // c_rest over both splits, as experiments/vo-sim/tune-rest-target.sh chose it: (e − δ)ᵀB⁻¹(e − δ) is
     // heavy-tailed, and the validation blocks' few large values double it on reproduce-paper's set.
     if meta.target == Target::ErrorLessShift
         && let Some(factor) = fit_cramer_rao(net, &(0..net.len()).collect::<Vec<_>>())?

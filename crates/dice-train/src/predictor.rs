@@ -316,10 +316,7 @@ impl Predictor {
         })?;
         let networks = dice;
         let rest = self.target() == Target::ErrorLessShift;
-        if rest
-            && let Some(m) =
-                methods.iter().find(|m| matches!(m, Method::DiceCramerRao | Method::DiceCramerRaoShiftGate))
-        {
+        if rest && let Some(m) = methods.iter().find(|m| **m == Method::DiceCramerRao) {
             return Err(TrainError::Mismatch(format!(
                 "--baseline {}: the model in {} was trained on e − δ, whose mixture with the bound is \
                  dice+cramer-rao+shift",
@@ -353,11 +350,6 @@ impl Predictor {
                 Method::CramerRaoShift => add_shift_terms(self.scaled_bounds(data)?, &terms),
                 Method::DiceCramerRaoShift => {
                     add_shift_terms(mix_with_bounds(&networks, &self.mixed_bounds(data)?), &terms)
-                }
-                Method::DiceCramerRaoShiftGate => {
-                    let bounds = self.scaled_bounds(data)?;
-                    let gated = frames_the_shift_gates(data, &bounds, &terms)?;
-                    gate_networks_by_shift(&networks, &bounds, &terms, &gated)
                 }
             };
             baselines.push((m.label(), covs));
@@ -451,58 +443,6 @@ pub fn add_shift_terms(covs: Vec<DMatrix<f64>>, terms: &[DMatrix<f64>]) -> Vec<D
     covs.into_iter().zip(terms).map(|(r, t)| r + t).collect()
 }
 
-/// The level of the test that gates the networks off in `dice+cramer-rao+shift+gate`.
-const SHIFT_GATE_LEVEL: f64 = 0.999;
-
-/// The frames of `data` on which `dice+cramer-rao+shift+gate` drops the networks: those
-/// whose shift is too large for the bound, δ_iᵀ (c·B_i)⁻¹ δ_i > χ²_p(SHIFT_GATE_LEVEL),
-/// the statistic computed as tr((c·B_i)⁻¹ δ_i δ_iᵀ) from `shift_terms`.
-///
-/// Without an occluder both estimates see the same pixels and δ is their difference, whose
-/// covariance Var(z_robust) − Var(z) is a small part of the bound's (Tukey's biweight is
-/// near-efficient on Gaussian noise), so the test fires on a frame the robust pass saw
-/// pixels to reject in. There δ δᵀ already carries the error (it removes 99.9 % of Σe² on
-/// occluded frames, results/robust-shift-explained.md), and the networks, which have not
-/// seen every occluder, would only set how wide the rest is.
-fn frames_the_shift_gates(
-    data: &Dataset,
-    scaled_bounds: &[DMatrix<f64>],
-    shift_terms: &[DMatrix<f64>],
-) -> Result<Vec<bool>, TrainError> {
-    let p = scaled_bounds.first().map_or(1, DMatrix::nrows);
-    let threshold = dice_eval::metrics::chi2_quantile(p, SHIFT_GATE_LEVEL);
-    (0..scaled_bounds.len())
-        .map(|i| {
-            let distance = scaled_bounds[i].clone().cholesky().map(|c| c.solve(&shift_terms[i]).trace());
-            let distance = distance.ok_or_else(|| {
-                TrainError::Mismatch(format!(
-                    "{}: the scaled Cramér–Rao bound of frame {} is not positive definite",
-                    data.root.join(CRAMER_RAO_FILE).display(),
-                    frame_key(data, i)
-                ))
-            })?;
-            Ok(distance > threshold)
-        })
-        .collect()
-}
-
-/// The gated headline `dice+cramer-rao+shift+gate`, per frame: c·B_i + δ_i δ_iᵀ
-/// (`cramer-rao+shift`) on the frames `gated` marks ([`frames_the_shift_gates`]), and
-/// ½(R_i + c·B_i) + δ_i δ_iᵀ (`dice+cramer-rao+shift`) elsewhere.
-fn gate_networks_by_shift(
-    dice: &[DMatrix<f64>],
-    scaled_bounds: &[DMatrix<f64>],
-    shift_terms: &[DMatrix<f64>],
-    gated: &[bool],
-) -> Vec<DMatrix<f64>> {
-    (0..dice.len())
-        .map(|i| {
-            let (r, b, t) = (&dice[i], &scaled_bounds[i], &shift_terms[i]);
-            if gated[i] { b + t } else { (r + b) * 0.5 + t }
-        })
-        .collect()
-}
-
 /// The covariances of a covariance CSV for the samples of `data`, matched by frame path.
 pub(crate) fn file_covariances(path: &Path, data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
     rows_for_samples(path, data, read_covariances(path)?, |p| format!("{p}x{p} covariances"))
@@ -556,50 +496,4 @@ pub(crate) fn load_cello(run: &RunDir) -> Result<Cello, TrainError> {
     let mut cello: Cello = run.read_json("cello.json")?;
     cello.build_tree()?;
     Ok(cello)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use dice_data::Sample;
-    use std::path::PathBuf;
-
-    fn frames(n: usize) -> Dataset {
-        let samples = (0..n).map(|i| Sample::unlabelled(PathBuf::from(format!("frames/{i}.png")), None)).collect();
-        Dataset { root: PathBuf::from("loop"), source: PathBuf::from("loop/labels.csv"), p: 3, samples }
-    }
-
-    fn outer(d: [f64; 3]) -> DMatrix<f64> {
-        let d = nalgebra::DVector::from_row_slice(&d);
-        &d * d.transpose()
-    }
-
-    #[test]
-    fn the_gate_drops_the_networks_where_the_shift_exceeds_the_bounds_99_9_percent_quantile() {
-        // B = [[2, 1, 0], [1, 2, 0], [0, 0, 1]] has B⁻¹'s upper block ⅓[[2, −1], [−1, 2]],
-        // so δ = (a, a, 0) has δᵀB⁻¹δ = ⅔a²: 16.01 at a = 4.9 and 16.67 at a = 5, either
-        // side of χ²₃(0.999) = 16.266 (the tables' value); δ = (4.04, 0, 0) against
-        // diag(1, 4, 9) is 16.32 (above) and (4, 0, 0) is 16 (below).
-        let b1 = DMatrix::from_row_slice(3, 3, &[2.0, 1.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 1.0]);
-        let b2 = DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&[1.0, 4.0, 9.0]));
-        let bounds = vec![b1.clone(), b1, b2.clone(), b2];
-        let shifts = [[4.9, 4.9, 0.0], [5.0, 5.0, 0.0], [4.0, 0.0, 0.0], [4.04, 0.0, 0.0]].map(outer).to_vec();
-        let dice: Vec<_> = (1..=4).map(|k| DMatrix::identity(3, 3) * (100.0 * k as f64)).collect();
-        let marked = frames_the_shift_gates(&frames(4), &bounds, &shifts).unwrap();
-        assert_eq!(marked, [false, true, false, true]);
-        let gated = gate_networks_by_shift(&dice, &bounds, &shifts, &marked);
-        for (i, kept) in [true, false, true, false].into_iter().enumerate() {
-            let want = if kept { (&dice[i] + &bounds[i]) * 0.5 } else { bounds[i].clone() } + &shifts[i];
-            assert!((&gated[i] - &want).abs().max() < 1e-12, "frame {i}: {} against {want}", gated[i]);
-        }
-    }
-
-    #[test]
-    fn a_bound_that_is_not_positive_definite_is_named_by_frame() {
-        let singular = DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&[1.0, 0.0, 1.0]));
-        let eye = DMatrix::<f64>::identity(3, 3);
-        let shifts = [outer([0.1, 0.0, 0.0]), outer([0.1, 0.0, 0.0])];
-        let err = frames_the_shift_gates(&frames(2), &[eye, singular], &shifts).unwrap_err().to_string();
-        assert!(err.contains("cramer-rao.csv") && err.contains("frame frames/1.png"), "{err}");
-    }
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 use dice_data::dataset::{image_folder, read_dataset};
-use dice_data::tum::TumOptions;
+use dice_data::tum::ReadOptions;
 use dice_train::{Job, Predictor, Progress, TrainConfig, TrainOutcome};
 
 fn root() -> PathBuf {
@@ -23,10 +23,10 @@ fn trained_run_of(dir: &Path, frames: usize) -> PathBuf {
     let mut config = TrainConfig::load(&root().join("configs/light.json")).unwrap();
     config.epochs = 2;
     config.network.input_frames = frames;
-    let data = read_dataset(&root().join("data-fixtures/light-train"), &TumOptions::default()).unwrap();
+    let data = read_dataset(&root().join("data-fixtures/light-train"), &ReadOptions::default()).unwrap();
     let run = dir.join("run");
     let mut epochs = 0;
-    let job = Job { config: &config, data: &data, tum: &TumOptions::default(), out: &run };
+    let job = Job { config: &config, data: &data, read: &ReadOptions::default(), out: &run };
     let outcome = dice_train::train(job, &Device::flex(), &mut |p| {
         if let Progress::Fit(dice_train::Event::EpochEnd(_)) = p {
             epochs += 1;

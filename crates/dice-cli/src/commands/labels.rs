@@ -50,7 +50,7 @@ fn bag_labels(args: &Labels) -> Result<()> {
     let temporary = out.join(format!(".frames.tmp-{}", std::process::id()));
     std::fs::create_dir(&temporary).with_context(|| format!("creating {}", temporary.display()))?;
     let topics = BagTopics { image: image.clone(), groundtruth: groundtruth.clone(), estimate: estimate.clone() };
-    let options = super::tum_options(&args.data_options);
+    let options = super::read_options(&args.data_options);
     let made = dice_data::tum::read_bag_sequence(&args.data, &topics, out, &temporary, &options)
         .map_err(anyhow::Error::from)
         .and_then(|data| {

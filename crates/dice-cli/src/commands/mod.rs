@@ -14,7 +14,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use dice_data::Dataset;
-use dice_data::tum::{MotionError, TumOptions};
+use dice_data::tum::{MotionError, ReadOptions};
 use dice_eval::baseline::Method;
 use dice_train::Predictor;
 
@@ -38,18 +38,19 @@ pub fn run(cli: Cli) -> Result<()> {
 }
 
 /// How TUM sequences are read, from the flags.
-fn tum_options(o: &DataOptions) -> TumOptions {
-    TumOptions {
+fn read_options(o: &DataOptions) -> ReadOptions {
+    ReadOptions {
         max_difference: o.max_time_difference,
         motion: if o.full_motion { MotionError::Full } else { MotionError::Planar },
         estimate: o.estimate.clone(),
         mount: o.camera_mount.map(Into::into),
+        frames: o.frames,
     }
 }
 
 /// Reads a labelled data set or TUM sequence.
 fn read_dataset(path: &Path, o: &DataOptions) -> Result<Dataset> {
-    Ok(dice_data::dataset::read_dataset(path, &tum_options(o))?)
+    Ok(dice_data::dataset::read_dataset(path, &read_options(o))?)
 }
 
 /// Opens the run `--model` on the flags' device, with its guard with `--guard`.

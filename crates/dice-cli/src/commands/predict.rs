@@ -9,7 +9,7 @@ use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::{Dataset, Sample};
 use dice_train::Predictor;
-use dice_train::predictor::{add_shift_terms, frame_key, mix_with_bounds, shift_terms};
+use dice_train::{add_shift_terms, frame_key, mix_with_bounds, shift_terms};
 use nalgebra::DMatrix;
 
 use crate::cli::{Compute, Predict};

@@ -26,8 +26,8 @@ pub fn train(args: Train, compute: &Compute) -> Result<()> {
         let config = args.config.as_deref().expect("clap requires --config without --resume");
         let cfg = load_config(config, &args.flags)?;
         let data = super::read_dataset(cfg.data.as_deref().expect("load_config sets it"), &args.flags.data_options)?;
-        let tum = super::tum_options(&args.flags.data_options);
-        let job = Job { config: &cfg, data: &data, tum: &tum, out: &args.out };
+        let read = super::read_options(&args.flags.data_options);
+        let job = Job { config: &cfg, data: &data, read: &read, out: &args.out };
         dice_train::train(job, &device, &mut |p| observer.on(p))?
     };
     report(&outcome);
@@ -38,9 +38,9 @@ pub fn fine_tune(args: FineTune, compute: &Compute) -> Result<()> {
     let device = backend::device(compute.backend, compute.threads)?;
     let cfg = load_config(&args.config, &args.flags)?;
     let data = super::read_dataset(cfg.data.as_deref().expect("load_config sets it"), &args.flags.data_options)?;
-    let tum = super::tum_options(&args.flags.data_options);
+    let read = super::read_options(&args.flags.data_options);
     let mut observer = TrainingProgress::default();
-    let job = Job { config: &cfg, data: &data, tum: &tum, out: &args.out };
+    let job = Job { config: &cfg, data: &data, read: &read, out: &args.out };
     let outcome = dice_train::fine_tune(&args.model, job, &device, &mut |p| observer.on(p))?;
     report(&outcome);
     Ok(())

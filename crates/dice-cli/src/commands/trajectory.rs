@@ -7,9 +7,9 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use dice_data::tum::{MotionError, TRAJECTORY_HEADER, Track, TumOptions, planar_pose_line, pose_line};
+use dice_data::tum::{TRAJECTORY_HEADER, Track, planar_pose_line, pose_line};
 use dice_eval::baseline::Method;
-use dice_eval::trajectory::{ClosedLoop, GraphPose, Pose2, Pose3, TrajectoryErrors, close_loops};
+use dice_eval::trajectory::{ClosedLoop, GraphPose, Pose2, Pose3, Stop, TrajectoryErrors, close_loops};
 use dice_train::Predictor;
 use serde::Serialize;
 
@@ -22,6 +22,21 @@ struct Row<'a> {
     errors: &'a TrajectoryErrors,
     /// Gauss–Newton steps (0 for the dead-reckoned odometry).
     iterations: usize,
+    /// Whether Eq. 17 was solved to its optimum (the odometry: nothing to solve).
+    converged: bool,
+    /// Why the solve stopped: converged, line search failed, iteration limit, or
+    /// none (the odometry).
+    stop: &'static str,
+}
+
+/// A solve's [`Stop`] as the report names it.
+fn stop_name(stop: Option<Stop>) -> &'static str {
+    match stop {
+        None => "none",
+        Some(Stop::Converged) => "converged",
+        Some(Stop::LineSearchFailed { .. }) => "line search failed",
+        Some(Stop::IterationLimit) => "iteration limit",
+    }
 }
 
 #[derive(Serialize)]
@@ -66,14 +81,9 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
             args.scoring.data.display()
         );
     }
-    let options = TumOptions {
-        max_difference: args.max_time_difference,
-        motion: if args.full_motion { MotionError::Full } else { MotionError::Planar },
-        estimate: args.estimate.clone(),
-        mount: args.camera_mount.map(Into::into),
-    };
+    let options = super::read_options(&args.data_options);
     let (s, r) = (args.closure_sigma, args.closure_sigma_yaw);
-    if args.full_motion {
+    if args.data_options.full_motion {
         let track = dice_data::tum::read_full_track(sequence, &options)?;
         close_and_report(&args, &predictor, &methods, track, [s, s, s, r, r, r])
     } else {
@@ -106,8 +116,23 @@ fn close_and_report<P: GraphPose<D> + TumPose, const D: usize>(
         let title = format!("Loop-closed trajectories, {}", args.scoring.data.display());
         dice_plot::trajectories(path, &title, &xy(&track.truth), &series)?;
     }
-    let rows: Vec<Row> =
-        loops.iter().map(|l| Row { method: &l.method, errors: &l.errors, iterations: l.iterations }).collect();
+    let rows: Vec<Row> = loops
+        .iter()
+        .map(|l| Row {
+            method: &l.method,
+            errors: &l.errors,
+            iterations: l.iterations,
+            converged: l.stop.is_none_or(|s| s.converged()),
+            stop: stop_name(l.stop),
+        })
+        .collect();
+    for r in rows.iter().filter(|r| !r.converged) {
+        eprintln!(
+            "warning: Eq. 17 with the {} covariances did not converge ({} after {} steps): its row scores the last \
+             accepted poses",
+            r.method, r.stop, r.iterations
+        );
+    }
     if args.scoring.json {
         let report = Report {
             model: predictor.run().path.display().to_string(),
