@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
-use dice_data::split::FrameRange;
+use dice_data::split::FrameSelection;
 
 use crate::backend::Backend;
 
@@ -216,11 +216,12 @@ pub struct DataOptions {
     /// the sequences `dice simulate vo` writes (marked in rgb.txt), else forward.
     #[arg(long, value_enum)]
     pub camera_mount: Option<Mount>,
-    /// Only the samples A..B (0-based, B excluded; `A..` or `..B` leave an end open):
-    /// labels.csv's rows, or a sequence's motions (sample i ends at associated frame
-    /// i + 1), so that one recording can be trained on in part and scored on the rest.
+    /// Only the samples A..B (0-based, B excluded; `A..` or `..B` leave an end open;
+    /// several ranges separated by commas): labels.csv's rows, or a sequence's motions
+    /// (sample i ends at associated frame i + 1), so that one recording can be trained
+    /// on in part and scored on the rest. `trajectory` takes one range.
     #[arg(long, value_name = "A..B")]
-    pub frames: Option<FrameRange>,
+    pub frames: Option<FrameSelection>,
 }
 
 /// Training flags shared by `train` and `fine-tune`.

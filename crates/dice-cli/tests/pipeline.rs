@@ -161,14 +161,20 @@ fn frames_a_to_b_take_a_part_of_a_labelled_set_or_a_sequence() {
     let seq = fixtures().join("tum-fr1-xyz-37");
     let all = label_rows(&ok(&["labels", "--data", s(&seq)]));
     let part = label_rows(&ok(&["labels", "--data", s(&seq), "--frames", "5..15"]));
-    assert_eq!(part.iter().map(|r| &r.0).collect::<Vec<_>>(), all[5..15].iter().map(|r| &r.0).collect::<Vec<_>>());
-    // The same motions (the level planes are those of frame 5 now: the same up, so the
-    // same SE(2) motions up to the estimate's attitude error at frame 5, a milliradian).
-    for ((f, a), (_, b)) in part.iter().zip(&all[5..15]) {
-        assert!(a.iter().zip(b).all(|(a, b)| (a - b).abs() < 1e-3), "{f}: {a:?} against {b:?}");
-    }
-    // Trained on a part, the run records it, resumes on the same part and scores another.
+    assert_eq!(part, all[5..15]);
+    // Several ranges: the folds either side of a held-out block.
+    let folds = label_rows(&ok(&["labels", "--data", s(&seq), "--frames", "20..,0..5"]));
+    assert_eq!(folds, [&all[..5], &all[20..]].concat());
+    // A trajectory is one range: its loop runs from associated frame A to frame B.
     let cfg = tiny_config(tmp.path(), 1);
+    let tum_run = tmp.path().join("tum-run");
+    ok(&["train", "--config", s(&cfg), "--data", s(&seq), "--out", s(&tum_run)]);
+    let json = ok(&["trajectory", "--model", s(&tum_run), "--data", s(&seq), "--frames", "5..15", "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(report["methods"][0]["n"], 10, "poses 6 … 15 after the held pose 5");
+    let err = fails(&["trajectory", "--model", s(&tum_run), "--data", s(&seq), "--frames", "0..5,9..12"]);
+    assert!(err.contains("rgb.txt") && err.contains("one range"), "{err}");
+    // Trained on a part, the run records it, resumes on the same part and scores another.
     let run = tmp.path().join("run");
     ok(&["train", "--config", s(&cfg), "--data", s(&light), "--frames", "0..150", "--out", s(&run)]);
     let info: serde_json::Value =

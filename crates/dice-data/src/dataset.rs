@@ -435,12 +435,7 @@ pub fn read_dataset(path: &Path, options: &crate::tum::ReadOptions) -> Result<Da
     if path.is_dir() && !path.join("labels.csv").exists() && crate::tum::is_sequence(path) {
         crate::tum::read_sequence(path, options)
     } else if path.is_dir() || path.is_file() {
-        let mut data = read_labelled(path)?;
-        if let Some(range) = &options.frames {
-            let kept = range.resolve(data.len()).map_err(|m| FileError::File(data.source.clone(), m))?;
-            data.samples = data.samples.drain(kept).collect();
-        }
-        Ok(data)
+        select_frames(read_labelled(path)?, options.frames.as_ref())
     } else {
         Err(FileError::Io(
             path.to_path_buf(),
@@ -448,6 +443,17 @@ pub fn read_dataset(path: &Path, options: &crate::tum::ReadOptions) -> Result<Da
         )
         .into())
     }
+}
+
+/// The samples of `data` that `frames` names (all of them without it), or an error
+/// naming the data set's file where they do not fit it.
+pub fn select_frames(mut data: Dataset, frames: Option<&crate::split::FrameSelection>) -> Result<Dataset, DataError> {
+    if let Some(frames) = frames {
+        let kept = frames.indices(data.len()).map_err(|m| FileError::File(data.source.clone(), m))?;
+        let mut samples: Vec<Option<Sample>> = data.samples.into_iter().map(Some).collect();
+        data.samples = kept.into_iter().map(|i| samples[i].take().expect("indices are distinct")).collect();
+    }
+    Ok(data)
 }
 
 /// The sequence folder a TUM `rgb.txt` given by itself belongs to.

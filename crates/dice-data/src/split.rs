@@ -34,7 +34,8 @@ pub fn train_validation_split(n: usize, validation_fraction: f64, seed: u64, blo
 
 /// A part of a data set's samples, `A..B` (0-based, B excluded; either end may be
 /// left out: `A..` to the end, `..B` from the start): a labelled data set's rows in
-/// labels.csv order, a sequence's labelled motions in time order.
+/// labels.csv order, a sequence's labelled motions in time order (motion i ends at
+/// associated frame i + 1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FrameRange {
     /// A.
@@ -79,13 +80,57 @@ impl FromStr for FrameRange {
     }
 }
 
-impl serde::Serialize for FrameRange {
+/// The samples `--frames` names: one range, or several separated by commas
+/// (`0..200,400..600`: the folds either side of a held-out block).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FrameSelection(Vec<FrameRange>);
+
+impl FrameSelection {
+    /// The indices among `n` samples, in order, or why the ranges do not fit them
+    /// (one past the end, empty, or two that overlap).
+    pub fn indices(&self, n: usize) -> Result<Vec<usize>, String> {
+        let mut ranges = self.0.iter().map(|r| r.resolve(n)).collect::<Result<Vec<_>, _>>()?;
+        ranges.sort_by_key(|r| r.start);
+        if let Some(w) = ranges.windows(2).find(|w| w[1].start < w[0].end) {
+            return Err(format!(
+                "--frames {self}: {}..{} and {}..{} overlap",
+                w[0].start, w[0].end, w[1].start, w[1].end
+            ));
+        }
+        Ok(ranges.into_iter().flatten().collect())
+    }
+
+    /// The one range, where there is only one.
+    pub fn single(&self) -> Option<FrameRange> {
+        match self.0.as_slice() {
+            [one] => Some(*one),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for FrameSelection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let parts: Vec<String> = self.0.iter().map(ToString::to_string).collect();
+        f.write_str(&parts.join(","))
+    }
+}
+
+impl FromStr for FrameSelection {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        text.split(',').map(str::parse).collect::<Result<Vec<FrameRange>, _>>().map(Self)
+    }
+}
+
+impl serde::Serialize for FrameSelection {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         s.collect_str(self)
     }
 }
 
-impl<'de> serde::Deserialize<'de> for FrameRange {
+impl<'de> serde::Deserialize<'de> for FrameSelection {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         String::deserialize(d)?.parse().map_err(serde::de::Error::custom)
     }
@@ -162,8 +207,18 @@ mod tests {
         for bad in ["5", "a..b", "-1..3", "1...3"] {
             assert!(r(bad).unwrap_err().contains("expected A..B"), "{bad}");
         }
-        let json = serde_json::to_string(&r("7..").unwrap()).unwrap();
-        assert_eq!((json.as_str(), serde_json::from_str::<FrameRange>(&json).unwrap()), ("\"7..\"", r("7..").unwrap()));
+        // Several ranges, in any order, never overlapping.
+        let s = |s: &str| s.parse::<FrameSelection>();
+        assert_eq!(s("400..600,0..200").unwrap().indices(600), Ok((0..200).chain(400..600).collect()));
+        assert_eq!(s("3..5").unwrap().single(), Some(r("3..5").unwrap()));
+        assert_eq!(s("0..2,4..").unwrap().single(), None);
+        assert!(s("0..10,5..20").unwrap().indices(30).unwrap_err().contains("0..10 and 5..20 overlap"));
+        assert!(s("0..10,").unwrap_err().contains("expected A..B"));
+        let json = serde_json::to_string(&s("0..2,7..").unwrap()).unwrap();
+        assert_eq!(
+            (json.as_str(), serde_json::from_str::<FrameSelection>(&json).unwrap()),
+            ("\"0..2,7..\"", s("0..2,7..").unwrap())
+        );
     }
 
     #[test]

@@ -89,7 +89,7 @@ pub struct ReadOptions {
     /// [`CameraMount::DOWN_MARKER`] (sequences of `dice simulate vo`), else `forward`.
     pub mount: Option<CameraMount>,
     /// The samples used (`--frames A..B`); `None`: all.
-    pub frames: Option<crate::split::FrameRange>,
+    pub frames: Option<crate::split::FrameSelection>,
 }
 
 impl Default for ReadOptions {
@@ -341,8 +341,6 @@ struct Associated {
     matched: Vec<(usize, usize, usize)>,
     /// The mounting planar errors are taken for.
     mount: CameraMount,
-    /// The truth's up direction ([`Recording::up`]).
-    up: Vector3<f64>,
     /// Where they are taken.
     planar: PlanarFrames,
 }
@@ -397,14 +395,16 @@ fn read_tum_files(dir: &Path, options: &ReadOptions) -> Result<Recording, DataEr
     })
 }
 
-/// Keeps the associated frames `options.frames` covers: samples A..B are the motions
-/// from associated frame A to frame B, so frames A..=B; the planar frames are those
-/// of its first frame, as if the sequence began there.
-fn keep_frames(mut a: Associated, options: &ReadOptions) -> Result<Associated, DataError> {
-    if let Some(range) = &options.frames {
+/// The associated frames of a track's part, `options.frames`: motions A..B run from
+/// associated frame A to frame B, so frames A..=B (one range; the level planes stay
+/// the whole sequence's, so the part's labels are the whole one's).
+fn keep_track_frames(mut a: Associated, options: &ReadOptions) -> Result<Associated, DataError> {
+    if let Some(frames) = &options.frames {
+        let range = frames.single().ok_or_else(|| {
+            FileError::File(a.rgb_path.clone(), format!("--frames {frames}: a trajectory is one range A..B"))
+        })?;
         let motions = range.resolve(a.matched.len() - 1).map_err(|m| FileError::File(a.rgb_path.clone(), m))?;
         a.matched = a.matched[motions.start..=motions.end].to_vec();
-        a.planar = planar_frames(&a.gt, &a.est, a.matched[0], a.mount, a.up, &a.rgb_path, &a.est_path)?;
     }
     Ok(a)
 }
@@ -423,7 +423,7 @@ fn associate_sequence(dir: &Path, options: &ReadOptions) -> Result<Associated, D
         )
         .into());
     };
-    keep_frames(associate_files(files, options)?, options)
+    associate_files(files, options)
 }
 
 /// Associates a sequence's frames with both trajectories (see the module docs).
@@ -456,7 +456,7 @@ fn associate_files(files: Recording, options: &ReadOptions) -> Result<Associated
         .into());
     }
     let planar = planar_frames(&gt, &est, matched[0], mount, up, &rgb_path, &est_path)?;
-    Ok(Associated { rgb_path, est_path, frames, gt, est, matched, mount, up, planar })
+    Ok(Associated { rgb_path, est_path, frames, gt, est, matched, mount, planar })
 }
 
 /// Where the planar motions of a sequence whose first associated frame is `first`
@@ -499,12 +499,16 @@ pub fn read_bag_sequence(
     options: &ReadOptions,
 ) -> Result<Dataset, DataError> {
     let recording = crate::bag::read_bag(bag, topics, frames_dir)?;
-    Ok(sequence_dataset(out, &keep_frames(associate_files(recording, options)?, options)?, options.motion))
+    let data = sequence_dataset(out, &associate_files(recording, options)?, options.motion);
+    crate::dataset::select_frames(data, options.frames.as_ref())
 }
 
 /// Reads a TUM-style sequence directory into a labelled dataset.
 pub fn read_sequence(dir: &Path, options: &ReadOptions) -> Result<Dataset, DataError> {
-    Ok(sequence_dataset(dir, &associate_sequence(dir, options)?, options.motion))
+    crate::dataset::select_frames(
+        sequence_dataset(dir, &associate_sequence(dir, options)?, options.motion),
+        options.frames.as_ref(),
+    )
 }
 
 fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset {
@@ -572,7 +576,7 @@ pub type FullTrack = Track<Isometry3<f64>>;
 /// that consecutive estimated poses differ by exactly the motions the labels are
 /// taken of.
 pub fn read_planar_track(dir: &Path, options: &ReadOptions) -> Result<PlanarTrack, DataError> {
-    let a = associate_sequence(dir, options)?;
+    let a = keep_track_frames(associate_sequence(dir, options)?, options)?;
     let (truth, estimate) = match a.planar {
         PlanarFrames::Camera(_) => {
             let planar = |p: &Isometry3<f64>| {
@@ -603,7 +607,7 @@ pub fn read_planar_track(dir: &Path, options: &ReadOptions) -> Result<PlanarTrac
 /// recorded, the samples labelled with full errors (in the camera's axes, so
 /// the mounting plays no part).
 pub fn read_full_track(dir: &Path, options: &ReadOptions) -> Result<FullTrack, DataError> {
-    let a = associate_sequence(dir, options)?;
+    let a = keep_track_frames(associate_sequence(dir, options)?, options)?;
     let truth = a.matched.iter().map(|&(_, g, _)| a.gt[g].pose).collect();
     let estimate = a.matched.iter().map(|&(_, _, e)| a.est[e].pose).collect();
     Ok(track(dir, &a, MotionError::Full, truth, estimate))

@@ -26,7 +26,7 @@ use burn::tensor::Device;
 use dice_core::covariance::cov_to_alpha;
 use dice_data::Dataset;
 use dice_data::run::file_digest;
-use dice_data::split::FrameRange;
+use dice_data::split::FrameSelection;
 use dice_data::tum::{CameraMount, MotionError, ReadOptions};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
@@ -146,7 +146,7 @@ pub struct RunInfo {
     pub camera_mount: Option<CameraMount>,
     /// `--frames A..B` as given: the part of the data set trained on; absent: all of it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub frames: Option<FrameRange>,
+    pub frames: Option<FrameSelection>,
 }
 
 impl RunInfo {
@@ -161,7 +161,7 @@ impl RunInfo {
             labels_sha256: None,
             frames_sha256: None,
             camera_mount: read.mount,
-            frames: read.frames,
+            frames: read.frames.clone(),
         }
     }
 
@@ -172,7 +172,7 @@ impl RunInfo {
             motion: if self.full_motion { MotionError::Full } else { MotionError::Planar },
             estimate: self.estimate.clone(),
             mount: self.camera_mount,
-            frames: self.frames,
+            frames: self.frames.clone(),
         }
     }
 }

@@ -44,7 +44,7 @@ fn read_options(o: &DataOptions) -> ReadOptions {
         motion: if o.full_motion { MotionError::Full } else { MotionError::Planar },
         estimate: o.estimate.clone(),
         mount: o.camera_mount.map(Into::into),
-        frames: o.frames,
+        frames: o.frames.clone(),
     }
 }
 
