@@ -6,9 +6,9 @@
 #   <!-- sim-results -->  from experiments/light-sim/results/sim-light.md (its reproduce-sim.sh)
 #   <!-- bench -->, <!-- bench-cello -->, <!-- memory -->, <!-- bag-memory -->, <!-- python-bench -->
 #                         from experiments/speed/results/NAME.txt (scripts/bench.sh, experiments/speed/*.sh)
-#   <!-- NAME -->         any other: from experiments/vo-sim/results/NAME.md, written by the study's
-#                         driver that its page names (table1-3 and loops: NAME-quick.md where
-#                         NAME.md is absent)
+#   <!-- NAME -->         any other: from experiments/vo-sim/results/NAME.md or
+#                         experiments/real/results/NAME.md, written by the study's driver that
+#                         its page names (table1-3 and loops: NAME-quick.md where NAME.md is absent)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 - <<'PY'
@@ -27,9 +27,9 @@ sources = {"demo-table": (pathlib.Path("demo/table.txt"), code),
 for tag, name in [("bench-cello", "bench-cello.txt"), ("bench", "bench.txt"), ("memory", "memory.txt"),
                   ("bag-memory", "bag-memory.txt"), ("python-bench", "python-bench.txt")]:
     sources[tag] = (speed / name, code)
-for path in sorted(vo.glob("*.md")):
+for path in sorted([*vo.glob("*.md"), *pathlib.Path("experiments/real/results").glob("*.md")]):
     tag = path.stem.removesuffix("-quick")
-    full = vo / f"{tag}.md"
+    full = path.parent / f"{tag}.md"
     sources[tag] = (full if full.exists() else path, without_title)
 
 pages = [pathlib.Path("README.md"), *sorted(pathlib.Path("docs").glob("*.md")),

@@ -73,46 +73,64 @@ def wrap(a):
 # A motion of an optical camera (x right, y down, z forward) from frame a to
 # frame b is (t, w): t the position of camera b in camera a's axes, w the
 # rotation vector of R = exp(w), the orientation of camera b in camera a's axes.
-# Its planar parameters (dice's forward / left / yaw for a forward camera, taken
-# in camera a's own x-z plane):
-#   forward = t_z,  left = -t_x,  yaw = atan2(-R[0,2], R[2,2])
-# (yaw: the heading of camera b's forward axis R[:,2] in the plane normal to
-# camera a's -y axis; for small rotations yaw = -w_y).
+# Its planar parameters are dice's (forward, left, yaw) for a forward camera,
+# taken in the level plane normal to `up`, the world's up direction in camera
+# a's axes (up = R_a^T u for camera a's attitude R_a, world from camera, and u
+# the world's up: z for TUM and EuRoC, -y for KITTI). With
+#   f = the camera's forward axis (0, 0, 1) made level and unit,
+#   l = up x f,   h = R[:, 2] (camera b's forward axis),
+#   forward = t.f,  left = t.l,  yaw = atan2(h.l, h.f),
+# which is the SE(2) motion P_a^-1 P_b of the two poses' planar poses, as dice
+# labels them. For a level camera, up = (0, -1, 0): f = (0, 0, 1),
+# l = (-1, 0, 0), so forward = t_z, left = -t_x, yaw = atan2(-R02, R22), and
+# for small rotations yaw = -w_y.
+LEVEL_UP = np.array([0.0, -1.0, 0.0])
 
-def planar(t, w):
-    R = exp_so3(w)
-    return np.array([t[2], -t[0], math.atan2(-R[0, 2], R[2, 2])])
+
+def level_axes(up):
+    u = np.asarray(up, float) / np.linalg.norm(up)
+    f = np.array([0.0, 0.0, 1.0]) - u[2] * u
+    f /= np.linalg.norm(f)
+    return f, np.cross(u, f)
 
 
-def planar_jacobian(w, h=1e-6):
-    """3x6 Jacobian of planar() with respect to (t, w), at rotation vector w.
+def planar(t, w, up=LEVEL_UP):
+    f, l = level_axes(up)
+    h = exp_so3(w)[:, 2]
+    return np.array([t @ f, t @ l, math.atan2(h @ l, h @ f)])
 
-    Rows forward and left are exact: (0 0 1 | 0 0 0) and (-1 0 0 | 0 0 0).
-    The yaw row is (0 0 0 | d yaw / d w) with
-      d yaw / d w = (R22 * d(-R02)/dw + R02 * dR22/dw) / (R02^2 + R22^2),
-    dR/dw by central differences of exp(w) (step h); it is (0, -1, 0) at w = 0.
+
+def planar_jacobian(w, up=LEVEL_UP, h=1e-6):
+    """3x6 Jacobian of planar() with respect to (t, w) at rotation vector w.
+
+    Rows forward and left are exact: (f^T | 0) and (l^T | 0). The yaw row is
+    (0 | d yaw/dw) with, for a = h.l, b = h.f,
+      d yaw/dw_k = (b * dh/dw_k . l - a * dh/dw_k . f) / (a^2 + b^2),
+    dh/dw_k = d exp(w)[:, 2] / dw_k by central differences (step h).
+    Level camera: rows (0 0 1 | 0 0 0), (-1 0 0 | 0 0 0), (0 0 0 | 0 -1 0) at w = 0.
     """
+    f, l = level_axes(up)
     J = np.zeros((3, 6))
-    J[0, 2] = 1.0
-    J[1, 0] = -1.0
-    R = exp_so3(w)
-    den = R[0, 2] ** 2 + R[2, 2] ** 2
+    J[0, :3] = f
+    J[1, :3] = l
+    hv = exp_so3(w)[:, 2]
+    a, b = hv @ l, hv @ f
     for k in range(3):
         d = np.zeros(3)
         d[k] = h
-        dR = (exp_so3(w + d) - exp_so3(w - d)) / (2 * h)
-        J[2, 3 + k] = (R[2, 2] * (-dR[0, 2]) + R[0, 2] * dR[2, 2]) / den
+        dh = (exp_so3(w + d)[:, 2] - exp_so3(w - d)[:, 2]) / (2 * h)
+        J[2, 3 + k] = (b * (dh @ l) - a * (dh @ f)) / (a * a + b * b)
     return J
 
 
-def planar_cov(w, cov6):
-    J = planar_jacobian(w)
+def planar_cov(w, cov6, up=LEVEL_UP):
+    J = planar_jacobian(w, up)
     return J @ cov6 @ J.T
 
 
-def planar_delta(t_a, w_a, t_b, w_b):
+def planar_delta(t_a, w_a, t_b, w_b, up=LEVEL_UP):
     """planar(a) - planar(b), yaw wrapped."""
-    d = planar(t_a, w_a) - planar(t_b, w_b)
+    d = planar(t_a, w_a, up) - planar(t_b, w_b, up)
     d[2] = wrap(d[2])
     return d
 

@@ -10,7 +10,7 @@
       12 numbers a line).
 
 EuRoC -> a TUM folder: OUT/rgb.txt (`seconds cam0/NAME.png`, seconds written
-exactly from the nanosecond name), OUT/cam0/ and OUT/cam1/ (symlinks to the
+exactly from the nanosecond name), OUT/cam0/ and OUT/cam1/ (hard links to the
 PNGs, or copies with --copy), OUT/groundtruth.txt (`t tx ty tz qx qy qz qw`,
 world from camera) and OUT/calib.json. Only the stamps whose cam0 PNG exists are
 used (a reduced data.csv lists more) and the truth is written for those frames,
@@ -20,7 +20,7 @@ check_euroc_gt.py found: (a b c d) = (qw qx qy qz) of the world-to-camera
 rotation, so world-from-camera R = its transpose, and (tx ty tz) = the camera
 centre in the world (results/euroc-gt-check.txt).
 
-KITTI -> a KITTI folder: OUT/image_0/ (symlinks or copies), times.txt,
+KITTI -> a KITTI folder: OUT/image_0/ (hard links or copies), times.txt,
 poses.txt (copied) and calib.json (left grey camera of sequences 00-02, KITTI's
 calib.txt P0).
 
@@ -43,12 +43,17 @@ KITTI_P0 = (718.856, 718.856, 607.1928, 185.2157)
 
 
 def link(src, dst, copy):
+    """A hard link to SRC (a copy with --copy, or where SRC is on another file system).
+    Not a symbolic link: dice refuses frames that resolve outside the data set's folder."""
     if os.path.lexists(dst):
         os.remove(dst)
-    if copy:
-        shutil.copyfile(src, dst)
-    else:
-        os.symlink(os.path.abspath(src), dst)
+    if not copy:
+        try:
+            os.link(src, dst)
+            return
+        except OSError:
+            pass
+    shutil.copyfile(src, dst)
 
 
 def prepare_euroc(src, gt_path, out, copy):

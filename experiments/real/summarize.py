@@ -10,7 +10,10 @@ APE (position error per frame, no alignment: the estimate starts at the truth's
 first pose); the truth's path length; and, matched by frame, how the bound in
 cramer-rao.csv and the shift in robust-shift.csv compare with the labels
 (mean e^T B^-1 e / 3, which is 1 for a calibrated covariance; and the
-correlation of e and delta per component).
+correlation of e and delta per component). Last, the labels recomputed with
+geom.planar (the map vo.py uses for B and delta: each trajectory's motion in
+the level plane of its own earlier pose) and their largest difference from
+dice's.
 """
 import csv
 import io
@@ -21,7 +24,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from geom import read_calib, read_kitti_poses, read_rgb, read_tum  # noqa: E402
+from geom import log_so3, planar, read_calib, read_kitti_poses, read_rgb, read_tum, wrap  # noqa: E402
 
 
 def trajectories(seq):
@@ -53,6 +56,12 @@ def main():
         for k, name in enumerate(("e0 forward m", "e1 left m", "e2 yaw rad")):
             print("%-14s %12.3e %12.3e %12.3e" % (name, e[:, k].mean(), e[:, k].std(), np.abs(e[:, k]).max()))
         est, gt = trajectories(seq)
+        steps = np.array([np.linalg.norm(gt[k][:3, 3] - gt[k - 1][:3, 3]) for k in range(1, len(gt))])
+        for name, sel in (("true step >= 5 mm", steps >= 0.005), ("true step < 5 mm", steps < 0.005)):
+            if sel.any() and len(steps) == len(e):
+                print("  %d motions with %s: std %s, max |e| %s" % (
+                    sel.sum(), name, " ".join("%.3e" % v for v in e[sel].std(axis=0)),
+                    " ".join("%.3e" % v for v in np.abs(e[sel]).max(axis=0))))
         err = np.array([np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in zip(est, gt)])
         length = sum(np.linalg.norm(gt[i + 1][:3, 3] - gt[i][:3, 3]) for i in range(len(gt) - 1))
         print("APE position, no alignment, %d frames: mean %.4f m, median %.4f m, max %.4f m, last %.4f m"
@@ -72,6 +81,17 @@ def main():
         print("cramer-rao.csv / robust-shift.csv rows matched to labels: %d of %d; "
               "mean e^T B^-1 e / 3 = %.1f (median %.1f); corr(e, delta) per component: %s"
               % (len(idx), len(e), np.mean(nees), np.median(nees), ", ".join("%.2f" % c for c in corr)))
+        up = np.array([0.0, -1.0, 0.0]) if read_calib(seq)["kind"] == "kitti-mono" else np.array([0.0, 0.0, 1.0])
+        mine = []
+        for k in range(1, len(est)):
+            z = []
+            for traj in (est, gt):
+                T = np.linalg.inv(traj[k - 1]) @ traj[k]
+                z.append(planar(T[:3, 3], log_so3(T[:3, :3]), traj[k - 1][:3, :3].T @ up))
+            d = z[0] - z[1]
+            d[2] = wrap(d[2])
+            mine.append(d)
+        print("labels by geom.planar vs dice's: largest difference %.1e" % np.abs(np.array(mine) - e).max())
         print()
 
 

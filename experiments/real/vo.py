@@ -2,7 +2,7 @@
 """A plain visual odometry for the sequences prepare.py writes: the user's own
 odometry, whose errors dice learns to predict (not part of dice).
 
-  vo.py SEQ        (SEQ has calib.json from prepare.py)
+  vo.py SEQ [--camera-axes]       (SEQ has calib.json from prepare.py)
 
 EuRoC (calib kind euroc-stereo), stereo frame to frame:
   at each frame, Shi-Tomasi corners in cam0, matched into cam1 by pyramidal
@@ -14,8 +14,10 @@ EuRoC (calib kind euroc-stereo), stereo frame to frame:
   undistorted), with one re-selection of inliers at 2 px.
 KITTI (calib kind kitti-mono), monocular frame to frame:
   Shi-Tomasi corners tracked by KLT into the next image, essential matrix by
-  RANSAC and recoverPose, then Gauss-Newton on the inliers' Sampson errors over
-  the rotation and the translation's direction. A monocular odometry has no
+  MAGSAC (cv2.USAC_MAGSAC, 1 px; OpenCV's plain RANSAC at 1 px kept a wrong
+  hypothesis at frame 86 of KITTI 00, 13 degrees off) and recoverPose, then
+  Gauss-Newton on the inliers' Sampson errors over the rotation and the
+  translation's direction. A monocular odometry has no
   scale: each step's translation is scaled to the length of the truth's step
   (poses.txt), so the KITTI estimate's step lengths are the truth's and its
   errors are those of rotation and direction only.
@@ -30,10 +32,13 @@ Per motion, also written (frame = the later frame, as rgb.txt or image_0/ names 
   cramer-rao.csv   frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2
       the bound B = s^2 (J^T J)^-1 of the last Gauss-Newton step on the inliers
       (J the residuals' Jacobian in (t, w), s^2 = sum r^2 / (m - n), m
-      residuals, n parameters), mapped to dice's planar parameters
-      (forward = t_z, left = -t_x, yaw = atan2(-R02, R22), about -y) by
-      J_p B J_p^T, J_p = geom.planar_jacobian(w) (3x6; rows (0 0 1|0 0 0),
-      (-1 0 0|0 0 0), (0 0 0|d yaw/dw), d yaw/dw = (0,-1,0) at w = 0).
+      residuals, n parameters), mapped to dice's planar parameters by
+      J_p B J_p^T, J_p = geom.planar_jacobian(w, up) (3x6), in the level plane
+      normal to the world's up seen from the earlier camera by the estimate's
+      own attitude (up = R_est,k-1^T u, u = z for EuRoC, -y for KITTI), as dice
+      labels the motion. With --camera-axes, up = -y of the camera: forward =
+      t_z, left = -t_x, yaw = atan2(-R02, R22), J_p rows (0 0 1|0 0 0),
+      (-1 0 0|0 0 0), (0 0 0|d yaw/dw), d yaw/dw = (0,-1,0) at w = 0.
       KITTI: B is 5x5 in (w, direction), mapped to (t, w) with t = s d and
       dt/d(direction) = s [e1 e2], so it has no variance along the step.
   robust-shift.csv frame,d0,d1,d2
@@ -56,7 +61,7 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from geom import (exp_so3, kitti_line, log_so3, planar_cov, planar_delta,  # noqa: E402
+from geom import (LEVEL_UP, exp_so3, kitti_line, log_so3, planar_cov, planar_delta,  # noqa: E402
                   read_calib, read_kitti_poses, read_rgb, read_tum, tum_line)
 
 cv2.setNumThreads(2)
@@ -150,7 +155,7 @@ class Outputs:
 
 # ---------------------------------------------------------------- stereo ----
 
-def run_stereo(seq, calib):
+def run_stereo(seq, calib, camera_axes):
     c0, c1 = calib["cameras"]["cam0"], calib["cameras"]["cam1"]
     K0, D0 = np.array(c0["K"]), np.array(c0["D"])
     K1, D1 = np.array(c1["K"]), np.array(c1["D"])
@@ -200,6 +205,7 @@ def run_stereo(seq, calib):
     ls_fail = 0
     for k in range(1, len(frames)):
         stamp, path = frames[k]
+        up = LEVEL_UP if camera_axes else T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
         left = load(path)
         right = load(path.replace("cam0/", "cam1/", 1))
         res = None
@@ -238,8 +244,8 @@ def run_stereo(seq, calib):
                             ls_fail += 1
                             delta = np.zeros(3)
                         else:
-                            delta = planar_delta(gl[0][:3], gl[0][3:], p[:3], p[3:])
-                        res = (p[:3], p[3:], planar_cov(p[3:], B6), delta)
+                            delta = planar_delta(gl[0][:3], gl[0][3:], p[:3], p[3:], up)
+                        res = (p[:3], p[3:], planar_cov(p[3:], B6, up), delta)
                         n_in.append(len(inl))
                     else:
                         reason = "refinement failed"
@@ -289,7 +295,7 @@ def tangent_basis(d):
     return e1, np.cross(d, e1)
 
 
-def run_mono(seq, calib):
+def run_mono(seq, calib, camera_axes):
     K = np.array(calib["cameras"]["cam0"]["K"])
     Ki = np.linalg.inv(K)
     times = [l.strip() for l in open(os.path.join(seq, "times.txt")) if l.strip()]
@@ -337,13 +343,14 @@ def run_mono(seq, calib):
     for k in range(1, n):
         img = cv2.imread(os.path.join(seq, paths[k]), cv2.IMREAD_GRAYSCALE)
         step = float(np.linalg.norm(truth[k][:3, 3] - truth[k - 1][:3, 3]))
+        up = LEVEL_UP if camera_axes else T[:3, :3].T @ np.array([0.0, -1.0, 0.0])
         res = None
         reason = ""
         p0 = corners(img_prev, 2000, 8)
         p1, ok = klt(img_prev, img, p0) if len(p0) else (p0, np.zeros(0, bool))
         x1, x2 = p0[ok], p1[ok]
         if len(x1) >= 20:
-            E, mask = cv2.findEssentialMat(x1, x2, K, cv2.RANSAC, 0.999, 1.0)
+            E, mask = cv2.findEssentialMat(x1, x2, K, cv2.USAC_MAGSAC, 0.999, 1.0)
             if E is not None and E.shape[0] >= 3:
                 npose, R, t, mask2 = cv2.recoverPose(E[:3], x1, x2, K, mask=mask.copy())
                 inl = np.flatnonzero(mask2.ravel() > 0)
@@ -363,8 +370,8 @@ def run_mono(seq, calib):
                             ls_fail += 1
                             delta = np.zeros(3)
                         else:
-                            delta = planar_delta(step * gl[1], gl[0], step * d, w)
-                        res = (step * d, w, planar_cov(w, B6), delta)
+                            delta = planar_delta(step * gl[1], gl[0], step * d, w, up)
+                        res = (step * d, w, planar_cov(w, B6, up), delta)
                         n_in.append(len(inl))
                     else:
                         reason = "refinement failed"
@@ -392,15 +399,17 @@ def run_mono(seq, calib):
 
 
 def main():
-    if len(sys.argv) != 2:
+    args = [a for a in sys.argv[1:] if a != "--camera-axes"]
+    camera_axes = "--camera-axes" in sys.argv[1:]
+    if len(args) != 1:
         sys.exit(__doc__)
-    seq = sys.argv[1]
+    seq = args[0]
     calib = read_calib(seq)
     t0 = time.time()
     if calib["kind"] == "euroc-stereo":
-        out, n_in, ls_fail, traj, truth = run_stereo(seq, calib)
+        out, n_in, ls_fail, traj, truth = run_stereo(seq, calib, camera_axes)
     elif calib["kind"] == "kitti-mono":
-        out, n_in, ls_fail, traj, truth = run_mono(seq, calib)
+        out, n_in, ls_fail, traj, truth = run_mono(seq, calib, camera_axes)
     else:
         sys.exit("unknown calib kind %r" % calib["kind"])
     dt = time.time() - t0
