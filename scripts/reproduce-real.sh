@@ -9,30 +9,52 @@
 #     robust-shift.csv) the scaled bound, c·B + δδᵀ and the headline mixtures;
 #   - `dice trajectory`: Eq. 17 closed over the held block with the truth's motion
 #     between its ends as s*, each method's APE as a ratio to the constant's.
+# With --pretrained RUN --first N, the paper's protocol instead (Sec. V-D, Table I's
+# TUM row): RUN (trained on another sequence) fine-tuned on the first N samples, scored
+# on the rest, beside the same config trained from scratch on those N samples
+# (`dice (from scratch)`: what the pre-training gives).
 # Writes OUT/fold-K/{eval,trajectory}.json, OUT/real.json (per fold, per method) and
 # OUT/real.md (the table, the spread over folds and a one-line verdict computed
 # from them). Nothing is chosen here: the config and what is scored are fixed before
 # any block is scored.
-# Usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K] [--full-motion]   (DICE_BIN: a built dice)
+# Usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion]
+#        (DICE_BIN: a built dice)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[[ $# -ge 2 ]] || { echo "usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K] [--full-motion]" >&2; exit 2; }
+usage="usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion]"
+[[ $# -ge 2 ]] || { echo "$usage" >&2; exit 2; }
 seq=$1 out=$2
 shift 2
-folds=3 motion=()
+folds=3 motion=() pretrained="" first=""
 while [[ $# -gt 0 ]]; do
     case $1 in
         --folds) folds=$2; shift 2 ;;
+        --pretrained) pretrained=$2; shift 2 ;;
+        --first) first=$2; shift 2 ;;
         --full-motion) motion=(--full-motion); shift ;;
         *) echo "reproduce-real.sh: unknown option $1" >&2; exit 2 ;;
     esac
 done
 [[ -e $out ]] && { echo "reproduce-real.sh: $out exists; give a new folder" >&2; exit 2; }
+[[ -z $pretrained && -z $first || -n $pretrained && -n $first ]] || { echo "$usage" >&2; exit 2; }
 # target/release/dice, as the README's Install builds it, or the binary DICE_BIN names.
 if [[ -z ${DICE_BIN:-} ]]; then cargo build --release -q --workspace; fi
 dice=${DICE_BIN:-target/release/dice}
 n=$("$dice" labels --data "$seq" "${motion[@]}" | tail -n +2 | wc -l)
-(( n >= 3 * folds )) || { echo "reproduce-real.sh: $seq has $n samples, too few for $folds folds" >&2; exit 1; }
+# Each part as "TRAIN HELD" (sample ranges): the folds, or the paper's one split.
+parts=()
+if [[ -n $pretrained ]]; then
+    (( first > 0 && first < n )) || { echo "reproduce-real.sh: --first $first: $seq has $n samples" >&2; exit 1; }
+    folds=1 parts=("0..$first $first..$n")
+else
+    (( n >= 3 * folds )) || { echo "reproduce-real.sh: $seq has $n samples, too few for $folds folds" >&2; exit 1; }
+    for ((k = 0; k < folds; k++)); do
+        a=$((k * n / folds)) b=$(((k + 1) * n / folds)) train=""
+        ((a > 0)) && train="0..$a"
+        ((b < n)) && train="${train:+$train,}$b.."
+        parts+=("$train $a..$b")
+    done
+fi
 baselines=constant,cello
 # The odometry's own bound and shift are planar; scored where the folder has them.
 if [[ ${#motion[@]} == 0 && -f $seq/cramer-rao.csv ]]; then
@@ -42,19 +64,25 @@ fi
 mkdir -p "$out"
 start=$(date +%s)
 for ((k = 0; k < folds; k++)); do
-    a=$((k * n / folds)) b=$(((k + 1) * n / folds))
-    train=""
-    ((a > 0)) && train="0..$a"
-    ((b < n)) && train="${train:+$train,}$b.."
+    read -r train held <<< "${parts[k]}"
     dir=$out/fold-$k
     mkdir -p "$dir"
-    echo "fold $k: training on samples $train, scoring $a..$b" >&2
-    "$dice" train --config configs/real.json --data "$seq" --frames "$train" "${motion[@]}" --out "$dir/run" > /dev/null
-    "$dice" eval --model "$dir/run" --data "$seq" --frames "$a..$b" "${motion[@]}" --baseline "$baselines" --json \
+    echo "fold $k: training on samples $train, scoring $held" >&2
+    fit=(--config configs/real.json --data "$seq" --frames "$train" "${motion[@]}")
+    methods=$baselines
+    if [[ -n $pretrained ]]; then
+        "$dice" fine-tune --model "$pretrained" "${fit[@]}" --out "$dir/run" > /dev/null
+        "$dice" train "${fit[@]}" --out "$dir/scratch" > /dev/null
+        "$dice" predict --model "$dir/scratch" "$seq" --frames "$held" "${motion[@]}" -o "$dir/scratch.csv"
+        methods+=",file:$dir/scratch.csv"
+    else
+        "$dice" train "${fit[@]}" --out "$dir/run" > /dev/null
+    fi
+    "$dice" eval --model "$dir/run" --data "$seq" --frames "$held" "${motion[@]}" --baseline "$methods" --json \
         > "$dir/eval.json"
-    "$dice" trajectory --model "$dir/run" --data "$seq" --frames "$a..$b" "${motion[@]}" --baseline "$baselines" \
+    "$dice" trajectory --model "$dir/run" --data "$seq" --frames "$held" "${motion[@]}" --baseline "$methods" \
         --json > "$dir/trajectory.json"
-    echo "$a..$b" > "$dir/held.txt"
+    echo "$held" > "$dir/held.txt"
 done
 seconds=$(($(date +%s) - start))
 python3 - "$out" "$folds" "$seq" "$seconds" <<'PY'
@@ -70,7 +98,7 @@ for k in range(folds):
     held = (d / "held.txt").read_text().strip()
     for name, m in ev.items():
         t = tr.get(name)
-        rows.append({"fold": k, "held": held, "method": name, "n": m["n"], "ll": m["ll"],
+        rows.append({"fold": k, "held": held, "method": "dice (from scratch)" if name.startswith("file:") else name, "n": m["n"], "ll": m["ll"],
                      "ll_worst_decile": m["ll_worst_decile"], "nees": m["nees"], "coverage": m["coverage"],
                      "ape_mean": t and t["ape_mean"], "converged": t and t["converged"],
                      "ape_ratio": t and t["ape_mean"] / tr["constant"]["ape_mean"]})

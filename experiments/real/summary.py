@@ -17,10 +17,10 @@ from pathlib import Path
 results = Path("experiments/real/results")
 
 
-def spread(values):
+def spread(values, fmt="+.3f"):
     if len(values) > 1:
-        return f"{statistics.mean(values):+.3f} ± {statistics.stdev(values):.3f}"
-    return f"{values[0]:+.3f}"
+        return f"{statistics.mean(values):{fmt}} ± {statistics.stdev(values):.{fmt[-2]}f}"
+    return f"{values[0]:{fmt}}"
 
 
 reports = []
@@ -51,7 +51,7 @@ for m in methods:
         gain, ratios = table[m]
         above = sum(g > 0 for g in gain)
         cells += [f"{spread(gain)} ({above}/{len(gain)} above)" if m != "constant" else "0",
-                  f"{statistics.mean(ratios):.2f} ± {statistics.stdev(ratios):.2f}"]
+                  spread(ratios, ".2f")]
     lines.append(f"| {m} | " + " | ".join(cells) + " |")
 lines += ["", "(mean ± standard deviation over the held folds, nats a sample; in brackets the folds whose LL is "
           "above the constant's)", ""]
