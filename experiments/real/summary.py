@@ -3,10 +3,11 @@
 (its real.json), per method the LL above the constant covariance's and the APE ratio to
 it, as mean ± standard deviation over the held folds, and on how many folds the LL is
 above; then one verdict line per sequence computed from them. Writes
-experiments/real/results/real-summary.md (spliced into the README and the pages by
+experiments/real/results/real-summary.md (or the --as name; spliced into the README and the pages by
 scripts/update-docs.sh) and copies each OUT/real.md to results/real-NAME.md.
 
-Usage: experiments/real/summary.py NAME=OUT [NAME=OUT ...]   (from the repository root)
+Usage: experiments/real/summary.py [--as real-NAME] NAME=OUT [NAME=OUT ...]   (from the
+repository root; --as names the summary file, default real-summary)
 """
 import json
 import shutil
@@ -23,8 +24,12 @@ def spread(values, fmt="+.3f"):
     return f"{values[0]:{fmt}}"
 
 
+args = sys.argv[1:]
+summary = "real-summary"
+if args[:1] == ["--as"]:
+    summary, args = args[1], args[2:]
 reports = []
-for arg in sys.argv[1:]:
+for arg in args:
     name, out = arg.split("=", 1)
     report = json.loads((Path(out) / "real.json").read_text())
     shutil.copy(Path(out) / "real.md", results / f"real-{name}.md")
@@ -64,5 +69,5 @@ for name, table in reports:
         f"{abs(dice):.3f} nats a sample ({sum(g > 0 for g in gains['dice'])} of {len(gains['dice'])} folds above) "
         f"and {'above' if dice > cello else 'below'} CELLO's by {abs(dice - cello):.3f}; best on average: {best} "
         f"({statistics.mean(gains[best]):+.3f})")
-(results / "real-summary.md").write_text("\n".join(lines) + "\n")
+(results / f"{summary}.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
