@@ -455,37 +455,23 @@ fn associate_files(files: Recording, options: &ReadOptions) -> Result<Associated
         )
         .into());
     }
-    let planar = planar_frames(&gt, &est, matched[0], mount, up, &rgb_path, &est_path)?;
-    Ok(Associated { rgb_path, est_path, frames, gt, est, matched, mount, planar })
-}
-
-/// Where the planar motions of a sequence whose first associated frame is `first`
-/// (frame, truth, estimate indices) are taken (see the module docs).
-fn planar_frames(
-    gt: &[StampedPose],
-    est: &[StampedPose],
-    first: (usize, usize, usize),
-    mount: CameraMount,
-    up: Vector3<f64>,
-    rgb_path: &Path,
-    est_path: &Path,
-) -> Result<PlanarFrames, FileError> {
-    Ok(match mount {
+    let planar = match mount {
         CameraMount::Down => PlanarFrames::Camera(mount),
         CameraMount::Forward => {
             // The estimate's up: the truth's, carried by the first pose's true attitude into
             // the estimate's world, u_est = R_est,0 R_gt,0ᵀ u (an estimate that starts at the
             // identity, as a VO's does, has its up in the first camera's axes).
-            let (g0, e0) = (&gt[first.1].pose, &est[first.2].pose);
+            let (g0, e0) = (&gt[matched[0].1].pose, &est[matched[0].2].pose);
             let est_up = e0.rotation * (g0.rotation.inverse() * up);
             let level = |pose: &Isometry3<f64>, up: &Vector3<f64>, path: &Path| {
                 GroundFrame::at(pose, up, mount).ok_or_else(|| {
                     FileError::File(path.to_path_buf(), "the first associated camera looks straight up or down".into())
                 })
             };
-            PlanarFrames::Level { truth: level(g0, &up, rgb_path)?, estimate: level(e0, &est_up, est_path)? }
+            PlanarFrames::Level { truth: level(g0, &up, &rgb_path)?, estimate: level(e0, &est_up, &est_path)? }
         }
-    })
+    };
+    Ok(Associated { rgb_path, est_path, frames, gt, est, matched, mount, planar })
 }
 
 /// Reads a ROS 2 bag ([`crate::bag`]) into a labelled data set rooted at `out`: its

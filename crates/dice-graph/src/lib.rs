@@ -1,7 +1,7 @@
 //! `dice-graph` owns the pose graph of the loop-closure experiment (Sec. V-F):
-//! the chain of relative motions z_i,
-//! each weighted by its covariance R_i, plus one loop closure s* between the
-//! first and last poses with a small covariance S (Eq. 17):
+//! the chain of relative motions z_i, each weighted by its covariance R_i, plus
+//! one loop closure s* between the first and last poses with a small covariance
+//! S (Eq. 17):
 //!
 //! argmin_{x_1:N} Σ_i ‖h(x_{i−1}, x_i) ⊖ z_i‖²_{R_i} + ‖h(x_0, x_N) ⊖ s*‖²_S,
 //!
@@ -20,7 +20,6 @@
 //! x_0 is held at its true value (it fixes the gauge), so the loop closure
 //! touches x_N alone and the Gauss–Newton normal matrix is block-tridiagonal:
 //! each step is an exact O(N) block-Cholesky solve, on any trajectory length.
-
 //!
 //! It is its own crate because a user feeds dice's covariances to it as to any
 //! factor graph: it depends on no model, data set or metric, and [`solve`] says
