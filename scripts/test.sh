@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it (.ci/run): the lint gate, then every test.
-#   1. rustfmt: the code is formatted (rustfmt.toml); the scripts parse (bash -n, and
-#      Python's parser: no other shell or Python lint is installed);
+#   1. rustfmt: the code is formatted (rustfmt.toml); the scripts, the studies' drivers
+#      in experiments/ too, parse (bash -n, and Python's parser: no other shell or
+#      Python lint is installed);
 #   2. clippy: no warning on any target, with the GPU backends' features (wgpu, cuda);
 #   3. cargo test: unit, integration and doc tests of every crate, the GPU path's
 #      included (crates/dice-cli/tests/wgpu.rs, on lavapipe where no GPU is:
@@ -41,8 +42,8 @@ python_package() {
 
 scripts_parse() {
     local f
-    for f in scripts/*.sh .ci/run; do bash -n "$f" || return 1; done
-    python3 -c 'import ast, sys; [ast.parse(open(f).read(), f) for f in sys.argv[1:]]' scripts/*.py
+    for f in scripts/*.sh experiments/*/*.sh .ci/run; do bash -n "$f" || return 1; done
+    python3 -c 'import ast, sys; [ast.parse(open(f).read(), f) for f in sys.argv[1:]]' scripts/*.py experiments/*/*.py
 }
 
 step rustfmt cargo fmt --all -- --check
