@@ -447,13 +447,14 @@ pub fn read_dataset(path: &Path, options: &crate::tum::ReadOptions) -> Result<Da
 
 /// The samples of `data` that `frames` names (all of them without it), or an error
 /// naming the data set's file where they do not fit it.
-pub fn select_frames(mut data: Dataset, frames: Option<&crate::split::FrameSelection>) -> Result<Dataset, DataError> {
-    if let Some(frames) = frames {
-        let kept = frames.indices(data.len()).map_err(|m| FileError::File(data.source.clone(), m))?;
-        let mut samples: Vec<Option<Sample>> = data.samples.into_iter().map(Some).collect();
-        data.samples = kept.into_iter().map(|i| samples[i].take().expect("indices are distinct")).collect();
+pub fn select_frames(data: Dataset, frames: Option<&crate::split::FrameSelection>) -> Result<Dataset, DataError> {
+    match frames {
+        Some(frames) => {
+            let kept = frames.indices(data.len()).map_err(|m| FileError::File(data.source.clone(), m))?;
+            Ok(data.subset(&kept))
+        }
+        None => Ok(data),
     }
-    Ok(data)
 }
 
 /// The sequence folder a TUM `rgb.txt` given by itself belongs to.

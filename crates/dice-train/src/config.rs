@@ -418,12 +418,12 @@ impl TrainConfig {
     /// The (training, validation) indices of member `m` (1-based) among `data`'s
     /// samples: the split drawn with `seed`, or with the member's own seed under
     /// [`ValidationSplit::PerMember`].
-    pub fn member_split(&self, m: usize, data: &Dataset) -> Result<(Vec<usize>, Vec<usize>), TrainError> {
+    pub fn member_split(&self, m: usize, data: &Dataset) -> (Vec<usize>, Vec<usize>) {
         let seed = match self.validation_split {
             ValidationSplit::Shared => self.seed,
             ValidationSplit::PerMember => self.for_member(m).seed,
         };
-        Ok(dice_data::split::train_validation_split(data.len(), self.validation_fraction, seed, self.validation_block))
+        dice_data::split::train_validation_split(data.len(), self.validation_fraction, seed, self.validation_block)
     }
 
     /// Checks the values make sense, naming the field that does not.

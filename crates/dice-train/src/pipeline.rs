@@ -206,7 +206,7 @@ pub struct Job<'a> {
 pub fn train(job: Job, device: &Device, observe: Observer) -> Result<TrainOutcome, TrainError> {
     let Job { config: cfg, data, read, out } = job;
     let net = network_data(cfg.target, data)?;
-    let (train_idx, _) = cfg.member_split(1, &net)?;
+    let (train_idx, _) = cfg.member_split(1, &net);
     let meta = ModelMeta::new(cfg.network.clone(), error_scale(&net, &train_idx))
         .map_err(|e| FileError::File(data.source.clone(), format!("training on it: {e}")))?;
     start_run(cfg, data, &net, meta, out, RunInfo::new(read, None), None, device, observe)
@@ -468,7 +468,7 @@ fn prepare(
     device: &Device,
     observe: Observer,
 ) -> Result<Prepared, TrainError> {
-    let (train_idx, valid_idx) = cfg.member_split(1, data)?;
+    let (train_idx, valid_idx) = cfg.member_split(1, data);
     let constant_of = |set: &Dataset| {
         ConstantBaseline::fit(&train_idx.iter().map(|&i| set.samples[i].error.clone()).collect::<Vec<_>>()).map_err(
             |e| TrainError::File(FileError::File(data.source.clone(), format!("fitting the constant covariance: {e}"))),
@@ -715,7 +715,7 @@ fn train_members(
         // A member with a split of its own and epochs left decodes it (and frees it when done).
         let own_split = m > 1 && cfg.validation_split == ValidationSplit::PerMember && cfg.validation_fraction > 0.0;
         let own = if own_split && !state.finished(member_cfg.epochs, member_cfg.patience) {
-            let (train_idx, valid_idx) = cfg.member_split(m, data)?;
+            let (train_idx, valid_idx) = cfg.member_split(m, data);
             Some(decode_split((data, targets), meta, &train_idx, &valid_idx, device, observe)?.0)
         } else {
             None
