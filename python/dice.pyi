@@ -18,11 +18,16 @@ class DiceError(Exception):
 class Model:
     """A trained dice run (the directory `dice train --out` wrote), ready to predict."""
 
-    def __init__(self, run: Union[str, PathLike], *, backend: str = "flex") -> None:
+    def __init__(self, run: Union[str, PathLike], *, backend: str = "flex", method: Optional[str] = None) -> None:
         """Opens the run, checking every file its manifest records; raises DiceError
         for a missing or corrupt run, as the CLI refuses it, or for a backend not
         among `backends` ("flex", the CPU; "wgpu", a GPU, in a build with the cargo
-        feature `wgpu`)."""
+        feature `wgpu`). predict gives the run's method (model.json's `method`, as
+        `dice predict`), or `method`'s: "dice", "dice+cramer-rao" or
+        "dice+cramer-rao+shift" (as `dice predict --method`)."""
+    @property
+    def method(self) -> str:
+        """The method predict gives, under the name `dice eval` scores it."""
     @property
     def p(self) -> int:
         """The dimension p of the errors: predict returns N×p×p covariances."""
@@ -35,7 +40,7 @@ class Model:
     @property
     def target(self) -> str:
         """What the networks give the covariance of: "error", or "error_less_shift",
-        the rest e − δ after the robust shift (predict then needs robust_shift)."""
+        the rest e − δ after the robust shift (every method then adds δδᵀ: predict needs robust_shift)."""
     @property
     def path(self) -> str:
         """The run directory."""
@@ -61,12 +66,13 @@ class Model:
         images: a numpy array N×H×W of grey uint8, or float32 or float64 in [0, 1], of any size
         (resized as the CLI resizes), or a list of image paths (decoded as the CLI
         decodes them). For a pair network, previous gives each frame's previous frame
-        in the same form. With guard=True, returns the guarded covariances and each
-        frame's familiarity φ (an N array). With cramer_rao, an N×p×p float64 array of the
-        odometry's own bounds σ̂²(JᵀJ)⁻¹ for the same frames (what a data set's cramer-rao.csv
-        holds), returns ½(R + c·σ̂²(JᵀJ)⁻¹), c the factor fitted at training: what
-        `dice predict --cramer-rao` writes (not with guard=True). With robust_shift, an N×p
-        float64 array of the odometry's robust shifts δ = z − z_robust (what a data set's
-        robust-shift.csv holds), adds δδᵀ: what `dice predict --robust-shift` writes, and with
-        cramer_rao too the headline method dice+cramer-rao+shift, ½(R + c·B) + δδᵀ (not with
-        guard=True)."""
+        in the same form. With guard=True (the method "dice" alone), returns the guarded
+        covariances and each frame's familiarity φ (an N array).
+
+        The model's method says what else each frame needs, and exactly that is taken:
+        with the bound ("dice+cramer-rao", "dice+cramer-rao+shift"), cramer_rao, an N×p×p
+        float64 array of the odometry's own bounds B = σ̂²(JᵀJ)⁻¹ for the same frames (what a
+        data set's cramer-rao.csv holds), mixed in as ½(R + c·B), c the factor fitted at
+        training; with the shift ("dice+cramer-rao+shift", and every method of a model
+        trained on e − δ), robust_shift, an N×p float64 array of the odometry's robust shifts
+        δ = z − z_robust (what a data set's robust-shift.csv holds), adding δδᵀ."""

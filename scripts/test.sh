@@ -3,19 +3,23 @@
 #   1. rustfmt: the code is formatted (rustfmt.toml); the scripts, the studies' drivers
 #      in experiments/ too, parse (bash -n, and Python's parser: no other shell or
 #      Python lint is installed);
-#   2. clippy: no warning on any target, with the GPU backends' features (wgpu, cuda);
-#   3. cargo test: unit, integration and doc tests of every crate, the GPU path's
-#      included (crates/dice-cli/tests/wgpu.rs, on lavapipe where no GPU is:
-#      scripts/ensure-vulkan.sh installs it);
-#   4. the Python package: `pip install ./python` into a fresh venv, then its
+#   2. cargo test, linted by clippy as it compiles: unit, integration and doc tests
+#      of every crate, the GPU path's included (crates/dice-cli/tests/wgpu.rs, on
+#      lavapipe where no GPU is: scripts/ensure-vulkan.sh installs it); the benches
+#      are built, not run;
+#   3. the Python package: `pip install ./python` into a fresh venv, then its
 #      pytest suite against the CLI (python/tests; needs PyPI for its test tools).
 # Every step builds with the `ci` profile (Cargo.toml: release, less the crates only
-# tests run) and the `wgpu` feature, so that they share one build: clippy shares its
-# build scripts and proc macros with step 3, and maturin's build of the Python package
-# (with its `wgpu` feature) reuses all of step 3's crates, Burn included, because
-# python/Cargo.toml unifies its features with the tests' (its "build sharing" list).
-# Burn's `cuda` builds cubecl-llvm, whose build script downloads an LLVM bundle
-# unless DOCS_RS is set; clippy never links, so it needs no LLVM.
+# tests run) and the `wgpu` feature, so that they share one build: maturin's build of
+# the Python package (with its `wgpu` feature) reuses all of step 2's crates, Burn
+# included, because python/Cargo.toml unifies its features with the tests' (its "build
+# sharing" list).
+# The lint gate is clippy-driver as the workspace's compiler (RUSTC_WORKSPACE_WRAPPER,
+# what `cargo clippy` itself sets, with `-D warnings` in CLIPPY_ARGS as `cargo clippy --
+# -D warnings` passes it): it lints every workspace target while building it, so the
+# lints cost no second, check-only build of the dependencies (`cargo clippy` was 5 of
+# CI's 20 minutes). What this build does not compile is not linted: the one line behind
+# dice-cli's `cuda` feature (crates/dice-cli/src/backend.rs).
 # Each step's time goes to stderr, for CI's log.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -49,8 +53,8 @@ scripts_parse() {
 step rustfmt cargo fmt --all -- --check
 step "scripts parse" scripts_parse
 step vulkan bash scripts/ensure-vulkan.sh
-step clippy env DOCS_RS=1 cargo clippy --profile ci --workspace --all-targets \
-    --features "$tests_features,dice-cli/cuda,dice-python/$python_features" -- -D warnings
+export RUSTC_WORKSPACE_WRAPPER=clippy-driver CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
+step "benches build" cargo test --profile ci --workspace --features "$tests_features" --benches --no-run
 step "cargo test" cargo test --profile ci --workspace --features "$tests_features"
 step "build sharing" python3 scripts/build-sharing.py ci "$tests_features" "$python_features" ||
     echo "warning: the Python package's build compiles the crates above again (python/Cargo.toml)" >&2

@@ -15,7 +15,7 @@ trained "$work/run" && trained "$work/run-rest" || { echo "no trained $work/run 
 for scenario in dynamic white-wall unseen-dynamic; do
     first=$(tr ' ' '\n' <<< "$test_loops" | grep -m1 "^$scenario:" | tr : -)
     tum=$work/test/$first/data/tum
-    "$dice" predict --model "$work/run-rest" --cramer-rao --robust-shift "$tum" -o "$tum/rest+cramer-rao+shift.csv"
+    "$dice" predict --model "$work/run-rest" --method dice+cramer-rao+shift "$tum" -o "$tum/rest+cramer-rao+shift.csv"
     "$dice" trajectory --model "$work/run" --data "$tum" \
         --baseline "constant,cramer-rao,cello,dice+cramer-rao+shift,file:$tum/rest+cramer-rao+shift.csv" \
         --plot "$work/test/$first/fig7.png" > /dev/null

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Which covariance the tables lead with: dice's ensemble alone, or `dice+cramer-rao` (the
 # odometry's Cramér–Rao bound, scaled by the factor fitted at training, as one more
-# member, ½(R + c·B); `dice predict --cramer-rao`). Decided on 48 fresh tuning loops that
+# member, ½(R + c·B); `dice predict --method dice+cramer-rao`). Decided on 48 fresh tuning loops that
 # no earlier choice looked at (16 per scenario: 4 on the training floor 7, 12 each on a
 # floor 1001-1036 of its own, which no training set, no other loop and no final draw,
 # floors 100-999, shows), scored with configs/vo.json trained with seed 0

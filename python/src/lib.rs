@@ -14,8 +14,8 @@ use std::sync::OnceLock;
 
 use burn::tensor::Device;
 use dice_data::{Dataset, Sample};
-use dice_train::Predictor;
-use nalgebra::DMatrix;
+use dice_train::{Combination, Predictor};
+use nalgebra::{DMatrix, DVector};
 use numpy::ndarray::{Array1, Array3, ArrayView3};
 use numpy::{IntoPyArray, PyArray1, PyArray3, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyException;
@@ -110,10 +110,9 @@ fn bounds(array: &Bound<'_, PyAny>, n: usize, p: usize) -> PyResult<Vec<DMatrix<
         .collect()
 }
 
-/// δ_i δ_iᵀ for the odometry's robust shifts δ = z − z_robust given to `predict`, an N×p
-/// array (what a data set's robust-shift.csv holds); an error unless there is one finite
-/// shift per frame.
-fn shift_terms(array: &Bound<'_, PyAny>, n: usize, p: usize) -> PyResult<Vec<DMatrix<f64>>> {
+/// The odometry's robust shifts δ = z − z_robust given to `predict`, an N×p array (what a
+/// data set's robust-shift.csv holds); an error unless there is one finite shift per frame.
+fn shifts(array: &Bound<'_, PyAny>, n: usize, p: usize) -> PyResult<Vec<DVector<f64>>> {
     let array = array.extract::<PyReadonlyArray2<'_, f64>>().map_err(|_| {
         DiceError::new_err(format!("robust_shift: expected a float64 numpy array {n}×{p}, one shift per frame"))
     })?;
@@ -126,11 +125,11 @@ fn shift_terms(array: &Bound<'_, PyAny>, n: usize, p: usize) -> PyResult<Vec<DMa
         .outer_iter()
         .enumerate()
         .map(|(i, d)| {
-            let d = DMatrix::from_iterator(p, 1, d.iter().copied());
+            let d = DVector::from_iterator(p, d.iter().copied());
             if !d.iter().all(|v| v.is_finite()) {
                 return Err(DiceError::new_err(format!("robust_shift[{i}] is not finite: {}", d.transpose())));
             }
-            Ok(&d * d.transpose())
+            Ok(d)
         })
         .collect()
 }
@@ -153,7 +152,10 @@ impl Model {
         if let Some(p) = self.guarded.get() {
             return Ok(p);
         }
-        let opened = Predictor::open(&self.path, &self.device).and_then(Predictor::with_guard).map_err(dice_error)?;
+        let opened = Predictor::open(&self.path, &self.device)
+            .and_then(|p| p.with_method(self.plain.method()))
+            .and_then(Predictor::with_guard)
+            .map_err(dice_error)?;
         Ok(self.guarded.get_or_init(|| opened))
     }
 
@@ -236,13 +238,26 @@ impl Model {
 impl Model {
     /// Opens the run directory `run`, checking every file its manifest records;
     /// raises `DiceError` for a missing or corrupt run, as the CLI refuses it, or
-    /// for a `backend` not among `dice.backends`.
+    /// for a `backend` not among `dice.backends`. `predict` gives the covariances of the
+    /// run's method (model.json's `method`, as `dice predict`), or of `method`: `"dice"`,
+    /// `"dice+cramer-rao"` or `"dice+cramer-rao+shift"` (as `dice predict --method`).
     #[new]
-    #[pyo3(signature = (run, *, backend = "flex"))]
-    fn new(run: PathBuf, backend: &str) -> PyResult<Self> {
+    #[pyo3(signature = (run, *, backend = "flex", method = None))]
+    fn new(run: PathBuf, backend: &str, method: Option<&str>) -> PyResult<Self> {
         let device = device(backend)?;
-        let plain = Predictor::open(&run, &device).map_err(dice_error)?;
+        let mut plain = Predictor::open(&run, &device).map_err(dice_error)?;
+        if let Some(name) = method {
+            let method = Combination::parse(name).map_err(DiceError::new_err)?;
+            plain = plain.with_method(method).map_err(dice_error)?;
+        }
         Ok(Self { path: run, device, plain, guarded: OnceLock::new() })
+    }
+
+    /// The method `predict` gives the covariances of: `"dice"`, `"dice+cramer-rao"` or
+    /// `"dice+cramer-rao+shift"`, under the name `dice eval` scores it.
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.plain.method().name()
     }
 
     /// The dimension p of the errors: `predict` returns N×p×p covariances.
@@ -282,16 +297,17 @@ impl Model {
     /// `images`: a numpy array N×H×W of grey `uint8`, or `float32` or `float64` in [0, 1], of
     /// any size (resized as the CLI resizes), or a list of image paths (decoded
     /// as the CLI decodes them). For a pair network, `previous` gives each frame's
-    /// previous frame in the same form. With `guard=True`, returns the guarded
-    /// covariances and each frame's familiarity φ (an N array). With `cramer_rao`, an
-    /// N×p×p `float64` array of the odometry's own bounds σ̂²(JᵀJ)⁻¹ for the same frames
-    /// (what a data set's cramer-rao.csv holds), returns ½(R + c·σ̂²(JᵀJ)⁻¹), c the factor
-    /// fitted at training: what `dice predict --cramer-rao` writes. With `robust_shift`, an
-    /// N×p `float64` array of the odometry's robust shifts δ = z − z_robust (what a data set's
-    /// robust-shift.csv holds), adds δδᵀ: what `dice predict --robust-shift` writes, and with
-    /// `cramer_rao` too the headline method `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ. A
-    /// model trained on e − δ (`target`: `error_less_shift`) needs `robust_shift`, and
-    /// mixes in c_rest·B, the bound scaled to the rest.
+    /// previous frame in the same form. With `guard=True` (the method `dice` alone),
+    /// returns the guarded covariances and each frame's familiarity φ (an N array).
+    ///
+    /// The model's `method` says what else each frame needs, and exactly that is taken:
+    /// with the bound (`dice+cramer-rao`, `dice+cramer-rao+shift`), `cramer_rao`, an N×p×p
+    /// `float64` array of the odometry's own bounds B = σ̂²(JᵀJ)⁻¹ for the same frames (what a
+    /// data set's cramer-rao.csv holds), mixed in as ½(R + c·B), c the factor fitted at
+    /// training (c_rest for a model trained on e − δ); with the shift
+    /// (`dice+cramer-rao+shift`, and every method of a model trained on e − δ, `target`
+    /// `error_less_shift`), `robust_shift`, an N×p `float64` array of the odometry's robust
+    /// shifts δ = z − z_robust (what a data set's robust-shift.csv holds), adding δδᵀ.
     #[pyo3(signature = (images, *, previous=None, guard=false, cramer_rao=None, robust_shift=None, batch_size=256))]
     #[allow(clippy::too_many_arguments)] // each is one of Python's keyword arguments
     fn predict<'py>(
@@ -307,13 +323,8 @@ impl Model {
         if batch_size == 0 {
             return Err(DiceError::new_err("batch_size must be at least 1"));
         }
-        if guard && (cramer_rao.is_some() || robust_shift.is_some()) {
-            return Err(DiceError::new_err(
-                "guard= and cramer_rao= or robust_shift= are two ways to be cautious: give one",
-            ));
-        }
         let predictor = self.predictor(guard)?;
-        predictor.check_shift_given(robust_shift.is_some()).map_err(dice_error)?;
+        predictor.check_method_inputs(cramer_rao.is_some(), robust_shift.is_some()).map_err(dice_error)?;
         let frames = predictor.input_frames();
         match (frames, previous.is_some()) {
             (2, false) => {
@@ -332,15 +343,9 @@ impl Model {
         }
         let (input, n) = self.frames(images, previous)?;
         let p = predictor.p();
-        // c·B_i, checked before any frame is predicted.
-        let scaled_bounds = match cramer_rao {
-            Some(b) => {
-                let c = self.plain.mixed_bound_factor().map_err(dice_error)?;
-                Some(bounds(b, n, p)?.into_iter().map(|b| b * c).collect::<Vec<_>>())
-            }
-            None => None,
-        };
-        let shifts = robust_shift.map(|d| shift_terms(d, n, p)).transpose()?;
+        // B_i and δ_i, checked before any frame is predicted.
+        let bounds = cramer_rao.map(|b| bounds(b, n, p)).transpose()?;
+        let shifts = robust_shift.map(|d| shifts(d, n, p)).transpose()?;
         let (covariances, familiarity) = py
             .detach(|| -> Result<_, dice_train::TrainError> {
                 let mut covs = Vec::with_capacity(n);
@@ -362,14 +367,12 @@ impl Model {
                 Ok((covs, phi))
             })
             .map_err(dice_error)?;
-        let covariances = match scaled_bounds {
-            Some(b) => dice_train::mix_with_bounds(&covariances, &b),
-            None => covariances,
-        };
-        let covariances = match shifts {
-            Some(terms) => dice_train::add_shift_terms(covariances, &terms),
-            None => covariances,
-        };
+        let covariances = covariances
+            .into_iter()
+            .enumerate()
+            .map(|(i, r)| predictor.combine(r, bounds.as_ref().map(|b| &b[i]), shifts.as_ref().map(|d| &d[i])))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(dice_error)?;
         let values: Vec<f64> =
             covariances.iter().flat_map(|r| r.transpose().iter().copied().collect::<Vec<_>>()).collect();
         let array = Array3::from_shape_vec((n, p, p), values).expect("n covariances of p×p");
@@ -384,7 +387,12 @@ impl Model {
 
     fn __repr__(&self) -> String {
         let (h, w) = self.plain.input_shape();
-        format!("dice.Model({:?}, p={}, input_shape=({h}, {w}))", self.path.display().to_string(), self.plain.p())
+        format!(
+            "dice.Model({:?}, p={}, input_shape=({h}, {w}), method={:?})",
+            self.path.display().to_string(),
+            self.plain.p(),
+            self.plain.method().name()
+        )
     }
 }
 

@@ -120,20 +120,29 @@ def test_wgpu_predicts_what_flex_predicts(light_run):
     np.testing.assert_allclose(1 / phi, 1 / want_phi, rtol=0, atol=1e-3)
 
 
-def test_the_odometrys_bound_mixes_in_as_dice_predict_cramer_rao_does(light_run, vo_run):
+def test_the_odometrys_bound_mixes_in_as_dice_predict_method_dice_cramer_rao_does(light_run, vo_run):
     data, run = vo_run
-    model = dice.Model(run)
-    names, cli, _ = read_predict_csv(dice_cli("predict", "--model", run, "--cramer-rao", data), 3)
+    networks = dice.Model(run)
+    model = dice.Model(run, method="dice+cramer-rao")
+    assert (networks.method, model.method) == ("dice", "dice+cramer-rao")
+    names, cli, _ = read_predict_csv(dice_cli("predict", "--model", run, "--method", "dice+cramer-rao", data), 3)
     bounds = read_bounds(data / "cramer-rao.csv", names)
     paths = [str(data / n) for n in names]
     mixed = model.predict(paths, cramer_rao=bounds)
     # ½(R + c·B), with the factor c the run stores and R the networks' own prediction.
     c = json.loads((run / "cramer-rao.json").read_text())["scale"]
-    want = 0.5 * (model.predict(paths) + c * bounds)
+    want = 0.5 * (networks.predict(paths) + c * bounds)
     assert_close(mixed, want)
     assert_close(mixed, cli)
     # The bound is not a no-op here: the mixture differs from R alone by far more than the tolerance.
-    assert np.abs(mixed - model.predict(paths)).max() > 1e-3 * np.abs(mixed).max()
+    assert np.abs(mixed - networks.predict(paths)).max() > 1e-3 * np.abs(mixed).max()
+    # Exactly what the method takes.
+    with pytest.raises(dice.DiceError, match="mixes in each frame's Cramér–Rao bound"):
+        model.predict(paths)
+    with pytest.raises(dice.DiceError, match="the method dice takes no bound"):
+        networks.predict(paths, cramer_rao=bounds)
+    with pytest.raises(dice.DiceError, match="unknown method `bound`"):
+        dice.Model(run, method="bound")
     with pytest.raises(dice.DiceError, match=r"cramer_rao is 199×3×3: expected 200×3×3"):
         model.predict(paths, cramer_rao=bounds[1:])
     bad = bounds.copy()
@@ -142,38 +151,40 @@ def test_the_odometrys_bound_mixes_in_as_dice_predict_cramer_rao_does(light_run,
         model.predict(paths, cramer_rao=bad)
     with pytest.raises(dice.DiceError, match="give one"):
         model.predict(paths, guard=True, cramer_rao=bounds)
-    with pytest.raises(dice.DiceError, match="give one"):
-        model.predict(paths, guard=True, robust_shift=np.zeros((len(paths), 3)))
+    with pytest.raises(dice.DiceError, match="takes no robust shift"):
+        networks.predict(paths, guard=True, robust_shift=np.zeros((len(paths), 3)))
     # A run trained without bounds has no factor to scale them by.
     with pytest.raises(dice.DiceError, match="no cramer-rao.json"):
-        dice.Model(light_run).predict(np.zeros((1, 48, 64), dtype=np.uint8), cramer_rao=np.eye(2)[None])
+        dice.Model(light_run, method="dice+cramer-rao")
 
 
-def test_the_robust_shift_adds_as_dice_predict_robust_shift_does(vo_run):
+def test_the_robust_shift_adds_as_dice_predict_method_dice_cramer_rao_shift_does(vo_run):
     data, run = vo_run
-    model = dice.Model(run)
-    names, cli, _ = read_predict_csv(dice_cli("predict", "--model", run, "--cramer-rao", "--robust-shift", data), 3)
+    model = dice.Model(run, method="dice+cramer-rao+shift")
+    cli_args = ("predict", "--model", run, "--method", "dice+cramer-rao+shift", data)
+    names, cli, _ = read_predict_csv(dice_cli(*cli_args), 3)
     bounds = read_bounds(data / "cramer-rao.csv", names)
     shifts = read_shifts(data / "robust-shift.csv", names)
     paths = [str(data / n) for n in names]
-    r = model.predict(paths)
+    r = dice.Model(run).predict(paths)
     outer = np.einsum("ni,nj->nij", shifts, shifts)
     # The headline method dice+cramer-rao+shift, ½(R + c·B) + δδᵀ, from the files by numpy.
     c = json.loads((run / "cramer-rao.json").read_text())["scale"]
     headline = model.predict(paths, cramer_rao=bounds, robust_shift=shifts)
     assert_close(headline, 0.5 * (r + c * bounds) + outer)
     assert_close(headline, cli)
-    assert_close(model.predict(paths, robust_shift=shifts), r + outer)
     # The shift is not a no-op here: on some frame δδᵀ is far above the tolerance of R.
     assert (np.einsum("nii->ni", outer) / np.einsum("nii->ni", r)).max() > 1e-3
+    with pytest.raises(dice.DiceError, match="adds each frame's δδᵀ"):
+        model.predict(paths, cramer_rao=bounds)
     with pytest.raises(dice.DiceError, match=r"robust_shift is 200×2: expected 200×3"):
-        model.predict(paths, robust_shift=shifts[:, :2])
+        model.predict(paths, cramer_rao=bounds, robust_shift=shifts[:, :2])
     bad = shifts.copy()
     bad[7, 1] = np.nan
     with pytest.raises(dice.DiceError, match=r"robust_shift\[7\] is not finite"):
-        model.predict(paths, robust_shift=bad)
+        model.predict(paths, cramer_rao=bounds, robust_shift=bad)
     with pytest.raises(dice.DiceError, match="robust_shift: expected a float64 numpy array 200×3"):
-        model.predict(paths, robust_shift=shifts.astype(np.float32))
+        model.predict(paths, cramer_rao=bounds, robust_shift=shifts.astype(np.float32))
 
 
 def test_a_run_trained_on_the_rest_mixes_c_rest_and_needs_the_shifts(vo_run, tmp_path):
@@ -185,20 +196,23 @@ def test_a_run_trained_on_the_rest_mixes_c_rest_and_needs_the_shifts(vo_run, tmp
     dice_cli("train", "--config", path, "--data", data, "--out", run)
     model = dice.Model(run)
     assert model.target == "error_less_shift"
-    names, cli, _ = read_predict_csv(dice_cli("predict", "--model", run, "--cramer-rao", "--robust-shift", data), 3)
+    assert model.method == "dice"
+    cli_args = ("predict", "--model", run, "--method", "dice+cramer-rao+shift", data)
+    names, cli, _ = read_predict_csv(dice_cli(*cli_args), 3)
     bounds = read_bounds(data / "cramer-rao.csv", names)
     shifts = read_shifts(data / "robust-shift.csv", names)
     paths = [str(data / n) for n in names]
     outer = np.einsum("ni,nj->nij", shifts, shifts)
-    # R + δδᵀ less δδᵀ is R, the networks' covariance of e − δ; the mixture takes c_rest.
+    # The method dice of such a run is R + δδᵀ; less δδᵀ it is R, the networks' covariance
+    # of e − δ; the mixture takes c_rest.
     r = model.predict(paths, robust_shift=shifts) - outer
     c_rest = json.loads((run / "cramer-rao-rest.json").read_text())["scale"]
     c = json.loads((run / "cramer-rao.json").read_text())["scale"]
     assert c_rest < c
-    headline = model.predict(paths, cramer_rao=bounds, robust_shift=shifts)
+    headline = dice.Model(run, method="dice+cramer-rao+shift").predict(paths, cramer_rao=bounds, robust_shift=shifts)
     assert_close(headline, 0.5 * (r + c_rest * bounds) + outer, rtol=1e-5)
     assert_close(headline, cli)
     with pytest.raises(dice.DiceError, match="error_less_shift"):
         model.predict(paths)
     with pytest.raises(dice.DiceError, match="error_less_shift"):
-        model.predict(paths, cramer_rao=bounds)
+        dice.Model(run, method="dice+cramer-rao")

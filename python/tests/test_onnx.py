@@ -62,16 +62,17 @@ def test_a_variance_ceiling_is_d_r_d_in_dice_and_in_onnx_runtime(light_run, tmp_
 
 
 def test_the_bound_graph_is_dice_cramer_rao_in_onnx_runtime(vo_run, tmp_path):
-    # `export --cramer-rao`: a second input, each frame's bound B, and the output ½(R + c·B),
+    # `export --method dice+cramer-rao`: a second input, each frame's bound B, and the output ½(R + c·B),
     # with R what dice.Model predicts for the same frames and c the run's fitted factor.
     data, run = vo_run
     path = tmp_path / "mixture.onnx"
-    dice_cli("export", "--model", run, "--onnx", path, "--cramer-rao")
+    dice_cli("export", "--model", run, "--onnx", path, "--method", "dice+cramer-rao")
     model = onnx.load(str(path))
     onnx.checker.check_model(model, full_check=True)
     c = json.loads((run / "cramer-rao.json").read_text())["scale"]
     meta = {p.key: p.value for p in model.metadata_props}
     assert float(meta["cramer_rao_factor"]) == pytest.approx(c, rel=1e-12)
+    assert meta["method"] == "dice+cramer-rao"
     names = [row["frame"] for row in csv.DictReader(open(data / "cramer-rao.csv"))]
     net = dice.Model(run)
     h, w = net.input_shape
@@ -87,10 +88,10 @@ def test_the_bound_graph_is_dice_cramer_rao_in_onnx_runtime(vo_run, tmp_path):
     assert_close(mixed.astype(np.float64), want, rtol=1e-5)
     # The bound is not a no-op here: the mixture differs from R alone by far more than the tolerance.
     assert np.abs(want - network).max() > 1e-3 * np.abs(want).max()
-    # `export --cramer-rao --robust-shift`: one more input, each frame's robust shift δ, and the
+    # `export --method dice+cramer-rao+shift`: one more input, each frame's robust shift δ, and the
     # headline ½(R + c·B) + δδᵀ, δ from the data set's robust-shift.csv.
     path = tmp_path / "headline.onnx"
-    dice_cli("export", "--model", run, "--onnx", path, "--cramer-rao", "--robust-shift")
+    dice_cli("export", "--model", run, "--onnx", path, "--method", "dice+cramer-rao+shift")
     model = onnx.load(str(path))
     onnx.checker.check_model(model, full_check=True)
     assert {p.key: p.value for p in model.metadata_props}["robust_shift"] == "true"

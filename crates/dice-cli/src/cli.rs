@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 use dice_data::split::FrameSelection;
+use dice_train::Combination;
 
 use crate::backend::Backend;
 
@@ -66,17 +67,14 @@ pub struct Export {
     /// units; an ensemble's is the mean of its members'. The guard stays in dice.
     #[arg(long)]
     pub onnx: PathBuf,
-    /// Export `dice+cramer-rao` (what `predict --cramer-rao` writes): a second input
-    /// `cramer_rao`, float32 N×p×p, each frame's Cramér–Rao bound from the odometry, and
-    /// the output ½(R + c·B), c the factor the run fitted at training.
-    #[arg(long)]
-    pub cramer_rao: bool,
-    /// Add δδᵀ (what `predict --robust-shift` adds): an input `robust_shift`, float32 N×p,
-    /// each frame's δ = z − z_robust from the odometry (a data set's robust-shift.csv). With
-    /// --cramer-rao, the headline `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ. Needed for a
-    /// run trained on e − δ (`target`: `error_less_shift`; its c is c_rest).
-    #[arg(long)]
-    pub robust_shift: bool,
+    /// Export this method instead of the run's own (model.json's `method`, as `predict
+    /// --method`): with the bound, a second input `cramer_rao`, float32 N×p×p, each frame's
+    /// Cramér–Rao bound B from the odometry, and the output ½(R + c·B), c the factor the run
+    /// fitted at training; with the shift (`dice+cramer-rao+shift`, and every method of a
+    /// run trained on e − δ), an input `robust_shift`, float32 N×p, each frame's δ, and δδᵀ
+    /// added.
+    #[arg(long, value_name = "METHOD", value_parser = parse_method)]
+    pub method: Option<Combination>,
 }
 
 #[derive(Args, Debug)]
@@ -201,19 +199,23 @@ impl From<Mount> for dice_data::tum::CameraMount {
 /// Options for reading a data set.
 #[derive(Args, Debug, Clone)]
 pub struct DataOptions {
-    /// For TUM sequences: full 6-DoF errors instead of planar (x, y, yaw).
+    /// For TUM sequences: full 6-DoF errors instead of planar (x, y, yaw) (for `eval`,
+    /// `predict` and `trajectory`, as the run was trained unless given).
     #[arg(long)]
     pub full_motion: bool,
-    /// For TUM sequences: largest timestamp difference for an association, seconds.
-    #[arg(long, default_value_t = 0.02, value_parser = finite)]
-    pub max_time_difference: f64,
+    /// For TUM sequences: largest timestamp difference for an association, seconds
+    /// (default: 0.02, or for `eval`, `predict` and `trajectory` the run's, as run.json
+    /// records it).
+    #[arg(long, value_parser = finite)]
+    pub max_time_difference: Option<f64>,
     /// For TUM sequences: the estimated trajectory (default: estimate.txt, or the one estimate*.txt).
     #[arg(long)]
     pub estimate: Option<PathBuf>,
     /// For sequences (TUM, KITTI): how the camera is mounted, which says what planar motion is
     /// (forward: an optical camera looking ahead, ground axes forward = z, left = −x,
-    /// up = −y; down: the camera's own x, y and the yaw about its z). Default: down for
-    /// the sequences `dice simulate vo` writes (marked in rgb.txt), else forward.
+    /// up = −y; down: the camera's own x, y and the yaw about its z). Default: for `eval`,
+    /// `predict` and `trajectory` the run's (run.json), else down for the sequences
+    /// `dice simulate vo` writes (marked in rgb.txt), else forward.
     #[arg(long, value_enum)]
     pub camera_mount: Option<Mount>,
     /// Only the samples A..B (0-based, B excluded; `A..` or `..B` leave an end open;
@@ -342,19 +344,17 @@ pub struct Predict {
     /// Write the CSV to this file (atomically) instead of stdout.
     #[arg(long, short)]
     pub output: Option<PathBuf>,
-    /// Write the method `dice+cramer-rao` of `eval` and `trajectory`: the odometry's own
-    /// Cramér–Rao bound B (each data set's cramer-rao.csv) times the factor c fitted at
-    /// training, as one more ensemble member, ½(R + c·B): never more than twice as
-    /// confident as the bound, even on what the networks have not seen.
-    #[arg(long, conflicts_with = "guard")]
-    pub cramer_rao: bool,
-    /// Add δδᵀ to what is written, δ = z − z_robust each frame's robust shift (each data
-    /// set's robust-shift.csv): with --cramer-rao the method `dice+cramer-rao+shift` of
-    /// `eval` and `trajectory`, ½(R + c·B) + δδᵀ. Needed for a run trained on e − δ
-    /// (`target`: `error_less_shift`), whose R is the covariance of the rest and whose
-    /// mixture takes c_rest, the bound's factor fitted on e − δ.
-    #[arg(long, conflicts_with = "guard")]
-    pub robust_shift: bool,
+    /// Write this method's covariances instead of the run's own (model.json's `method`,
+    /// which the training config chose; `eval` scores each under the same name): `dice`,
+    /// the networks' R; `dice+cramer-rao`, ½(R + c·B), B the odometry's own Cramér–Rao bound
+    /// (each data set's cramer-rao.csv) and c the factor fitted at training: never more than
+    /// twice as confident as the bound, even on what the networks have not seen;
+    /// `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ, δ = z − z_robust each frame's robust shift
+    /// (each data set's robust-shift.csv). A run trained on e − δ (`target`:
+    /// `error_less_shift`), whose R is the covariance of the rest, adds δδᵀ to each, and its
+    /// mixture takes c_rest, the bound's factor fitted on e − δ. `--guard` goes with `dice`.
+    #[arg(long, value_name = "METHOD", value_parser = parse_method)]
+    pub method: Option<Combination>,
     /// Write network M of the ensemble alone (1-based; `eval --each-member` scores it
     /// as `dice#M`) instead of the ensemble's mean, to see which network says what.
     #[arg(long, value_name = "M", conflicts_with = "guard",
@@ -416,6 +416,10 @@ fn frame_range(text: &str) -> Result<std::ops::Range<usize>, String> {
 }
 
 /// A flag's number: finite (NaN and infinities are refused by clap with the flag named).
+fn parse_method(text: &str) -> Result<Combination, String> {
+    Combination::parse(text)
+}
+
 fn finite(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),

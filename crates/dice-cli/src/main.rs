@@ -6,6 +6,7 @@
 mod backend;
 mod cli;
 mod commands;
+mod out;
 mod progress;
 
 use clap::Parser;

@@ -29,13 +29,13 @@ impl TrainingProgress {
         match event {
             Progress::Decoding { frames } => self.bar = Some(bar(frames as u64, "decoding")),
             Progress::Decoded => self.clear(),
-            Progress::CelloFitted { cello, split } => println!(
+            Progress::CelloFitted { cello, split } => crate::out::note(format!(
                 "CELLO: k = {}, h = {}, w0 = {} ({split} LL {:.4})",
                 cello.k,
                 cello.bandwidth,
                 cello.prior_weight,
                 cello.validation_ll().unwrap_or(f64::NAN)
-            ),
+            )),
             Progress::Starting { samples, validation, source } => {
                 eprintln!("training on {samples} samples ({validation} for validation) from {}", source.display())
             }

@@ -46,7 +46,7 @@ fn an_exported_run_predicts_what_dice_predict_writes() {
 
     // The bound mixture needs the factor that a run trained without bounds does not have.
     let mixture = tmp.path().join("mixture.onnx");
-    let err = fails(&["export", "--model", s(&run), "--onnx", s(&mixture), "--cramer-rao"]);
+    let err = fails(&["export", "--model", s(&run), "--onnx", s(&mixture), "--method", "dice+cramer-rao"]);
     assert!(err.contains("no cramer-rao.json"), "{err}");
     assert!(!mixture.exists());
 

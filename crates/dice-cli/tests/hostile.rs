@@ -189,6 +189,67 @@ fn a_reader_that_goes_away_ends_the_output_quietly() {
     }
 }
 
+#[test]
+fn every_command_that_prints_survives_a_closed_or_full_stdout() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_run(tmp.path());
+    let (light, tum) = (fixtures().join("light-test"), fixtures().join("tum-fr1-xyz-37"));
+    let sim = tmp.path().join("sim");
+    let runs = |name: &str| s(&tmp.path().join(name)).to_string();
+    let cfg = tiny_config(tmp.path(), 1);
+    // What each command prints is its result (eval, trajectory) or a report beside files it
+    // keeps (train, simulate, plot-training): with stdout closed at once (`| head -c0`) none
+    // panics and each keeps its files; with stdout a full disk, the first two fail by name.
+    let commands: Vec<(Vec<String>, Option<String>)> = vec![
+        (vec!["eval".into(), "--model".into(), s(&run).into(), "--data".into(), s(&light).into()], None),
+        (
+            vec!["eval".into(), "--model".into(), s(&run).into(), "--data".into(), s(&light).into(), "--json".into()],
+            None,
+        ),
+        (vec!["trajectory".into(), "--model".into(), runs("tum-run"), "--data".into(), s(&tum).into()], None),
+        (
+            vec![
+                "train".into(),
+                "--config".into(),
+                s(&cfg).into(),
+                "--data".into(),
+                s(&light).into(),
+                "--out".into(),
+                runs("closed"),
+            ],
+            Some(runs("closed/model.bpk")),
+        ),
+        (
+            vec!["simulate".into(), "light".into(), "--n".into(), "20".into(), "--out".into(), s(&sim).into()],
+            Some(s(&sim.join("labels.csv")).into()),
+        ),
+        (vec!["plot-training".into(), s(&run).into()], Some(s(&run.join("training.png")).into())),
+    ];
+    ok(&["train", "--config", s(&cfg), "--data", s(&tum), "--out", &runs("tum-run")]);
+    for (args, kept) in &commands {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dice"))
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take()); // the reader goes away before the first line
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success() && !stderr.contains("panicked"), "{args:?}: {:?} {stderr}", out.status);
+        if let Some(file) = kept {
+            assert!(Path::new(file).is_file(), "{args:?}: {file} was not kept");
+        }
+    }
+    for args in &commands[..3] {
+        let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dice")).args(&args.0).stdout(full).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{:?}: {stderr}", args.0);
+        assert!(stderr.contains("writing to stdout: No space left on device"), "{:?}: {stderr}", args.0);
+    }
+}
+
 /// Runs dice expecting a usage error (status 2); returns stderr.
 fn fails_usage(args: &[&str]) -> String {
     let out = dice(args);

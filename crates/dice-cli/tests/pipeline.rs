@@ -216,11 +216,12 @@ fn tum_sequence_trains_evaluates_and_predicts() {
         ok(&["eval", "--model", s(&run), "--data", s(&seq.join("rgb.txt")), "--baseline", "constant", "--json"]);
     let by_index: serde_json::Value = serde_json::from_str(&by_index).unwrap();
     assert_eq!(by_index["methods"], report["methods"]);
-    // Full 6-DoF errors do not fit a planar model.
-    let err = fails(&["eval", "--model", s(&run), "--data", s(&seq), "--full-motion"]);
-    assert!(err.contains("6-dimensional errors"), "{err}");
-    let err = fails(&["trajectory", "--model", s(&run), "--data", s(&seq), "--full-motion"]);
-    assert!(err.contains("6-dimensional errors"), "{err}");
+    // Full 6-DoF errors do not fit a planar model: refused by what run.json records.
+    for command in ["eval", "trajectory", "predict"] {
+        let data = if command == "predict" { vec![s(&seq)] } else { vec!["--data", s(&seq)] };
+        let err = fails(&[&[command, "--model", s(&run), "--full-motion"], data.as_slice()].concat());
+        assert!(err.contains("--full-motion contradicts the run") && err.contains("planar errors"), "{err}");
+    }
     // A 6-DoF model closes the loop in space, and its graphs are SE(3) ones (GTSAM solves
     // them in python/tests/test_g2o.py).
     let full = tmp.path().join("full");
@@ -254,8 +255,9 @@ fn tum_sequence_trains_evaluates_and_predicts() {
     let edges: Vec<&str> = g2o.lines().filter(|l| l.starts_with("EDGE_SE3:QUAT ")).collect();
     assert_eq!((vertices, edges.len() as u64), (n + 1, n + 1), "n motions and the loop closure");
     assert!(edges.iter().all(|l| l.split_whitespace().count() == 3 + 7 + 21), "{}", edges[0]);
-    let err = fails(&["trajectory", "--model", s(&full), "--data", s(&seq)]);
-    assert!(err.contains("3-dimensional errors"), "{err}");
+    // The run was trained on 6-DoF errors (run.json): without the flag it is read so too.
+    let without = ok(&["trajectory", "--model", s(&full), "--data", s(&seq), "--json"]);
+    assert_eq!(without, ok(&["trajectory", "--model", s(&full), "--data", s(&seq), "--full-motion", "--json"]));
 }
 
 #[test]
@@ -642,11 +644,11 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
             assert!(r[at] <= meta["variance_ceiling"][k].as_f64().unwrap() * (1.0 + 1e-12), "{frame}: R_{k}{k}");
         }
     }
-    // dice+cramer-rao is ½(R + c·B): `predict --cramer-rao` against that mixture computed
+    // dice+cramer-rao is ½(R + c·B): `predict --method dice+cramer-rao` against that mixture computed
     // here from `predict`'s R and the data set's B, and eval's method against it as a file.
     let bound = covariances_by_frame(&std::fs::read_to_string(&bound).unwrap());
     let mut want = String::from("frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2\n");
-    let mixed = covariances_by_frame(&ok(&["predict", "--model", s(&run), "--cramer-rao", s(&data)]));
+    let mixed = covariances_by_frame(&ok(&["predict", "--model", s(&run), "--method", "dice+cramer-rao", s(&data)]));
     assert_eq!(mixed.len(), 60);
     for (frame, r) in covariances_by_frame(&network) {
         let m: Vec<f64> = r.iter().zip(&bound[&frame]).map(|(r, b)| 0.5 * (r + c * b)).collect();
@@ -671,10 +673,10 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     let (method, file) = (&report["methods"][1], &report["methods"][2]);
     assert_eq!(method["method"], "dice+cramer-rao");
     assert!((method["ll"].as_f64().unwrap() - file["ll"].as_f64().unwrap()).abs() < 1e-9, "{method} vs {file}");
-    // The ONNX graph of the same mixture (`export --cramer-rao`), run by tract on the
-    // frames and their bounds, gives `predict --cramer-rao`'s covariances.
+    // The ONNX graph of the same mixture (`export --method dice+cramer-rao`), run by tract
+    // on the frames and their bounds, gives `predict`'s covariances of it.
     let onnx = tmp.path().join("mixture.onnx");
-    ok(&["export", "--model", s(&run), "--onnx", s(&onnx), "--cramer-rao"]);
+    ok(&["export", "--model", s(&run), "--onnx", s(&onnx), "--method", "dice+cramer-rao"]);
     let size = |k: &str| meta["network"][k].as_u64().unwrap() as usize;
     let (h, w, n) = (size("input_height"), size("input_width"), mixed.len());
     let (mut images, mut bounds) = (Vec::new(), Vec::new());
@@ -701,17 +703,23 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     }
     // The mixture reads the frames' bounds: a folder of bare images has none, and the
     // guard's widening is not mixed in.
-    let err = fails(&["predict", "--model", s(&run), "--cramer-rao", s(&data.join("frames"))]);
+    let err = fails(&["predict", "--model", s(&run), "--method", "dice+cramer-rao", s(&data.join("frames"))]);
     assert!(err.contains("cramer-rao.csv: no such file"), "{err}");
-    let out = dice(&["predict", "--model", s(&run), "--cramer-rao", "--guard", s(&data)]);
+    let err = fails(&["predict", "--model", s(&run), "--method", "dice+cramer-rao", "--guard", s(&data)]);
+    assert!(err.contains("the guard widens") && err.contains("give one"), "{err}");
+    let out = dice(&["predict", "--model", s(&run), "--method", "dice+bound", s(&data)]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.code() == Some(2) && err.contains("cannot be used with"), "{err}");
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("unknown method `dice+bound`: expected dice, dice+cramer-rao, dice+cramer-rao+shift"),
+        "{err}"
+    );
     // The +shift methods add δδᵀ, δ the frame's row of robust-shift.csv:
-    // `predict --cramer-rao --robust-shift` against ½(R + c·B) + δδᵀ computed here from
+    // `predict --method dice+cramer-rao+shift` against ½(R + c·B) + δδᵀ computed here from
     // the mixture checked above, and eval's two methods against theirs as files.
     let shifts = covariances_by_frame(&std::fs::read_to_string(data.join("robust-shift.csv")).unwrap());
     let shifted =
-        covariances_by_frame(&ok(&["predict", "--model", s(&run), "--cramer-rao", "--robust-shift", s(&data)]));
+        covariances_by_frame(&ok(&["predict", "--model", s(&run), "--method", "dice+cramer-rao+shift", s(&data)]));
     let header = "frame,cov_0_0,cov_0_1,cov_0_2,cov_1_1,cov_1_2,cov_2_2\n";
     let (mut want_mixed, mut want_bound) = (String::from(header), String::from(header));
     let row = |frame: &str, v: &[f64]| {
@@ -756,17 +764,22 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
         "--json",
     ]);
     assert!(json.contains("\"dice+cramer-rao+shift\""), "{json}");
-    let err = fails(&["predict", "--model", s(&run), "--robust-shift", s(&data.join("frames"))]);
-    assert!(err.contains("robust-shift.csv: no such file"), "{err}");
     // A run whose training data had no bound says so.
     let (bound, aside) = (data.join("cramer-rao.csv"), tmp.path().join("cramer-rao.csv"));
     std::fs::rename(&bound, &aside).unwrap();
     let plain = tmp.path().join("plain");
+    // A method with the bound is refused before training on such data.
+    let text = std::fs::read_to_string(&cfg).unwrap().replacen('{', "{\"method\": \"dice+cramer-rao\", ", 1);
+    let cfg_mixed = tmp.path().join("mixed.json");
+    std::fs::write(&cfg_mixed, text).unwrap();
+    let err = fails(&["train", "--config", s(&cfg_mixed), "--data", s(&data), "--out", s(&plain)]);
+    assert!(err.contains("the config's method is dice+cramer-rao") && err.contains("no cramer-rao.csv"), "{err}");
+    assert!(!plain.exists());
     ok(&["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&plain)]);
     std::fs::rename(&aside, &bound).unwrap();
     let err = fails(&["eval", "--model", s(&plain), "--data", s(&data), "--baseline", "cramer-rao"]);
     assert!(err.contains("no cramer-rao.json"), "{err}");
-    let err = fails(&["predict", "--model", s(&plain), "--cramer-rao", s(&data)]);
+    let err = fails(&["predict", "--model", s(&plain), "--method", "dice+cramer-rao", s(&data)]);
     assert!(err.contains("no cramer-rao.json"), "{err}");
 }
 
@@ -1113,7 +1126,9 @@ fn a_run_trained_on_the_rest_of_the_error_learns_e_less_the_shift_and_keeps_its_
         .replace("\"validation_fraction\": 0.2", "\"validation_fraction\": 0.0");
     std::fs::write(&cfg_copy, &text).unwrap();
     let cfg_rest = tmp.path().join("rest.json");
-    std::fs::write(&cfg_rest, text.replacen('{', "{\"target\": \"error_less_shift\", ", 1)).unwrap();
+    // The headline's config: the networks trained on e − δ, the run's method ½(R + c_rest·B) + δδᵀ.
+    let headline = "{\"target\": \"error_less_shift\", \"method\": \"dice+cramer-rao+shift\", ";
+    std::fs::write(&cfg_rest, text.replacen('{', headline, 1)).unwrap();
     let (run, run_copy) = (tmp.path().join("run"), tmp.path().join("run-copy"));
     ok(&["train", "--config", s(&cfg_rest), "--data", s(&data), "--out", s(&run)]);
     ok(&["train", "--config", s(&cfg_copy), "--data", s(&copy), "--out", s(&run_copy)]);
@@ -1121,8 +1136,9 @@ fn a_run_trained_on_the_rest_of_the_error_learns_e_less_the_shift_and_keeps_its_
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
     };
     assert_eq!(json(run.join("model.json"))["target"], "error_less_shift");
+    assert_eq!(json(run.join("model.json"))["method"], "dice+cramer-rao+shift");
 
-    // The networks are those trained on the copy: `predict --robust-shift` is their R plus δδᵀ.
+    // The networks are those trained on the copy: `predict --method dice` is their R plus δδᵀ.
     let outer = |v: &[f64]| {
         let v = DVector::from_row_slice(v);
         &v * v.transpose()
@@ -1130,7 +1146,7 @@ fn a_run_trained_on_the_rest_of_the_error_learns_e_less_the_shift_and_keeps_its_
     let upper = |m: &DMatrix<f64>| vec![m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 1)], m[(1, 2)], m[(2, 2)]];
     let full = |r: &[f64]| DMatrix::from_row_slice(3, 3, &[r[0], r[1], r[2], r[1], r[3], r[4], r[2], r[4], r[5]]);
     let rest_r = covariances_by_frame(&ok(&["predict", "--model", s(&run_copy), s(&copy)]));
-    let with_shift = covariances_by_frame(&ok(&["predict", "--model", s(&run), "--robust-shift", s(&data)]));
+    let with_shift = covariances_by_frame(&ok(&["predict", "--model", s(&run), "--method", "dice", s(&data)]));
     assert_eq!(with_shift.len(), 60);
     for (frame, r) in &rest_r {
         let want = upper(&(full(r) + outer(&d[frame])));
@@ -1181,20 +1197,65 @@ fn a_run_trained_on_the_rest_of_the_error_learns_e_less_the_shift_and_keeps_its_
     let (method, file) = (&report["methods"][1], &report["methods"][2]);
     assert_eq!(method["method"], "dice+cramer-rao+shift");
     assert!((method["ll"].as_f64().unwrap() - file["ll"].as_f64().unwrap()).abs() < 1e-9, "{method} vs {file}");
+    assert_eq!(report["methods"].as_array().unwrap().len(), 3, "the run's own method is not scored twice");
+    // The run's method is what `predict` writes and what `eval` adds unasked.
+    let headline = covariances_by_frame(&ok(&["predict", "--model", s(&run), s(&data)]));
+    let from_file = covariances_by_frame(&std::fs::read_to_string(tmp.path().join("mixture.csv")).unwrap());
+    for (frame, want) in &from_file {
+        for (got, want) in headline[frame].iter().zip(want) {
+            assert!((got - want).abs() <= 1e-12 * want.abs().max(1e-30), "{frame}: {got} vs {want}");
+        }
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&["eval", "--model", s(&run), "--data", s(&data), "--json"])).unwrap();
+    let names: Vec<&str> =
+        report["methods"].as_array().unwrap().iter().map(|m| m["method"].as_str().unwrap()).collect();
+    assert_eq!(names, ["dice", "dice+cramer-rao+shift"]);
 
     // R alone is not a covariance of e: refused without the shifts, with the guard, and
     // in the mixture without them.
-    let err = fails(&["predict", "--model", s(&run), s(&data)]);
-    assert!(err.contains("error_less_shift") && err.contains("--robust-shift"), "{err}");
+    let err = fails(&["predict", "--model", s(&run), "--method", "dice", s(&data.join("frames"))]);
+    assert!(err.contains("robust-shift.csv: no such file"), "{err}");
     let err = fails(&["predict", "--model", s(&run), "--guard", s(&data)]);
     assert!(err.contains("guard") && err.contains("e − δ"), "{err}");
     let err = fails(&["eval", "--model", s(&run), "--data", s(&data), "--baseline", "dice+cramer-rao"]);
     assert!(err.contains("dice+cramer-rao+shift"), "{err}");
-    let err = fails(&["export", "--model", s(&run), "--onnx", s(&tmp.path().join("m.onnx"))]);
-    assert!(err.contains("--robust-shift"), "{err}");
+    let err = fails(&["predict", "--model", s(&run), "--method", "dice+cramer-rao", s(&data)]);
+    assert!(err.contains("dice+cramer-rao+shift"), "{err}");
     // Fine-tuning keeps what the networks give the covariance of.
     let out = tmp.path().join("tuned");
     let err = fails(&["fine-tune", "--model", s(&run), "--config", s(&cfg_copy), "--data", s(&data), "--out", s(&out)]);
     assert!(err.contains("target is error") && err.contains("error_less_shift"), "{err}");
     assert!(!out.exists());
+}
+
+#[test]
+fn eval_predict_and_trajectory_read_a_sequence_as_the_run_was_trained() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = fixtures().join("tum-fr1-xyz-37");
+    let cfg = tiny_config(tmp.path(), 1);
+    let run = tmp.path().join("down");
+    ok(&["train", "--config", s(&cfg), "--data", s(&seq), "--camera-mount", "down", "--out", s(&run)]);
+    // The labels of a downward mount differ from the sequence's default (forward) ones,
+    // so a command that read them with the default would score other errors.
+    let down = ok(&["labels", "--data", s(&seq), "--camera-mount", "down"]);
+    assert_ne!(down, ok(&["labels", "--data", s(&seq)]));
+    for (command, tail) in [("eval", vec!["--json"]), ("trajectory", vec!["--json"]), ("predict", vec![])] {
+        let data = if command == "predict" { vec![s(&seq)] } else { vec!["--data", s(&seq)] };
+        let base = [&[command, "--model", s(&run)][..], &data, &tail].concat();
+        let as_recorded = ok(&base);
+        let stated = ok(&[&base[..], &["--camera-mount", "down"]].concat());
+        assert_eq!(as_recorded, stated, "{command}: run.json's mount is used unless a flag is given");
+        let err = fails(&[&base[..], &["--camera-mount", "forward"]].concat());
+        assert!(
+            err.contains("--camera-mount forward contradicts the run")
+                && err.contains("--camera-mount down (run.json)"),
+            "{command}: {err}"
+        );
+    }
+    // eval's errors are the downward mount's labels, read back from its report's sample count
+    // and mean LL against a file baseline holding the constant for every frame.
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&["eval", "--model", s(&run), "--data", s(&seq), "--json"])).unwrap();
+    assert_eq!(report["methods"][0]["n"].as_u64().unwrap() as usize, down.lines().count() - 1);
 }

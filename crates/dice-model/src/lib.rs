@@ -43,7 +43,7 @@ mod test_support {
 
 pub use familiarity::Familiarity;
 pub use network::{DiceNet, NetworkConfig};
-pub use trained::{CeilingMap, ModelMeta, Prediction, Target, TrainedModel};
+pub use trained::{CeilingMap, Combination, ModelMeta, Prediction, Target, TrainedModel};
 
 use std::path::PathBuf;
 

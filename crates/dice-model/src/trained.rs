@@ -16,7 +16,7 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::Device;
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::ModelError;
@@ -65,6 +65,91 @@ pub struct ModelMeta {
     /// before the choice existed).
     #[serde(default)]
     pub target: Target,
+    /// How the run's covariance of a frame is made from the networks' R, the odometry's
+    /// bound B and robust shift δ ([`Combination`]; `dice`, the networks alone, for runs trained
+    /// before the choice existed).
+    #[serde(default)]
+    pub method: Combination,
+}
+
+/// The method of a run: how its covariance of a frame is combined from the networks' R,
+/// the odometry's bound B and robust shift δ, named as `dice eval` scores it:
+/// what `dice predict`, `dice export` and Python's `Model.predict` give unless told
+/// otherwise. For a run trained on e − δ ([`Target::ErrorLessShift`]) every method adds
+/// the frame's δδᵀ, since its R is the covariance of the rest: E[eeᵀ | δ] = R + δδᵀ.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Combination {
+    /// The networks' R (the paper).
+    #[default]
+    #[serde(rename = "dice")]
+    Dice,
+    /// ½(R + c·B): the bound, times the factor c fitted at training, as one more member
+    /// of the ensemble with the weight of all its networks.
+    #[serde(rename = "dice+cramer-rao")]
+    DiceCramerRao,
+    /// ½(R + c·B) + δδᵀ (c_rest for a run trained on e − δ).
+    #[serde(rename = "dice+cramer-rao+shift")]
+    DiceCramerRaoShift,
+}
+
+impl Combination {
+    /// Every method, in the order of their names in [`Combination::parse`]'s error.
+    pub const ALL: [Combination; 3] = [Combination::Dice, Combination::DiceCramerRao, Combination::DiceCramerRaoShift];
+
+    /// Its name in model.json, in a config and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Combination::Dice => "dice",
+            Combination::DiceCramerRao => "dice+cramer-rao",
+            Combination::DiceCramerRaoShift => "dice+cramer-rao+shift",
+        }
+    }
+
+    /// The method named `name`.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|m| m.name() == name.trim()).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|m| m.name()).collect();
+            format!("unknown method `{name}`: expected {}", names.join(", "))
+        })
+    }
+
+    /// Whether it mixes in each frame's bound B.
+    pub fn uses_bound(self) -> bool {
+        self != Combination::Dice
+    }
+
+    /// Whether it adds each frame's δδᵀ, for networks trained on `target`.
+    pub fn uses_shift(self, target: Target) -> bool {
+        self == Combination::DiceCramerRaoShift || target == Target::ErrorLessShift
+    }
+
+    /// Fails for a method that networks trained on `target` cannot give: the mixture
+    /// without the shift of a run trained on e − δ would leave δδᵀ out.
+    pub fn check_target(self, target: Target) -> Result<(), String> {
+        if self == Combination::DiceCramerRao && target == Target::ErrorLessShift {
+            return Err(format!(
+                "method {}: the networks are trained on e − δ (target error_less_shift), whose mixture with the \
+                 bound is {}",
+                self.name(),
+                Combination::DiceCramerRaoShift.name()
+            ));
+        }
+        Ok(())
+    }
+
+    /// The method's covariance of a frame from the networks' `r`: ½(r + `scaled_bound`)
+    /// where one is given (c·B, from [`Combination::uses_bound`]), plus δδᵀ where a `shift` δ is
+    /// given (from [`Combination::uses_shift`]); the caller checks which the method takes.
+    pub fn combine(r: DMatrix<f64>, scaled_bound: Option<&DMatrix<f64>>, shift: Option<&DVector<f64>>) -> DMatrix<f64> {
+        let r = match scaled_bound {
+            Some(b) => (r + b) * 0.5,
+            None => r,
+        };
+        match shift {
+            Some(d) => r + d * d.transpose(),
+            None => r,
+        }
+    }
 }
 
 /// What a model's networks were trained to give the covariance of.
@@ -150,6 +235,7 @@ impl ModelMeta {
             variance_ceiling: None,
             variance_ceiling_map: CeilingMap::Clip,
             target: Target::Error,
+            method: Combination::Dice,
         })
     }
 }
@@ -197,8 +283,14 @@ impl TrainedModel {
                 format!("format version {} (this dice reads version {MODEL_FORMAT_VERSION})", meta.format_version),
             ));
         }
-        let (ensemble, mc, ceiling, map, target) =
-            (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map, meta.target);
+        let (ensemble, mc, ceiling, map, target, method) = (
+            meta.ensemble,
+            meta.mc_dropout_samples,
+            meta.variance_ceiling,
+            meta.variance_ceiling_map,
+            meta.target,
+            meta.method,
+        );
         let mut meta = ModelMeta::new(meta.network, meta.error_scale)
             .map_err(|e| ModelError::Corrupt(mp.clone(), e.to_string()))?;
         if ensemble == 0 {
@@ -212,8 +304,12 @@ impl TrainedModel {
                 format!("variance_ceiling must hold {} positive variances, got {c:?}", meta.p),
             ));
         }
-        (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map, meta.target) =
-            (ensemble, mc, ceiling, map, target);
+        if let Err(m) = method.check_target(target) {
+            return Err(ModelError::Corrupt(mp, m));
+        }
+        (meta.ensemble, meta.mc_dropout_samples, meta.variance_ceiling, meta.variance_ceiling_map) =
+            (ensemble, mc, ceiling, map);
+        (meta.target, meta.method) = (target, method);
         let members = (1..=ensemble)
             .map(|m| {
                 let net = DiceNet::new(&meta.network, meta.p, device);

@@ -16,12 +16,13 @@
 //!   S = diag(s) the error scale, R = M Mᵀ = S L diag(exp d) Lᵀ S;
 //! - an ensemble's R = (1/M) Σ R_m (the moment-matched mixture);
 //! - with the run's variance ceiling c, R' = D R D, D = diag(min(1, √(c_k / R_kk)));
-//! - with [`Additions::cramer_rao_factor`], an input `cramer_rao`, N × p × p, the
-//!   odometry's own bound B = σ̂²(JᵀJ)⁻¹ per frame, and R'' = ½(R' + c·B) with c the
-//!   run's fitted factor (dice's `dice+cramer-rao`, `dice predict --cramer-rao`);
-//! - with [`Additions::robust_shift`], an input `robust_shift`, N × p, the odometry's
-//!   shift δ = z − z_robust per frame, and δδᵀ added to the above (`dice predict
-//!   --robust-shift`; with the bound, the headline `dice+cramer-rao+shift`);
+//! - the run's method ([`Additions::method`], dice's [`Combination`], kept in the
+//!   graph's metadata as `method`): with the bound (`dice+cramer-rao`,
+//!   `dice+cramer-rao+shift`), an input `cramer_rao`, N × p × p, the odometry's own
+//!   bound B = σ̂²(JᵀJ)⁻¹ per frame, and R'' = ½(R' + c·B) with c the run's fitted
+//!   factor; with the shift (`dice+cramer-rao+shift`, and every method of a model
+//!   trained on e − δ), an input `robust_shift`, N × p, the odometry's shift
+//!   δ = z − z_robust per frame, and δδᵀ added to the above;
 //! - output `covariance`, N × p × p.
 //!
 //! What stays in dice: the familiarity guard, Monte-Carlo dropout (a model
@@ -33,7 +34,7 @@ pub mod proto;
 use dice_core::covariance::{lower_index, n_lower, n_params};
 use dice_model::inference::{ExportedDense, ExportedNet};
 use dice_model::trained::LOG_VARIANCE_LIMIT;
-use dice_model::{CeilingMap, Target, TrainedModel};
+use dice_model::{CeilingMap, Combination, TrainedModel};
 use prost::Message;
 use proto::*;
 
@@ -59,37 +60,41 @@ pub enum ExportError {
          cannot reproduce; export a model trained without mc_dropout_samples"
     )]
     MonteCarloDropout(usize),
-    /// The networks give the covariance of e − δ, which is one of the error only with δδᵀ added.
-    #[error(
-        "the model was trained on e − δ (model.json's target is error_less_shift): its graph needs the \
-         robust shift as an input (--robust-shift) to give the covariance of the error, R + δδᵀ"
-    )]
-    ShiftNeeded,
+    /// A method the model cannot give, or a bound factor given exactly when the method has no bound.
+    #[error("{0}")]
+    Method(String),
 }
 
-/// What the graph adds to the networks' covariance R, each through an input of its own
-/// (none by default: the graph is R = g(image)).
+/// The method the graph gives, and what it adds to the networks' covariance R for it,
+/// each through an input of its own (none by default: the graph is R = g(image)).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Additions {
+    /// The method: with the bound an input [`BOUND`], each frame's Cramér–Rao bound B, and
+    /// ½(R + c·B); with the shift an input [`SHIFT`], each frame's robust shift
+    /// δ = z − z_robust, and δδᵀ added last.
+    pub method: Combination,
     /// The factor c the run fitted on its training split (c_rest for a model trained on
-    /// e − δ): an input [`BOUND`], each frame's Cramér–Rao bound B, and ½(R + c·B), dice's
-    /// `dice+cramer-rao`.
+    /// e − δ), exactly when the method mixes in the bound.
     pub cramer_rao_factor: Option<f64>,
-    /// An input [`SHIFT`], each frame's robust shift δ = z − z_robust, and δδᵀ added last:
-    /// with the bound, dice's headline `dice+cramer-rao+shift`, ½(R + c·B) + δδᵀ.
-    pub robust_shift: bool,
 }
 
 /// The model, with `additions`, as the bytes of an ONNX file (see the crate's documentation).
 pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>, ExportError> {
-    let cramer_rao_factor = additions.cramer_rao_factor;
+    let (method, cramer_rao_factor) = (additions.method, additions.cramer_rao_factor);
     let meta = &model.meta;
     if meta.mc_dropout_samples > 0 {
         return Err(ExportError::MonteCarloDropout(meta.mc_dropout_samples));
     }
-    if meta.target == Target::ErrorLessShift && !additions.robust_shift {
-        return Err(ExportError::ShiftNeeded);
+    method.check_target(meta.target).map_err(ExportError::Method)?;
+    if method.uses_bound() != cramer_rao_factor.is_some() {
+        return Err(ExportError::Method(format!(
+            "the method {} {} a bound, and a factor was{} given",
+            method.name(),
+            if method.uses_bound() { "mixes in" } else { "has no" },
+            if cramer_rao_factor.is_some() { "" } else { " not" }
+        )));
     }
+    let robust_shift = method.uses_shift(meta.target);
     let net = &meta.network;
     let mut g = Graph::default();
     let members = model.export();
@@ -113,7 +118,7 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
         let half = g.scalar("one_half", 0.5);
         last = g.node("Mul", &[&sum, &half], vec![]);
     }
-    if additions.robust_shift {
+    if robust_shift {
         // + δδᵀ: δ as N × p × 1 times δ as N × 1 × p, broadcast to N × p × p.
         let column_axis = g.int64s("shift_column_axis".into(), &[2]);
         let row_axis = g.int64s("shift_row_axis".into(), &[1]);
@@ -163,7 +168,7 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
                 "each frame's Cramér–Rao bound σ̂²(JᵀJ)⁻¹ from the odometry, in the units of the training errors",
             )
         }))
-        .chain(additions.robust_shift.then(|| {
+        .chain(robust_shift.then(|| {
             tensor(
                 SHIFT,
                 vec![dim(None), dim(Some(meta.p))],
@@ -189,7 +194,8 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
         ("variance_ceiling_map", meta.variance_ceiling_map.name().into()),
         ("target", meta.target.name().into()),
         ("cramer_rao_factor", cramer_rao_factor.map_or_else(|| "none".into(), |c| c.to_string())),
-        ("robust_shift", additions.robust_shift.to_string()),
+        ("method", method.name().into()),
+        ("robust_shift", robust_shift.to_string()),
     ];
     let model = ModelProto {
         ir_version: IR_VERSION,

@@ -4,7 +4,7 @@
 //! mixture with the odometry's bound, and that mixture plus the robust shift's δδᵀ.
 
 use burn::tensor::Device;
-use dice_model::{CeilingMap, DiceNet, ModelMeta, NetworkConfig, TrainedModel};
+use dice_model::{CeilingMap, Combination, DiceNet, ModelMeta, NetworkConfig, TrainedModel};
 use tract_onnx::prelude::*;
 
 const FRAMES: usize = 256;
@@ -181,7 +181,8 @@ fn mixture_against_formula(shift: bool) -> f64 {
         let flat: Vec<f32> = shifts.iter().flat_map(|d| d.iter().map(|&v| v as f32)).collect();
         inputs.push(Tensor::from_shape(&[FRAMES, p], &flat).unwrap().into_tvalue());
     }
-    let additions = dice_onnx::Additions { cramer_rao_factor: Some(c), robust_shift: shift };
+    let method = if shift { Combination::DiceCramerRaoShift } else { Combination::DiceCramerRao };
+    let additions = dice_onnx::Additions { method, cramer_rao_factor: Some(c) };
     let out = run_in_tract(&dice_onnx::export_onnx(&m, additions).unwrap(), inputs);
     let out = out[0].to_plain_array_view::<f32>().unwrap();
     let mut worst = 0.0f64;

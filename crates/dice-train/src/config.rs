@@ -7,7 +7,7 @@ use dice_core::FileError;
 use dice_data::Dataset;
 use std::path::{Path, PathBuf};
 
-use dice_model::{CeilingMap, NetworkConfig, Target};
+use dice_model::{CeilingMap, Combination, NetworkConfig, Target};
 use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
@@ -358,6 +358,14 @@ pub struct TrainConfig {
     /// constant, CELLO and the Cramér–Rao factor c stay fitted on e; the factor of the
     /// rest, c_rest, is fitted beside it, over both splits (cramer-rao-rest.json).
     pub target: Target,
+    /// The run's method, stored in model.json ([`Combination`]): how `predict`, `export`
+    /// and Python combine the networks' R with the odometry's bound B and robust shift δ
+    /// of a frame unless told otherwise, and the row `eval` and `trajectory` add beside
+    /// `dice`: `"dice"` (the default, the paper: R alone), `"dice+cramer-rao"` (½(R + c·B))
+    /// or `"dice+cramer-rao+shift"` (½(R + c·B) + δδᵀ). A method with the bound needs the
+    /// training data's cramer-rao.csv (c is fitted on it), one with the shift its
+    /// robust-shift.csv.
+    pub method: Combination,
 }
 
 /// `variance_ceiling` as a config writes it: `false` or `null`, `true` (the clip, as
@@ -395,6 +403,7 @@ impl Default for TrainConfig {
             mc_dropout_samples: 0,
             variance_ceiling: None,
             target: Target::Error,
+            method: Combination::Dice,
         }
     }
 }
@@ -472,6 +481,7 @@ impl TrainConfig {
         }
         self.optimizer.validate()?;
         self.learning_rate_schedule.validate()?;
+        self.method.check_target(self.target)?;
         Ok(())
     }
 }
@@ -556,10 +566,11 @@ mod tests {
         assert_eq!(paper.optimizer, OptimizerConfig::default());
         assert_eq!((paper.batch_size, paper.epochs), (500, 6000));
         TrainConfig::load(&dir.join("light.json")).unwrap();
-        // configs/vo-rest.json is configs/vo.json with the networks trained on e − δ.
+        // configs/vo-rest.json is configs/vo.json with the networks trained on e − δ and the headline's method.
         let (vo, rest) =
             (TrainConfig::load(&dir.join("vo.json")).unwrap(), TrainConfig::load(&dir.join("vo-rest.json")).unwrap());
         assert_eq!((vo.target, rest.target), (Target::Error, Target::ErrorLessShift));
-        assert_eq!(TrainConfig { target: Target::Error, ..rest }, vo);
+        assert_eq!(rest.method, Combination::DiceCramerRaoShift, "the headline's method");
+        assert_eq!(TrainConfig { target: Target::Error, method: Combination::Dice, ..rest }, vo);
     }
 }

@@ -52,10 +52,11 @@ mod run;
 
 pub use config::{GuardConfig, LearningRateSchedule, Loss, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
 pub use dice_data::run::RunDir;
+pub use dice_model::Combination;
 pub use dice_model::Target;
 pub use fit::Event;
 pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
-pub use predictor::{Calibration, Covariances, Predictor, add_shift_terms, frame_key, mix_with_bounds, shift_terms};
+pub use predictor::{Calibration, Covariances, MethodInputs, Predictor, frame_key};
 
 /// What can go wrong training.
 #[derive(Debug, thiserror::Error)]

@@ -38,8 +38,8 @@ use sha2::{Digest, Sha256};
 
 use crate::fit::{Event, FitData};
 use crate::predictor::{
-    CRAMER_RAO_FILE, CRAMER_RAO_REST_SCALE, CRAMER_RAO_SCALE, Calibration, DEFAULT_BATCH, check_dimension,
-    file_covariances, frame_features, load_cello, robust_shifts,
+    CRAMER_RAO_FILE, CRAMER_RAO_REST_SCALE, CRAMER_RAO_SCALE, Calibration, DEFAULT_BATCH, ROBUST_SHIFT_FILE,
+    check_dimension, file_covariances, frame_features, load_cello, robust_shifts,
 };
 use crate::run::{TrainState, load_checkpoint};
 use crate::{GuardConfig, RunDir, TrainConfig, TrainError, ValidationSplit};
@@ -384,6 +384,25 @@ fn error_scale(data: &Dataset, train: &[usize]) -> Vec<f64> {
             m * (train.iter().map(|&i| (data.samples[i].error[k] / m).powi(2)).sum::<f64>() / train.len() as f64).sqrt()
         })
         .collect()
+}
+
+/// Fails, before anything is trained, unless `data` holds what the config's method
+/// combines: the bounds its factor c is fitted on, the shifts it adds.
+fn check_method_inputs(cfg: &TrainConfig, data: &Dataset) -> Result<(), TrainError> {
+    let method = cfg.method;
+    let needed = [(method.uses_bound(), CRAMER_RAO_FILE), (method.uses_shift(cfg.target), ROBUST_SHIFT_FILE)];
+    for (_, file) in needed.into_iter().filter(|(uses, _)| *uses) {
+        if !data.root.join(file).is_file() {
+            return Err(TrainError::Mismatch(format!(
+                "the config's method is {} but {} has no {file} beside its labels: the method combines \
+                 what it holds (`dice simulate vo` writes it; experiments/real/README.md says how to write it \
+                 from your own odometry)",
+                method.name(),
+                data.source.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// What the networks learn the covariance of, per sample ([`Target`]): `data` itself, or a
@@ -751,7 +770,9 @@ fn start_run(
         m.check_dimension(data.p)
             .map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("the config's {e}"))))?;
     }
+    check_method_inputs(cfg, data)?;
     (meta.ensemble, meta.mc_dropout_samples, meta.target) = (cfg.ensemble, cfg.mc_dropout_samples, cfg.target);
+    meta.method = cfg.method;
     let prep = prepare(cfg, data, net, &meta, device, observe)?;
     if let Some(map) = cfg.variance_ceiling {
         (meta.variance_ceiling, meta.variance_ceiling_map) = (variance_ceiling(net), map);

@@ -26,7 +26,7 @@ use dice_data::{DataError, Dataset};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
 use dice_model::familiarity::guarded_covariance;
-use dice_model::{Familiarity, Target, TrainedModel};
+use dice_model::{Combination, Familiarity, Target, TrainedModel};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -91,11 +91,28 @@ pub struct Covariances {
     pub guarded: Option<(Vec<DMatrix<f64>>, Vec<f64>)>,
 }
 
-/// A trained run, ready to predict covariances.
+/// The per-frame inputs of a run's method for the samples of a data set
+/// ([`Predictor::method_inputs_of`]).
+pub struct MethodInputs {
+    /// B_i, where the method mixes the bound in.
+    pub bounds: Option<Vec<DMatrix<f64>>>,
+    /// δ_i, where it adds the shift.
+    pub shifts: Option<Vec<DVector<f64>>>,
+}
+
+impl MethodInputs {
+    /// Sample i's (B_i, δ_i), each where the method takes it.
+    pub fn of(&self, i: usize) -> (Option<&DMatrix<f64>>, Option<&DVector<f64>>) {
+        (self.bounds.as_ref().map(|b| &b[i]), self.shifts.as_ref().map(|d| &d[i]))
+    }
+}
+
+/// A trained run, ready to predict covariances by its method ([`Combination`]).
 pub struct Predictor {
     run: RunDir,
     model: TrainedModel,
     guard: Option<Guard>,
+    method: Combination,
 }
 
 impl Predictor {
@@ -104,10 +121,32 @@ impl Predictor {
     pub fn open(run: &Path, device: &Device) -> Result<Self, TrainError> {
         let run = RunDir::open(run)?;
         let model = TrainedModel::load(&run.path, device)?;
-        Ok(Self { run, model, guard: None })
+        let method = model.meta.method;
+        Self { run, model, guard: None, method: Combination::Dice }.with_method(method)
     }
 
-    /// The same predictor with the run's familiarity guard applied to every prediction.
+    /// The same predictor giving `method`'s covariances instead of the run's own
+    /// (model.json's `method`): an error for a method the run cannot give (the mixture
+    /// of a run trained on e − δ without its shift, a bound with no factor fitted).
+    pub fn with_method(mut self, method: Combination) -> Result<Self, TrainError> {
+        let refuse = |m: String| Err(TrainError::Mismatch(format!("{}: {m}", self.run.path.display())));
+        if let Err(m) = method.check_target(self.target()) {
+            return refuse(m);
+        }
+        if method.uses_bound() {
+            self.mixed_bound_factor()?;
+        }
+        self.method = method;
+        Ok(self)
+    }
+
+    /// The method the predictor gives the covariances of.
+    pub fn method(&self) -> Combination {
+        self.method
+    }
+
+    /// The same predictor with the run's familiarity guard applied to every prediction
+    /// of the networks ([`Predictor::combine`] then takes the method `dice` alone).
     pub fn with_guard(mut self) -> Result<Self, TrainError> {
         if self.target() == Target::ErrorLessShift {
             return Err(TrainError::Mismatch(format!(
@@ -140,9 +179,9 @@ impl Predictor {
         &self.model
     }
 
-    /// The same run with only ensemble member `m` (1-based) and no guard.
+    /// The same run with only ensemble member `m` (1-based), no guard, and the same method.
     pub fn member(&self, m: usize) -> Option<Self> {
-        Some(Self { run: self.run.clone(), model: self.model.member(m)?, guard: None })
+        Some(Self { run: self.run.clone(), model: self.model.member(m)?, guard: None, method: self.method })
     }
 
     /// What the networks' R is the covariance of (model.json's target).
@@ -150,18 +189,93 @@ impl Predictor {
         self.model.meta.target
     }
 
-    /// Fails for a run trained on e − δ unless δδᵀ is added (`shift_given`): its R alone is
-    /// the covariance of the rest, not of the error.
-    pub fn check_shift_given(&self, shift_given: bool) -> Result<(), TrainError> {
-        if self.target() == Target::Error || shift_given {
-            return Ok(());
-        }
-        Err(TrainError::Mismatch(format!(
-            "the model in {} was trained on e − δ (model.json's target is error_less_shift): its R is the \
-             covariance of the rest after the robust shift, and that of the error is R + δδᵀ: give the robust \
-             shifts (--robust-shift, robust_shift=)",
-            self.run.path.display()
-        )))
+    /// Whether the method takes each frame's Cramér–Rao bound B and its robust shift δ.
+    pub fn method_inputs(&self) -> (bool, bool) {
+        (self.method.uses_bound(), self.method.uses_shift(self.target()))
+    }
+
+    /// The method's covariance of a frame from the networks' (or the guard's) `r`, the
+    /// frame's `bound` B and its `shift` δ: ½(r + c·B) for a method with the bound, plus
+    /// δδᵀ for one with the shift ([`Combination::combine`]). An error unless exactly what
+    /// the method takes is given.
+    pub fn combine(
+        &self,
+        r: DMatrix<f64>,
+        bound: Option<&DMatrix<f64>>,
+        shift: Option<&DVector<f64>>,
+    ) -> Result<DMatrix<f64>, TrainError> {
+        self.check_method_inputs(bound.is_some(), shift.is_some())?;
+        let scaled = match bound {
+            Some(b) => Some(b * self.mixed_bound_factor()?),
+            None => None,
+        };
+        Ok(Combination::combine(r, scaled.as_ref(), shift))
+    }
+
+    /// Fails unless a bound is given exactly when the method takes one, and a shift too,
+    /// or for a method other than `dice` beside the guard.
+    pub fn check_method_inputs(&self, bound_given: bool, shift_given: bool) -> Result<(), TrainError> {
+        let (bound, shift) = self.method_inputs();
+        let name = self.method.name();
+        let problem = match (bound == bound_given, shift == shift_given) {
+            _ if self.guard.is_some() && self.method != Combination::Dice => format!(
+                "the guard widens the networks' R toward the constant, and the method {name} is already \
+                 cautious in its own way: give one (the guard with the method dice)"
+            ),
+            (true, true) => return Ok(()),
+            (false, _) if bound => format!("the method {name} mixes in each frame's Cramér–Rao bound B: give it"),
+            (false, _) => format!("the method {name} takes no bound: give none, or a method that mixes it in"),
+            (_, false) if shift && self.target() == Target::ErrorLessShift => format!(
+                "the networks were trained on e − δ (model.json's target is error_less_shift): their R is the \
+                 covariance of the rest after the robust shift, so the method {name} adds each frame's δδᵀ: give \
+                 the robust shifts δ"
+            ),
+            (_, false) if shift => format!("the method {name} adds each frame's δδᵀ: give the robust shifts δ"),
+            (_, false) => format!("the method {name} takes no robust shift: give none, or a method that adds it"),
+        };
+        Err(TrainError::Mismatch(format!("{}: {problem}", self.run.path.display())))
+    }
+
+    /// The method's covariance of one frame: `images` the frame's decoded images as the
+    /// network reads them (the frame, then for a pair network the one its motion starts
+    /// from), converted to grey and resized; `bound` and `shift` the frame's B and δ where
+    /// the method takes them ([`Predictor::combine`]).
+    pub fn predict_frame(
+        &self,
+        images: &[&image::DynamicImage],
+        bound: Option<&DMatrix<f64>>,
+        shift: Option<&DVector<f64>>,
+    ) -> Result<DMatrix<f64>, TrainError> {
+        self.check_method_inputs(bound.is_some(), shift.is_some())?;
+        let greys: Vec<_> = images.iter().map(|im| im.to_luma32f()).collect();
+        let r = match greys.as_slice() {
+            [one] if self.input_frames() == 1 => {
+                self.predict_grey(one.as_raw(), one.width() as usize, one.height() as usize)?
+            }
+            [current, previous] if self.input_frames() == 2 && current.dimensions() == previous.dimensions() => {
+                let (w, h) = (current.width() as usize, current.height() as usize);
+                self.predict_grey_pair(current.as_raw(), previous.as_raw(), w, h)?
+            }
+            _ => {
+                return Err(TrainError::Input(format!(
+                    "the model in {} reads {} frame(s) of one size per sample, given {}",
+                    self.run.path.display(),
+                    self.input_frames(),
+                    images.len()
+                )));
+            }
+        };
+        self.combine(r, bound, shift)
+    }
+
+    /// Each sample's bound B and shift δ from `data`'s own files (cramer-rao.csv,
+    /// robust-shift.csv), those the method takes, in data order.
+    pub fn method_inputs_of(&self, data: &Dataset) -> Result<MethodInputs, TrainError> {
+        let (bound, shift) = self.method_inputs();
+        Ok(MethodInputs {
+            bounds: if bound { Some(self.bounds_times(1.0, data)?) } else { None },
+            shifts: if shift { Some(robust_shifts(data)?) } else { None },
+        })
     }
 
     /// The dimension p of the errors (R is p×p).
@@ -296,13 +410,20 @@ impl Predictor {
     /// The covariances of every sample of `data` by dice (first, labelled `dice`: the
     /// networks' R, or R + δδᵀ for a run trained on e − δ), by the guarded dice
     /// (`dice+guard`) when the predictor has the guard, and by each of `methods`, in data
-    /// order.
+    /// order; the predictor's method is one of them, added last where `methods` lacks it.
     pub fn method_covariances(
         &self,
         data: &Dataset,
         methods: &[Method],
         batch: usize,
     ) -> Result<Vec<Labelled>, TrainError> {
+        let own = match self.method {
+            Combination::Dice => None,
+            Combination::DiceCramerRao => Some(Method::DiceCramerRao),
+            Combination::DiceCramerRaoShift => Some(Method::DiceCramerRaoShift),
+        };
+        let methods: Vec<Method> = methods.iter().cloned().chain(own.filter(|m| !methods.contains(m))).collect();
+        let methods = methods.as_slice();
         let (h, w) = self.input_shape();
         let cello = if methods.contains(&Method::Cello) { Some(self.cello()?) } else { None };
         let (mut dice, mut guarded, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new(), Vec::new());
@@ -414,13 +535,13 @@ impl Predictor {
 
 /// ½(R_i + c·B_i): the scaled bound as one more member of the ensemble, with the weight of
 /// all its networks (the `dice+cramer-rao` method).
-pub fn mix_with_bounds(dice: &[DMatrix<f64>], scaled_bounds: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
+pub(crate) fn mix_with_bounds(dice: &[DMatrix<f64>], scaled_bounds: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
     dice.iter().zip(scaled_bounds).map(|(r, b)| (r + b) * 0.5).collect()
 }
 
 /// δ_i for each sample of `data`: its robust shift, the odometry's measurement minus its
 /// robust re-estimate (the data set's robust-shift.csv, which `dice simulate vo` writes).
-pub fn robust_shifts(data: &Dataset) -> Result<Vec<DVector<f64>>, TrainError> {
+pub(crate) fn robust_shifts(data: &Dataset) -> Result<Vec<DVector<f64>>, TrainError> {
     let path = data.root.join(ROBUST_SHIFT_FILE);
     if !path.is_file() {
         return Err(TrainError::Mismatch(format!(
@@ -434,12 +555,12 @@ pub fn robust_shifts(data: &Dataset) -> Result<Vec<DVector<f64>>, TrainError> {
 }
 
 /// δ_i δ_iᵀ for each sample of `data` ([`robust_shifts`]).
-pub fn shift_terms(data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
+pub(crate) fn shift_terms(data: &Dataset) -> Result<Vec<DMatrix<f64>>, TrainError> {
     Ok(robust_shifts(data)?.iter().map(|d| d * d.transpose()).collect())
 }
 
 /// R_i + δ_i δ_iᵀ for each covariance and shift term ([`shift_terms`]).
-pub fn add_shift_terms(covs: Vec<DMatrix<f64>>, terms: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
+pub(crate) fn add_shift_terms(covs: Vec<DMatrix<f64>>, terms: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
     covs.into_iter().zip(terms).map(|(r, t)| r + t).collect()
 }
 

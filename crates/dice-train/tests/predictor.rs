@@ -122,3 +122,80 @@ fn a_corrupt_run_is_refused_by_name() {
     let err = Predictor::open(&run, &Device::flex()).err().expect("refused").to_string();
     assert!(err.contains("model.bpk") && err.contains("checksum"), "{err}");
 }
+
+#[test]
+fn a_frame_gets_the_runs_method_from_its_image_bound_and_shift() {
+    // The light fixture with a bound B_i (half its true covariance) and a shift δ_i (0.3 of
+    // its error) per frame, trained with the headline's method.
+    let tmp = tempfile::tempdir().unwrap();
+    let fixture = root().join("data-fixtures/light-train");
+    let data_dir = tmp.path().join("data");
+    std::fs::create_dir_all(data_dir.join("frames")).unwrap();
+    for entry in std::fs::read_dir(fixture.join("frames")).unwrap() {
+        let path = entry.unwrap().path();
+        std::fs::copy(&path, data_dir.join("frames").join(path.file_name().unwrap())).unwrap();
+    }
+    let labels = std::fs::read_to_string(fixture.join("labels.csv")).unwrap();
+    let (mut bounds, mut shifts) = (String::from("frame,cov_0_0,cov_0_1,cov_1_1\n"), String::from("frame,d0,d1\n"));
+    let mut first = None;
+    for line in labels.lines().skip(1) {
+        let v: Vec<&str> = line.split(',').collect();
+        let x = |k: usize| v[k].parse::<f64>().unwrap();
+        bounds += &format!("{},{:e},{:e},{:e}\n", v[0], 0.5 * x(3), 0.5 * x(4), 0.5 * x(5));
+        shifts += &format!("{},{:e},{:e}\n", v[0], 0.3 * x(1), 0.3 * x(2));
+        first.get_or_insert_with(|| {
+            let b = nalgebra::DMatrix::from_row_slice(2, 2, &[0.5 * x(3), 0.5 * x(4), 0.5 * x(4), 0.5 * x(5)]);
+            (v[0].to_string(), b, nalgebra::DVector::from_row_slice(&[0.3 * x(1), 0.3 * x(2)]))
+        });
+    }
+    std::fs::write(data_dir.join("labels.csv"), labels).unwrap();
+    std::fs::write(data_dir.join("cramer-rao.csv"), bounds).unwrap();
+    std::fs::write(data_dir.join("robust-shift.csv"), shifts).unwrap();
+    let mut config = TrainConfig::load(&root().join("configs/light.json")).unwrap();
+    config.epochs = 1;
+    config.method = dice_train::Combination::DiceCramerRaoShift;
+    let data = read_dataset(&data_dir, &ReadOptions::default()).unwrap();
+    let run = tmp.path().join("run");
+    let job = Job { config: &config, data: &data, read: &ReadOptions::default(), out: &run };
+    dice_train::train(job, &Device::flex(), &mut |_| {}).unwrap();
+
+    let predictor = Predictor::open(&run, &Device::flex()).unwrap();
+    assert_eq!(predictor.method(), dice_train::Combination::DiceCramerRaoShift, "the method model.json keeps");
+    let (frame, b, d) = first.unwrap();
+    let image = image::open(data_dir.join(&frame)).unwrap();
+    let r = Predictor::open(&run, &Device::flex())
+        .unwrap()
+        .with_method(dice_train::Combination::Dice)
+        .unwrap()
+        .predict_image(&image)
+        .unwrap();
+    // ½(R + c·B) + δδᵀ, c read from the run's cramer-rao.json here.
+    let factor: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("cramer-rao.json")).unwrap()).unwrap();
+    let c = factor["scale"].as_f64().unwrap();
+    let want = (&r + &b * c) * 0.5 + &d * d.transpose();
+    let got = predictor.predict_frame(&[&image], Some(&b), Some(&d)).unwrap();
+    assert!((&got - &want).abs().max() <= 1e-12 * want.abs().max(), "{got}{want}");
+    assert!((&got - &r).abs().max() > 1e-3 * r.abs().max(), "the bound and the shift change R here");
+
+    // Exactly what the method takes: each input missing or extra is refused by name.
+    let err = predictor.predict_frame(&[&image], None, Some(&d)).unwrap_err().to_string();
+    assert!(err.contains("mixes in each frame's Cramér–Rao bound"), "{err}");
+    let err = predictor.predict_frame(&[&image], Some(&b), None).unwrap_err().to_string();
+    assert!(err.contains("adds each frame's δδᵀ"), "{err}");
+    let networks = Predictor::open(&run, &Device::flex()).unwrap().with_method(dice_train::Combination::Dice).unwrap();
+    let err = networks.predict_frame(&[&image], Some(&b), None).unwrap_err().to_string();
+    assert!(err.contains("the method dice takes no bound"), "{err}");
+    assert_eq!(networks.predict_frame(&[&image], None, None).unwrap(), r);
+    let err = predictor.predict_frame(&[&image, &image], Some(&b), Some(&d)).unwrap_err().to_string();
+    assert!(err.contains("reads 1 frame(s)"), "{err}");
+    // The guard goes with the networks alone.
+    let err = Predictor::open(&run, &Device::flex())
+        .unwrap()
+        .with_guard()
+        .unwrap()
+        .predict_frame(&[&image], Some(&b), Some(&d))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("the guard widens"), "{err}");
+}

@@ -20,7 +20,8 @@ struct Report {
 pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let methods = super::parse_methods(&args.scoring.baseline)?;
     let predictor = super::open_predictor(&args.scoring.run, compute)?;
-    let data = super::read_dataset(&args.scoring.data, &args.data_options)?;
+    let options = super::read_options_for_run(&args.data_options, &predictor)?;
+    let data = dice_data::dataset::read_dataset(&args.scoring.data, &options)?;
     predictor.check_dimension(&data)?;
     let truth = data.true_covariances();
     let errors = data.errors();
@@ -56,17 +57,17 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
             p: data.p,
             methods: rows,
         };
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        crate::out::line(serde_json::to_string_pretty(&report)?)?;
     } else {
-        print!("{}", table(&rows, args.fit_scale));
+        crate::out::line(table(&rows, args.fit_scale).trim_end())?;
         if let Some(column) = &args.group_by {
-            print!("{}", class_table(&rows, column));
+            crate::out::line(class_table(&rows, column).trim_end())?;
         }
         if let Some(c) = &calibration {
-            println!(
+            crate::out::line(format!(
                 "(scale: the factor c maximising the LL of c·R on the run's {} split, {} samples; LL@scale: the LL above under c·R)",
                 c.split, c.n
-            );
+            ))?;
         }
     }
     Ok(())

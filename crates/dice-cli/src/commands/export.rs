@@ -6,10 +6,14 @@ use crate::cli::{Compute, Export};
 
 pub fn export(args: Export, compute: &Compute) -> Result<()> {
     let device = crate::backend::device(compute.backend, compute.threads)?;
-    let predictor = dice_train::Predictor::open(&args.model, &device)?;
+    let mut predictor = dice_train::Predictor::open(&args.model, &device)?;
+    if let Some(method) = args.method {
+        predictor = predictor.with_method(method)?;
+    }
+    let (bound, shift) = predictor.method_inputs();
     let additions = dice_onnx::Additions {
-        cramer_rao_factor: if args.cramer_rao { Some(predictor.mixed_bound_factor()?) } else { None },
-        robust_shift: args.robust_shift,
+        method: predictor.method(),
+        cramer_rao_factor: if bound { Some(predictor.mixed_bound_factor()?) } else { None },
     };
     let bytes = dice_onnx::export_onnx(predictor.model(), additions)
         .with_context(|| format!("exporting {}", args.model.display()))?;
@@ -17,15 +21,16 @@ pub fn export(args: Export, compute: &Compute) -> Result<()> {
     let (h, w) = predictor.input_shape();
     let p = predictor.p();
     let mut extra = String::new();
-    if args.cramer_rao {
+    if bound {
         extra += &format!(", `{}` N×{p}×{p}", dice_onnx::BOUND);
     }
-    if args.robust_shift {
+    if shift {
         extra += &format!(", `{}` N×{p}", dice_onnx::SHIFT);
     }
     eprintln!(
-        "wrote {} ({} bytes, ONNX opset {}): inputs `{}` N×{}×{h}×{w}{extra}, output `{}` N×{p}×{p}",
+        "wrote {} (method {}; {} bytes, ONNX opset {}): inputs `{}` N×{}×{h}×{w}{extra}, output `{}` N×{p}×{p}",
         args.onnx.display(),
+        predictor.method().name(),
         bytes.len(),
         dice_onnx::OPSET,
         dice_onnx::INPUT,

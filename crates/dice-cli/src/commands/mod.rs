@@ -14,7 +14,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use dice_data::Dataset;
-use dice_data::tum::{MotionError, ReadOptions};
+use dice_data::tum::{CameraMount, MotionError, ReadOptions};
 use dice_eval::baseline::Method;
 use dice_train::Predictor;
 
@@ -40,7 +40,7 @@ pub fn run(cli: Cli) -> Result<()> {
 /// How TUM sequences are read, from the flags.
 fn read_options(o: &DataOptions) -> ReadOptions {
     ReadOptions {
-        max_difference: o.max_time_difference,
+        max_difference: o.max_time_difference.unwrap_or(ReadOptions::default().max_difference),
         motion: if o.full_motion { MotionError::Full } else { MotionError::Planar },
         estimate: o.estimate.clone(),
         mount: o.camera_mount.map(Into::into),
@@ -51,6 +51,42 @@ fn read_options(o: &DataOptions) -> ReadOptions {
 /// Reads a labelled data set or TUM sequence.
 fn read_dataset(path: &Path, o: &DataOptions) -> Result<Dataset> {
     Ok(dice_data::dataset::read_dataset(path, &read_options(o))?)
+}
+
+/// How a sequence scored or predicted by `predictor`'s run is read: the flags, and where
+/// a flag is not given what the run recorded at training (run.json: the camera mount,
+/// 6-DoF errors, the association's largest time difference), so that its labels are
+/// taken as the run's were; a flag that contradicts the run is refused with both.
+fn read_options_for_run(o: &DataOptions, predictor: &Predictor) -> Result<ReadOptions> {
+    let run = predictor.run();
+    let info: dice_train::RunInfo = run.read_json("run.json")?;
+    let contradicts = |flag: String, recorded: String| {
+        anyhow::anyhow!(
+            "{flag} contradicts the run in {}, trained with {recorded} (run.json): leave the flag out to \
+             read the data as the run's training data was read",
+            run.path.display()
+        )
+    };
+    let name = |m: CameraMount| if m == CameraMount::Down { "down" } else { "forward" };
+    let mount = match (o.camera_mount.map(CameraMount::from), info.camera_mount) {
+        (Some(given), Some(recorded)) if given != recorded => {
+            return Err(contradicts(
+                format!("--camera-mount {}", name(given)),
+                format!("--camera-mount {}", name(recorded)),
+            ));
+        }
+        (given, recorded) => given.or(recorded),
+    };
+    if o.full_motion && !info.full_motion {
+        return Err(contradicts("--full-motion".into(), "planar errors".into()));
+    }
+    Ok(ReadOptions {
+        max_difference: o.max_time_difference.unwrap_or(info.max_time_difference),
+        motion: if o.full_motion || info.full_motion { MotionError::Full } else { MotionError::Planar },
+        estimate: o.estimate.clone(),
+        mount,
+        frames: o.frames.clone(),
+    })
 }
 
 /// Opens the run `--model` on the flags' device, with its guard with `--guard`.

@@ -18,6 +18,6 @@ pub fn plot_training(args: PlotTraining) -> Result<()> {
     }
     let out = args.out.unwrap_or_else(|| args.run.join("training.png"));
     dice_plot::training_curves(&out, &rows)?;
-    println!("wrote {}", out.display());
+    crate::out::note(format!("wrote {}", out.display()));
     Ok(())
 }

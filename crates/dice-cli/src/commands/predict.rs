@@ -7,10 +7,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
+use dice_data::tum::ReadOptions;
 use dice_data::{Dataset, Sample};
-use dice_train::Predictor;
-use dice_train::{add_shift_terms, frame_key, mix_with_bounds, shift_terms};
-use nalgebra::DMatrix;
+use dice_train::{MethodInputs, Predictor, frame_key};
 
 use crate::cli::{Compute, Predict};
 use crate::progress;
@@ -18,13 +17,13 @@ use crate::progress;
 /// The frames one PATH argument names: a data set (its folder, its labels file or a
 /// TUM sequence's rgb.txt, as `eval --data` takes), every image under a folder, or one
 /// image (not for a network that reads pairs: one image has no previous frame).
-fn frames_of(path: &Path, args: &Predict, frames: usize) -> Result<Dataset> {
+fn frames_of(path: &Path, options: &ReadOptions, frames: usize) -> Result<Dataset> {
     let labels_file = path.is_file() && path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
     if labels_file
         || dice_data::dataset::sequence_of_index(path).is_some()
         || path.is_dir() && (path.join("labels.csv").exists() || dice_data::tum::is_sequence(path))
     {
-        super::read_dataset(path, &args.data_options)
+        Ok(dice_data::dataset::read_dataset(path, options)?)
     } else if path.is_dir() {
         Ok(image_folder(path)?)
     } else if path.is_file() && frames > 1 {
@@ -42,25 +41,31 @@ fn frames_of(path: &Path, args: &Predict, frames: usize) -> Result<Dataset> {
 
 pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     let mut predictor = super::open_predictor(&args.run, compute)?;
+    if let Some(method) = args.method {
+        predictor = predictor.with_method(method)?;
+    }
     if let Some(m) = args.member {
         let n = predictor.model().meta.ensemble;
         predictor = predictor.member(m).with_context(|| {
             format!("--member {m}: {} is an ensemble of {n} (members 1 to {n})", args.run.model.display())
         })?;
     }
-    predictor.check_shift_given(args.robust_shift)?;
-    let sets = args.paths.iter().map(|p| frames_of(p, &args, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
+    let options = super::read_options_for_run(&args.data_options, &predictor)?;
+    let sets =
+        args.paths.iter().map(|p| frames_of(p, &options, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
     refuse_shared_names(&sets, &args.paths)?;
+    // Each set's bounds and shifts where the method takes them, read (and matched to the
+    // frames) before any frame is predicted.
+    let (bound, shift) = predictor.method_inputs();
+    predictor.check_method_inputs(bound, shift)?;
+    let inputs = sets.iter().map(|set| predictor.method_inputs_of(set)).collect::<Result<Vec<_>, _>>()?;
     let total: usize = sets.iter().map(Dataset::len).sum();
     let write_all = |out: &mut dyn Write| -> Result<()> {
         let extra: &[&str] = if predictor.has_guard() { &["familiarity"] } else { &[] };
         let mut csv = CovarianceWriter::with_extra(out, predictor.p(), extra)?;
         let pb = progress::bar(total as u64, "predicting");
-        for set in &sets {
-            let bounds = if args.cramer_rao { Some(predictor.mixed_bounds(set)?) } else { None };
-            let shifts = if args.robust_shift { Some(shift_terms(set)?) } else { None };
-            let additions = Additions { scaled_bounds: bounds.as_deref(), shift_terms: shifts.as_deref() };
-            predict_into(&predictor, set, additions, args.run.batch_size, &mut csv, &pb)?;
+        for (set, inputs) in sets.iter().zip(&inputs) {
+            predict_into(&predictor, set, inputs, args.run.batch_size, &mut csv, &pb)?;
         }
         pb.finish_and_clear();
         csv.finish()?;
@@ -86,38 +91,26 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     Ok(())
 }
 
-/// What is combined with dice's covariances of a data set's frames, each per frame.
-struct Additions<'a> {
-    /// c·B_i, mixed in as ½(R_i + c·B_i).
-    scaled_bounds: Option<&'a [DMatrix<f64>]>,
-    /// δ_i δ_iᵀ, added.
-    shift_terms: Option<&'a [DMatrix<f64>]>,
-}
-
-/// Writes the covariances of `set`'s frames: dice's, guarded ones with the guard, with
-/// `scaled_bounds` the mixture ½(R_i + c·B_i), and with `shift_terms` plus δ_i δ_iᵀ.
+/// Writes the covariances of `set`'s frames by the predictor's method: each frame's
+/// R (guarded, with the guard) combined with its bound and shift (`inputs`, from the
+/// data set's files where the method takes them: [`Predictor::combine`]).
 fn predict_into(
     predictor: &Predictor,
     set: &Dataset,
-    additions: Additions,
+    inputs: &MethodInputs,
     batch: usize,
     csv: &mut CovarianceWriter<&mut dyn Write>,
     pb: &indicatif::ProgressBar,
 ) -> Result<()> {
     predictor.for_each_chunk(set, batch, |start, _, covs| -> Result<()> {
         // With the guard: its covariances, and each frame's φ as the extra column.
-        let (mut covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
-        let chunk = start..start + covs.len();
-        if let Some(bounds) = additions.scaled_bounds {
-            covs = mix_with_bounds(&covs, &bounds[chunk.clone()]);
+        let (covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
+        let n = covs.len();
+        for (k, r) in covs.into_iter().enumerate() {
+            let (bound, shift) = inputs.of(start + k);
+            csv.write(&frame_key(set, start + k), &predictor.combine(r, bound, shift)?, phi.get(k..=k).unwrap_or(&[]))?;
         }
-        if let Some(terms) = additions.shift_terms {
-            covs = add_shift_terms(covs, &terms[chunk]);
-        }
-        for (k, r) in covs.iter().enumerate() {
-            csv.write(&frame_key(set, start + k), r, phi.get(k..=k).unwrap_or(&[]))?;
-        }
-        pb.inc(covs.len() as u64);
+        pb.inc(n as u64);
         Ok(())
     })
 }

@@ -15,12 +15,12 @@ pub fn light(args: SimulateLight) -> Result<()> {
         ..Default::default()
     };
     let summary = simulate_light(&cfg, &args.out)?;
-    println!(
+    crate::out::note(format!(
         "wrote {} samples to {} (mean trace of the true covariance {:.3e} m²)",
         summary.n,
         args.out.display(),
         summary.mean_trace
-    );
+    ));
     Ok(())
 }
 
@@ -44,18 +44,18 @@ pub fn vo(args: SimulateVo) -> Result<()> {
     };
     let s = simulate_vo(&cfg, &args.out)?;
     let mm = |v: [f64; 3]| format!("{:.3} mm, {:.3} mm, {:.3} mrad", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3);
-    println!(
+    crate::out::note(format!(
         "wrote {} measurements to {} ({} with an occluder in view, {} over blank floor)",
         s.n,
         args.out.display(),
         s.occluded,
         s.blank
-    );
-    println!(
+    ));
+    crate::out::note(format!(
         "RMS error (x, y, yaw): {} over all; {} over the {} clean frames",
         mm(s.rms),
         mm(s.rms_clean.0),
         s.rms_clean.1
-    );
+    ));
     Ok(())
 }

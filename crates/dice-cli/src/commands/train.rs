@@ -75,18 +75,20 @@ fn load_config(path: &Path, flags: &TrainFlags) -> Result<TrainConfig> {
 /// The run's outcome, on stdout.
 fn report(outcome: &TrainOutcome) {
     match outcome {
-        TrainOutcome::NoEpoch { member } => println!("no epoch was run; {} holds no model", member.display()),
+        TrainOutcome::NoEpoch { member } => {
+            crate::out::note(format!("no epoch was run; {} holds no model", member.display()))
+        }
         TrainOutcome::Trained { run, members } => {
             let ensemble = members.len() > 1;
             for (m, o) in members.iter().enumerate() {
                 let who = if ensemble { format!("member {}: ", m + 1) } else { String::new() };
-                println!(
+                crate::out::note(format!(
                     "{who}trained {} epochs; best epoch {} (validation NLL {:.4})",
                     o.epochs, o.best_epoch, o.best_nll
-                );
+                ));
             }
             let what = if ensemble { format!("an ensemble of {}", members.len()) } else { "model".into() };
-            println!("{what} in {}", run.display());
+            crate::out::note(format!("{what} in {}", run.display()));
         }
     }
 }

@@ -81,9 +81,9 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
             args.scoring.data.display()
         );
     }
-    let options = super::read_options(&args.data_options);
+    let options = super::read_options_for_run(&args.data_options, &predictor)?;
     let (s, r) = (args.closure_sigma, args.closure_sigma_yaw);
-    if args.data_options.full_motion {
+    if options.motion == dice_data::tum::MotionError::Full {
         let track = dice_data::tum::read_full_track(sequence, &options)?;
         close_and_report(&args, &predictor, &methods, track, [s, s, s, r, r, r])
     } else {
@@ -142,13 +142,13 @@ fn close_and_report<P: GraphPose<D> + TumPose, const D: usize>(
             closure_sigma_yaw: args.closure_sigma_yaw,
             methods: rows,
         };
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        crate::out::line(serde_json::to_string_pretty(&report)?)?;
     } else {
-        print!("{}", table(&rows, if D == 3 { "yaw (deg)" } else { "rot (deg)" }));
-        println!(
+        crate::out::line(table(&rows, if D == 3 { "yaw (deg)" } else { "rot (deg)" }).trim_end())?;
+        crate::out::line(format!(
             "(APE: position error of each of the {} poses after frame 0, which is held at the truth; odometry: dead-reckoned, no loop closure)",
             rows[0].errors.n
-        );
+        ))?;
     }
     Ok(())
 }
