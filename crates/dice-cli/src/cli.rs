@@ -178,6 +178,17 @@ pub struct SimulateLight {
     pub map_size: usize,
 }
 
+/// A bag's chunk compression (`predict --compression`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BagCompression {
+    /// Zstandard (the ROS 2 default for MCAP).
+    Zstd,
+    /// LZ4.
+    Lz4,
+    /// None.
+    None,
+}
+
 /// A camera's mounting (`--camera-mount`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Mount {
@@ -339,11 +350,30 @@ pub struct Predict {
     #[command(flatten)]
     pub run: RunArgs,
     /// Data sets (labels.csv or rgb.txt), folders (every image under them) or image files.
-    #[arg(required = true)]
+    #[arg(required_unless_present = "bag", conflicts_with = "bag")]
     pub paths: Vec<PathBuf>,
-    /// Write the CSV to this file (atomically) instead of stdout.
+    /// Write the CSV to this file (atomically) instead of stdout; with --bag, the new bag.
     #[arg(long, short)]
     pub output: Option<PathBuf>,
+    /// A ROS 2 bag (an .mcap file, or a rosbag2 folder holding one) to write back with
+    /// dice's covariances: `-o OUT.mcap` gets every record of it unchanged, and one more
+    /// topic (--dice-topic) repeating each message of --odometry-topic
+    /// (nav_msgs/msg/Odometry) with the covariance of its step as its twist covariance
+    /// (docs/guide.md, "Covariances back into the bag").
+    #[arg(long, requires_all = ["image_topic", "odometry_topic", "output"], conflicts_with = "member")]
+    pub bag: Option<PathBuf>,
+    /// With --bag: the camera's image topic (sensor_msgs/msg/Image or CompressedImage).
+    #[arg(long, requires = "bag")]
+    pub image_topic: Option<String>,
+    /// With --bag: the odometry topic (nav_msgs/msg/Odometry) whose steps get covariances.
+    #[arg(long, requires = "bag")]
+    pub odometry_topic: Option<String>,
+    /// With --bag: the new topic (default: the odometry topic followed by `/dice`).
+    #[arg(long, requires = "bag")]
+    pub dice_topic: Option<String>,
+    /// With --bag: the new bag's chunk compression.
+    #[arg(long, value_enum, default_value = "zstd")]
+    pub compression: BagCompression,
     /// Write this method's covariances instead of the run's own (model.json's `method`,
     /// which the training config chose; `eval` scores each under the same name): `dice`,
     /// the networks' R; `dice+cramer-rao`, ½(R + c·B), B the odometry's own Cramér–Rao bound

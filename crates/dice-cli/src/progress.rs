@@ -16,6 +16,14 @@ pub fn bar(len: u64, what: &str) -> ProgressBar {
     pb
 }
 
+/// A counter of `what` for work of unknown length (a bag's frames, streamed).
+pub fn counter(what: &str) -> ProgressBar {
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(ProgressStyle::with_template("{prefix:>12} {pos} ({elapsed})").expect("valid template"));
+    pb.set_prefix(what.to_string());
+    pb
+}
+
 /// Draws training's progress: a bar per decoding and per epoch, a line per epoch.
 #[derive(Default)]
 pub struct TrainingProgress {

@@ -94,4 +94,19 @@ fn bad_bags_and_topics_are_named_and_nothing_is_written() {
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let err = refused(&cut, &TOPICS);
     assert!(err.contains("cut.mcap") && err.contains("truncated"), "{err}");
+    // A record that claims more than the file holds is refused before anything is
+    // allocated for it: 2⁶² bytes (it aborted on the allocation) and 2²⁹ (it took the memory).
+    for claim in [1u64 << 62, 1 << 29] {
+        let mut bytes = b"\x89MCAP0\r\n".to_vec();
+        bytes.push(0x01); // the header record: an empty profile and library
+        bytes.extend(8u64.to_le_bytes());
+        bytes.extend([0u8; 8]);
+        bytes.push(0x05); // a message record, and the length it claims
+        bytes.extend(claim.to_le_bytes());
+        bytes.extend([0u8; 24]);
+        let liar = tmp.path().join("cut.mcap");
+        std::fs::write(&liar, &bytes).unwrap();
+        let err = refused(&liar, &TOPICS);
+        assert!(err.contains("cut.mcap") && err.contains("not a readable MCAP file"), "{claim}: {err}");
+    }
 }

@@ -250,6 +250,74 @@ fn every_command_that_prints_survives_a_closed_or_full_stdout() {
     }
 }
 
+#[test]
+fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
+    use std::os::unix::fs::PermissionsExt;
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_run(tmp.path());
+    let light = fixtures().join("light-test");
+    // A copy of the TUM slice, a run trained on it, and a folder of the user's.
+    let seq = tmp.path().join("seq");
+    assert!(
+        std::process::Command::new("cp")
+            .arg("-r")
+            .arg(fixtures().join("tum-fr1-xyz-37"))
+            .arg(&seq)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let tum_run = tmp.path().join("tum-run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&seq), "--out", s(&tum_run)]);
+    let users = tmp.path().join("users");
+    std::fs::create_dir(&users).unwrap();
+    std::fs::write(users.join("notes.txt"), "mine").unwrap();
+    let (seq_before, users_before) = (snapshot(&seq), snapshot(&users));
+    let trajectory =
+        |flag: &str, dir: &Path| dice(&["trajectory", "--model", s(&tum_run), "--data", s(&seq), flag, s(dir)]);
+    for flag in ["--out", "--g2o"] {
+        let err = String::from_utf8_lossy(&trajectory(flag, &seq).stderr).into_owned();
+        assert!(err.contains("lies inside") && err.contains("which the command reads"), "{flag}: {err}");
+        let err = String::from_utf8_lossy(&trajectory(flag, &users).stderr).into_owned();
+        assert!(err.contains("holds files dice did not write"), "{flag}: {err}");
+    }
+    let err = String::from_utf8_lossy(&trajectory("--plot", &seq.join("groundtruth.txt")).stderr).into_owned();
+    assert!(err.contains("exists inside") && err.contains("dice does not replace it"), "{err}");
+    // A new folder is taken, and taken again by the next run (it holds dice's marker).
+    let poses = tmp.path().join("poses");
+    for _ in 0..2 {
+        assert!(trajectory("--out", &poses).status.success());
+    }
+    assert!(poses.join("groundtruth.txt").is_file() && poses.join(".dice-output").is_file());
+    // A simulation goes into a new or empty folder only.
+    let err = fails(&["simulate", "light", "--n", "20", "--out", s(&users)]);
+    assert!(err.contains("is not empty"), "{err}");
+    // eval's figures, labels, predict and export keep off what they read.
+    let err = fails(&["eval", "--model", s(&run), "--data", s(&light), "--plots", s(&users)]);
+    assert!(err.contains("holds files dice did not write"), "{err}");
+    let err = fails(&["labels", "--data", s(&seq), "-o", s(&seq.join("groundtruth.txt"))]);
+    assert!(err.contains("which the command reads"), "{err}");
+    let copy = tmp.path().join("light");
+    assert!(std::process::Command::new("cp").arg("-r").arg(&light).arg(&copy).status().unwrap().success());
+    let err = fails(&["predict", "--model", s(&run), s(&copy), "-o", s(&copy.join("labels.csv"))]);
+    assert!(err.contains("which this prediction reads"), "{err}");
+    let err = fails(&["export", "--model", s(&run), "--onnx", s(&run.join("model.onnx"))]);
+    assert!(err.contains("lies inside the run"), "{err}");
+    assert!(!run.join("model.onnx").exists());
+    assert_eq!((snapshot(&seq), snapshot(&users)), (seq_before, users_before));
+    // A replaced file keeps its permissions; a write-protected one is not replaced.
+    let covs = tmp.path().join("covs.csv");
+    std::fs::write(&covs, "old").unwrap();
+    std::fs::set_permissions(&covs, std::fs::Permissions::from_mode(0o600)).unwrap();
+    ok(&["predict", "--model", s(&run), s(&light), "-o", s(&covs)]);
+    assert_eq!(std::fs::metadata(&covs).unwrap().permissions().mode() & 0o777, 0o600);
+    std::fs::set_permissions(&covs, std::fs::Permissions::from_mode(0o444)).unwrap();
+    let kept = std::fs::read(&covs).unwrap();
+    let err = fails(&["predict", "--model", s(&run), s(&light), "-o", s(&covs)]);
+    assert!(err.contains("write-protected"), "{err}");
+    assert_eq!(std::fs::read(&covs).unwrap(), kept);
+}
+
 /// Runs dice expecting a usage error (status 2); returns stderr.
 fn fails_usage(args: &[&str]) -> String {
     let out = dice(args);

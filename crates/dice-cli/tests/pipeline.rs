@@ -493,7 +493,7 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     let out = ok(&["simulate", "vo", "--out", s(&data), "--scenario", "dynamic", "--n", "60", "--seed", "4"]);
     assert!(out.contains("wrote 60 measurements") && out.contains("RMS error"), "{out}");
     let err = fails(&["simulate", "vo", "--out", s(&data), "--n", "60"]);
-    assert!(err.contains("labels.csv already exists"), "{err}");
+    assert!(err.contains("is not empty; a simulated data set goes into a new or empty folder"), "{err}");
     let run = tmp.path().join("run");
     ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&data), "--out", s(&run)]);
     let cramer_rao = format!("file:{}", s(&data.join("cramer-rao.csv")));
@@ -1227,6 +1227,12 @@ fn a_run_trained_on_the_rest_of_the_error_learns_e_less_the_shift_and_keeps_its_
     let err = fails(&["fine-tune", "--model", s(&run), "--config", s(&cfg_copy), "--data", s(&data), "--out", s(&out)]);
     assert!(err.contains("target is error") && err.contains("error_less_shift"), "{err}");
     assert!(!out.exists());
+    // The shifts the networks were trained on are checked on resume, as the labels are.
+    let shifts = data.join("robust-shift.csv");
+    let edited = std::fs::read_to_string(&shifts).unwrap().replacen("e-", "e-1", 1);
+    std::fs::write(&shifts, edited).unwrap();
+    let err = fails(&["train", "--resume", s(&run), "--epochs", "4"]);
+    assert!(err.contains("robust-shift.csv") && err.contains("changed since the run began"), "{err}");
 }
 
 #[test]
@@ -1258,4 +1264,28 @@ fn eval_predict_and_trajectory_read_a_sequence_as_the_run_was_trained() {
     let report: serde_json::Value =
         serde_json::from_str(&ok(&["eval", "--model", s(&run), "--data", s(&seq), "--json"])).unwrap();
     assert_eq!(report["methods"][0]["n"].as_u64().unwrap() as usize, down.lines().count() - 1);
+}
+
+#[test]
+fn a_mirror_from_the_mount_is_derived_at_training_and_kept_in_the_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = fixtures().join("tum-fr1-xyz-37");
+    let cfg = tiny_config_with(tmp.path(), 1, "mount", r#""mirror": "mount""#);
+    let run = tmp.path().join("run");
+    ok(&["train", "--config", s(&cfg), "--data", s(&seq), "--out", s(&run)]);
+    let kept: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    // A forward camera (TUM's): the left–right mirror alone, negating left and yaw.
+    assert_eq!(
+        kept["mirror"],
+        serde_json::json!({"horizontal": [1.0, -1.0, -1.0], "vertical": null, "from_mount": true})
+    );
+    // A labels.csv does not say how its camera sat; a light sensor's errors are not a camera's motion.
+    let light = fixtures().join("light-test");
+    let out = tmp.path().join("light");
+    let err = fails(&["train", "--config", s(&cfg), "--data", s(&light), "--out", s(&out)]);
+    assert!(err.contains("does not record (a labels.csv): give --camera-mount"), "{err}");
+    let err = fails(&["train", "--config", s(&cfg), "--data", s(&light), "--camera-mount", "down", "--out", s(&out)]);
+    assert!(err.contains("these errors have 2 components"), "{err}");
+    assert!(!out.exists());
 }

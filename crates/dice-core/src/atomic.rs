@@ -132,6 +132,77 @@ fn output_kind(path: &Path) -> std::io::Result<Output> {
     }
 }
 
+/// The file that marks a folder as one dice made for a command's outputs
+/// (`trajectory --out` and `--g2o`, `eval --plots`), so that a later run of a
+/// command may write there again.
+pub const OUTPUT_MARKER: &str = ".dice-output";
+
+/// `path` made absolute with every link and `..` resolved, for the part of it that
+/// exists (the rest appended as written).
+pub fn resolved(path: &Path) -> std::io::Result<PathBuf> {
+    let absolute = std::path::absolute(path)?;
+    let parts: Vec<_> = absolute.components().collect();
+    // The longest leading part of the path that exists (the root always does).
+    let n = (1..=parts.len()).rev().find(|&n| parts[..n].iter().collect::<PathBuf>().exists()).unwrap_or(1);
+    let real = parts[..n].iter().collect::<PathBuf>().canonicalize()?;
+    Ok(parts[n..].iter().fold(real, |p, c| p.join(c)))
+}
+
+/// Makes `dir` the folder of a command's outputs before anything is written: a new
+/// folder is created, and an empty one or one dice made before (it holds
+/// [`OUTPUT_MARKER`]) is taken; a folder with anything else in it is the user's and is
+/// refused, untouched, as is a `dir` that is, or lies inside, one of `inputs` (what
+/// the command reads). The marker is written into the folder taken.
+pub fn prepare_output_dir(dir: &Path, inputs: &[&Path]) -> std::io::Result<()> {
+    let refuse = |m: String| Err(std::io::Error::other(m));
+    let real = resolved(dir)?;
+    for input in inputs {
+        if let Ok(read) = input.canonicalize()
+            && real.starts_with(&read)
+        {
+            return refuse(format!(
+                "lies inside {}, which the command reads: give an output folder elsewhere",
+                input.display()
+            ));
+        }
+    }
+    match std::fs::metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => std::fs::create_dir_all(dir)?,
+        Err(e) => return Err(e),
+        Ok(meta) if !meta.is_dir() => return refuse("is not a folder".into()),
+        Ok(_) => {
+            let empty = std::fs::read_dir(dir)?.next().is_none();
+            if !empty && !dir.join(OUTPUT_MARKER).is_file() {
+                return refuse(format!(
+                    "holds files dice did not write (no {OUTPUT_MARKER} of an earlier output): give a new or empty \
+                     folder; nothing in it was touched"
+                ));
+            }
+        }
+    }
+    write_atomic(&dir.join(OUTPUT_MARKER), b"a folder of dice's outputs: a later dice command may replace them\n")
+}
+
+/// Fails where the output file `path` exists inside one of `inputs` (the folders or
+/// files a command reads): it could be one of the files read, and is the user's.
+pub fn check_output_file(path: &Path, inputs: &[&Path]) -> std::io::Result<()> {
+    if !path.is_file() {
+        return Ok(());
+    }
+    let real = resolved(path)?;
+    for input in inputs {
+        if let Ok(read) = input.canonicalize()
+            && real.starts_with(&read)
+        {
+            return Err(std::io::Error::other(format!(
+                "exists inside {}, which the command reads: dice does not replace it; give a new file",
+                input.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Writes `bytes` to `path` atomically (see [`write_atomic_with`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     write_atomic_with(path, |f| f.write_all(bytes))
@@ -139,9 +210,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 
 /// Lets `write` fill the file for `path`, then makes it appear there whole.
 /// A new or regular `path` is written to a temporary file beside it, synced, and
-/// renamed over it; on failure (or SIGINT/SIGTERM, through the binary's handler)
-/// the temporary file is removed and `path` is left as it was. A symbolic link is
-/// written through to its target. A character device or FIFO is written in place,
+/// renamed over it, with the permissions of the file it replaces; on failure (or
+/// SIGINT/SIGTERM, through the binary's handler) the temporary file is removed and
+/// `path` is left as it was. A write-protected file is not replaced. A symbolic link
+/// is written through to its target. A character device or FIFO is written in place,
 /// as a stream. A directory, socket or block device is refused before anything is written.
 pub fn write_atomic_with(
     path: &Path,
@@ -154,9 +226,22 @@ pub fn write_atomic_with(
         }
         Output::Replace(target) => target,
     };
+    let kept = match std::fs::metadata(&target) {
+        Ok(meta) if meta.permissions().readonly() => {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::PermissionDenied,
+                "is write-protected: dice does not replace it",
+            ));
+        }
+        Ok(meta) => Some(meta.permissions()),
+        Err(_) => None,
+    };
     let tmp = tmp_sibling(&target);
     unfinished_file(&tmp);
     let result = std::fs::File::create(&tmp).and_then(|mut file| {
+        if let Some(permissions) = kept {
+            file.set_permissions(permissions)?;
+        }
         write(&mut file)?;
         file.sync_all()?;
         crash_point(&format!("tmp:{}", path.file_name().unwrap_or_default().to_string_lossy()));
@@ -221,6 +306,47 @@ mod tests {
         assert!(!dir.path().join("none").exists());
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 4, "no temporary file left: {names:?}");
+    }
+
+    #[test]
+    fn a_replaced_file_keeps_its_permissions_and_a_write_protected_one_is_kept() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f.csv");
+        std::fs::write(&path, b"old").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o640)).unwrap();
+        write_atomic(&path, b"new").unwrap();
+        assert_eq!(std::fs::metadata(&path).unwrap().permissions().mode() & 0o777, 0o640);
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o444)).unwrap();
+        let err = write_atomic(&path, b"newer").unwrap_err().to_string();
+        assert!(err.contains("write-protected"), "{err}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+    }
+
+    #[test]
+    fn an_output_folder_is_new_empty_or_dices_own_and_never_inside_an_input() {
+        let dir = tempfile::tempdir().unwrap();
+        let fresh = dir.path().join("a/b");
+        prepare_output_dir(&fresh, &[]).unwrap();
+        assert!(fresh.join(OUTPUT_MARKER).is_file());
+        std::fs::write(fresh.join("dice.txt"), b"earlier").unwrap();
+        prepare_output_dir(&fresh, &[]).unwrap(); // dice's own, again
+        let users = dir.path().join("users");
+        std::fs::create_dir(&users).unwrap();
+        std::fs::write(users.join("groundtruth.txt"), b"mine").unwrap();
+        let err = prepare_output_dir(&users, &[]).unwrap_err().to_string();
+        assert!(err.contains("holds files dice did not write"), "{err}");
+        assert_eq!(std::fs::read_dir(&users).unwrap().count(), 1, "nothing written into it");
+        let err = prepare_output_dir(&users.join("out"), &[&users]).unwrap_err().to_string();
+        assert!(err.contains("lies inside") && err.contains("which the command reads"), "{err}");
+        assert!(!users.join("out").exists());
+        std::fs::create_dir(dir.path().join("empty")).unwrap();
+        prepare_output_dir(&dir.path().join("empty"), &[&users]).unwrap();
+        // A file: a new one anywhere, an existing one only outside what is read.
+        check_output_file(&users.join("new.csv"), &[&users]).unwrap();
+        let err = check_output_file(&users.join("groundtruth.txt"), &[&users]).unwrap_err().to_string();
+        assert!(err.contains("which the command reads"), "{err}");
+        check_output_file(&users.join("groundtruth.txt"), &[&fresh]).unwrap();
     }
 
     #[test]

@@ -17,7 +17,7 @@ use std::collections::HashMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::tum::{Recording, StampedPose};
@@ -35,7 +35,7 @@ pub struct BagTopics {
 }
 
 /// Image message types dice reads.
-const IMAGE_TYPES: [&str; 2] = ["sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"];
+pub(crate) const IMAGE_TYPES: [&str; 2] = ["sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"];
 /// Pose message types dice reads.
 const POSE_TYPES: [&str; 3] =
     ["geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped"];
@@ -46,7 +46,7 @@ pub fn is_bag(path: &Path) -> bool {
 }
 
 /// The MCAP file of `path`: itself, or the one `*.mcap` of a rosbag2 directory.
-fn mcap_file(path: &Path) -> Result<PathBuf, FileError> {
+pub(crate) fn mcap_file(path: &Path) -> Result<PathBuf, FileError> {
     let is_mcap = |p: &Path| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     if path.is_file() && is_mcap(path) {
         return Ok(path.to_path_buf());
@@ -68,14 +68,14 @@ fn mcap_file(path: &Path) -> Result<PathBuf, FileError> {
 }
 
 /// A little CDR reader: primitives aligned to their size from the payload's start.
-struct Cdr<'a> {
+pub(crate) struct Cdr<'a> {
     data: &'a [u8],
     pos: usize,
     little: bool,
 }
 
 impl<'a> Cdr<'a> {
-    fn new(data: &'a [u8]) -> Result<Self, String> {
+    pub(crate) fn new(data: &'a [u8]) -> Result<Self, String> {
         match data {
             [0, 0, _, _, ..] => Ok(Cdr { data: &data[4..], pos: 0, little: false }),
             [0, 1, _, _, ..] => Ok(Cdr { data: &data[4..], pos: 0, little: true }),
@@ -83,7 +83,7 @@ impl<'a> Cdr<'a> {
         }
     }
 
-    fn take(&mut self, n: usize, align: usize) -> Result<&'a [u8], String> {
+    pub(crate) fn take(&mut self, n: usize, align: usize) -> Result<&'a [u8], String> {
         self.pos = self.pos.div_ceil(align) * align;
         let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
         let end = end.ok_or_else(|| format!("the message ends early ({} bytes)", self.data.len() + 4))?;
@@ -92,34 +92,44 @@ impl<'a> Cdr<'a> {
         Ok(bytes)
     }
 
-    fn u32(&mut self) -> Result<u32, String> {
+    /// The offset, from the payload's start, of what comes next when aligned to `align`.
+    pub(crate) fn aligned_offset(&self, align: usize) -> usize {
+        self.pos.div_ceil(align) * align
+    }
+
+    /// Whether the payload is little-endian.
+    pub(crate) fn is_little_endian(&self) -> bool {
+        self.little
+    }
+
+    pub(crate) fn u32(&mut self) -> Result<u32, String> {
         let b: [u8; 4] = self.take(4, 4)?.try_into().expect("4 bytes");
         Ok(if self.little { u32::from_le_bytes(b) } else { u32::from_be_bytes(b) })
     }
 
-    fn u8(&mut self) -> Result<u8, String> {
+    pub(crate) fn u8(&mut self) -> Result<u8, String> {
         Ok(self.take(1, 1)?[0])
     }
 
-    fn f64(&mut self) -> Result<f64, String> {
+    pub(crate) fn f64(&mut self) -> Result<f64, String> {
         let b: [u8; 8] = self.take(8, 8)?.try_into().expect("8 bytes");
         Ok(if self.little { f64::from_le_bytes(b) } else { f64::from_be_bytes(b) })
     }
 
     /// A sequence of bytes: its length, then the bytes.
-    fn bytes(&mut self) -> Result<&'a [u8], String> {
+    pub(crate) fn bytes(&mut self) -> Result<&'a [u8], String> {
         let n = self.u32()? as usize;
         self.take(n, 1)
     }
 
     /// A string: its length with the closing NUL, then the bytes.
-    fn string(&mut self) -> Result<String, String> {
+    pub(crate) fn string(&mut self) -> Result<String, String> {
         let b = self.bytes()?;
         Ok(String::from_utf8_lossy(b.strip_suffix(&[0]).unwrap_or(b)).into_owned())
     }
 
     /// std_msgs/Header: the stamp (int32 sec, uint32 nanosec) in seconds; the frame id skipped.
-    fn header(&mut self) -> Result<f64, String> {
+    pub(crate) fn header(&mut self) -> Result<f64, String> {
         let sec = self.u32()? as i32;
         let nanosec = self.u32()?;
         self.string()?;
@@ -127,7 +137,7 @@ impl<'a> Cdr<'a> {
     }
 
     /// geometry_msgs/Point or Vector3 then Quaternion (x, y, z, w): a pose.
-    fn pose(&mut self) -> Result<Isometry3<f64>, String> {
+    pub(crate) fn pose(&mut self) -> Result<Isometry3<f64>, String> {
         let t = Translation3::new(self.f64()?, self.f64()?, self.f64()?);
         let (x, y, z, w) = (self.f64()?, self.f64()?, self.f64()?, self.f64()?);
         let q = Quaternion::new(w, x, y, z);
@@ -152,7 +162,7 @@ fn decode_pose(schema: &str, data: &[u8]) -> Result<StampedPose, String> {
 }
 
 /// A frame from an image message of `schema`: its stamp, the file's extension and bytes.
-fn decode_image(schema: &str, data: &[u8]) -> Result<(f64, &'static str, Vec<u8>), String> {
+pub(crate) fn decode_image(schema: &str, data: &[u8]) -> Result<(f64, &'static str, Vec<u8>), String> {
     let mut c = Cdr::new(data)?;
     let t = c.header()?;
     if schema == "sensor_msgs/msg/CompressedImage" {
@@ -214,70 +224,138 @@ fn decode_image(schema: &str, data: &[u8]) -> Result<(f64, &'static str, Vec<u8>
     Ok((t, "png", png))
 }
 
+/// The largest chunk, compressed or decompressed, read from a bag smaller than it: a
+/// chunk is held whole while its CRC is checked (writers make chunks of a few MiB).
+const CHUNK_LIMIT: usize = 1 << 30;
+
 /// What a topic of the bag is: its message type, and how many messages it has.
-struct Topic {
-    schema: String,
-    messages: u64,
+pub(crate) struct Topic {
+    pub(crate) schema: String,
+    pub(crate) messages: u64,
 }
 
-/// Streams the MCAP file `path`, calling `on_message(topic, schema, n, data)` for the
-/// n-th message (from 1) of each topic in `wanted`; returns every topic with its type
-/// and message count, in the order the bag declares them.
-fn stream(
+/// Every record of the MCAP file `path`, in file order, handed to `each` (chunks
+/// decompressed one at a time). Every length the file claims is checked before
+/// anything is allocated for it: a record against what is left of the file, a
+/// chunk's compressed and decompressed sizes against [`CHUNK_LIMIT`] (or the file's
+/// length, if larger); chunks are checked against their CRCs before their messages are
+/// read, and the data and summary sections against theirs.
+pub(crate) fn records(
     path: &Path,
-    wanted: &[&str],
-    mut on_message: impl FnMut(&str, &str, u64, &[u8]) -> Result<(), DataError>,
-) -> Result<Vec<(String, Topic)>, DataError> {
+    mut each: impl FnMut(mcap::records::Record<'_>) -> Result<(), DataError>,
+) -> Result<(), DataError> {
     let mut file = dice_core::open_regular(path)?;
     let err = |m: String| DataError::from(FileError::File(path.to_path_buf(), m));
-    let mut reader = LinearReader::new();
-    let mut schemas: HashMap<u16, String> = HashMap::new();
-    // Channel id → index into `seen`.
-    let mut channels: HashMap<u16, usize> = HashMap::new();
-    let mut seen: Vec<(String, Topic)> = Vec::new();
+    let length = file.metadata().map_err(|e| DataError::from(FileError::Io(path.to_path_buf(), e)))?.len();
+    let limit = usize::try_from(length).unwrap_or(usize::MAX).max(CHUNK_LIMIT);
+    let options = LinearReaderOptions::default()
+        .with_record_length_limit(limit)
+        .with_prevalidate_chunk_crcs(true)
+        .with_validate_data_section_crc(true)
+        .with_validate_summary_section_crc(true);
+    let mut reader = LinearReader::new_with_options(options);
+    let mut consumed: u64 = 0;
     while let Some(event) = reader.next_event() {
         match event.map_err(|e| err(format!("not a readable MCAP file (truncated?): {e}")))? {
             LinearReadEvent::ReadRequest(need) => {
+                let left = length - consumed;
+                if need as u64 > left {
+                    return Err(err(format!(
+                        "not a readable MCAP file: a record needs {need} more bytes at byte {consumed} and the file \
+                         has {left} left (truncated, or a length that is not true)"
+                    )));
+                }
                 let n = file
                     .read(reader.insert(need))
                     .map_err(|e| DataError::from(FileError::Io(path.to_path_buf(), e)))?;
+                consumed += n as u64;
                 reader.notify_read(n);
             }
             LinearReadEvent::Record { opcode, data } => {
-                match mcap::parse_record(opcode, data).map_err(|e| err(format!("a malformed record: {e}")))? {
-                    mcap::records::Record::Schema { header, .. } => {
-                        schemas.insert(header.id, header.name);
-                    }
-                    mcap::records::Record::Channel(c) => {
-                        let k = match seen.iter().position(|(t, _)| *t == c.topic) {
-                            Some(k) => k,
-                            None => {
-                                let schema = schemas.get(&c.schema_id).cloned().unwrap_or_else(|| "(no schema)".into());
-                                seen.push((c.topic.clone(), Topic { schema, messages: 0 }));
-                                seen.len() - 1
-                            }
-                        };
-                        channels.insert(c.id, k);
-                    }
-                    mcap::records::Record::Message { header, data } => {
-                        let Some(&k) = channels.get(&header.channel_id) else { continue };
-                        let (topic, info) = &mut seen[k];
-                        info.messages += 1;
-                        if wanted.contains(&topic.as_str()) {
-                            on_message(topic, &info.schema, info.messages, &data)?;
-                        }
-                    }
-                    _ => {}
-                }
+                each(mcap::parse_record(opcode, data).map_err(|e| err(format!("a malformed record: {e}")))?)?;
             }
         }
     }
-    Ok(seen)
+    Ok(())
+}
+
+/// What streaming a bag found: every topic with its type and message count, in the
+/// order the bag declares them, the header's profile and the largest channel id.
+pub(crate) struct Streamed {
+    pub(crate) topics: Vec<(String, Topic)>,
+    pub(crate) profile: String,
+    pub(crate) max_channel_id: u16,
+}
+
+/// Streams the MCAP file `path`, calling `on_message(topic, schema, n, data)` for the
+/// n-th message (from 1) of each topic in `wanted`.
+pub(crate) fn stream(
+    path: &Path,
+    wanted: &[&str],
+    mut on_message: impl FnMut(&str, &str, u64, &[u8]) -> Result<(), DataError>,
+) -> Result<Streamed, DataError> {
+    let mut schemas: HashMap<u16, String> = HashMap::new();
+    // Channel id → index into `seen`.
+    let mut channels: HashMap<u16, usize> = HashMap::new();
+    let mut found = Streamed { topics: Vec::new(), profile: String::new(), max_channel_id: 0 };
+    records(path, |record| {
+        match record {
+            mcap::records::Record::Header(h) => found.profile = h.profile,
+            mcap::records::Record::Schema { header, .. } => {
+                schemas.insert(header.id, header.name);
+            }
+            mcap::records::Record::Channel(c) => {
+                let seen = &mut found.topics;
+                let k = match seen.iter().position(|(t, _)| *t == c.topic) {
+                    Some(k) => k,
+                    None => {
+                        let schema = schemas.get(&c.schema_id).cloned().unwrap_or_else(|| "(no schema)".into());
+                        seen.push((c.topic.clone(), Topic { schema, messages: 0 }));
+                        seen.len() - 1
+                    }
+                };
+                channels.insert(c.id, k);
+                found.max_channel_id = found.max_channel_id.max(c.id);
+            }
+            mcap::records::Record::Message { header, data } => {
+                let Some(&k) = channels.get(&header.channel_id) else { return Ok(()) };
+                let (topic, info) = &mut found.topics[k];
+                info.messages += 1;
+                if wanted.contains(&topic.as_str()) {
+                    on_message(topic, &info.schema, info.messages, &data)?;
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    })?;
+    Ok(found)
+}
+
+/// Fails, with the bag's topics listed, unless each `(topic, what, types)` is in it,
+/// of one of `types`, with messages.
+pub(crate) fn check_topics(
+    file: &Path,
+    seen: &[(String, Topic)],
+    checks: &[(&String, &str, &[&str])],
+) -> Result<(), DataError> {
+    for &(wanted, what, types) in checks {
+        let problem = match seen.iter().find(|(t, _)| t == wanted) {
+            None => format!("no {what} topic `{wanted}`"),
+            Some((_, t)) if !types.contains(&t.schema.as_str()) => {
+                format!("the {what} topic `{wanted}` is of type {}, not one of {}", t.schema, types.join(", "))
+            }
+            Some((_, t)) if t.messages == 0 => format!("the {what} topic `{wanted}` has no messages"),
+            Some(_) => continue,
+        };
+        return Err(FileError::File(file.to_path_buf(), format!("{problem}; the bag has {}", seen_list(seen))).into());
+    }
+    Ok(())
 }
 
 /// The topics of the bag at `path`, as `name (type, N messages)`.
 pub fn topic_listing(path: &Path) -> Result<String, DataError> {
-    Ok(seen_list(&stream(&mcap_file(path)?, &[], |_, _, _, _| Ok(()))?))
+    Ok(seen_list(&stream(&mcap_file(path)?, &[], |_, _, _, _| Ok(()))?.topics))
 }
 
 /// Streams the bag at `path`, writing each frame of `topics.image` as
@@ -314,17 +392,7 @@ pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Re
         (&topics.groundtruth, "ground-truth", &POSE_TYPES[..]),
         (&topics.estimate, "estimate", &POSE_TYPES[..]),
     ];
-    for (wanted, what, types) in checks {
-        let problem = match seen.iter().find(|(t, _)| t == wanted) {
-            None => format!("no {what} topic `{wanted}`"),
-            Some((_, t)) if !types.contains(&t.schema.as_str()) => {
-                format!("the {what} topic `{wanted}` is of type {}, not one of {}", t.schema, types.join(", "))
-            }
-            Some((_, t)) if t.messages == 0 => format!("the {what} topic `{wanted}` has no messages"),
-            Some(_) => continue,
-        };
-        return Err(err(format!("{problem}; the bag has {}", seen_list(&seen))));
-    }
+    check_topics(&file_path, &seen.topics, &checks)?;
     // REP 103: world frames are z up.
     let up = nalgebra::Vector3::z();
     Ok(Recording {

@@ -56,6 +56,10 @@ pub struct Dataset {
     pub p: usize,
     /// The samples, in file order.
     pub samples: Vec<Sample>,
+    /// How the camera sat for its planar labels, where the data set says: a sequence's
+    /// (the read options' `mount`, or its format's default), a labels.csv's only as the
+    /// read options state it; `None` where nothing says.
+    pub mount: Option<crate::tum::CameraMount>,
 }
 
 impl Dataset {
@@ -101,6 +105,7 @@ impl Dataset {
             source: self.source.clone(),
             p: self.p,
             samples: indices.iter().map(|&i| self.samples[i].clone()).collect(),
+            mount: self.mount,
         }
     }
 }
@@ -152,7 +157,7 @@ pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
     let previous = std::iter::once(None).chain(frames.iter().cloned().map(Some));
     let samples =
         frames.iter().zip(previous).map(|(frame, previous)| Sample::unlabelled(frame.clone(), previous)).collect();
-    Ok(Dataset { root: dir.to_path_buf(), source: dir.to_path_buf(), p: 0, samples })
+    Ok(Dataset { root: dir.to_path_buf(), source: dir.to_path_buf(), p: 0, samples, mount: None })
 }
 
 /// Checks that `frame` stays inside the dataset directory: relative, without `..`.
@@ -339,7 +344,7 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     if samples.is_empty() {
         return Err(file_err("no data rows after the header".into()));
     }
-    Ok(Dataset { root, source: labels, p, samples })
+    Ok(Dataset { root, source: labels, p, samples, mount: None })
 }
 
 /// The values of column `name` of a labelled data set's file, one per sample in
@@ -435,7 +440,8 @@ pub fn read_dataset(path: &Path, options: &crate::tum::ReadOptions) -> Result<Da
     if path.is_dir() && !path.join("labels.csv").exists() && crate::tum::is_sequence(path) {
         crate::tum::read_sequence(path, options)
     } else if path.is_dir() || path.is_file() {
-        select_frames(read_labelled(path)?, options.frames.as_ref())
+        let data = Dataset { mount: options.mount, ..read_labelled(path)? };
+        select_frames(data, options.frames.as_ref())
     } else {
         Err(FileError::Io(
             path.to_path_buf(),

@@ -66,9 +66,29 @@ pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]
         other => other.to_string(),
     })?;
     check_jpeg_complete(&file)?;
-    let mut reader = ImageReader::new(std::io::BufReader::new(file))
-        .with_guessed_format()
-        .map_err(|e| format!("cannot read: {e}"))?;
+    decode_into(std::io::BufReader::new(file), height, width, out)
+}
+
+/// The `height × width` greyscale pixels in [0, 1] of an image file's bytes held in
+/// memory (a bag's frame), exactly as [`load_frame`] gives them for the same file.
+pub fn frame_from_bytes(bytes: &[u8], height: usize, width: usize) -> Result<Vec<f32>, String> {
+    let end = bytes.iter().rposition(|&b| b != 0).map_or(0, |i| i + 1);
+    if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) && !bytes[..end].ends_with(&[0xFF, 0xD9]) {
+        return Err("a truncated JPEG: it does not end with the end-of-image marker (FF D9)".into());
+    }
+    let mut out = vec![0.0; height * width];
+    decode_into(std::io::Cursor::new(bytes), height, width, &mut out)?;
+    Ok(out)
+}
+
+/// Decodes the image `source` holds into `out` (see [`load_frame_into`]).
+fn decode_into(
+    source: impl std::io::BufRead + std::io::Seek,
+    height: usize,
+    width: usize,
+    out: &mut [f32],
+) -> Result<(), String> {
+    let mut reader = ImageReader::new(source).with_guessed_format().map_err(|e| format!("cannot read: {e}"))?;
     // The decoder's own allocations are bounded; the size is checked here, from the
     // header, so that both limits get one message with the image's figures.
     let mut limits = Limits::default();

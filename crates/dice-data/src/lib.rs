@@ -11,6 +11,7 @@
 //! Every error names the file, and where there is one the line, that caused it.
 
 pub mod bag;
+pub mod bag_out;
 pub mod covcsv;
 pub mod dataset;
 pub mod euroc;

@@ -526,7 +526,7 @@ fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset 
         MotionError::Planar => 3,
         MotionError::Full => 6,
     };
-    Dataset { root: dir.to_path_buf(), source: a.rgb_path.clone(), p, samples }
+    Dataset { root: dir.to_path_buf(), source: a.rgb_path.clone(), p, samples, mount: Some(a.mount) }
 }
 
 /// A sequence read for the loop-closure experiment: the labelled data set (sample

@@ -22,3 +22,20 @@ pub enum SimError {
     #[error("{0}")]
     Invalid(String),
 }
+
+/// Fails unless `out` is a new or empty folder: a simulated data set is written whole
+/// into a folder of its own, never among a user's files or over an earlier data set.
+fn check_new_or_empty(out: &std::path::Path) -> Result<(), SimError> {
+    let entries = match std::fs::read_dir(out) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(SimError::Io(out.to_path_buf(), e)),
+        Ok(entries) => entries,
+    };
+    if entries.count() > 0 {
+        return Err(SimError::Invalid(format!(
+            "{}: is not empty; a simulated data set goes into a new or empty folder (nothing in it was touched)",
+            out.display()
+        )));
+    }
+    Ok(())
+}

@@ -127,13 +127,8 @@ pub fn simulate_light(cfg: &LightConfig, out: &Path) -> Result<LightSummary, Sim
             cfg.height, cfg.width
         )));
     }
+    crate::check_new_or_empty(out)?;
     let labels = out.join("labels.csv");
-    if labels.exists() {
-        return Err(SimError::Invalid(format!(
-            "{} already exists; choose another --out or remove it first",
-            labels.display()
-        )));
-    }
     let io = |p: &Path| {
         let p = p.to_path_buf();
         move |e| SimError::Io(p, e)

@@ -30,7 +30,7 @@ fn labels_tum_files_and_cramer_rao_agree() {
     assert_eq!((p, covs.len()), (3, 90));
     // A second run into the same directory is refused.
     let again = simulate_vo(&VoConfig { n: 10, ..Default::default() }, dir.path());
-    assert!(again.unwrap_err().to_string().contains("already exists"));
+    assert!(again.unwrap_err().to_string().contains("is not empty"));
 }
 
 /// Mean squared translation error of the labelled frames for which `pick` holds.

@@ -7,7 +7,9 @@ use dice_core::FileError;
 use dice_data::Dataset;
 use std::path::{Path, PathBuf};
 
+use dice_data::tum::CameraMount;
 use dice_model::{CeilingMap, Combination, NetworkConfig, Target};
+use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
@@ -215,7 +217,9 @@ impl LearningRateSchedule {
 /// mirrors that map the sensor onto itself. For the planar visual odometry of
 /// Sec. V, whose errors (Δx, Δy, Δθ) are in the image's axes, mirroring left to
 /// right negates Δx and Δθ: `"horizontal": [-1, 1, -1]`, `"vertical": [1, -1, -1]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// A visual odometry's config says `"mirror": "mount"` instead, and training derives
+/// the signs from the data's camera mount ([`MirrorSigns::for_mount`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MirrorSigns {
     /// Left–right mirror (the image's columns reversed).
@@ -224,9 +228,48 @@ pub struct MirrorSigns {
     /// Top–bottom mirror (the image's rows reversed).
     #[serde(default)]
     pub vertical: Option<Vec<f64>>,
+    /// The signs are derived from the camera mount at training (the config's `"mount"`);
+    /// a run's config.json keeps the signs derived beside it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub from_mount: bool,
 }
 
 impl MirrorSigns {
+    /// The mirrors of a camera mounted as `mount`, and the signs of its p = 3 planar or
+    /// p = 6 full errors under each. Mirroring the image reverses a camera axis, the
+    /// reflection F = diag(−1, 1, 1) (columns reversed) or diag(1, −1, 1) (rows
+    /// reversed): the mirrored image is the camera's view of the mirrored world, whose
+    /// motions are the conjugates F T F, translations F t and rotation vectors
+    /// det(F) F ω = −F ω. The 6-DoF errors are in the camera's axes, so their signs are
+    /// (diag F, −diag F); the planar ones in the ground axes (forward, left, up), where
+    /// the reflection is G = M F Mᵀ (M the mount's ground-from-camera rotation), so
+    /// (G₀₀, G₁₁, −G₂₂). A mirror is kept only where it keeps the world's up: a forward
+    /// camera's top–bottom mirror puts the floor above the horizon, which its sensor never
+    /// sees, so it has the left–right mirror alone; a downward camera has both.
+    pub fn for_mount(mount: CameraMount, p: usize) -> Result<Self, String> {
+        let m = mount.ground_from_camera();
+        let up = m.row(2).transpose(); // the world's up in camera axes
+        let signs = |axis: usize| -> Option<Vec<f64>> {
+            let mut f = Matrix3::identity();
+            f[(axis, axis)] = -1.0;
+            if (f * up - up).norm() > 1e-12 {
+                return None;
+            }
+            let g = m * f * m.transpose();
+            Some(match p {
+                3 => vec![g[(0, 0)], g[(1, 1)], -g[(2, 2)]],
+                _ => (0..3).map(|k| f[(k, k)]).chain((0..3).map(|k| -f[(k, k)])).collect(),
+            })
+        };
+        if p != 3 && p != 6 {
+            return Err(format!(
+                "mirror \"mount\" derives the signs of a visual odometry's planar (p = 3) or 6-DoF (p = 6) \
+                 errors, and these errors have {p} components: give the signs"
+            ));
+        }
+        Ok(Self { horizontal: signs(0), vertical: signs(1), from_mount: true })
+    }
+
     fn lists(&self) -> [(&'static str, Option<&Vec<f64>>); 2] {
         [("horizontal", self.horizontal.as_ref()), ("vertical", self.vertical.as_ref())]
     }
@@ -325,7 +368,9 @@ pub struct TrainConfig {
     pub validation_split: ValidationSplit,
     /// Mirror augmentation (`null`: none): how each error component changes sign
     /// when the image is mirrored, for each mirror that leaves the sensor's
-    /// error statistics the same.
+    /// error statistics the same; `"mount"`: derived at training from the data's
+    /// camera mount ([`MirrorSigns::for_mount`]).
+    #[serde(deserialize_with = "mirror_choice")]
     pub mirror: Option<MirrorSigns>,
     /// Seed of the split, the initial weights, the batch order and dropout.
     pub seed: u64,
@@ -366,6 +411,19 @@ pub struct TrainConfig {
     /// training data's cramer-rao.csv (c is fitted on it), one with the shift its
     /// robust-shift.csv.
     pub method: Combination,
+}
+
+/// `mirror` as a config writes it: `null`, the signs, or `"mount"`.
+fn mirror_choice<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<MirrorSigns>, D::Error> {
+    use serde_json::Value;
+    match Value::deserialize(d)? {
+        Value::Null => Ok(None),
+        Value::String(s) if s == "mount" => Ok(Some(MirrorSigns { from_mount: true, ..MirrorSigns::default() })),
+        Value::String(s) => Err(serde::de::Error::custom(format!(
+            "mirror must be \"mount\" or {{\"horizontal\": [...], \"vertical\": [...]}}, got \"{s}\""
+        ))),
+        other => MirrorSigns::deserialize(other).map(Some).map_err(serde::de::Error::custom),
+    }
 }
 
 /// `variance_ceiling` as a config writes it: `false` or `null`, `true` (the clip, as
@@ -554,6 +612,83 @@ mod tests {
         assert_eq!(parse(r#"{"variance_ceiling": "sqrt"}"#).unwrap(), Some(CeilingMap::Sqrt));
         let err = parse(r#"{"variance_ceiling": "log"}"#).unwrap_err().to_string();
         assert!(err.contains("variance_ceiling must be false, \"sqrt\" or \"clip\", got \"log\""), "{err}");
+    }
+
+    #[test]
+    fn mirror_signs_from_the_mount_are_those_of_the_mirrored_world() {
+        use nalgebra::{Rotation3, Vector3};
+        // The simulator's downward camera: the signs its study typed by hand.
+        let vo = TrainConfig::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/vo.json"));
+        let typed = vo.unwrap().mirror.unwrap();
+        let down = MirrorSigns::for_mount(CameraMount::Down, 3).unwrap();
+        assert_eq!((&down.horizontal, &down.vertical), (&typed.horizontal, &typed.vertical));
+        // A forward camera: the left–right mirror negates left and yaw (the issue's
+        // [1, −1, −1]); the top–bottom one would put the floor overhead and is not kept.
+        let forward = MirrorSigns::for_mount(CameraMount::Forward, 3).unwrap();
+        assert_eq!((forward.horizontal, forward.vertical), (Some(vec![1.0, -1.0, -1.0]), None));
+        // Independently: a planar motion (x, y, ψ) in ground axes, as the camera's motion
+        // Mᵀ T M, mirrored in the camera's axes (F T F) and read back in ground axes.
+        let (x, y, psi) = (0.3, -0.2, 0.25);
+        for mount in [CameraMount::Down, CameraMount::Forward] {
+            let m = mount.ground_from_camera();
+            let signs = MirrorSigns::for_mount(mount, 3).unwrap();
+            for (axis, kept) in [(0, &signs.horizontal), (1, &signs.vertical)] {
+                let mut f = Matrix3::identity();
+                f[(axis, axis)] = -1.0;
+                let g = m * f * m.transpose();
+                let Some(kept) = kept else {
+                    assert_eq!(g[(2, 2)], -1.0, "{mount:?}: a mirror is dropped only where it turns up down");
+                    continue;
+                };
+                let r = *Rotation3::from_axis_angle(&Vector3::z_axis(), psi).matrix();
+                let (r_cam, t_cam) = (m.transpose() * r * m, m.transpose() * Vector3::new(x, y, 0.0));
+                let (r_mirror, t_mirror) = (f * r_cam * f, f * t_cam);
+                let (r_g, t_g) = (m * r_mirror * m.transpose(), m * t_mirror);
+                let got = [t_g.x, t_g.y, r_g[(1, 0)].atan2(r_g[(0, 0)])];
+                for (k, (got, want)) in got.iter().zip([x, y, psi]).enumerate() {
+                    assert!(
+                        (got - kept[k] * want).abs() < 1e-12,
+                        "{mount:?} axis {axis} e{k}: {got} vs {}",
+                        kept[k] * want
+                    );
+                }
+            }
+        }
+        // 6-DoF errors (t_est − t_gt, log(R_gtᵀ R_est)) in the camera's axes, of a motion and
+        // its estimate, against those of the mirrored motions.
+        let signs = MirrorSigns::for_mount(CameraMount::Down, 6).unwrap();
+        let (r_gt, r_est) = (
+            Rotation3::from_scaled_axis(Vector3::new(0.1, -0.2, 0.3)),
+            Rotation3::from_scaled_axis(Vector3::new(0.12, -0.17, 0.33)),
+        );
+        let (t_gt, t_est) = (Vector3::new(0.5, 0.1, -0.2), Vector3::new(0.52, 0.07, -0.19));
+        let error = |r_gt: Rotation3<f64>, r_est: Rotation3<f64>, t_gt: Vector3<f64>, t_est: Vector3<f64>| {
+            let w = (r_gt.inverse() * r_est).scaled_axis();
+            let d = t_est - t_gt;
+            [d.x, d.y, d.z, w.x, w.y, w.z]
+        };
+        let e = error(r_gt, r_est, t_gt, t_est);
+        for (axis, kept) in [(0, signs.horizontal.unwrap()), (1, signs.vertical.unwrap())] {
+            let mut f = Matrix3::identity();
+            f[(axis, axis)] = -1.0;
+            let mirror = |r: Rotation3<f64>| Rotation3::from_matrix_unchecked(f * r.matrix() * f);
+            let mirrored = error(mirror(r_gt), mirror(r_est), f * t_gt, f * t_est);
+            for k in 0..6 {
+                assert!(
+                    (mirrored[k] - kept[k] * e[k]).abs() < 1e-12,
+                    "axis {axis} e{k}: {} vs {}",
+                    mirrored[k],
+                    kept[k] * e[k]
+                );
+            }
+        }
+        assert_eq!(MirrorSigns::for_mount(CameraMount::Forward, 6).unwrap().vertical, None);
+        assert!(MirrorSigns::for_mount(CameraMount::Down, 2).unwrap_err().contains("these errors have 2 components"));
+        // The config's word for it, and what is refused.
+        let cfg: TrainConfig = serde_json::from_str(r#"{"mirror": "mount"}"#).unwrap();
+        assert!(cfg.mirror.unwrap().from_mount);
+        let err = serde_json::from_str::<TrainConfig>(r#"{"mirror": "flip"}"#).unwrap_err().to_string();
+        assert!(err.contains("mirror must be \"mount\" or"), "{err}");
     }
 
     #[test]

@@ -261,7 +261,11 @@ mod tests {
             &device,
         );
         let errors = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 3]), &device);
-        let m = MirrorSigns { horizontal: Some(vec![-1.0, 1.0, -1.0]), vertical: Some(vec![1.0, -1.0, -1.0]) };
+        let m = MirrorSigns {
+            horizontal: Some(vec![-1.0, 1.0, -1.0]),
+            vertical: Some(vec![1.0, -1.0, -1.0]),
+            from_mount: false,
+        };
         let run = |draw| {
             let (i, e) = mirrored(Batch { images: images.clone(), errors: errors.clone() }, &m, draw);
             (i.into_data().try_to_vec::<f32>().unwrap(), e.into_data().try_to_vec::<f32>().unwrap())

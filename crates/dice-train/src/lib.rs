@@ -30,8 +30,10 @@
 //! let job = Job { config: &config, data: &data, read: &ReadOptions::default(), out: &run };
 //! dice_train::train(job, &device, &mut |_progress| {})?;
 //!
-//! let predictor = Predictor::open(&run, &device)?.with_guard()?;
-//! let r = predictor.predict_file(&root.join("data-fixtures/light-test/frames/000000.png"))?;
+//! // The run's method (model.json's; the config's default, `dice`, takes no bound or shift).
+//! let predictor = Predictor::open(&run, &device)?;
+//! let image = image::open(root.join("data-fixtures/light-test/frames/000000.png"))?;
+//! let r = predictor.predict_frame(&[&image], None, None)?;
 //! assert_eq!((r.nrows(), r.ncols()), (predictor.p(), predictor.p()));
 //! assert!(r.cholesky().is_some(), "R is positive definite");
 //! # Ok(())
@@ -56,7 +58,7 @@ pub use dice_model::Combination;
 pub use dice_model::Target;
 pub use fit::Event;
 pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
-pub use predictor::{Calibration, Covariances, MethodInputs, Predictor, frame_key};
+pub use predictor::{Calibration, Covariances, MethodInputs, PREDICT_CHUNK, Predictor, frame_key};
 
 /// What can go wrong training.
 #[derive(Debug, thiserror::Error)]

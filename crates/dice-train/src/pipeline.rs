@@ -42,7 +42,7 @@ use crate::predictor::{
     check_dimension, file_covariances, frame_features, load_cello, robust_shifts,
 };
 use crate::run::{TrainState, load_checkpoint};
-use crate::{GuardConfig, RunDir, TrainConfig, TrainError, ValidationSplit};
+use crate::{GuardConfig, MirrorSigns, RunDir, TrainConfig, TrainError, ValidationSplit};
 
 /// What training reports as it goes.
 pub enum Progress<'a> {
@@ -147,6 +147,10 @@ pub struct RunInfo {
     /// `--frames A..B` as given: the part of the data set trained on; absent: all of it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub frames: Option<FrameSelection>,
+    /// SHA-256 of each per-frame file beside the labels that training read (the bounds
+    /// cramer-rao.csv, the shifts robust-shift.csv), which `--resume` checks.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub side_files_sha256: std::collections::BTreeMap<String, String>,
 }
 
 impl RunInfo {
@@ -162,6 +166,7 @@ impl RunInfo {
             frames_sha256: None,
             camera_mount: read.mount,
             frames: read.frames.clone(),
+            side_files_sha256: Default::default(),
         }
     }
 
@@ -212,15 +217,9 @@ pub fn train(job: Job, device: &Device, observe: Observer) -> Result<TrainOutcom
     start_run(cfg, data, &net, meta, out, RunInfo::new(read, None), None, device, observe)
 }
 
-/// `path` with every link and `..` resolved, for the part of it that exists (the rest appended).
+/// `path` with every link and `..` resolved ([`dice_core::atomic::resolved`]).
 fn resolved(path: &Path) -> Result<std::path::PathBuf, TrainError> {
-    let absolute = std::path::absolute(path).map_err(|e| TrainError::File(FileError::Io(path.to_path_buf(), e)))?;
-    let parts: Vec<_> = absolute.components().collect();
-    // The longest leading part of the path that exists (the root always does).
-    let n = (1..=parts.len()).rev().find(|&n| parts[..n].iter().collect::<std::path::PathBuf>().exists()).unwrap_or(1);
-    let existing: std::path::PathBuf = parts[..n].iter().collect();
-    let real = existing.canonicalize().map_err(|e| TrainError::File(FileError::Io(existing.clone(), e)))?;
-    Ok(parts[n..].iter().fold(real, |p, c| p.join(c)))
+    dice_core::atomic::resolved(path).map_err(|e| TrainError::File(FileError::Io(path.to_path_buf(), e)))
 }
 
 /// Trains on `job.data` from the weights of the run `pretrained` into the new run
@@ -325,7 +324,33 @@ fn check_unchanged_since_start(run: &RunDir, info: &RunInfo, data: &Dataset) -> 
                 .into(),
         )));
     }
+    let now = side_file_digests(data)?;
+    for (name, sha) in &info.side_files_sha256 {
+        if now.get(name) != Some(sha) {
+            return Err(TrainError::File(FileError::File(
+                data.root.join(name),
+                format!(
+                    "{} since the run began (run.json records its checksum): resuming would train on other data; \
+                     start a new run, or fine-tune from this one",
+                    if now.contains_key(name) { "changed" } else { "was removed" }
+                ),
+            )));
+        }
+    }
     Ok(())
+}
+
+/// The SHA-256 of each per-frame file beside `data`'s labels that training reads
+/// (cramer-rao.csv, robust-shift.csv), by name, for those that exist.
+fn side_file_digests(data: &Dataset) -> Result<std::collections::BTreeMap<String, String>, TrainError> {
+    let mut digests = std::collections::BTreeMap::new();
+    for name in [CRAMER_RAO_FILE, ROBUST_SHIFT_FILE] {
+        let path = data.root.join(name);
+        if path.is_file() {
+            digests.insert(name.to_string(), file_digest(&path)?.0);
+        }
+    }
+    Ok(digests)
 }
 
 /// Refuses a resume whose labels as read, or whose decoded frames, differ from what the
@@ -384,6 +409,20 @@ fn error_scale(data: &Dataset, train: &[usize]) -> Vec<f64> {
             m * (train.iter().map(|&i| (data.samples[i].error[k] / m).powi(2)).sum::<f64>() / train.len() as f64).sqrt()
         })
         .collect()
+}
+
+/// The mirror signs of `data`'s camera mount ([`MirrorSigns::for_mount`]), for a config's
+/// `"mirror": "mount"`.
+fn mirror_for_mount(data: &Dataset) -> Result<MirrorSigns, TrainError> {
+    let refuse = |m: String| TrainError::File(FileError::File(data.source.clone(), m));
+    let mount = data.mount.ok_or_else(|| {
+        refuse(
+            "the config's mirror \"mount\" derives the signs from the camera mount, which this data set does \
+             not record (a labels.csv): give --camera-mount, or the signs"
+                .into(),
+        )
+    })?;
+    MirrorSigns::for_mount(mount, data.p).map_err(|m| refuse(format!("the config's {m}")))
 }
 
 /// Fails, before anything is trained, unless `data` holds what the config's method
@@ -766,6 +805,14 @@ fn start_run(
     device: &Device,
     observe: Observer,
 ) -> Result<TrainOutcome, TrainError> {
+    let derived;
+    let cfg = match &cfg.mirror {
+        Some(m) if m.from_mount => {
+            derived = TrainConfig { mirror: Some(mirror_for_mount(data)?), ..cfg.clone() };
+            &derived
+        }
+        _ => cfg,
+    };
     if let Some(m) = &cfg.mirror {
         m.check_dimension(data.p)
             .map_err(|e| TrainError::File(FileError::File(data.source.clone(), format!("the config's {e}"))))?;
@@ -785,6 +832,7 @@ fn start_run(
         data_sha256: Some(file_digest(&data.source)?.0),
         labels_sha256: Some(prep.inputs.labels.clone()),
         frames_sha256: Some(prep.inputs.frames.clone()),
+        side_files_sha256: side_file_digests(data)?,
         ..info
     };
     run.write_json("run.json", &info)?;

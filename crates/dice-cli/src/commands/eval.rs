@@ -21,6 +21,11 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let methods = super::parse_methods(&args.scoring.baseline)?;
     let predictor = super::open_predictor(&args.scoring.run, compute)?;
     let options = super::read_options_for_run(&args.data_options, &predictor)?;
+    if let Some(dir) = &args.plots {
+        let inputs = [args.scoring.data.as_path(), args.scoring.run.model.as_path()];
+        dice_data::atomic::prepare_output_dir(dir, &inputs)
+            .map_err(|e| anyhow::anyhow!("--plots {}: {e}", dir.display()))?;
+    }
     let data = dice_data::dataset::read_dataset(&args.scoring.data, &options)?;
     predictor.check_dimension(&data)?;
     let truth = data.true_covariances();

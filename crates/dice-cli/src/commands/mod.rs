@@ -6,6 +6,7 @@ mod export;
 mod labels;
 mod plots;
 mod predict;
+mod predict_bag;
 mod simulate;
 mod train;
 mod trajectory;

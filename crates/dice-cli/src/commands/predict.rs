@@ -33,7 +33,7 @@ fn frames_of(path: &Path, options: &ReadOptions, frames: usize) -> Result<Datase
         )
     } else if path.is_file() {
         let sample = Sample::unlabelled(path.to_path_buf(), None);
-        Ok(Dataset { root: PathBuf::new(), source: path.to_path_buf(), p: 0, samples: vec![sample] })
+        Ok(Dataset { root: PathBuf::new(), source: path.to_path_buf(), p: 0, samples: vec![sample], mount: None })
     } else {
         anyhow::bail!("{}: no such file or directory", path.display())
     }
@@ -50,10 +50,16 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
             format!("--member {m}: {} is an ensemble of {n} (members 1 to {n})", args.run.model.display())
         })?;
     }
+    if let Some(bag) = &args.bag {
+        return super::predict_bag::predict_bag(&args, bag, &predictor);
+    }
     let options = super::read_options_for_run(&args.data_options, &predictor)?;
     let sets =
         args.paths.iter().map(|p| frames_of(p, &options, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
     refuse_shared_names(&sets, &args.paths)?;
+    if let Some(path) = &args.output {
+        refuse_replacing_an_input(path, &sets)?;
+    }
     // Each set's bounds and shifts where the method takes them, read (and matched to the
     // frames) before any frame is predicted.
     let (bound, shift) = predictor.method_inputs();
@@ -113,6 +119,29 @@ fn predict_into(
         pb.inc(n as u64);
         Ok(())
     })
+}
+
+/// Fails where `-o` is one of the files predicting `sets` reads: a data set's labels
+/// file, its bounds or shifts, or a frame.
+fn refuse_replacing_an_input(output: &Path, sets: &[Dataset]) -> Result<()> {
+    if !output.exists() {
+        return Ok(());
+    }
+    let real = dice_data::atomic::resolved(output)?;
+    for set in sets {
+        let files = [set.source.clone(), set.root.join("cramer-rao.csv"), set.root.join("robust-shift.csv")];
+        let frames = set.samples.iter().map(|s| set.root.join(&s.frame));
+        if let Some(read) =
+            files.into_iter().chain(frames).find(|f| dice_data::atomic::resolved(f).is_ok_and(|f| f == real))
+        {
+            anyhow::bail!(
+                "-o {}: is {}, which this prediction reads; write elsewhere",
+                output.display(),
+                read.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Fails if two of the PATHs give a frame the same name in the CSV (two folders

@@ -81,6 +81,18 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
             args.scoring.data.display()
         );
     }
+    // Where the outputs go, checked before any work: never into the sequence or the run.
+    let inputs = [sequence, args.scoring.run.model.as_path()];
+    for (flag, dir) in [("--out", &args.out), ("--g2o", &args.g2o)] {
+        if let Some(dir) = dir {
+            dice_data::atomic::prepare_output_dir(dir, &inputs)
+                .map_err(|e| anyhow::anyhow!("{flag} {}: {e}", dir.display()))?;
+        }
+    }
+    if let Some(path) = &args.plot {
+        dice_data::atomic::check_output_file(path, &inputs)
+            .map_err(|e| anyhow::anyhow!("--plot {}: {e}", path.display()))?;
+    }
     let options = super::read_options_for_run(&args.data_options, &predictor)?;
     let (s, r) = (args.closure_sigma, args.closure_sigma_yaw);
     if options.motion == dice_data::tum::MotionError::Full {
@@ -186,7 +198,6 @@ fn write_tum<P: TumPose, const D: usize>(
     truth: &[P],
     loops: &[ClosedLoop<P, D>],
 ) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let names = distinct_file_names(loops.iter().map(|l| l.method.as_str()));
     let write = |name: &str, stamps: &[f64], poses: &[P]| -> Result<()> {
         let mut text = String::from(TRAJECTORY_HEADER);
@@ -204,7 +215,6 @@ fn write_tum<P: TumPose, const D: usize>(
 
 /// Each method's pose graph as `DIR/NAME.g2o`, with the names of [`write_tum`], written atomically.
 fn write_g2o<P: GraphPose<D>, const D: usize>(dir: &Path, loops: &[ClosedLoop<P, D>]) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let names = distinct_file_names(loops.iter().map(|l| l.method.as_str()));
     for (l, name) in loops.iter().zip(names) {
         let Some(graph) = &l.graph else { continue };

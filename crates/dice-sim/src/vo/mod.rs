@@ -217,13 +217,8 @@ pub fn simulate_vo(cfg: &VoConfig, out: &Path) -> Result<VoSummary, SimError> {
     if cfg.n < 10 {
         return Err(SimError::Invalid("--n must be at least 10 (the path is a closed loop)".into()));
     }
+    crate::check_new_or_empty(out)?;
     let labels = out.join("labels.csv");
-    if labels.exists() {
-        return Err(SimError::Invalid(format!(
-            "{} already exists; choose another --out or remove it first",
-            labels.display()
-        )));
-    }
     let frames_dir = out.join("frames");
     let tum_rgb = out.join("tum/rgb");
     for d in [&frames_dir, &tum_rgb] {
