@@ -95,3 +95,10 @@ def test_bad_topics_and_outputs_are_refused_before_anything_is_written(tum_run, 
     assert not out.exists()
     err = fails("predict", "--model", tum_run, "--bag", BAG, *TOPICS, "-o", BAG / "bag.mcap")
     assert "is the bag it reads" in err
+    err = fails("predict", "--model", tum_run, "--bag", BAG / "bag.mcap", *TOPICS, "-o", BAG / "second.mcap")
+    assert "inside its folder" in err  # a rosbag2 folder holds one .mcap
+    err = fails(*base, *TOPICS, "--dice-topic", "/truth")
+    assert "the bag has that topic already" in err
+    err = fails(*base, *TOPICS, "--dice-topic", "/odom dice")
+    assert "not a ROS 2 topic name" in err
+    assert not out.exists() and not (BAG / "second.mcap").exists()

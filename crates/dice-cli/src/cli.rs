@@ -217,7 +217,7 @@ pub struct DataOptions {
     /// For TUM sequences: largest timestamp difference for an association, seconds
     /// (default: 0.02, or for `eval`, `predict` and `trajectory` the run's, as run.json
     /// records it).
-    #[arg(long, value_parser = finite)]
+    #[arg(long, value_parser = positive)]
     pub max_time_difference: Option<f64>,
     /// For TUM sequences: the estimated trajectory (default: estimate.txt, or the one estimate*.txt).
     #[arg(long)]
@@ -448,6 +448,13 @@ fn frame_range(text: &str) -> Result<std::ops::Range<usize>, String> {
 /// A flag's number: finite (NaN and infinities are refused by clap with the flag named).
 fn parse_method(text: &str) -> Result<Combination, String> {
     Combination::parse(text)
+}
+
+fn positive(text: &str) -> Result<f64, String> {
+    match finite(text)? {
+        v if v > 0.0 => Ok(v),
+        v => Err(format!("expected a positive number, got {v}")),
+    }
 }
 
 fn finite(text: &str) -> Result<f64, String> {

@@ -3,6 +3,16 @@
 //! turns their errors into one message and an exit status, and draws progress
 //! on stderr.
 
+/// `eprintln!` that never panics: the standard one panics when stderr is a closed pipe
+/// or a full disk (`dice train … 2>&1 | head -1`), which would stop a training part-way.
+/// A message that cannot be written is dropped; the work and its files go on.
+macro_rules! eprintln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 mod backend;
 mod cli;
 mod commands;

@@ -241,6 +241,13 @@ fn every_command_that_prints_survives_a_closed_or_full_stdout() {
             assert!(Path::new(file).is_file(), "{args:?}: {file} was not kept");
         }
     }
+    // Nor on a full stderr: the training goes on to its weights.
+    let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+    let (args, kept) = &commands[3];
+    std::fs::remove_dir_all(tmp.path().join("closed")).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dice")).args(args).stderr(full).output().unwrap();
+    assert!(out.status.success(), "{args:?} with a full stderr: {:?}", out.status);
+    assert!(Path::new(kept.as_ref().unwrap()).is_file());
     for args in &commands[..3] {
         let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_dice")).args(&args.0).stdout(full).output().unwrap();
@@ -304,6 +311,15 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
     let err = fails(&["export", "--model", s(&run), "--onnx", s(&run.join("model.onnx"))]);
     assert!(err.contains("lies inside the run"), "{err}");
     assert!(!run.join("model.onnx").exists());
+    let before = snapshot(&run);
+    let err = fails(&["predict", "--model", s(&run), s(&light), "-o", s(&run.join("model.json"))]);
+    assert!(err.contains("lies inside the run"), "{err}");
+    assert_eq!(snapshot(&run), before);
+    // A folder that does not exist yet and `..` back into the sequence is still inside it.
+    let back = tmp.path().join("new/../seq/poses");
+    let err = String::from_utf8_lossy(&trajectory("--out", &back).stderr).into_owned();
+    assert!(err.contains("lies inside"), "{err}");
+    assert!(!tmp.path().join("new").exists());
     assert_eq!((snapshot(&seq), snapshot(&users)), (seq_before, users_before));
     // A replaced file keeps its permissions; a write-protected one is not replaced.
     let covs = tmp.path().join("covs.csv");

@@ -137,15 +137,27 @@ fn output_kind(path: &Path) -> std::io::Result<Output> {
 /// command may write there again.
 pub const OUTPUT_MARKER: &str = ".dice-output";
 
-/// `path` made absolute with every link and `..` resolved, for the part of it that
-/// exists (the rest appended as written).
+/// `path` made absolute with every link and `..` resolved, component by component:
+/// each part that exists is resolved as the system resolves it (a link followed, then
+/// `..` its target's parent), and a `..` after a part that does not exist removes
+/// that part, as it would once it is made (`new/../data` is `data`).
 pub fn resolved(path: &Path) -> std::io::Result<PathBuf> {
-    let absolute = std::path::absolute(path)?;
-    let parts: Vec<_> = absolute.components().collect();
-    // The longest leading part of the path that exists (the root always does).
-    let n = (1..=parts.len()).rev().find(|&n| parts[..n].iter().collect::<PathBuf>().exists()).unwrap_or(1);
-    let real = parts[..n].iter().collect::<PathBuf>().canonicalize()?;
-    Ok(parts[n..].iter().fold(real, |p, c| p.join(c)))
+    let mut real = PathBuf::new();
+    for part in std::path::absolute(path)?.components() {
+        match part {
+            std::path::Component::ParentDir => {
+                real.pop();
+            }
+            std::path::Component::CurDir => {}
+            other => {
+                real.push(other);
+                if real.exists() {
+                    real = real.canonicalize()?;
+                }
+            }
+        }
+    }
+    Ok(real)
 }
 
 /// Makes `dir` the folder of a command's outputs before anything is written: a new
@@ -167,7 +179,8 @@ pub fn prepare_output_dir(dir: &Path, inputs: &[&Path]) -> std::io::Result<()> {
         }
     }
     match std::fs::metadata(dir) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => std::fs::create_dir_all(dir)?,
+        // Made as resolved: `new/../out` makes `out`, not `new` too.
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => std::fs::create_dir_all(&real)?,
         Err(e) => return Err(e),
         Ok(meta) if !meta.is_dir() => return refuse("is not a folder".into()),
         Ok(_) => {
@@ -339,6 +352,13 @@ mod tests {
         assert_eq!(std::fs::read_dir(&users).unwrap().count(), 1, "nothing written into it");
         let err = prepare_output_dir(&users.join("out"), &[&users]).unwrap_err().to_string();
         assert!(err.contains("lies inside") && err.contains("which the command reads"), "{err}");
+        // Through a folder that does not exist yet and back, and through a link.
+        let err = prepare_output_dir(&dir.path().join("new/../users/out"), &[&users]).unwrap_err().to_string();
+        assert!(err.contains("lies inside"), "{err}");
+        std::os::unix::fs::symlink(&users, dir.path().join("link")).unwrap();
+        let err = prepare_output_dir(&dir.path().join("link/out"), &[&users]).unwrap_err().to_string();
+        assert!(err.contains("lies inside"), "{err}");
+        assert!(!dir.path().join("new").exists());
         assert!(!users.join("out").exists());
         std::fs::create_dir(dir.path().join("empty")).unwrap();
         prepare_output_dir(&dir.path().join("empty"), &[&users]).unwrap();

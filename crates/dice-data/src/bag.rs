@@ -18,7 +18,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Quaternion, Translation3};
 
 use crate::tum::{Recording, StampedPose};
 use crate::{DataError, FileError};
@@ -140,14 +140,11 @@ impl<'a> Cdr<'a> {
     pub(crate) fn pose(&mut self) -> Result<Isometry3<f64>, String> {
         let t = Translation3::new(self.f64()?, self.f64()?, self.f64()?);
         let (x, y, z, w) = (self.f64()?, self.f64()?, self.f64()?, self.f64()?);
-        let q = Quaternion::new(w, x, y, z);
-        if !q.norm().is_finite() || q.norm() < 1e-6 {
-            return Err("its quaternion is zero or not finite".into());
-        }
+        let q = crate::tum::unit_quaternion(Quaternion::new(w, x, y, z))?;
         if !t.vector.iter().all(|v| v.is_finite()) {
             return Err("its position is not finite".into());
         }
-        Ok(Isometry3::from_parts(t, UnitQuaternion::from_quaternion(q)))
+        Ok(Isometry3::from_parts(t, q))
     }
 }
 

@@ -27,6 +27,8 @@ pub use mcap::Compression;
 pub struct OdometryScan {
     /// (message number, header stamp in seconds) of each odometry message, in file order.
     pub odometry: Vec<(u64, f64)>,
+    /// Every topic of the bag.
+    pub topics: Vec<String>,
     /// The header's profile, kept in the copy.
     profile: String,
     /// The id the new channel takes.
@@ -59,7 +61,8 @@ pub fn scan_odometry(
     let (image, odom) = (image_topic.to_string(), odometry_topic.to_string());
     check_topics(&file, &seen.topics, &[(&image, "image", &IMAGE_TYPES[..]), (&odom, "odometry", &[ODOMETRY_TYPE])])?;
     let new_channel_id = seen.max_channel_id.checked_add(1).ok_or_else(|| err("uses every channel id".into()))?;
-    Ok(OdometryScan { odometry, profile: seen.profile, new_channel_id })
+    let topics = seen.topics.into_iter().map(|(t, _)| t).collect();
+    Ok(OdometryScan { odometry, topics, profile: seen.profile, new_channel_id })
 }
 
 /// An Odometry message's stamp, and the byte offset of its twist covariance (36 f64,
@@ -69,8 +72,8 @@ fn twist_covariance_at(data: &[u8]) -> Result<(f64, usize, bool), String> {
     let mut c = Cdr::new(data)?;
     let t = c.header()?;
     c.string()?;
-    c.pose()?;
-    for _ in 0..36 + 6 {
+    // The pose (7), its covariance (36) and the twist (6): read past, not checked.
+    for _ in 0..7 + 36 + 6 {
         c.f64()?;
     }
     let offset = 4 + c.aligned_offset(8);

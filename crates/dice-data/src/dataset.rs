@@ -428,7 +428,7 @@ pub fn read_dataset(path: &Path, options: &crate::tum::ReadOptions) -> Result<Da
     if let Some(dir) = sequence_of_index(path) {
         return crate::tum::read_sequence(dir, options);
     }
-    if crate::bag::is_bag(path) {
+    if crate::bag::is_bag(path) && !path.join("labels.csv").is_file() {
         return Err(FileError::File(
             path.to_path_buf(),
             "a ROS 2 bag: make a labelled data set of it first, `dice labels --data BAG --image-topic … \

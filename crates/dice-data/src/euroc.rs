@@ -54,14 +54,16 @@ pub fn read_euroc_poses(path: &Path) -> Result<Vec<StampedPose>, DataError> {
             let t = seconds(&f[0]).map_err(err)?;
             let names = ["p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"];
             let v = (1..8).map(|k| parse_finite(&f[k], names[k - 1])).collect::<Result<Vec<_>, _>>().map_err(err)?;
-            let q = Quaternion::new(v[3], v[4], v[5], v[6]);
-            if q.norm() < 1e-6 {
-                return Err(err("the quaternion is zero".into()));
-            }
-            let pose = Isometry3::from_parts(Translation3::new(v[0], v[1], v[2]), UnitQuaternion::from_quaternion(q));
+            let q = crate::tum::unit_quaternion(Quaternion::new(v[3], v[4], v[5], v[6])).map_err(err)?;
+            let pose = Isometry3::from_parts(Translation3::new(v[0], v[1], v[2]), q);
             Ok(StampedPose { t, pose })
         })
-        .collect()
+        .collect::<Result<Vec<_>, DataError>>()
+        .and_then(|poses| {
+            let lines = csv_rows(path)?.into_iter().map(|(line, _)| line);
+            crate::tum::check_stamps(path, lines.zip(poses.iter().map(|p| p.t)), crate::tum::StampOrder::Increasing)?;
+            Ok(poses)
+        })
 }
 
 /// `T_BS` of a sensor.yaml: the 16 numbers of `data: [...]` after `T_BS:`, row-major.
@@ -83,6 +85,10 @@ pub fn read_body_from_sensor(path: &Path) -> Result<Isometry3<f64>, DataError> {
         return Err(err(&format!("`T_BS` has {} numbers, expected the 16 of a 4×4 matrix", numbers.len())));
     }
     let m = Matrix4::from_row_slice(&numbers);
+    let last = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
+    if last != [0.0, 0.0, 0.0, 1.0] {
+        return Err(err(&format!("`T_BS`'s last row is {last:?}, not [0, 0, 0, 1]: not a rigid transform")));
+    }
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
     let off = (r.transpose() * r - Matrix3::identity()).norm();
     if off > 1e-4 || r.determinant() < 0.0 {
@@ -124,6 +130,7 @@ pub fn read_euroc(dir: &Path, estimate: Option<&Path>) -> Result<Recording, Data
             Ok((line, seconds(t).map_err(err)?, prefix.join(check_relative_path(name).map_err(err)?)))
         })
         .collect::<Result<Vec<_>, _>>()?;
+    crate::tum::check_stamps(&frames_path, frames.iter().map(|f| (f.0, f.1)), crate::tum::StampOrder::Distinct)?;
     let body_from_camera = read_body_from_sensor(&m.join("cam0/sensor.yaml"))?;
     let to_camera = |poses: Vec<StampedPose>| -> Vec<StampedPose> {
         poses.into_iter().map(|p| StampedPose { t: p.t, pose: p.pose * body_from_camera }).collect()
@@ -148,4 +155,23 @@ pub fn read_euroc(dir: &Path, estimate: Option<&Path>) -> Result<Recording, Data
         // The motion-capture world is gravity-aligned, z up.
         up: nalgebra::Vector3::z(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sensor_transform_must_be_rigid() {
+        let tmp = tempfile::tempdir().unwrap();
+        let yaml = tmp.path().join("sensor.yaml");
+        let write = |rows: &str| std::fs::write(&yaml, format!("T_BS:\n  rows: 4\n  data: [{rows}]\n")).unwrap();
+        write("1, 0, 0, 0.1,  0, 1, 0, 0.2,  0, 0, 1, 0.3,  0, 0, 0, 1");
+        assert_eq!(read_body_from_sensor(&yaml).unwrap().translation.vector, nalgebra::Vector3::new(0.1, 0.2, 0.3));
+        write("1, 0, 0, 0.1,  0, 1, 0, 0.2,  0, 0, 1, 0.3,  0, 0, 0.5, 1");
+        let err = read_body_from_sensor(&yaml).unwrap_err().to_string();
+        assert!(err.contains("last row is [0.0, 0.0, 0.5, 1.0], not [0, 0, 0, 1]"), "{err}");
+        write("2, 0, 0, 0.1,  0, 1, 0, 0.2,  0, 0, 1, 0.3,  0, 0, 0, 1");
+        assert!(read_body_from_sensor(&yaml).unwrap_err().to_string().contains("is not a rotation"));
+    }
 }

@@ -40,6 +40,7 @@ pub fn read_kitti(dir: &Path, estimate: Option<&Path>) -> Result<Recording, Data
                 .map_err(|message| DataError::from(FileError::Line { path: times_path.clone(), line, message }))
         })
         .collect::<Result<Vec<_>, _>>()?;
+    crate::tum::check_stamps(&times_path, times.iter().copied(), crate::tum::StampOrder::Increasing)?;
     let folder = image_folder(dir)?;
     let frames =
         times.iter().enumerate().map(|(i, &(line, t))| (line, t, PathBuf::from(format!("{folder}/{i:06}.png"))));

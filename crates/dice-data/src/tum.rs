@@ -200,7 +200,7 @@ pub fn read_frame_list(path: &Path) -> Result<Vec<(u64, f64, PathBuf)>, DataErro
 
 /// The frames of rgb.txt's `text` (`path` names it in errors).
 fn frame_list_of(path: &Path, text: &str) -> Result<Vec<(u64, f64, PathBuf)>, DataError> {
-    data_lines_of(text)
+    let frames = data_lines_of(text)
         .into_iter()
         .map(|(line, text)| {
             let err = |message: String| DataError::from(FileError::Line { path: path.to_path_buf(), line, message });
@@ -210,12 +210,69 @@ fn frame_list_of(path: &Path, text: &str) -> Result<Vec<(u64, f64, PathBuf)>, Da
             };
             Ok((line, parse_finite(t, "timestamp").map_err(err)?, check_relative_path(p).map_err(err)?))
         })
-        .collect()
+        .collect::<Result<Vec<_>, DataError>>()?;
+    check_stamps(path, frames.iter().map(|f| (f.0, f.1)), StampOrder::Distinct)?;
+    Ok(frames)
 }
 
-/// Reads a trajectory file (`timestamp tx ty tz qx qy qz qw`).
+/// What a file's stamps must be: strictly increasing (a trajectory), or only distinct (a
+/// list of frames, which is sorted by time when read).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum StampOrder {
+    Increasing,
+    Distinct,
+}
+
+/// Fails at the first of `stamps` (line, seconds) that repeats an earlier one, or for
+/// [`StampOrder::Increasing`] that is not after the one before it: two poses or frames
+/// at one time, or a file out of order, are corrupt and would be associated arbitrarily.
+pub(crate) fn check_stamps(
+    path: &Path,
+    stamps: impl Iterator<Item = (u64, f64)>,
+    order: StampOrder,
+) -> Result<(), DataError> {
+    let mut seen: std::collections::HashMap<u64, u64> = std::collections::HashMap::new();
+    let mut previous: Option<(u64, f64)> = None;
+    for (line, t) in stamps {
+        let at = |message: String| DataError::from(FileError::Line { path: path.to_path_buf(), line, message });
+        if let Some(first) = seen.insert(t.to_bits(), line) {
+            return Err(at(format!("timestamp {t} repeats line {first}'s")));
+        }
+        if order == StampOrder::Increasing
+            && let Some((before, t0)) = previous
+            && t < t0
+        {
+            return Err(at(format!("timestamp {t} is before line {before}'s ({t0}): the poses must be in time order")));
+        }
+        previous = Some((line, t));
+    }
+    Ok(())
+}
+
+/// The rotation of a unit quaternion as a file writes it (w, x, y, z): an error unless
+/// its norm is 1 within 1e-3 (printed files round to 4 digits or more; anything further
+/// off is not a rotation, and normalising it would read it as one).
+pub(crate) fn unit_quaternion(q: Quaternion<f64>) -> Result<UnitQuaternion<f64>, String> {
+    let norm = q.norm();
+    if !((1.0 - 1e-3)..=(1.0 + 1e-3)).contains(&norm) {
+        return Err(format!(
+            "the quaternion (x y z w) = ({} {} {} {}) has norm {norm:.6}, not 1: not a rotation",
+            q.i, q.j, q.k, q.w
+        ));
+    }
+    Ok(UnitQuaternion::from_quaternion(q))
+}
+
+/// Reads a trajectory file (`timestamp tx ty tz qx qy qz qw`), its stamps increasing and
+/// its quaternions unit ones.
 pub fn read_trajectory(path: &Path) -> Result<Vec<StampedPose>, DataError> {
-    data_lines(path)?
+    let lines = data_lines(path)?;
+    check_stamps(
+        path,
+        lines.iter().filter_map(|(line, text)| Some((*line, text.split_whitespace().next()?.parse::<f64>().ok()?))),
+        StampOrder::Increasing,
+    )?;
+    lines
         .into_iter()
         .map(|(line, text)| {
             let err = |message: String| DataError::from(FileError::Line { path: path.to_path_buf(), line, message });
@@ -230,11 +287,8 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<StampedPose>, DataError> {
                 .map(|(f, n)| parse_finite(f, n))
                 .collect::<Result<Vec<_>, _>>()
                 .map_err(err)?;
-            let q = Quaternion::new(v[7], v[4], v[5], v[6]);
-            if q.norm() < 1e-6 {
-                return Err(err("the quaternion is zero".into()));
-            }
-            let pose = Isometry3::from_parts(Translation3::new(v[1], v[2], v[3]), UnitQuaternion::from_quaternion(q));
+            let q = unit_quaternion(Quaternion::new(v[7], v[4], v[5], v[6])).map_err(err)?;
+            let pose = Isometry3::from_parts(Translation3::new(v[1], v[2], v[3]), q);
             Ok(StampedPose { t: v[0], pose })
         })
         .collect()

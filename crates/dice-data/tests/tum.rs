@@ -379,3 +379,29 @@ fn malformed_trajectory_lines_are_named() {
     std::fs::write(&path, "1.0 0 0 x 0 0 0 1\n").unwrap();
     assert!(read_trajectory(&path).unwrap_err().to_string().contains("line 1: tz: expected a number"));
 }
+
+#[test]
+fn repeated_or_unordered_stamps_and_non_unit_quaternions_are_refused_by_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    std::fs::create_dir(&dir).unwrap();
+    let trajectory = dir.join("estimate.txt");
+    let lines = ["1.0 0 0 0 0 0 0 1", "1.1 0 0 0 0 0 0 1", "1.1 1 0 0 0 0 0 1"];
+    std::fs::write(&trajectory, lines.join("\n")).unwrap();
+    let err = read_trajectory(&trajectory).unwrap_err().to_string();
+    assert!(err.contains("estimate.txt: line 3") && err.contains("timestamp 1.1 repeats line 2's"), "{err}");
+    std::fs::write(&trajectory, ["1.0 0 0 0 0 0 0 1", "0.9 0 0 0 0 0 0 1"].join("\n")).unwrap();
+    let err = read_trajectory(&trajectory).unwrap_err().to_string();
+    assert!(err.contains("estimate.txt: line 2") && err.contains("is before line 1's"), "{err}");
+    // A quaternion of norm 2 was normalised and read as a rotation; 1e-4 off is rounding.
+    std::fs::write(&trajectory, ["1.0 0 0 0 0 0 0 1.0001", "2.0 0 0 0 0 0 0 2"].join("\n")).unwrap();
+    let err = read_trajectory(&trajectory).unwrap_err().to_string();
+    assert!(err.contains("estimate.txt: line 2") && err.contains("has norm 2.000000, not 1"), "{err}");
+    // A frame list may come unsorted (it is sorted by time), but not with a time twice.
+    let rgb = dir.join("rgb.txt");
+    std::fs::write(&rgb, "2.0 rgb/b.png\n1.0 rgb/a.png\n2.0 rgb/c.png\n").unwrap();
+    let err = read_frame_list(&rgb).unwrap_err().to_string();
+    assert!(err.contains("rgb.txt: line 3") && err.contains("repeats line 1's"), "{err}");
+    std::fs::write(&rgb, "2.0 rgb/b.png\n1.0 rgb/a.png\n").unwrap();
+    assert_eq!(read_frame_list(&rgb).unwrap().len(), 2);
+}

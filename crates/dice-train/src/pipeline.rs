@@ -141,7 +141,8 @@ pub struct RunInfo {
     /// SHA-256 of the decoded frames the network trains on, which `--resume` checks.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub frames_sha256: Option<String>,
-    /// `--camera-mount` as given (`forward`, `down`); absent: the sequence's default.
+    /// The camera mount the labels were taken for (`forward`, `down`): `--camera-mount`,
+    /// or a sequence's own default as resolved; absent for a labels.csv read without the flag.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera_mount: Option<CameraMount>,
     /// `--frames A..B` as given: the part of the data set trained on; absent: all of it.
@@ -833,6 +834,9 @@ fn start_run(
         labels_sha256: Some(prep.inputs.labels.clone()),
         frames_sha256: Some(prep.inputs.frames.clone()),
         side_files_sha256: side_file_digests(data)?,
+        // The mount the labels were taken for, as resolved (the sequence's default too):
+        // what later commands read the run's data with.
+        camera_mount: data.mount.or(info.camera_mount),
         ..info
     };
     run.write_json("run.json", &info)?;

@@ -151,7 +151,8 @@ impl Predictor {
         if self.target() == Target::ErrorLessShift {
             return Err(TrainError::Mismatch(format!(
                 "{}: the guard widens R toward the constant covariance of e, and this run's R is of e − δ \
-                 (model.json's target is error_less_shift): use --robust-shift instead",
+                 (model.json's target is error_less_shift), whose covariance of e is R + δδᵀ with each frame's own shift: \
+                 predict without the guard",
                 self.run.path.display()
             )));
         }

@@ -40,6 +40,26 @@ fn frames_of(path: &Path, options: &ReadOptions, frames: usize) -> Result<Datase
 }
 
 pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
+    if let Some(path) = &args.output
+        && dice_data::atomic::resolved(path)?.starts_with(dice_data::atomic::resolved(&args.run.model)?)
+    {
+        anyhow::bail!(
+            "-o {}: lies inside the run {}, which is dice's record of the training: write elsewhere",
+            path.display(),
+            args.run.model.display()
+        );
+    }
+    if args.bag.is_none() {
+        for (flag, given) in [
+            ("--image-topic", args.image_topic.is_some()),
+            ("--odometry-topic", args.odometry_topic.is_some()),
+            ("--dice-topic", args.dice_topic.is_some()),
+        ] {
+            if given {
+                anyhow::bail!("{flag} is for a bag: give --bag BAG (it reads nothing from PATHs)");
+            }
+        }
+    }
     let mut predictor = super::open_predictor(&args.run, compute)?;
     if let Some(method) = args.method {
         predictor = predictor.with_method(method)?;

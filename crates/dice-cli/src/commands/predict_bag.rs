@@ -34,6 +34,12 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
     );
     let new_topic = args.dice_topic.clone().unwrap_or_else(|| format!("{odometry_topic}/dice"));
     // What is refused before the bag is read.
+    if predictor.target() == dice_train::Target::ErrorLessShift {
+        bail!(
+            "--bag: the run was trained on e − δ (model.json's target is error_less_shift): each of its methods adds \
+             the frame's δδᵀ, and a bag holds no robust shifts"
+        );
+    }
     let (bound, shift) = predictor.method_inputs();
     if bound || shift {
         bail!(
@@ -48,12 +54,24 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
     if p != 3 && p != 6 {
         bail!("--bag: the model predicts {p}×{p} covariances; a twist covariance takes planar (3) or 6-DoF (6) ones");
     }
-    let (input, out) = (dice_data::atomic::resolved(bag)?, dice_data::atomic::resolved(output)?);
-    if out == input || (input.is_dir() && out.starts_with(&input)) {
-        bail!("-o {}: is the bag it reads, or inside it; write the new bag elsewhere", output.display());
+    // The bag's folder: a rosbag2 folder holds one .mcap, which another would make unreadable.
+    let input = dice_data::atomic::resolved(bag)?;
+    let folder = match input.parent() {
+        Some(parent) if input.is_file() && parent.join("metadata.yaml").is_file() => parent.to_path_buf(),
+        _ => input.clone(),
+    };
+    let out = dice_data::atomic::resolved(output)?;
+    if out == input || out.starts_with(&folder) {
+        bail!("-o {}: is the bag it reads, or inside its folder; write the new bag elsewhere", output.display());
     }
-    if new_topic == odometry_topic {
-        bail!("--dice-topic {new_topic}: is the odometry topic; the copy keeps it as it is");
+    check_topic_name(&new_topic)?;
+    // The run's reading options: a contradicting --camera-mount or --full-motion is refused.
+    let options = super::read_options_for_run(&args.data_options, predictor)?;
+    if p == 3 && options.mount == Some(dice_data::tum::CameraMount::Down) {
+        eprintln!(
+            "warning: the run was trained on a downward camera's planar errors, in the camera's own x, y and yaw about \
+             its optical axis, not REP 103's forward, left and yaw about up: the twist covariance is in those axes"
+        );
     }
 
     // Pass 1: every frame predicted, chunk by chunk, and the odometry's stamps.
@@ -96,8 +114,10 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
     pb.finish_and_clear();
 
     // Each odometry message's frame, and the step it ends.
-    let max_difference =
-        args.data_options.max_time_difference.unwrap_or(dice_data::tum::ReadOptions::default().max_difference);
+    if let Some(existing) = scan.topics.iter().find(|t| **t == new_topic) {
+        bail!("--dice-topic {existing}: the bag has that topic already; a new topic needs a name of its own");
+    }
+    let max_difference = options.max_difference;
     let odometry_stamps: Vec<f64> = scan.odometry.iter().map(|&(_, t)| t).collect();
     let frame_of: std::collections::HashMap<usize, usize> =
         dice_data::tum::associate(&odometry_stamps, &stamps, max_difference).into_iter().collect();
@@ -150,6 +170,21 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
         bag.display(),
         scan.odometry.len()
     );
+    Ok(())
+}
+
+/// Fails unless `name` is a ROS 2 topic name: `/`-separated tokens of letters, digits
+/// and underscores, none empty or starting with a digit (the ROS 2 naming rules, less
+/// the `~` and `{}` substitutions, which a bag's recorded names never hold).
+fn check_topic_name(name: &str) -> Result<()> {
+    let body = name.strip_prefix('/').unwrap_or(name);
+    let token_ok = |t: &str| {
+        t.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+    };
+    if body.is_empty() || !body.split('/').all(token_ok) {
+        bail!("--dice-topic `{name}`: not a ROS 2 topic name (`/`-separated letters, digits and underscores)");
+    }
     Ok(())
 }
 

@@ -83,6 +83,23 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     }
     // Where the outputs go, checked before any work: never into the sequence or the run.
     let inputs = [sequence, args.scoring.run.model.as_path()];
+    let resolved = dice_data::atomic::resolved;
+    let dirs: Vec<(&str, &Path)> = [("--out", &args.out), ("--g2o", &args.g2o)]
+        .into_iter()
+        .filter_map(|(f, d)| Some((f, d.as_deref()?)))
+        .collect();
+    for (flag, dir) in &dirs {
+        let clash =
+            args.plot.as_deref().map(resolved).transpose()?.filter(|p| resolved(dir).is_ok_and(|d| p.starts_with(d)));
+        if clash.is_some() {
+            bail!("--plot lies in {flag} {}: give each output a place of its own", dir.display());
+        }
+    }
+    if let [(_, a), (_, b)] = dirs.as_slice()
+        && resolved(a)? == resolved(b)?
+    {
+        bail!("--out and --g2o are one folder, {}: give each its own", a.display());
+    }
     for (flag, dir) in [("--out", &args.out), ("--g2o", &args.g2o)] {
         if let Some(dir) = dir {
             dice_data::atomic::prepare_output_dir(dir, &inputs)
