@@ -4,8 +4,9 @@
 //! `Model.predict` gives the covariance R = g(ξ) of each frame, from a numpy
 //! array of grey frames of any size (resized exactly as the CLI resizes a
 //! frame read from a file) or from image paths (decoded as `dice predict`
-//! decodes them), optionally guarded or mixed with the odometry's own scaled
-//! Cramér–Rao bound (`dice predict --cramer-rao`). Errors are `dice.DiceError`
+//! decodes them), by the run's method (or `method=`'s: the networks alone, or mixed
+//! with the odometry's own scaled Cramér–Rao bound and robust shift, as `dice predict
+//! --method`), optionally guarded. Errors are `dice.DiceError`
 //! with the CLI's message. The work is [`dice_train::Predictor`]'s; this crate
 //! only converts arrays.
 

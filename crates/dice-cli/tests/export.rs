@@ -1,6 +1,6 @@
 //! `dice export --onnx`: a trained run's graph, run by an independent ONNX runtime
 //! (tract) on the frames `dice predict` reads, gives `dice predict`'s covariances
-//! (the bound mixture's, `export --cramer-rao`, is checked in pipeline.rs, on a
+//! (the bound mixture's, `export --method dice+cramer-rao`, is checked in pipeline.rs, on a
 //! simulated odometry that has bounds).
 
 mod common;
