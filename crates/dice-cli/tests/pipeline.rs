@@ -781,6 +781,24 @@ fn the_cramer_rao_bound_is_scaled_by_the_factor_fitted_on_the_training_data() {
     assert!(err.contains("no cramer-rao.json"), "{err}");
     let err = fails(&["predict", "--model", s(&plain), "--method", "dice+cramer-rao", s(&data)]);
     assert!(err.contains("no cramer-rao.json"), "{err}");
+    // A run whose method takes the shifts scores it unasked only on data that holds them.
+    let text = std::fs::read_to_string(&cfg).unwrap().replacen('{', "{\"method\": \"dice+cramer-rao+shift\", ", 1);
+    let cfg_headline = tmp.path().join("headline.json");
+    std::fs::write(&cfg_headline, text).unwrap();
+    let headline = tmp.path().join("headline");
+    ok(&["train", "--config", s(&cfg_headline), "--data", s(&data), "--out", s(&headline)]);
+    let scored = |extra: &[&str]| -> Vec<String> {
+        let json = ok(&[&["eval", "--model", s(&headline), "--data", s(&data), "--json"][..], extra].concat());
+        let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+        report["methods"].as_array().unwrap().iter().map(|m| m["method"].as_str().unwrap().to_string()).collect()
+    };
+    assert_eq!(scored(&[]), ["dice", "dice+cramer-rao+shift"]);
+    let (shifts, aside) = (data.join("robust-shift.csv"), tmp.path().join("robust-shift.csv"));
+    std::fs::rename(&shifts, &aside).unwrap();
+    assert_eq!(scored(&[]), ["dice"]);
+    let err = fails(&["eval", "--model", s(&headline), "--data", s(&data), "--baseline", "dice+cramer-rao+shift"]);
+    assert!(err.contains("robust-shift.csv: no such file"), "{err}");
+    std::fs::rename(&aside, &shifts).unwrap();
 }
 
 /// The rows of a covariance CSV, by frame.

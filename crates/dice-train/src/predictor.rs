@@ -411,7 +411,8 @@ impl Predictor {
     /// The covariances of every sample of `data` by dice (first, labelled `dice`: the
     /// networks' R, or R + δδᵀ for a run trained on e − δ), by the guarded dice
     /// (`dice+guard`) when the predictor has the guard, and by each of `methods`, in data
-    /// order; the predictor's method is one of them, added last where `methods` lacks it.
+    /// order; the predictor's method is one of them, added last where `methods` lacks it
+    /// and `data` holds the bounds and shifts it takes.
     pub fn method_covariances(
         &self,
         data: &Dataset,
@@ -423,7 +424,12 @@ impl Predictor {
             Combination::DiceCramerRao => Some(Method::DiceCramerRao),
             Combination::DiceCramerRaoShift => Some(Method::DiceCramerRaoShift),
         };
-        let methods: Vec<Method> = methods.iter().cloned().chain(own.filter(|m| !methods.contains(m))).collect();
+        // Unasked, the run's method is scored only where the data holds what it takes.
+        let (bound, shift) = self.method_inputs();
+        let has = |file: &str| data.root.join(file).is_file();
+        let own = own
+            .filter(|m| !methods.contains(m) && (!bound || has(CRAMER_RAO_FILE)) && (!shift || has(ROBUST_SHIFT_FILE)));
+        let methods: Vec<Method> = methods.iter().cloned().chain(own).collect();
         let methods = methods.as_slice();
         let (h, w) = self.input_shape();
         let cello = if methods.contains(&Method::Cello) { Some(self.cello()?) } else { None };
