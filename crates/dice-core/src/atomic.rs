@@ -167,20 +167,15 @@ pub fn resolved(path: &Path) -> std::io::Result<PathBuf> {
 /// the command reads). The marker is written into the folder taken.
 pub fn prepare_output_dir(dir: &Path, inputs: &[&Path]) -> std::io::Result<()> {
     let refuse = |m: String| Err(std::io::Error::other(m));
-    let real = resolved(dir)?;
-    for input in inputs {
-        if let Ok(read) = input.canonicalize()
-            && real.starts_with(&read)
-        {
-            return refuse(format!(
-                "lies inside {}, which the command reads: give an output folder elsewhere",
-                input.display()
-            ));
-        }
+    if let Some(input) = input_holding(dir, inputs)? {
+        return refuse(format!(
+            "lies inside {}, which the command reads: give an output folder elsewhere",
+            input.display()
+        ));
     }
     match std::fs::metadata(dir) {
-        // Made as resolved: `new/../out` makes `out`, not `new` too.
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => std::fs::create_dir_all(&real)?,
+        // Made as given, since the command writes through `dir`.
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => std::fs::create_dir_all(dir)?,
         Err(e) => return Err(e),
         Ok(meta) if !meta.is_dir() => return refuse("is not a folder".into()),
         Ok(_) => {
@@ -202,18 +197,19 @@ pub fn check_output_file(path: &Path, inputs: &[&Path]) -> std::io::Result<()> {
     if !path.is_file() {
         return Ok(());
     }
-    let real = resolved(path)?;
-    for input in inputs {
-        if let Ok(read) = input.canonicalize()
-            && real.starts_with(&read)
-        {
-            return Err(std::io::Error::other(format!(
-                "exists inside {}, which the command reads: dice does not replace it; give a new file",
-                input.display()
-            )));
-        }
+    match input_holding(path, inputs)? {
+        Some(input) => Err(std::io::Error::other(format!(
+            "exists inside {}, which the command reads: dice does not replace it; give a new file",
+            input.display()
+        ))),
+        None => Ok(()),
     }
-    Ok(())
+}
+
+/// The first of `inputs` (those that exist) that is, or holds, `path`, both [`resolved`].
+fn input_holding<'a>(path: &Path, inputs: &[&'a Path]) -> std::io::Result<Option<&'a Path>> {
+    let real = resolved(path)?;
+    Ok(inputs.iter().copied().find(|input| input.canonicalize().is_ok_and(|read| real.starts_with(read))))
 }
 
 /// Writes `bytes` to `path` atomically (see [`write_atomic_with`]).

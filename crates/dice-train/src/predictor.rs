@@ -113,6 +113,9 @@ pub struct Predictor {
     model: TrainedModel,
     guard: Option<Guard>,
     method: Combination,
+    /// The factor of the bound mixed in ([`Predictor::mixed_bound_factor`]), read once,
+    /// where the method mixes in the bound.
+    bound_factor: Option<f64>,
 }
 
 impl Predictor {
@@ -122,7 +125,7 @@ impl Predictor {
         let run = RunDir::open(run)?;
         let model = TrainedModel::load(&run.path, device)?;
         let method = model.meta.method;
-        Self { run, model, guard: None, method: Combination::Dice }.with_method(method)
+        Self { run, model, guard: None, method: Combination::Dice, bound_factor: None }.with_method(method)
     }
 
     /// The same predictor giving `method`'s covariances instead of the run's own
@@ -133,9 +136,7 @@ impl Predictor {
         if let Err(m) = method.check_target(self.target()) {
             return refuse(m);
         }
-        if method.uses_bound() {
-            self.mixed_bound_factor()?;
-        }
+        self.bound_factor = if method.uses_bound() { Some(self.mixed_bound_factor()?) } else { None };
         self.method = method;
         Ok(self)
     }
@@ -182,7 +183,8 @@ impl Predictor {
 
     /// The same run with only ensemble member `m` (1-based), no guard, and the same method.
     pub fn member(&self, m: usize) -> Option<Self> {
-        Some(Self { run: self.run.clone(), model: self.model.member(m)?, guard: None, method: self.method })
+        let (method, bound_factor) = (self.method, self.bound_factor);
+        Some(Self { run: self.run.clone(), model: self.model.member(m)?, guard: None, method, bound_factor })
     }
 
     /// What the networks' R is the covariance of (model.json's target).
@@ -206,10 +208,8 @@ impl Predictor {
         shift: Option<&DVector<f64>>,
     ) -> Result<DMatrix<f64>, TrainError> {
         self.check_method_inputs(bound.is_some(), shift.is_some())?;
-        let scaled = match bound {
-            Some(b) => Some(b * self.mixed_bound_factor()?),
-            None => None,
-        };
+        // A bound is given only to a method with it, whose factor with_method read.
+        let scaled = bound.zip(self.bound_factor).map(|(b, c)| b * c);
         Ok(Combination::combine(r, scaled.as_ref(), shift))
     }
 
@@ -444,13 +444,10 @@ impl Predictor {
         })?;
         let networks = dice;
         let rest = self.target() == Target::ErrorLessShift;
-        if rest && let Some(m) = methods.iter().find(|m| **m == Method::DiceCramerRao) {
-            return Err(TrainError::Mismatch(format!(
-                "--baseline {}: the model in {} was trained on e − δ, whose mixture with the bound is \
-                 dice+cramer-rao+shift",
-                m.label(),
-                self.run.path.display()
-            )));
+        if methods.contains(&Method::DiceCramerRao)
+            && let Err(m) = Combination::DiceCramerRao.check_target(self.target())
+        {
+            return Err(TrainError::Mismatch(format!("--baseline: the model in {}: {m}", self.run.path.display())));
         }
         // δ_i δ_iᵀ, read once for every method that adds it.
         let uses_shifts = rest || methods.iter().any(Method::uses_shifts);
@@ -543,7 +540,7 @@ impl Predictor {
 /// ½(R_i + c·B_i): the scaled bound as one more member of the ensemble, with the weight of
 /// all its networks (the `dice+cramer-rao` method).
 pub(crate) fn mix_with_bounds(dice: &[DMatrix<f64>], scaled_bounds: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
-    dice.iter().zip(scaled_bounds).map(|(r, b)| (r + b) * 0.5).collect()
+    dice.iter().zip(scaled_bounds).map(|(r, b)| Combination::combine(r.clone(), Some(b), None)).collect()
 }
 
 /// δ_i for each sample of `data`: its robust shift, the odometry's measurement minus its

@@ -6,14 +6,7 @@ use crate::cli::{Compute, Export};
 
 pub fn export(args: Export, compute: &Compute) -> Result<()> {
     let device = crate::backend::device(compute.backend, compute.threads)?;
-    let (onnx, run) = (dice_data::atomic::resolved(&args.onnx)?, dice_data::atomic::resolved(&args.model)?);
-    if onnx.starts_with(&run) {
-        anyhow::bail!(
-            "--onnx {} lies inside the run {}, which is dice's record of the training: write the graph elsewhere",
-            args.onnx.display(),
-            args.model.display()
-        );
-    }
+    super::refuse_inside_run("--onnx", &args.onnx, &args.model)?;
     let mut predictor = dice_train::Predictor::open(&args.model, &device)?;
     if let Some(method) = args.method {
         predictor = predictor.with_method(method)?;

@@ -90,6 +90,19 @@ fn read_options_for_run(o: &DataOptions, predictor: &Predictor) -> Result<ReadOp
     })
 }
 
+/// Fails where the output `path` (given as `flag`) lies inside the run directory `run`,
+/// which is dice's record of the training (its manifest checks what it holds).
+fn refuse_inside_run(flag: &str, path: &Path, run: &Path) -> Result<()> {
+    if dice_data::atomic::resolved(path)?.starts_with(dice_data::atomic::resolved(run)?) {
+        anyhow::bail!(
+            "{flag} {}: lies inside the run {}, which is dice's record of the training: write elsewhere",
+            path.display(),
+            run.display()
+        );
+    }
+    Ok(())
+}
+
 /// Opens the run `--model` on the flags' device, with its guard with `--guard`.
 fn open_predictor(run: &RunArgs, compute: &Compute) -> Result<Predictor> {
     let device = backend::device(compute.backend, compute.threads)?;

@@ -40,14 +40,8 @@ fn frames_of(path: &Path, options: &ReadOptions, frames: usize) -> Result<Datase
 }
 
 pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
-    if let Some(path) = &args.output
-        && dice_data::atomic::resolved(path)?.starts_with(dice_data::atomic::resolved(&args.run.model)?)
-    {
-        anyhow::bail!(
-            "-o {}: lies inside the run {}, which is dice's record of the training: write elsewhere",
-            path.display(),
-            args.run.model.display()
-        );
+    if let Some(path) = &args.output {
+        super::refuse_inside_run("-o", path, &args.run.model)?;
     }
     if args.bag.is_none() {
         for (flag, given) in [

@@ -49,7 +49,6 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
             Combination::Dice.name()
         );
     }
-    predictor.check_method_inputs(false, false)?;
     let p = predictor.p();
     if p != 3 && p != 6 {
         bail!("--bag: the model predicts {p}×{p} covariances; a twist covariance takes planar (3) or 6-DoF (6) ones");
