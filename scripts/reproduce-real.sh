@@ -2,7 +2,8 @@
 # The real-sensor protocol on any sequence folder dice reads (TUM, KITTI, EuRoC, or a
 # labelled data set) that holds an estimate: its samples cut into FOLDS contiguous
 # blocks (default 3, thirds), and for each block a network trained on the others
-# (configs/real.json; its validation split is drawn inside those training blocks) and
+# (configs/real.json, or --config FILE; its validation split is drawn inside those
+# training blocks) and
 # scored on the held block alone, never seen in training or in any choice:
 #   - `dice eval`: LL, worst decile, NEES and χ² coverage of dice, the constant and
 #     CELLO, and where the folder has the odometry's cramer-rao.csv (and
@@ -17,21 +18,22 @@
 # OUT/real.md (the table, the spread over folds and a one-line verdict computed
 # from them). Nothing is chosen here: the config and what is scored are fixed before
 # any block is scored.
-# Usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion]
+# Usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion] [--config FILE]
 #        (DICE_BIN: a built dice)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion]"
+usage="usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion] [--config FILE]"
 [[ $# -ge 2 ]] || { echo "$usage" >&2; exit 2; }
 seq=$1 out=$2
 shift 2
-folds=3 motion=() pretrained="" first=""
+folds=3 motion=() pretrained="" first="" config=configs/real.json
 while [[ $# -gt 0 ]]; do
     case $1 in
         --folds) folds=$2; shift 2 ;;
         --pretrained) pretrained=$2; shift 2 ;;
         --first) first=$2; shift 2 ;;
         --full-motion) motion=(--full-motion); shift ;;
+        --config) config=$2; shift 2 ;;
         *) echo "reproduce-real.sh: unknown option $1" >&2; exit 2 ;;
     esac
 done
@@ -68,7 +70,7 @@ for ((k = 0; k < folds; k++)); do
     dir=$out/fold-$k
     mkdir -p "$dir"
     echo "fold $k: training on samples $train, scoring $held" >&2
-    fit=(--config configs/real.json --data "$seq" --frames "$train" "${motion[@]}")
+    fit=(--config "$config" --data "$seq" --frames "$train" "${motion[@]}")
     methods=$baselines
     if [[ -n $pretrained ]]; then
         "$dice" fine-tune --model "$pretrained" "${fit[@]}" --out "$dir/run" > /dev/null
@@ -85,11 +87,11 @@ for ((k = 0; k < folds; k++)); do
     echo "$held" > "$dir/held.txt"
 done
 seconds=$(($(date +%s) - start))
-python3 - "$out" "$folds" "$seq" "$seconds" <<'PY'
+python3 - "$out" "$folds" "$seq" "$seconds" "$config" <<'PY'
 import json, statistics, sys
 from pathlib import Path
 
-out, folds, seq, seconds = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
+out, folds, seq, seconds, config = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
 rows = []
 for k in range(folds):
     d = out / f"fold-{k}"
@@ -104,13 +106,13 @@ for k in range(folds):
                      "ape_ratio": t and t["ape_mean"] / tr["constant"]["ape_mean"]})
     rows.append({"fold": k, "held": held, "method": "odometry", "ape_mean": tr["odometry"]["ape_mean"],
                  "ape_ratio": tr["odometry"]["ape_mean"] / tr["constant"]["ape_mean"]})
-(out / "real.json").write_text(json.dumps({"sequence": seq, "folds": folds, "rows": rows}, indent=2) + "\n")
+(out / "real.json").write_text(json.dumps({"sequence": seq, "folds": folds, "config": config, "rows": rows}, indent=2) + "\n")
 
 methods = list(dict.fromkeys(r["method"] for r in rows if r["method"] != "odometry"))
 def cell(v, fmt):
     return "-" if v is None else format(v, fmt)
 lines = [f"# The real-sensor protocol on {seq}", "",
-         f"{folds} contiguous folds; each scored by a network trained on the others (configs/real.json).", "",
+         f"{folds} contiguous folds; each scored by a network trained on the others ({config}).", "",
          "| fold | held | method | n | LL | LL worst 10 % | NEES | cov95 | APE (m) | APE / constant |",
          "|---|---|---|---|---|---|---|---|---|---|"]
 for r in rows:

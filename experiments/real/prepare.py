@@ -21,8 +21,8 @@ rotation, so world-from-camera R = its transpose, and (tx ty tz) = the camera
 centre in the world (results/euroc-gt-check.txt).
 
 KITTI -> a KITTI folder: OUT/image_0/ (hard links or copies), times.txt,
-poses.txt (copied) and calib.json (left grey camera of sequences 00-02, KITTI's
-calib.txt P0).
+poses.txt (copied) and calib.json (the left grey camera's K from KITTI_DIR/calib.txt's
+P0, or without one that of sequences 00-02; the image size from the first PNG).
 
 calib.json: {"kind", "cameras": {"cam0": {"K", "D", "size"}, ...},
 "T_cam1_cam0" (EuRoC: the 4x4 taking cam0 coordinates to cam1 coordinates,
@@ -39,7 +39,28 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from check_euroc_gt import read_sensor_yaml  # noqa: E402
 from geom import ns_to_seconds, quat_to_R, read_kitti_poses, tum_line  # noqa: E402
 
-KITTI_P0 = (718.856, 718.856, 607.1928, 185.2157)
+KITTI_P0 = (718.856, 718.856, 607.1928, 185.2157)  # sequences 00-02's calib.txt P0
+
+
+def read_p0(src):
+    """(fx, fy, cx, cy) of KITTI_DIR/calib.txt's P0, or sequences 00-02's without the file."""
+    path = os.path.join(src, "calib.txt")
+    if not os.path.exists(path):
+        return KITTI_P0
+    for l in open(path):
+        if l.startswith("P0:"):
+            P = np.array([float(v) for v in l.split()[1:13]]).reshape(3, 4)
+            return P[0, 0], P[1, 1], P[0, 2], P[1, 2]
+    sys.exit("no P0 in %s" % path)
+
+
+def png_size(path):
+    """(width, height) from a PNG's IHDR."""
+    with open(path, "rb") as f:
+        h = f.read(24)
+    if h[:8] != b"\x89PNG\r\n\x1a\n":
+        sys.exit("%s: not a PNG" % path)
+    return int.from_bytes(h[16:20], "big"), int.from_bytes(h[20:24], "big")
 
 
 def link(src, dst, copy):
@@ -121,10 +142,11 @@ def prepare_kitti(src, out, copy):
     pose_lines = [l.strip() for l in open(os.path.join(src, "poses.txt")) if l.strip()]
     with open(os.path.join(out, "poses.txt"), "w") as f:
         f.writelines(l + "\n" for l in pose_lines[:n])
-    fx, fy, cx, cy = KITTI_P0
+    fx, fy, cx, cy = read_p0(src)
+    w, h = png_size(os.path.join(src, "image_0", imgs[0]))
     calib = {"kind": "kitti-mono",
              "cameras": {"cam0": {"K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "D": [0, 0, 0, 0],
-                                  "size": [1241, 376]}}}
+                                  "size": [w, h]}}}
     with open(os.path.join(out, "calib.json"), "w") as f:
         json.dump(calib, f, indent=1)
     print("kitti: %d frames written to %s (times %d, poses %d, images %d)"

@@ -73,6 +73,11 @@ impl Dataset {
         self.samples.is_empty()
     }
 
+    /// The name that matches sample `i`'s frame to a covariance CSV row: its path as written.
+    pub fn frame_name(&self, i: usize) -> String {
+        self.samples[i].frame.to_string_lossy().into_owned()
+    }
+
     /// Each sample's error e = z − z*.
     pub fn errors(&self) -> Vec<Vec<f64>> {
         self.samples.iter().map(|s| s.error.clone()).collect()

@@ -554,6 +554,27 @@ mod tests {
     }
 
     #[test]
+    fn every_block_of_the_conformance_architectures_matches_burns_composition() {
+        let device = Device::flex();
+        for (i, cfg) in crate::NetworkConfig::conformance_cases().iter().enumerate() {
+            let (mut c_in, mut h, mut w) = (cfg.input_frames, cfg.input_height, cfg.input_width);
+            for (b, &c_out) in cfg.conv_channels.iter().enumerate() {
+                let conv = conv(c_in, c_out, cfg.kernel_size, &device);
+                let n = 2;
+                let x = Tensor::<4>::from_data(
+                    TensorData::new(pseudo_random(n * c_in * h * w, (10 * i + b) as u64 + 1), [n, c_in, h, w]),
+                    &device,
+                );
+                assert!(fused_applies(&x, cfg.leaky_slope), "case {i}, block {b}: the fused block is not used");
+                let fused = values(conv_block(&conv, x.clone(), cfg.leaky_slope));
+                let want = values(reference_conv_block(&conv, x, cfg.leaky_slope));
+                assert!(relative_gap(&fused, &want) < 1e-5, "case {i}, block {b}");
+                (c_in, h, w) = (c_out, h / 2, w / 2);
+            }
+        }
+    }
+
+    #[test]
     fn gradients_match_burns_autodiff_of_the_composed_block() {
         let device = Device::flex().autodiff();
         for (i, &(n, c_in, c_out, h, w, k)) in CASES.iter().enumerate() {

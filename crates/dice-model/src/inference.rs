@@ -443,58 +443,7 @@ mod tests {
     #[test]
     fn matches_burns_forward_and_features_on_every_architecture() {
         let device = Device::flex();
-        let cases = [
-            NetworkConfig {
-                input_height: 12,
-                input_width: 16,
-                conv_channels: vec![4, 3],
-                hidden: 5,
-                ..Default::default()
-            },
-            // Odd sizes (pooling floors), no hidden layer, a 3x3 kernel, limits on d.
-            NetworkConfig {
-                input_height: 13,
-                input_width: 19,
-                conv_channels: vec![3],
-                kernel_size: 3,
-                hidden: 0,
-                log_variance_range: Some([-0.05, 0.05]),
-                ..Default::default()
-            },
-            NetworkConfig {
-                input_height: 6,
-                input_width: 7,
-                conv_channels: vec![],
-                hidden: 4,
-                leaky_slope: 0.2,
-                ..Default::default()
-            },
-            NetworkConfig {
-                input_height: 48,
-                input_width: 64,
-                conv_channels: vec![8, 8],
-                hidden: 16,
-                input_offset: 0.5,
-                ..Default::default()
-            },
-            // Pairs of frames: two input channels, with and without convolutions.
-            NetworkConfig {
-                input_height: 10,
-                input_width: 12,
-                conv_channels: vec![4, 3],
-                hidden: 5,
-                input_frames: 2,
-                ..Default::default()
-            },
-            NetworkConfig {
-                input_height: 6,
-                input_width: 5,
-                conv_channels: vec![],
-                hidden: 0,
-                input_frames: 2,
-                ..Default::default()
-            },
-        ];
+        let cases = NetworkConfig::conformance_cases();
         for (i, cfg) in cases.iter().enumerate() {
             let p = 3;
             let net = DiceNet::new(cfg, p, &device).valid();

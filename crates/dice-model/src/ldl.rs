@@ -12,6 +12,12 @@ use dice_core::covariance::{lower_index, n_lower, n_params};
 
 /// ½(log|R| + eᵀR⁻¹e) per sample, shape `[batch]`, for α `[batch, q]` and e `[batch, p]`.
 pub fn ldl_nll(alpha: Tensor<2>, e: Tensor<2>) -> Tensor<1> {
+    let (log_det, quad) = log_det_and_mahalanobis(alpha, e);
+    (log_det + quad) * 0.5
+}
+
+/// log|R| = Σ_k d_k and eᵀR⁻¹e = Σ_k u_k² exp(−d_k) per sample, each of shape `[batch]`.
+fn log_det_and_mahalanobis(alpha: Tensor<2>, e: Tensor<2>) -> (Tensor<1>, Tensor<1>) {
     let [batch, p] = e.dims();
     assert_eq!(alpha.dims()[1], n_params(p), "alpha must have p(p+1)/2 columns");
     let nl = n_lower(p);
@@ -29,7 +35,7 @@ pub fn ldl_nll(alpha: Tensor<2>, e: Tensor<2>) -> Tensor<1> {
     let u = Tensor::cat(u, 1);
     let quad = (u.clone() * u * d.clone().neg().exp()).sum_dim(1);
     let log_det = d.sum_dim(1);
-    ((log_det + quad) * 0.5).reshape([batch])
+    (log_det.reshape([batch]), quad.reshape([batch]))
 }
 
 /// The loss of Eq. 13 as a mean over the batch (a scalar tensor of shape `[1]`).
@@ -46,4 +52,18 @@ pub fn beta_nll_loss(alpha: Tensor<2>, e: Tensor<2>, beta: f64) -> Tensor<1> {
     let d_sum = alpha.clone().narrow(1, n_lower(p), p).sum_dim(1).reshape([batch]);
     let weight = (d_sum * (beta / p as f64)).exp().detach();
     (ldl_nll(alpha, e) * weight).mean()
+}
+
+/// The negative log-likelihood of e under a multivariate Student-t with ν degrees of
+/// freedom whose *covariance* is R (its scale matrix is Σ = (ν − 2)/ν · R, so ν > 2),
+/// as a mean over the batch, up to a constant in ν and p:
+/// ½ log|R| + ((ν + p)/2) · log(1 + eᵀR⁻¹e/(ν − 2)).
+/// From −log p(e) = ½ log|Σ| + ((ν + p)/2) log(1 + eᵀΣ⁻¹e/ν) + c(ν, p). Its gradient
+/// in a sample's Mahalanobis distance falls off as 1/(ν − 2 + eᵀR⁻¹e), so a few gross
+/// odometry failures pull R up less than under Eq. 13, which it becomes as ν → ∞; the
+/// network still predicts a covariance, which is what every consumer reads.
+pub fn student_t_nll_loss(alpha: Tensor<2>, e: Tensor<2>, nu: f64) -> Tensor<1> {
+    let p = e.dims()[1] as f64;
+    let (log_det, quad) = log_det_and_mahalanobis(alpha, e);
+    (log_det * 0.5 + (quad / (nu - 2.0)).log1p() * (0.5 * (nu + p))).mean()
 }

@@ -85,6 +85,32 @@ impl Default for NetworkConfig {
 }
 
 impl NetworkConfig {
+    /// The architectures every forward pass is tested on against Burn's modules
+    /// ([`DiceNet::forward`]): the fused convolution block (each block's shape),
+    /// `FastNet` and the ONNX graph all iterate over this one list, so that an
+    /// architecture a pass gets wrong fails its test. It spans the fields that change
+    /// the computation: the paper's network (Sec. V-C), odd sizes (pooling floors), no
+    /// hidden layer, a 3×3 kernel, limits on d, no convolution (Sec. IV-B), another
+    /// leaky slope, the centred input, and pairs of frames with and without convolutions.
+    pub fn conformance_cases() -> Vec<NetworkConfig> {
+        let small = |h, w, conv_channels: Vec<usize>, hidden| NetworkConfig {
+            input_height: h,
+            input_width: w,
+            conv_channels,
+            hidden,
+            ..Default::default()
+        };
+        vec![
+            NetworkConfig::default(),
+            small(12, 16, vec![4, 3], 5),
+            NetworkConfig { kernel_size: 3, log_variance_range: Some([-0.05, 0.05]), ..small(13, 19, vec![3], 0) },
+            NetworkConfig { leaky_slope: 0.2, ..small(6, 7, vec![], 4) },
+            NetworkConfig { input_offset: 0.5, ..small(48, 64, vec![8, 8], 16) },
+            NetworkConfig { input_frames: 2, ..small(10, 12, vec![4, 3], 5) },
+            NetworkConfig { input_frames: 2, ..small(6, 5, vec![], 0) },
+        ]
+    }
+
     /// Checks the architecture can be built, with a message naming the field.
     pub fn validate(&self) -> Result<(), String> {
         if self.input_height == 0 || self.input_width == 0 {

@@ -1,5 +1,5 @@
-//! The Burn LDL loss (Eq. 13) against a dense computation with an explicit
-//! determinant and inverse, its gradient against finite differences, and the
+//! The Burn LDL loss (Eq. 13), β-NLL and the Student-t loss against dense computations
+//! with an explicit determinant and inverse, their gradients against finite differences, and the
 //! network's covariances positive definite for extreme inputs.
 
 use burn::tensor::{Device, Tensor, TensorData};
@@ -80,6 +80,59 @@ fn ldl_nll_gradient_matches_finite_differences() {
             );
         }
     }
+}
+
+/// −log p(e) of the multivariate Student-t with ν = 5 degrees of freedom and covariance R
+/// (scale Σ = (ν − 2)/ν · R), with Σ built densely and inverted and the normalising constant
+/// log Γ((ν+p)/2) − log Γ(ν/2) − (p/2) log(νπ) from closed forms for p = 3: Γ(4) = 6,
+/// Γ(5/2) = (3/4)√π.
+fn dense_student_t_5_nll(alpha: &[f64], e: &[f64]) -> f64 {
+    let (nu, p) = (5.0f64, 3usize);
+    let sigma = alpha_to_cov(alpha, p) * ((nu - 2.0) / nu);
+    let ev = DVector::from_row_slice(e);
+    let m = (ev.transpose() * sigma.clone().try_inverse().expect("invertible") * &ev)[(0, 0)];
+    let log_norm = 6f64.ln() - (0.75 * std::f64::consts::PI.sqrt()).ln() - 1.5 * (nu * std::f64::consts::PI).ln();
+    -log_norm + 0.5 * sigma.determinant().ln() + 0.5 * (nu + p as f64) * (m / nu).ln_1p()
+}
+
+#[test]
+fn student_t_loss_is_the_t_density_with_covariance_r_and_tends_to_eq_13() {
+    // Value: the mean over the batch of the dense −log p_t(e) less its constant in ν and p,
+    // ½ log((ν−2)/ν)·p − log_norm; gradient by finite differences of that dense mean.
+    let device = Device::flex().autodiff();
+    let (p, batch, nu) = (3, 5, 5.0);
+    let q = n_params(p);
+    let alpha = pseudo_random(batch * q, 21, 0.9);
+    let mut e = pseudo_random(batch * p, 22, 1.5);
+    e[0] = 40.0; // an odometry failure, far out in the tail
+    let constant = {
+        let log_norm = 6f64.ln() - (0.75 * std::f64::consts::PI.sqrt()).ln() - 1.5 * (nu * std::f64::consts::PI).ln();
+        -log_norm + 0.5 * p as f64 * ((nu - 2.0) / nu).ln()
+    };
+    let dense = |al: &[f64]| {
+        (0..batch).map(|b| dense_student_t_5_nll(&al[b * q..(b + 1) * q], &e[b * p..(b + 1) * p])).sum::<f64>()
+            / batch as f64
+            - constant
+    };
+    let a = to_tensor(&alpha, batch, q, &device).require_grad();
+    let loss = dice_model::ldl::student_t_nll_loss(a.clone(), to_tensor(&e, batch, p, &device), nu);
+    let value = loss.clone().into_scalar::<f32>() as f64;
+    assert!((value - dense(&alpha)).abs() < 1e-3 * dense(&alpha).abs().max(1.0), "{value} vs {}", dense(&alpha));
+    let g = a.grad(&loss.backward()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let h = 1e-5;
+    for k in 0..batch * q {
+        let (mut up, mut down) = (alpha.clone(), alpha.clone());
+        up[k] += h;
+        down[k] -= h;
+        let fd = (dense(&up) - dense(&down)) / (2.0 * h);
+        assert!((g[k] as f64 - fd).abs() < 2e-3 * fd.abs().max(1.0), "dα_{k}: autodiff {} vs {fd}", g[k]);
+    }
+    // ν → ∞ is Eq. 13 (the Gaussian), without the outlier whose log1p is far from linear.
+    let e_small = pseudo_random(batch * p, 23, 1.0);
+    let (a0, e0) = (to_tensor(&alpha, batch, q, &device), to_tensor(&e_small, batch, p, &device));
+    let wide = dice_model::ldl::student_t_nll_loss(a0.clone(), e0.clone(), 1e6).into_scalar::<f32>() as f64;
+    let gauss = dice_model::ldl::ldl_nll_loss(a0, e0).into_scalar::<f32>() as f64;
+    assert!((wide - gauss).abs() < 1e-3 * gauss.abs().max(1.0), "ν = 1e6: {wide} vs Eq. 13 {gauss}");
 }
 
 #[test]

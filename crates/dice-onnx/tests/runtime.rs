@@ -1,5 +1,6 @@
 //! The exported graph run by an independent ONNX runtime (tract) against dice's
-//! own prediction, on 256 frames, for the paper's network, the reduced network
+//! own prediction, on 256 frames, for every architecture of
+//! `NetworkConfig::conformance_cases` (the paper's network first), the reduced network
 //! (no convolutions), an ensemble of pair networks, a variance ceiling, the
 //! mixture with the odometry's bound, and that mixture plus the robust shift's δδᵀ.
 
@@ -71,10 +72,13 @@ fn onnx_against_dice(model: &TrainedModel, seed: u64) -> f64 {
 }
 
 #[test]
-fn the_papers_network_exports_to_the_same_covariances() {
-    let m = model(NetworkConfig::default(), vec![0.02, 0.015, 0.004], 1);
-    let gap = onnx_against_dice(&m, 1);
-    assert!(gap < 1e-5, "relative gap {gap}");
+fn every_conformance_architecture_exports_to_the_same_covariances() {
+    // The paper's network first (NetworkConfig::conformance_cases, the list every pass is tested on).
+    for (i, config) in NetworkConfig::conformance_cases().into_iter().enumerate() {
+        let m = model(config, vec![0.02, 0.015, 0.004], 1);
+        let gap = onnx_against_dice(&m, i as u64 + 1);
+        assert!(gap < 1e-5, "case {i}: relative gap {gap}");
+    }
 }
 
 #[test]

@@ -334,6 +334,14 @@ pub enum Loss {
         /// β in [0, 1]: 0 is Eq. 13.
         beta: f64,
     },
+    /// The NLL of a multivariate Student-t whose covariance is R, for heavy-tailed
+    /// errors (odometry failures): a sample far out in R's Mahalanobis distance pulls R
+    /// up less than under Eq. 13, which it becomes as ν → ∞
+    /// ([`dice_model::ldl::student_t_nll_loss`]).
+    StudentT {
+        /// Degrees of freedom ν > 2 (the covariance exists).
+        nu: f64,
+    },
 }
 
 /// Everything `dice train` needs besides the data.
@@ -506,6 +514,11 @@ impl TrainConfig {
             && !(0.0..=1.0).contains(&beta)
         {
             return Err(format!("loss.beta must be in [0, 1], got {beta}"));
+        }
+        if let Loss::StudentT { nu } = self.loss
+            && !(nu > 2.0 && nu.is_finite())
+        {
+            return Err(format!("loss.nu must be a finite number above 2 (the covariance exists), got {nu}"));
         }
         if self.validation_block == 0 {
             return Err("validation_block must be at least 1".into());

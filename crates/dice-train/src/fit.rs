@@ -30,7 +30,7 @@ use dice_core::covariance::{alpha_to_cov, kl_divergence};
 use dice_data::atomic::crash_point;
 use dice_data::split::epoch_order;
 use dice_model::DiceNet;
-use dice_model::ldl::{beta_nll_loss, ldl_nll, ldl_nll_loss};
+use dice_model::ldl::{beta_nll_loss, ldl_nll, ldl_nll_loss, student_t_nll_loss};
 use nalgebra::DMatrix;
 
 use crate::config::{Loss, MirrorSigns};
@@ -212,6 +212,7 @@ pub fn fit(
             let loss = match cfg.loss {
                 Loss::Nll => ldl_nll_loss(alpha, errors),
                 Loss::BetaNll { beta } => beta_nll_loss(alpha, errors, beta),
+                Loss::StudentT { nu } => student_t_nll_loss(alpha, errors, nu),
             };
             pending.push((loss.clone().inner(), idx.len()));
             let grads = GradientsParams::from_grads(loss.backward(), &net);

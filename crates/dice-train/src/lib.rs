@@ -53,12 +53,15 @@ mod predictor;
 mod run;
 
 pub use config::{GuardConfig, LearningRateSchedule, Loss, MirrorSigns, OptimizerConfig, TrainConfig, ValidationSplit};
-pub use dice_data::run::RunDir;
-pub use dice_model::Combination;
-pub use dice_model::Target;
+pub use pipeline::{fine_tune, resume, train};
+pub use predictor::Predictor;
+
+// The types of the API's signatures: what a job is made of and reports, and what a
+// predictor takes and gives.
+pub use dice_model::{Combination, Target};
 pub use fit::Event;
-pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, RunInfo, TrainOutcome, fine_tune, resume, train};
-pub use predictor::{Calibration, Covariances, MethodInputs, PREDICT_CHUNK, Predictor, frame_key};
+pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, TrainOutcome};
+pub use predictor::{Calibration, Covariances, MethodInputs};
 
 /// What can go wrong training.
 #[derive(Debug, thiserror::Error)]

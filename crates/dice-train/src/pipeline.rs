@@ -42,7 +42,8 @@ use crate::predictor::{
     check_dimension, file_covariances, frame_features, load_cello, robust_shifts,
 };
 use crate::run::{TrainState, load_checkpoint};
-use crate::{GuardConfig, MirrorSigns, RunDir, TrainConfig, TrainError, ValidationSplit};
+use crate::{GuardConfig, MirrorSigns, TrainConfig, TrainError, ValidationSplit};
+use dice_data::run::RunDir;
 
 /// What training reports as it goes.
 pub enum Progress<'a> {
@@ -120,7 +121,7 @@ pub enum TrainOutcome {
 /// How a run's data set was read, kept in `run.json` so `--resume` rebuilds
 /// exactly the same data.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct RunInfo {
+pub(crate) struct RunInfo {
     /// Full 6-DoF errors of a TUM sequence (else planar).
     pub full_motion: bool,
     /// TUM association's largest time difference, seconds.

@@ -31,7 +31,9 @@ use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::{RunDir, TrainError};
+use crate::TrainError;
+use dice_data::run::RunDir;
+use dice_data::tum::ReadOptions;
 
 /// A data set's own Cramér–Rao covariances (a covariance CSV beside its labels).
 pub const CRAMER_RAO_FILE: &str = "cramer-rao.csv";
@@ -45,8 +47,6 @@ pub const CRAMER_RAO_REST_SCALE: &str = "cramer-rao-rest.json";
 /// The data set's robust shifts δ = z − z_robust, one row per frame (`frame,d0,…`).
 pub const ROBUST_SHIFT_FILE: &str = "robust-shift.csv";
 
-/// Frames decoded and predicted at a time: bounds memory on any data set size.
-pub const PREDICT_CHUNK: usize = 4096;
 
 /// Frames a batch of the network holds by default.
 pub const DEFAULT_BATCH: usize = 256;
@@ -119,6 +119,10 @@ pub struct Predictor {
 }
 
 impl Predictor {
+    /// Frames decoded and predicted at a time ([`Predictor::for_each_chunk`]): bounds
+    /// memory on any data set size.
+    pub const CHUNK: usize = 4096;
+
     /// Opens the run directory `run` (checking every file its manifest records)
     /// and loads its model onto `device`.
     pub fn open(run: &Path, device: &Device) -> Result<Self, TrainError> {
@@ -174,6 +178,18 @@ impl Predictor {
     /// The run directory.
     pub fn run(&self) -> &RunDir {
         &self.run
+    }
+
+    /// How the run's training data was read (run.json: the camera mount, 6-DoF
+    /// errors, the association's largest time difference, the estimate file, the frames).
+    pub fn training_read_options(&self) -> Result<ReadOptions, TrainError> {
+        Ok(self.run.read_json::<crate::pipeline::RunInfo>("run.json")?.read_options())
+    }
+
+    /// The scalars c fitted at training that maximise the held split's LL under c·R,
+    /// by method name (`calibration.json`, for `eval --fit-scale`).
+    pub fn calibration(&self) -> Result<Calibration, TrainError> {
+        Ok(self.run.read_json("calibration.json")?)
     }
 
     /// The model (all members of an ensemble).
@@ -378,7 +394,7 @@ impl Predictor {
         Ok(c.guarded.map_or(c.dice, |(g, _)| g).swap_remove(0))
     }
 
-    /// Decodes the frames of `data` [`PREDICT_CHUNK`] at a time and hands each
+    /// Decodes the frames of `data` [`Predictor::CHUNK`] at a time and hands each
     /// chunk's first index, its samples' frames at the input size (`[n, input_frames, h, w]`)
     /// and their covariances to `each`: memory stays bounded on any data set.
     pub fn for_each_chunk<E: From<TrainError>>(
@@ -388,8 +404,8 @@ impl Predictor {
         mut each: impl FnMut(usize, &[f32], Covariances) -> Result<(), E>,
     ) -> Result<(), E> {
         let (h, w) = self.input_shape();
-        for start in (0..data.len()).step_by(PREDICT_CHUNK) {
-            let idx: Vec<usize> = (start..(start + PREDICT_CHUNK).min(data.len())).collect();
+        for start in (0..data.len()).step_by(Self::CHUNK) {
+            let idx: Vec<usize> = (start..(start + Self::CHUNK).min(data.len())).collect();
             let images = dice_data::frames::load_frames(&data.subset(&idx), self.input_frames(), h, w)
                 .map_err(TrainError::from)?;
             let covs = self.predict_input(&images, batch)?;
@@ -589,7 +605,7 @@ fn rows_for_samples<T: Clone>(
             data.p
         )));
     }
-    let frames: Vec<String> = (0..data.len()).map(|i| frame_key(data, i)).collect();
+    let frames: Vec<String> = (0..data.len()).map(|i| data.frame_name(i)).collect();
     Ok(match_frames(path, &map, &frames)?)
 }
 
@@ -606,10 +622,6 @@ pub(crate) fn check_dimension(data: &Dataset, p: usize, run: &Path) -> Result<()
     Ok(())
 }
 
-/// The key that matches a sample's frame to a covariance CSV row: its path as written.
-pub fn frame_key(data: &Dataset, i: usize) -> String {
-    data.samples[i].frame.to_string_lossy().into_owned()
-}
 
 /// CELLO's features of each sample's `h × w` frame (the first of its `frames`) in `images`, in parallel.
 pub(crate) fn frame_features(images: &[f32], frames: usize, h: usize, w: usize) -> Vec<[f64; N_FEATURES]> {

@@ -4,7 +4,6 @@ use std::collections::BTreeMap;
 
 use anyhow::Result;
 use dice_eval::metrics::{MethodScores, score_methods};
-use dice_train::Calibration;
 use serde::Serialize;
 
 use crate::cli::{Compute, Eval};
@@ -46,8 +45,7 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
             all.push((format!("dice#{m}"), covs));
         }
     }
-    let calibration: Option<Calibration> =
-        if args.fit_scale { Some(predictor.run().read_json("calibration.json")?) } else { None };
+    let calibration = if args.fit_scale { Some(predictor.calibration()?) } else { None };
     let scales = calibration.as_ref().map(|c| &c.scales);
     let rows = score_methods(&errors, truth.as_deref(), &all, scales, &classes)?;
     if let Some(dir) = &args.plots {

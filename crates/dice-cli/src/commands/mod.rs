@@ -60,7 +60,7 @@ fn read_dataset(path: &Path, o: &DataOptions) -> Result<Dataset> {
 /// taken as the run's were; a flag that contradicts the run is refused with both.
 fn read_options_for_run(o: &DataOptions, predictor: &Predictor) -> Result<ReadOptions> {
     let run = predictor.run();
-    let info: dice_train::RunInfo = run.read_json("run.json")?;
+    let info = predictor.training_read_options()?;
     let contradicts = |flag: String, recorded: String| {
         anyhow::anyhow!(
             "{flag} contradicts the run in {}, trained with {recorded} (run.json): leave the flag out to \
@@ -69,7 +69,7 @@ fn read_options_for_run(o: &DataOptions, predictor: &Predictor) -> Result<ReadOp
         )
     };
     let name = |m: CameraMount| if m == CameraMount::Down { "down" } else { "forward" };
-    let mount = match (o.camera_mount.map(CameraMount::from), info.camera_mount) {
+    let mount = match (o.camera_mount.map(CameraMount::from), info.mount) {
         (Some(given), Some(recorded)) if given != recorded => {
             return Err(contradicts(
                 format!("--camera-mount {}", name(given)),
@@ -78,12 +78,13 @@ fn read_options_for_run(o: &DataOptions, predictor: &Predictor) -> Result<ReadOp
         }
         (given, recorded) => given.or(recorded),
     };
-    if o.full_motion && !info.full_motion {
+    let recorded_full = info.motion == MotionError::Full;
+    if o.full_motion && !recorded_full {
         return Err(contradicts("--full-motion".into(), "planar errors".into()));
     }
     Ok(ReadOptions {
-        max_difference: o.max_time_difference.unwrap_or(info.max_time_difference),
-        motion: if o.full_motion || info.full_motion { MotionError::Full } else { MotionError::Planar },
+        max_difference: o.max_time_difference.unwrap_or(info.max_difference),
+        motion: if o.full_motion || recorded_full { MotionError::Full } else { MotionError::Planar },
         estimate: o.estimate.clone(),
         mount,
         frames: o.frames.clone(),

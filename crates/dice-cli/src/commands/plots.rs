@@ -7,7 +7,7 @@ use crate::cli::PlotTraining;
 
 /// `dice plot-training RUN`: NLL and KLD per epoch from RUN/metrics.csv.
 pub fn plot_training(args: PlotTraining) -> Result<()> {
-    let run = dice_train::RunDir { path: args.run.clone() };
+    let run = dice_data::run::RunDir { path: args.run.clone() };
     let rows: Vec<EpochPoint> = run
         .read_metrics()?
         .into_iter()

@@ -9,7 +9,7 @@ use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::tum::ReadOptions;
 use dice_data::{Dataset, Sample};
-use dice_train::{MethodInputs, Predictor, frame_key};
+use dice_train::{MethodInputs, Predictor};
 
 use crate::cli::{Compute, Predict};
 use crate::progress;
@@ -128,7 +128,7 @@ fn predict_into(
         let n = covs.len();
         for (k, r) in covs.into_iter().enumerate() {
             let (bound, shift) = inputs.of(start + k);
-            csv.write(&frame_key(set, start + k), &predictor.combine(r, bound, shift)?, phi.get(k..=k).unwrap_or(&[]))?;
+            csv.write(&set.frame_name(start + k), &predictor.combine(r, bound, shift)?, phi.get(k..=k).unwrap_or(&[]))?;
         }
         pb.inc(n as u64);
         Ok(())
@@ -164,7 +164,7 @@ fn refuse_shared_names(sets: &[Dataset], paths: &[PathBuf]) -> Result<()> {
     let mut seen = std::collections::HashMap::new();
     for (set, path) in sets.iter().zip(paths) {
         for i in 0..set.len() {
-            if let Some(first) = seen.insert(frame_key(set, i), path)
+            if let Some(first) = seen.insert(set.frame_name(i), path)
                 && first != path
             {
                 anyhow::bail!(
@@ -172,7 +172,7 @@ fn refuse_shared_names(sets: &[Dataset], paths: &[PathBuf]) -> Result<()> {
                      predict them into separate files",
                     first.display(),
                     path.display(),
-                    frame_key(set, i)
+                    set.frame_name(i)
                 );
             }
         }

@@ -24,7 +24,7 @@ pub const UNOBSERVED_VARIANCE: f64 = 1e6;
 
 /// Frames predicted at a time, as `dice predict` predicts a data set (so that a frame
 /// gets the same R from the bag as from its file).
-const CHUNK: usize = dice_train::PREDICT_CHUNK;
+const CHUNK: usize = dice_train::Predictor::CHUNK;
 
 pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<()> {
     let (image_topic, odometry_topic, output) = (
