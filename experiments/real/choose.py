@@ -27,6 +27,10 @@ def gains(candidate):
 names = sorted(p.name for p in out.iterdir() if (p / sequences[0] / "real.json").exists())
 scores = {n: gains(n) for n in names}
 v1 = scores["v1"]
+print("# The little-data candidates on the development folds (choose.py)")
+print()
+print("dice's LL less the constant covariance's, nats a sample, each held fold of scripts/reproduce-real.sh:")
+print()
 print("| candidate | " + " | ".join(f"{s} fold {f}" for s, f in v1) + " | mean | folds above v1 |")
 print("|---|" + "---|" * (len(v1) + 2))
 for n in ["v1"] + [n for n in names if n != "v1"]:

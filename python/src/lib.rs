@@ -217,7 +217,10 @@ impl Model {
             let samples =
                 paths.into_iter().zip(previous).map(|(path, before)| Sample::unlabelled(path, before)).collect();
             let source = PathBuf::from("the paths given to predict");
-            return Ok((Frames::Files(Dataset { root: PathBuf::new(), source, p: 0, samples, mount: None }), n));
+            return Ok((
+                Frames::Files(Dataset { root: PathBuf::new(), source, p: 0, samples, mount: None, association: None }),
+                n,
+            ));
         }
         let pixels = self.pixels(images, "images")?;
         let (h, w) = self.plain.input_shape();

@@ -216,7 +216,7 @@ pub struct DataOptions {
     pub full_motion: bool,
     /// For TUM sequences: largest timestamp difference for an association, seconds
     /// (default: 0.02, or for `eval`, `predict` and `trajectory` the run's, as run.json
-    /// records it).
+    /// records it; another value overrides it, with a note).
     #[arg(long, value_parser = positive)]
     pub max_time_difference: Option<f64>,
     /// For TUM sequences: the estimated trajectory (default: estimate.txt, or the one estimate*.txt).

@@ -195,7 +195,7 @@ fn dimension_mismatch_and_failed_predictions_leave_no_output() {
     assert!(err.contains("labels.csv has 3-dimensional errors") && err.contains("2x2"), "{err}");
 
     // A frame that fails mid-way: no file appears, and an existing one is kept.
-    std::fs::write(data.join("labels.csv"), "frame,e0\ncam/a/0.png,1\ncam/gone.png,1\n").unwrap();
+    std::fs::write(data.join("labels.csv"), "frame,e0,e1\ncam/a/0.png,1,1\ncam/gone.png,1,1\n").unwrap();
     let out = tmp.path().join("covs.csv");
     let err = fails(&["predict", "--model", s(&run), s(&data), "-o", s(&out)]);
     assert!(err.contains("line 3") && err.contains("gone.png"), "{err}");

@@ -94,6 +94,10 @@ fn bad_bags_and_topics_are_named_and_nothing_is_written() {
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let err = refused(&cut, &TOPICS);
     assert!(err.contains("cut.mcap") && err.contains("truncated"), "{err}");
+    // Bytes after the closing magic: not a bag a writer made.
+    std::fs::write(&cut, [&bytes[..], b"junk"].concat()).unwrap();
+    let err = refused(&cut, &TOPICS);
+    assert!(err.contains("4 bytes follow its closing magic"), "{err}");
     // A record that claims more than the file holds is refused before anything is
     // allocated for it: 2⁶² bytes (it aborted on the allocation) and 2²⁹ (it took the memory).
     for claim in [1u64 << 62, 1 << 29] {

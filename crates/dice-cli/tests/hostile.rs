@@ -320,6 +320,16 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
     let err = String::from_utf8_lossy(&trajectory("--out", &back).stderr).into_owned();
     assert!(err.contains("lies inside"), "{err}");
     assert!(!tmp.path().join("new").exists());
+    // A link in a folder dice made, to a file of the sequence, is not written through.
+    std::fs::remove_file(poses.join("groundtruth.txt")).unwrap();
+    std::os::unix::fs::symlink(seq.join("groundtruth.txt"), poses.join("groundtruth.txt")).unwrap();
+    let err = String::from_utf8_lossy(&trajectory("--out", &poses).stderr).into_owned();
+    assert!(err.contains("which the command reads") && err.contains("dice does not write into its inputs"), "{err}");
+    // A figure never goes into the run, and a missing folder is found before the loop is closed.
+    let err = String::from_utf8_lossy(&trajectory("--plot", &tum_run.join("closed.png")).stderr).into_owned();
+    assert!(err.contains("lies inside the run"), "{err}");
+    let err = String::from_utf8_lossy(&trajectory("--plot", &tmp.path().join("no/such/x.png")).stderr).into_owned();
+    assert!(err.contains("does not exist"), "{err}");
     assert_eq!((snapshot(&seq), snapshot(&users)), (seq_before, users_before));
     // A replaced file keeps its permissions; a write-protected one is not replaced.
     let covs = tmp.path().join("covs.csv");
@@ -332,6 +342,38 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
     let err = fails(&["predict", "--model", s(&run), s(&light), "-o", s(&covs)]);
     assert!(err.contains("write-protected"), "{err}");
     assert_eq!(std::fs::read(&covs).unwrap(), kept);
+}
+
+#[test]
+fn flags_that_contradict_the_run_or_its_data_are_refused_naming_both() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_run(tmp.path());
+    let (light, seq) = (fixtures().join("light-test"), fixtures().join("tum-fr1-xyz-37"));
+    // The light run predicts 2×2 covariances; the TUM slice's errors are planar, p = 3.
+    let err = fails(&["predict", "--model", s(&run), s(&seq)]);
+    assert!(err.contains("its errors are 3-dimensional") && err.contains("predicts 2x2 covariances"), "{err}");
+    let out = dice(&["eval", "--model", s(&run), "--data", s(&light), "--max-time-difference", "0.05"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("--max-time-difference 0.05 overrides the run's 0.02"), "{err}");
+    let err = fails(&["predict", "--model", s(&run), s(&light.join("frames")), "--frames", "0..1"]);
+    assert!(err.contains("--frames selects samples of a data set"), "{err}");
+    let err = fails(&["predict", "--model", s(&run), s(&light), s(&light)]);
+    assert!(err.contains("would be predicted twice"), "{err}");
+    // A sequence's frames without a sample are counted, with why (the slice: 37 frames).
+    let tum_run = tmp.path().join("tum-run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&seq), "--out", s(&tum_run)]);
+    let out = dice(&["predict", "--model", s(&tum_run), s(&seq)]);
+    let (rows, err) = (String::from_utf8_lossy(&out.stdout).lines().count() - 1, String::from_utf8_lossy(&out.stderr));
+    let want = format!("{rows} samples of its 37 frames");
+    assert!(err.contains(&want) && err.contains("the first associated one starts the first motion"), "{err}");
+    let before = snapshot(&run);
+    for flag in [&["--frames", "0..5"][..], &["--camera-mount", "down"], &["--full-motion"]] {
+        let mut args = vec!["train", "--resume", s(&run), "--epochs", "3"];
+        args.extend_from_slice(flag);
+        let err = fails(&args);
+        assert!(err.contains("--resume continues a run as it was configured"), "{flag:?}: {err}");
+    }
+    assert_eq!(snapshot(&run), before);
 }
 
 /// Runs dice expecting a usage error (status 2); returns stderr.

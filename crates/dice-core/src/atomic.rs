@@ -92,6 +92,40 @@ pub fn remove_unfinished() {
     }
 }
 
+/// What the running command reads (its data, runs, configs and input files), resolved:
+/// [`write_atomic_with`] writes nothing inside them, whatever path or link leads there.
+fn protected() -> &'static Mutex<Vec<PathBuf>> {
+    static PATHS: OnceLock<Mutex<Vec<PathBuf>>> = OnceLock::new();
+    PATHS.get_or_init(|| Mutex::new(Vec::new()))
+}
+
+/// Records `inputs` (those that exist) as what this process reads: from now on no
+/// file inside any of them is replaced, whether through a symbolic link in an output
+/// folder, an output path that leads back into the input, or any other way. (A new
+/// file may be added, as `dice labels -o SEQUENCE/labels.csv` adds one.)
+pub fn protect_inputs(inputs: &[&Path]) {
+    let mut paths = protected().lock().unwrap_or_else(|e| e.into_inner());
+    paths.extend(inputs.iter().filter_map(|p| p.canonicalize().ok()));
+}
+
+/// Fails where `target` is an existing file inside an input recorded by
+/// [`protect_inputs`], whatever links lead there.
+pub fn check_outside_inputs(target: &Path) -> std::io::Result<()> {
+    let real = resolved(target)?;
+    if !real.exists() {
+        return Ok(());
+    }
+    let paths = protected().lock().unwrap_or_else(|e| e.into_inner());
+    match paths.iter().find(|input| real.starts_with(input)) {
+        Some(input) => Err(std::io::Error::other(format!(
+            "leads to {}, inside {}, which the command reads: dice does not write into its inputs",
+            real.display(),
+            input.display()
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// What an output path names, decided before anything is written.
 #[derive(Debug, PartialEq)]
 enum Output {
@@ -116,7 +150,13 @@ fn output_kind(path: &Path) -> std::io::Result<Output> {
     if kind.is_symlink() {
         return match std::fs::canonicalize(path) {
             Ok(real) => output_kind(&real),
-            Err(_) => refuse("a symbolic link to nothing"),
+            // /dev/stdout into a pipe: a link to `pipe:[N]`, which has no path but is open.
+            Err(_) => match std::fs::metadata(path) {
+                Ok(m) if m.file_type().is_fifo() || m.file_type().is_char_device() => {
+                    Ok(Output::Stream(path.to_path_buf()))
+                }
+                _ => refuse("a symbolic link to nothing"),
+            },
         };
     }
     if kind.is_file() {
@@ -151,8 +191,11 @@ pub fn resolved(path: &Path) -> std::io::Result<PathBuf> {
             std::path::Component::CurDir => {}
             other => {
                 real.push(other);
-                if real.exists() {
-                    real = real.canonicalize()?;
+                // A link that names no path (/dev/stdout into a pipe) stays as written.
+                if real.exists()
+                    && let Ok(canonical) = real.canonicalize()
+                {
+                    real = canonical;
                 }
             }
         }
@@ -222,7 +265,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// renamed over it, with the permissions of the file it replaces; on failure (or
 /// SIGINT/SIGTERM, through the binary's handler) the temporary file is removed and
 /// `path` is left as it was. A write-protected file is not replaced. A symbolic link
-/// is written through to its target. A character device or FIFO is written in place,
+/// is written through to its target, unless that lies inside what the command reads
+/// ([`protect_inputs`]). A character device or FIFO is written in place,
 /// as a stream. A directory, socket or block device is refused before anything is written.
 pub fn write_atomic_with(
     path: &Path,
@@ -235,6 +279,7 @@ pub fn write_atomic_with(
         }
         Output::Replace(target) => target,
     };
+    check_outside_inputs(&target)?;
     let kept = match std::fs::metadata(&target) {
         Ok(meta) if meta.permissions().readonly() => {
             return Err(std::io::Error::new(
@@ -363,6 +408,28 @@ mod tests {
         let err = check_output_file(&users.join("groundtruth.txt"), &[&users]).unwrap_err().to_string();
         assert!(err.contains("which the command reads"), "{err}");
         check_output_file(&users.join("groundtruth.txt"), &[&fresh]).unwrap();
+    }
+
+    #[test]
+    fn no_path_or_link_writes_into_a_protected_input() {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("sequence");
+        std::fs::create_dir(&input).unwrap();
+        std::fs::write(input.join("groundtruth.txt"), "truth").unwrap();
+        let out = dir.path().join("out");
+        std::fs::create_dir(&out).unwrap();
+        std::os::unix::fs::symlink(input.join("groundtruth.txt"), out.join("groundtruth.txt")).unwrap();
+        // Before the input is protected, a link is written through (as documented) ...
+        write_atomic(&out.join("other.txt"), b"x").unwrap();
+        protect_inputs(&[&input]);
+        // ... after, neither the link nor a path leading back into the input replaces
+        // what the input holds; a new file may be added beside it.
+        let err = write_atomic(&out.join("groundtruth.txt"), b"replaced").unwrap_err();
+        assert!(err.to_string().contains("which the command reads"), "{err}");
+        assert!(write_atomic(&out.join("../sequence/groundtruth.txt"), b"x").is_err());
+        assert_eq!(std::fs::read_to_string(input.join("groundtruth.txt")).unwrap(), "truth");
+        write_atomic(&out.join("../sequence/labels.csv"), b"x").unwrap();
+        write_atomic(&out.join("fine.txt"), b"x").unwrap();
     }
 
     #[test]

@@ -273,6 +273,12 @@ pub(crate) fn records(
             }
         }
     }
+    if consumed < length {
+        return Err(err(format!(
+            "not a valid MCAP file: {} bytes follow its closing magic at byte {consumed}",
+            length - consumed
+        )));
+    }
     Ok(())
 }
 
@@ -295,6 +301,7 @@ pub(crate) fn stream(
     // Channel id → index into `seen`.
     let mut channels: HashMap<u16, usize> = HashMap::new();
     let mut found = Streamed { topics: Vec::new(), profile: String::new(), max_channel_id: 0 };
+    let bad = |m: String| DataError::from(FileError::File(path.to_path_buf(), format!("not a valid MCAP file: {m}")));
     records(path, |record| {
         match record {
             mcap::records::Record::Header(h) => found.profile = h.profile,
@@ -302,6 +309,21 @@ pub(crate) fn stream(
                 schemas.insert(header.id, header.name);
             }
             mcap::records::Record::Channel(c) => {
+                if c.schema_id != 0 && !schemas.contains_key(&c.schema_id) {
+                    return Err(bad(format!(
+                        "the channel {} ({}) names the schema {}, which no schema record before it declares",
+                        c.id, c.topic, c.schema_id
+                    )));
+                }
+                // The summary section repeats each channel: the same id must say the same.
+                if let Some(&k) = channels.get(&c.id)
+                    && found.topics[k].0 != c.topic
+                {
+                    return Err(bad(format!(
+                        "the channel id {} is declared twice, for {} and for {}",
+                        c.id, found.topics[k].0, c.topic
+                    )));
+                }
                 let seen = &mut found.topics;
                 let k = match seen.iter().position(|(t, _)| *t == c.topic) {
                     Some(k) => k,
@@ -315,7 +337,12 @@ pub(crate) fn stream(
                 found.max_channel_id = found.max_channel_id.max(c.id);
             }
             mcap::records::Record::Message { header, data } => {
-                let Some(&k) = channels.get(&header.channel_id) else { return Ok(()) };
+                let Some(&k) = channels.get(&header.channel_id) else {
+                    return Err(bad(format!(
+                        "a message (log time {} ns) on the channel id {}, which no channel record before it declares",
+                        header.log_time, header.channel_id
+                    )));
+                };
                 let (topic, info) = &mut found.topics[k];
                 info.messages += 1;
                 if wanted.contains(&topic.as_str()) {

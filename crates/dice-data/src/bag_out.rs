@@ -157,6 +157,14 @@ pub fn copy_with_twist_covariances(
                 writer.attach(&attachment).map_err(wrote)?;
             }
             Record::Metadata(m) => writer.write_metadata(&m).map_err(wrote)?,
+            Record::Unknown { opcode, .. } => {
+                return Err(err(format!(
+                    "holds a record of opcode {opcode:#04x}, which dice does not know and cannot copy: the copy \
+                     would lose it, so none is written"
+                )));
+            }
+            // The rest (header, footer, chunks and their indexes, statistics, summary
+            // offsets, data end) are the writer's own, written anew.
             _ => {}
         }
         Ok(())

@@ -70,6 +70,14 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
                     return Err(format!("column {} is `{}`, expected `{name}`", k + 2, &headers[k + 1]));
                 }
             }
+            // After them only what `dice predict` writes beside R: the guard's familiarity.
+            if let Some((k, extra)) = headers.iter().enumerate().skip(q + 1).find(|(_, h)| *h != "familiarity") {
+                return Err(format!(
+                    "column {} is `{extra}`, which dice does not know: after the covariance columns only \
+                     `familiarity` (dice predict --guard) may follow",
+                    k + 1
+                ));
+            }
             Ok(p)
         },
         |record, p| {
@@ -207,6 +215,11 @@ mod tests {
         assert!(msg.contains("line 3") && msg.contains("not positive definite"), "{msg}");
         std::fs::write(&path, "frame,cov_0_0,cov_0_1\n").unwrap();
         assert!(read_covariances(&path).unwrap_err().to_string().contains("p(p+1)/2"));
+        std::fs::write(&path, "frame,cov_0_0,extra\na,1,1\n").unwrap();
+        let msg = read_covariances(&path).unwrap_err().to_string();
+        assert!(msg.contains("column 3 is `extra`, which dice does not know"), "{msg}");
+        std::fs::write(&path, "frame,cov_0_0,familiarity\na,1,0.5\n").unwrap();
+        assert_eq!(read_covariances(&path).unwrap().1["a"][(0, 0)], 1.0);
     }
 
     proptest::proptest! {

@@ -60,6 +60,10 @@ pub struct Dataset {
     /// (the read options' `mount`, or its format's default), a labels.csv's only as the
     /// read options state it; `None` where nothing says.
     pub mount: Option<crate::tum::CameraMount>,
+    /// A sequence's frames: how many its frame list holds and how many of them were
+    /// associated with a ground-truth and an estimated pose (each associated frame but
+    /// the first ends a sample); `None` for a labels.csv or an image folder.
+    pub association: Option<(usize, usize)>,
 }
 
 impl Dataset {
@@ -111,6 +115,7 @@ impl Dataset {
             p: self.p,
             samples: indices.iter().map(|&i| self.samples[i].clone()).collect(),
             mount: self.mount,
+            association: self.association,
         }
     }
 }
@@ -162,7 +167,7 @@ pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
     let previous = std::iter::once(None).chain(frames.iter().cloned().map(Some));
     let samples =
         frames.iter().zip(previous).map(|(frame, previous)| Sample::unlabelled(frame.clone(), previous)).collect();
-    Ok(Dataset { root: dir.to_path_buf(), source: dir.to_path_buf(), p: 0, samples, mount: None })
+    Ok(Dataset { root: dir.to_path_buf(), source: dir.to_path_buf(), p: 0, samples, mount: None, association: None })
 }
 
 /// Checks that `frame` stays inside the dataset directory: relative, without `..`.
@@ -219,7 +224,7 @@ impl CsvText {
 /// Largest magnitude of an error or covariance value, and the smallest non-zero
 /// one: past them a square, a product of two or a 6×6 determinant leaves f64's
 /// range (about 1e±308), and a score would be ±∞ or NaN.
-const MAGNITUDE: (f64, f64) = (1e-100, 1e100);
+pub(crate) const MAGNITUDE: (f64, f64) = (1e-100, 1e100);
 
 /// [`parse_finite`], and within [`MAGNITUDE`] (or zero): a value whose square would
 /// overflow or underflow f64 is refused, naming `what`, rather than scored as ∞ or NaN.
@@ -304,6 +309,7 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     let previous_col = col.get("previous").copied();
 
     let mut samples = Vec::new();
+    let mut first_line_of = std::collections::HashMap::new();
     for record in reader.records() {
         let record = record.map_err(|e| {
             let line = text.line(e.position());
@@ -312,6 +318,12 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
         let line = text.line(record.position());
         let line_err = |message: String| DataError::from(FileError::Line { path: labels.clone(), line, message });
         let frame = check_relative_path(&record[frame_col]).map_err(line_err)?;
+        if let Some(first) = first_line_of.insert(frame.clone(), line) {
+            return Err(line_err(format!(
+                "the frame `{}` has a row already, on line {first}: one row a frame",
+                frame.display()
+            )));
+        }
         let error = e_cols
             .iter()
             .enumerate()
@@ -338,7 +350,13 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
                 Some(r)
             }
         };
-        let position = xy_cols.and_then(|(x, y)| Some((record[x].parse().ok()?, record[y].parse().ok()?)));
+        let position = match xy_cols {
+            Some((x, y)) if !record[x].is_empty() || !record[y].is_empty() => Some((
+                parse_finite(&record[x], "column `x`").map_err(line_err)?,
+                parse_finite(&record[y], "column `y`").map_err(line_err)?,
+            )),
+            _ => None,
+        };
         let previous = match previous_col {
             Some(c) if record[c].is_empty() => None,
             Some(c) => Some(check_relative_path(&record[c]).map_err(|m| line_err(format!("column `previous`: {m}")))?),
@@ -349,7 +367,7 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     if samples.is_empty() {
         return Err(file_err("no data rows after the header".into()));
     }
-    Ok(Dataset { root, source: labels, p, samples, mount: None })
+    Ok(Dataset { root, source: labels, p, samples, mount: None, association: None })
 }
 
 /// The values of column `name` of a labelled data set's file, one per sample in
@@ -511,6 +529,20 @@ mod tests {
         // Zero, 1e±30 (the scaling test's) are fine.
         write(dir.path(), "frame,e0,e1\na.png,0,1e30\nb.png,1e-30,-1e30\n");
         assert_eq!(read_labelled(dir.path()).unwrap().len(), 2);
+    }
+
+    #[test]
+    fn a_frame_with_two_rows_or_a_position_that_is_not_a_number_is_refused_by_line() {
+        let dir = tempfile::tempdir().unwrap();
+        write(dir.path(), "frame,e0\na.png,1\nb.png,2\na.png,3\n");
+        let err = read_labelled(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("line 4") && err.contains("`a.png` has a row already, on line 2"), "{err}");
+        write(dir.path(), "frame,e0,x,y\na.png,1,0.5,2\nb.png,2,east,1\n");
+        let err = read_labelled(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("line 3") && err.contains("column `x`"), "{err}");
+        write(dir.path(), "frame,e0,x,y\na.png,1,0.5,2\nb.png,2,,\n");
+        let data = read_labelled(dir.path()).unwrap();
+        assert_eq!((data.samples[0].position, data.samples[1].position), (Some((0.5, 2.0)), None));
     }
 
     #[test]

@@ -66,7 +66,8 @@ pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]
         other => other.to_string(),
     })?;
     check_jpeg_complete(&file)?;
-    decode_into(std::io::BufReader::new(file), height, width, out)
+    let length = file.metadata().map_err(|e| format!("cannot read: {e}"))?.len();
+    decode_into(std::io::BufReader::new(file), length, height, width, out)
 }
 
 /// The `height × width` greyscale pixels in [0, 1] of an image file's bytes held in
@@ -77,18 +78,26 @@ pub fn frame_from_bytes(bytes: &[u8], height: usize, width: usize) -> Result<Vec
         return Err("a truncated JPEG: it does not end with the end-of-image marker (FF D9)".into());
     }
     let mut out = vec![0.0; height * width];
-    decode_into(std::io::Cursor::new(bytes), height, width, &mut out)?;
+    decode_into(std::io::Cursor::new(bytes), bytes.len() as u64, height, width, &mut out)?;
     Ok(out)
 }
 
-/// Decodes the image `source` holds into `out` (see [`load_frame_into`]).
+/// Most bytes a PNG of `length` bytes can decode to: its pixels are deflate streams,
+/// which expand at most 1032:1 (RFC 1951's longest match of 258 bytes for 2 bits).
+fn png_decoded_limit(length: u64) -> u64 {
+    length.saturating_mul(1032).saturating_add(1 << 16)
+}
+
+/// Decodes the image `source` (of `length` bytes) holds into `out` (see [`load_frame_into`]).
 fn decode_into(
     source: impl std::io::BufRead + std::io::Seek,
+    length: u64,
     height: usize,
     width: usize,
     out: &mut [f32],
 ) -> Result<(), String> {
     let mut reader = ImageReader::new(source).with_guessed_format().map_err(|e| format!("cannot read: {e}"))?;
+    let png = reader.format() == Some(image::ImageFormat::Png);
     // The decoder's own allocations are bounded; the size is checked here, from the
     // header, so that both limits get one message with the image's figures.
     let mut limits = Limits::default();
@@ -104,6 +113,13 @@ fn decode_into(
              {MAX_IMAGE_SIDE} pixels a side and {} MiB decoded",
             decoded.div_ceil(1 << 20),
             MAX_DECODED_BYTES >> 20
+        ));
+    }
+    if png && decoded > png_decoded_limit(length) {
+        return Err(format!(
+            "the PNG's header claims {w}x{h} pixels ({} MiB decoded), more than its {length} bytes can hold \
+             (deflate expands at most 1032:1): a corrupt header",
+            decoded.div_ceil(1 << 20)
         ));
     }
     let (w, h) = (w as usize, h as usize);
@@ -397,6 +413,24 @@ mod tests {
         std::fs::write(&path, png_header_only(64, 48, 6)).unwrap();
         let err = load_frame(&path, 48, 64).unwrap_err();
         assert!(err.contains("cannot decode") && !err.contains("too large"), "{err}");
+    }
+
+    #[test]
+    fn a_png_header_claiming_more_pixels_than_its_bytes_can_hold_is_refused_before_allocating() {
+        let dir = tempfile::tempdir().unwrap();
+        // 8192² grey, 64 MiB decoded, within both size limits, from a file of some 60 bytes.
+        let path = dir.path().join("claims.png");
+        let bytes = png_header_only(8192, 8192, 0);
+        std::fs::write(&path, &bytes).unwrap();
+        let err = load_frame(&path, 48, 64).unwrap_err();
+        let want = format!("claims 8192x8192 pixels (64 MiB decoded), more than its {} bytes can hold", bytes.len());
+        assert!(err.contains(&want), "{err}");
+        assert!(frame_from_bytes(&bytes, 48, 64).unwrap_err().contains(&want));
+        // A real PNG of a uniform frame (deflate at its best) still reads.
+        let uniform = dir.path().join("uniform.png");
+        image::GrayImage::from_pixel(2000, 2000, image::Luma([7])).save(&uniform).unwrap();
+        assert!(std::fs::metadata(&uniform).unwrap().len() * 1032 > 2000 * 2000);
+        assert!(load_frame(&uniform, 48, 64).is_ok());
     }
 
     #[test]

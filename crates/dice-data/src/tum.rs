@@ -437,7 +437,7 @@ fn read_tum_files(dir: &Path, options: &ReadOptions) -> Result<Recording, DataEr
         None => find_estimate(dir)?,
     };
     let est = read_trajectory(&est_path)?;
-    let marked_down = rgb.lines().any(|l| l.trim() == CameraMount::DOWN_MARKER);
+    let marked_down = mount_mark(&rgb_path, &rgb)? == Some(CameraMount::Down);
     Ok(Recording {
         source: rgb_path,
         estimate_path: est_path,
@@ -447,6 +447,35 @@ fn read_tum_files(dir: &Path, options: &ReadOptions) -> Result<Recording, DataEr
         marked_down,
         up: Vector3::z(),
     })
+}
+
+/// The camera mount an rgb.txt's comment states (`# camera-mount: down`, as
+/// [`CameraMount::DOWN_MARKER`], or `# camera-mount: forward`), if any: a comment that
+/// names the mount in any other way, or a second such comment, is refused by line.
+fn mount_mark(path: &Path, rgb: &str) -> Result<Option<CameraMount>, FileError> {
+    let mut mark: Option<(CameraMount, u64)> = None;
+    for (i, line) in rgb.lines().enumerate() {
+        let Some(comment) = line.trim().strip_prefix('#') else { continue };
+        if !comment.trim_start().to_ascii_lowercase().starts_with("camera-mount") {
+            continue;
+        }
+        let line_no = i as u64 + 1;
+        let error = |message: String| FileError::Line { path: path.to_path_buf(), line: line_no, message };
+        let mount = match line.trim() {
+            CameraMount::DOWN_MARKER => CameraMount::Down,
+            "# camera-mount: forward" => CameraMount::Forward,
+            other => {
+                return Err(error(format!(
+                    "`{other}`: a camera-mount mark is `# camera-mount: down` or `# camera-mount: forward`"
+                )));
+            }
+        };
+        if let Some((_, first)) = mark {
+            return Err(error(format!("a second camera-mount mark (the first is on line {first})")));
+        }
+        mark = Some((mount, line_no));
+    }
+    Ok(mark.map(|(m, _)| m))
 }
 
 /// The associated frames of a track's part, `options.frames`: motions A..B run from
@@ -539,48 +568,73 @@ pub fn read_bag_sequence(
     options: &ReadOptions,
 ) -> Result<Dataset, DataError> {
     let recording = crate::bag::read_bag(bag, topics, frames_dir)?;
-    let data = sequence_dataset(out, &associate_files(recording, options)?, options.motion);
+    let data = sequence_dataset(out, &associate_files(recording, options)?, options.motion)?;
     crate::dataset::select_frames(data, options.frames.as_ref())
 }
 
 /// Reads a TUM-style sequence directory into a labelled dataset.
 pub fn read_sequence(dir: &Path, options: &ReadOptions) -> Result<Dataset, DataError> {
     crate::dataset::select_frames(
-        sequence_dataset(dir, &associate_sequence(dir, options)?, options.motion),
+        sequence_dataset(dir, &associate_sequence(dir, options)?, options.motion)?,
         options.frames.as_ref(),
     )
 }
 
-fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Dataset {
+/// The labelled samples of an associated sequence: each motion's error e (Eq. 15's
+/// labels), refused by the frame's line where a pose makes it not finite or beyond the
+/// magnitude whose square stays in f64 (a pose of 1e300 m would score as NaN).
+fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Result<Dataset, DataError> {
     let samples: Vec<Sample> = a
         .matched
         .windows(2)
         .map(|w| {
             let (i0, g0, e0) = w[0];
             let (i, g1, e1) = w[1];
-            Sample {
+            let error = relative_motion_error(
+                &a.est[e0].pose,
+                &a.est[e1].pose,
+                &a.gt[g0].pose,
+                &a.gt[g1].pose,
+                motion,
+                &a.planar,
+            );
+            if let Some((k, v)) =
+                error.iter().enumerate().find(|(_, v)| !v.is_finite() || v.abs() > crate::dataset::MAGNITUDE.1)
+            {
+                return Err(DataError::from(FileError::Line {
+                    path: a.rgb_path.clone(),
+                    line: a.frames[i].0,
+                    message: format!(
+                        "the motion from {} to this frame has the error e{k} = {v:e}: the ground-truth or estimated \
+                         poses at these stamps are not plausible (|e| at most {:e})",
+                        a.frames[i0].2.display(),
+                        crate::dataset::MAGNITUDE.1
+                    ),
+                }));
+            }
+            Ok(Sample {
                 frame: a.frames[i].2.clone(),
                 previous: Some(a.frames[i0].2.clone()),
-                error: relative_motion_error(
-                    &a.est[e0].pose,
-                    &a.est[e1].pose,
-                    &a.gt[g0].pose,
-                    &a.gt[g1].pose,
-                    motion,
-                    &a.planar,
-                ),
+                error,
                 timestamp: Some(a.frames[i].1),
                 true_cov: None,
                 position: Some((a.gt[g1].pose.translation.x, a.gt[g1].pose.translation.y)),
                 line: a.frames[i].0,
-            }
+            })
         })
-        .collect();
+        .collect::<Result<_, DataError>>()?;
     let p = match motion {
         MotionError::Planar => 3,
         MotionError::Full => 6,
     };
-    Dataset { root: dir.to_path_buf(), source: a.rgb_path.clone(), p, samples, mount: Some(a.mount) }
+    Ok(Dataset {
+        root: dir.to_path_buf(),
+        source: a.rgb_path.clone(),
+        p,
+        samples,
+        mount: Some(a.mount),
+        association: Some((a.frames.len(), a.matched.len())),
+    })
 }
 
 /// A sequence read for the loop-closure experiment: the labelled data set (sample
@@ -640,7 +694,7 @@ pub fn read_planar_track(dir: &Path, options: &ReadOptions) -> Result<PlanarTrac
             (track.collect(), dice_core::se2::dead_reckon(&[0.0; 3], &motions))
         }
     };
-    Ok(track(dir, &a, MotionError::Planar, truth, estimate))
+    track(dir, &a, MotionError::Planar, truth, estimate)
 }
 
 /// Reads a TUM-style sequence as a [`FullTrack`]: both trajectories' poses as
@@ -650,16 +704,22 @@ pub fn read_full_track(dir: &Path, options: &ReadOptions) -> Result<FullTrack, D
     let a = keep_track_frames(associate_sequence(dir, options)?, options)?;
     let truth = a.matched.iter().map(|&(_, g, _)| a.gt[g].pose).collect();
     let estimate = a.matched.iter().map(|&(_, _, e)| a.est[e].pose).collect();
-    Ok(track(dir, &a, MotionError::Full, truth, estimate))
+    track(dir, &a, MotionError::Full, truth, estimate)
 }
 
-fn track<P>(dir: &Path, a: &Associated, motion: MotionError, truth: Vec<P>, estimate: Vec<P>) -> Track<P> {
-    Track {
-        data: sequence_dataset(dir, a, motion),
+fn track<P>(
+    dir: &Path,
+    a: &Associated,
+    motion: MotionError,
+    truth: Vec<P>,
+    estimate: Vec<P>,
+) -> Result<Track<P>, DataError> {
+    Ok(Track {
+        data: sequence_dataset(dir, a, motion)?,
         timestamps: a.matched.iter().map(|&(i, _, _)| a.frames[i].1).collect(),
         truth,
         estimate,
         estimate_path: a.est_path.clone(),
         mount: a.mount,
-    }
+    })
 }

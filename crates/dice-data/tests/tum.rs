@@ -284,6 +284,54 @@ fn the_down_marker_and_the_flag_choose_the_mounting() {
     assert_eq!(errors(&read(marked.path(), Some(CameraMount::Forward))), forward, "the flag wins");
 }
 
+#[test]
+fn a_pose_whose_motion_error_leaves_f64s_range_is_refused_by_the_frames_line() {
+    let tmp = slice_with_rgb(|lines| lines);
+    let truth = std::fs::read_to_string(slice().join("groundtruth.txt")).unwrap();
+    // The truth 1e300 m east for a tenth of a second amid the frames (a constant offset
+    // over the whole track would cancel in every motion).
+    let edited: Vec<String> = truth
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let mut f: Vec<String> = l.split_whitespace().map(String::from).collect();
+            if (1305031102.5..1305031102.6).contains(&f[0].parse::<f64>().unwrap()) {
+                f[1] = "1e300".into();
+            }
+            f.join(" ")
+        })
+        .collect();
+    std::fs::write(tmp.path().join("groundtruth.txt"), edited.join("\n") + "\n").unwrap();
+    let err = read_sequence(tmp.path(), &ReadOptions::default()).unwrap_err().to_string();
+    assert!(err.contains("rgb.txt: line") && err.contains("are not plausible"), "{err}");
+}
+
+#[test]
+fn a_camera_mount_mark_dice_does_not_know_or_a_second_one_is_refused_by_line() {
+    for (marks, want) in [
+        (vec!["# camera-mount: sideways"], "line 1: `# camera-mount: sideways`"),
+        (vec!["# Camera-Mount: Down"], "line 1: `# Camera-Mount: Down`"),
+        (vec!["#camera-mount:down"], "line 1"),
+        (vec!["# camera-mount: down # x"], "line 1"),
+        (vec![CameraMount::DOWN_MARKER, "# camera-mount: forward"], "line 2: a second camera-mount mark"),
+    ] {
+        let dir = slice_with_rgb(|mut lines| {
+            for (i, m) in marks.iter().enumerate() {
+                lines.insert(i, m.to_string());
+            }
+            lines
+        });
+        let err = read_sequence(dir.path(), &ReadOptions::default()).unwrap_err().to_string();
+        assert!(err.contains("rgb.txt") && err.contains(want), "{marks:?}: {err}");
+    }
+    let forward = slice_with_rgb(|mut lines| {
+        lines.insert(0, "# camera-mount: forward".to_string());
+        lines
+    });
+    let read = read_sequence(forward.path(), &ReadOptions::default()).unwrap();
+    assert_eq!(read.mount, Some(CameraMount::Forward));
+}
+
 /// A forward camera driven once round a circle of 1 m radius in `n` steps, pitched and
 /// rolled by `tilt(k)` = (pitch, roll) at step k: world from camera is
 /// [Rz(heading) · Ry(pitch) · Rx(roll) · C], C the optical camera's axes in ground axes.

@@ -5,11 +5,13 @@
 //! sensor's own Cramér–Rao bound), CELLO (Vega-Brown et al., ICRA 2013, in
 //! [`cello`]), the scale fit, the covariance CSV format itself, and the
 //! loop-closure experiment that judges covariances by the trajectory they give
-//! (Eq. 17 and Table II, in [`trajectory`]).
+//! (Eq. 17 and Table II, in [`trajectory`]), and the likelihood of errors that come
+//! in runs ([`sequence`]).
 
 pub mod baseline;
 pub mod cello;
 pub mod metrics;
+pub mod sequence;
 pub mod trajectory;
 
 /// What can go wrong scoring covariances.

@@ -47,7 +47,6 @@ pub const CRAMER_RAO_REST_SCALE: &str = "cramer-rao-rest.json";
 /// The data set's robust shifts δ = z − z_robust, one row per frame (`frame,d0,…`).
 pub const ROBUST_SHIFT_FILE: &str = "robust-shift.csv";
 
-
 /// Frames a batch of the network holds by default.
 pub const DEFAULT_BATCH: usize = 256;
 
@@ -621,7 +620,6 @@ pub(crate) fn check_dimension(data: &Dataset, p: usize, run: &Path) -> Result<()
     }
     Ok(())
 }
-
 
 /// CELLO's features of each sample's `h × w` frame (the first of its `frames`) in `images`, in parallel.
 pub(crate) fn frame_features(images: &[f32], frames: usize, h: usize, w: usize) -> Vec<[f64; N_FEATURES]> {

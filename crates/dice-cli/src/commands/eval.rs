@@ -26,6 +26,7 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("--plots {}: {e}", dir.display()))?;
     }
     let data = dice_data::dataset::read_dataset(&args.scoring.data, &options)?;
+    super::note_unpredicted_frames(&args.scoring.data, &data);
     predictor.check_dimension(&data)?;
     let truth = data.true_covariances();
     let errors = data.errors();

@@ -24,7 +24,7 @@ pub fn labels(args: Labels) -> Result<()> {
             dice_data::atomic::write_atomic(path, &csv).with_context(|| format!("writing {}", path.display()))?;
             eprintln!("wrote {} labels (p = {}) to {}", data.len(), data.p, path.display());
         }
-        None => std::io::stdout().lock().write_all(&csv)?,
+        None => std::io::stdout().lock().write_all(&csv).context("writing the labels to stdout")?,
     }
     Ok(())
 }
@@ -47,9 +47,11 @@ fn bag_labels(args: &Labels) -> Result<()> {
     };
     let out = output.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let frames = out.join("frames");
-    if frames.exists() {
+    // symlink_metadata: a link to nothing is there too, and would fail the rename at the end.
+    if std::fs::symlink_metadata(&frames).is_ok() {
         bail!("{}: already exists; dice writes a bag's frames into a new folder", frames.display());
     }
+    dice_data::atomic::check_outside_inputs(output).map_err(|e| anyhow::anyhow!("-o {}: {e}", output.display()))?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let temporary = out.join(format!(".frames.tmp-{}", std::process::id()));
     std::fs::create_dir(&temporary).with_context(|| format!("creating {}", temporary.display()))?;

@@ -22,8 +22,9 @@ use dice_train::Predictor;
 use crate::backend;
 use crate::cli::{Cli, Command, Compute, DataOptions, RunArgs, Simulate};
 
-/// Runs the parsed command line.
+/// Runs the parsed command line, with what it reads protected from what it writes.
 pub fn run(cli: Cli) -> Result<()> {
+    dice_data::atomic::protect_inputs(&inputs_of(&cli.command));
     match cli.command {
         Command::Simulate(Simulate::Light(args)) => simulate::light(args),
         Command::Simulate(Simulate::Vo(args)) => simulate::vo(args),
@@ -35,6 +36,71 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::PlotTraining(args) => plots::plot_training(args),
         Command::Labels(args) => labels::labels(args),
         Command::Export(args) => export::export(args, &cli.compute),
+    }
+}
+
+/// What a command reads: its data, runs, configs, estimates and `file:` baselines.
+/// (A resumed run is its own output, and is not among them.)
+fn inputs_of(command: &Command) -> Vec<&Path> {
+    fn data(o: &DataOptions) -> impl Iterator<Item = &Path> {
+        o.estimate.as_deref().into_iter()
+    }
+    fn files(baselines: &[String]) -> impl Iterator<Item = &Path> {
+        baselines.iter().flat_map(|b| b.split(',')).filter_map(|m| m.strip_prefix("file:")).map(Path::new)
+    }
+    let mut inputs: Vec<&Path> = Vec::new();
+    match command {
+        Command::Simulate(_) => {}
+        Command::Train(a) => inputs
+            .extend(a.config.as_deref().into_iter().chain(a.flags.data.as_deref()).chain(data(&a.flags.data_options))),
+        Command::FineTune(a) => inputs.extend(
+            [a.model.as_path(), a.config.as_path()]
+                .into_iter()
+                .chain(a.flags.data.as_deref())
+                .chain(data(&a.flags.data_options)),
+        ),
+        Command::Eval(a) => {
+            inputs.extend(
+                [a.scoring.run.model.as_path(), a.scoring.data.as_path()].into_iter().chain(data(&a.data_options)),
+            );
+            inputs.extend(files(&a.scoring.baseline));
+        }
+        Command::Trajectory(a) => {
+            inputs.extend(
+                [a.scoring.run.model.as_path(), a.scoring.data.as_path()].into_iter().chain(data(&a.data_options)),
+            );
+            inputs.extend(files(&a.scoring.baseline));
+        }
+        Command::Predict(a) => inputs.extend(
+            std::iter::once(a.run.model.as_path())
+                .chain(a.paths.iter().map(|p| p.as_path()))
+                .chain(a.bag.as_deref())
+                .chain(data(&a.data_options)),
+        ),
+        Command::PlotTraining(a) => inputs.push(&a.run),
+        Command::Labels(a) => inputs.extend(std::iter::once(a.data.as_path()).chain(data(&a.data_options))),
+        Command::Export(a) => inputs.push(&a.model),
+    }
+    inputs
+}
+
+/// Says on stderr how many of a sequence's frames `set` (read from `path`) has no
+/// sample for, and why: a sample is a motion, which ends at an associated frame after another.
+fn note_unpredicted_frames(path: &Path, set: &Dataset) {
+    let Some((listed, associated)) = set.association else { return };
+    let motions = associated.saturating_sub(1);
+    let mut why = vec![];
+    if listed > associated {
+        why.push(format!("{} have no ground-truth and estimated pose within the time tolerance", listed - associated));
+    }
+    if associated > 0 {
+        why.push("the first associated one starts the first motion".into());
+    }
+    if set.len() < motions {
+        why.push(format!("--frames keeps {} of the {motions} motions", set.len()));
+    }
+    if set.len() < listed {
+        eprintln!("{}: {} samples of its {listed} frames ({})", path.display(), set.len(), why.join("; "));
     }
 }
 
@@ -51,7 +117,9 @@ fn read_options(o: &DataOptions) -> ReadOptions {
 
 /// Reads a labelled data set or TUM sequence.
 fn read_dataset(path: &Path, o: &DataOptions) -> Result<Dataset> {
-    Ok(dice_data::dataset::read_dataset(path, &read_options(o))?)
+    let data = dice_data::dataset::read_dataset(path, &read_options(o))?;
+    note_unpredicted_frames(path, &data);
+    Ok(data)
 }
 
 /// How a sequence scored or predicted by `predictor`'s run is read: the flags, and where
@@ -79,6 +147,17 @@ fn read_options_for_run(o: &DataOptions, predictor: &Predictor) -> Result<ReadOp
         (given, recorded) => given.or(recorded),
     };
     let recorded_full = info.motion == MotionError::Full;
+    // The association's tolerance changes which frames are scored, not what a label
+    // means (as the mount and the 6-DoF choice do): another value overrides the run's, said.
+    if let Some(given) = o.max_time_difference
+        && given != info.max_difference
+    {
+        eprintln!(
+            "note: --max-time-difference {given} overrides the run's {} (run.json): frames are associated as \
+             its training data's were not",
+            info.max_difference
+        );
+    }
     if o.full_motion && !recorded_full {
         return Err(contradicts("--full-motion".into(), "planar errors".into()));
     }

@@ -33,7 +33,14 @@ fn frames_of(path: &Path, options: &ReadOptions, frames: usize) -> Result<Datase
         )
     } else if path.is_file() {
         let sample = Sample::unlabelled(path.to_path_buf(), None);
-        Ok(Dataset { root: PathBuf::new(), source: path.to_path_buf(), p: 0, samples: vec![sample], mount: None })
+        Ok(Dataset {
+            root: PathBuf::new(),
+            source: path.to_path_buf(),
+            p: 0,
+            samples: vec![sample],
+            mount: None,
+            association: None,
+        })
     } else {
         anyhow::bail!("{}: no such file or directory", path.display())
     }
@@ -71,6 +78,25 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     let sets =
         args.paths.iter().map(|p| frames_of(p, &options, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
     refuse_shared_names(&sets, &args.paths)?;
+    for (set, path) in sets.iter().zip(&args.paths) {
+        super::note_unpredicted_frames(path, set);
+        // p = 0: frames without labels (an image folder or file), which any model predicts.
+        if set.p != 0 && set.p != predictor.p() {
+            anyhow::bail!(
+                "{}: its errors are {}-dimensional but the model in {} predicts {p}x{p} covariances",
+                path.display(),
+                set.p,
+                args.run.model.display(),
+                p = predictor.p()
+            );
+        }
+        if set.p == 0 && args.data_options.frames.is_some() {
+            anyhow::bail!(
+                "--frames selects samples of a data set; {} is image files, each predicted: give the files wanted",
+                path.display()
+            );
+        }
+    }
     if let Some(path) = &args.output {
         refuse_replacing_an_input(path, &sets)?;
     }
@@ -106,7 +132,7 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
             .with_context(|| format!("writing {}", path.display()))?;
             eprintln!("wrote {total} covariances to {}", path.display());
         }
-        None => write_all(&mut std::io::stdout().lock())?,
+        None => write_all(&mut std::io::stdout().lock()).context("writing the covariances to stdout")?,
     }
     Ok(())
 }
@@ -159,14 +185,20 @@ fn refuse_replacing_an_input(output: &Path, sets: &[Dataset]) -> Result<()> {
 }
 
 /// Fails if two of the PATHs give a frame the same name in the CSV (two folders
-/// that hold the same relative path): the rows could not be told apart.
+/// that hold the same relative path, or one PATH given twice): the rows could not be
+/// told apart.
 fn refuse_shared_names(sets: &[Dataset], paths: &[PathBuf]) -> Result<()> {
     let mut seen = std::collections::HashMap::new();
     for (set, path) in sets.iter().zip(paths) {
         for i in 0..set.len() {
-            if let Some(first) = seen.insert(set.frame_name(i), path)
-                && first != path
-            {
+            if let Some(first) = seen.insert(set.frame_name(i), path) {
+                if first == path {
+                    anyhow::bail!(
+                        "{}: the frame `{}` would be predicted twice (the PATH given twice?)",
+                        path.display(),
+                        set.frame_name(i)
+                    );
+                }
                 anyhow::bail!(
                     "{} and {} both hold a frame named `{}`: the CSV's rows could not be told apart; \
                      predict them into separate files",

@@ -34,6 +34,9 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
     );
     let new_topic = args.dice_topic.clone().unwrap_or_else(|| format!("{odometry_topic}/dice"));
     // What is refused before the bag is read.
+    if args.data_options.frames.is_some() {
+        bail!("--frames selects samples of a data set; --bag predicts every odometry message of the bag");
+    }
     if predictor.target() == dice_train::Target::ErrorLessShift {
         bail!(
             "--bag: the run was trained on e − δ (model.json's target is error_less_shift): each of its methods adds \
@@ -68,8 +71,9 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
     let options = super::read_options_for_run(&args.data_options, predictor)?;
     if p == 3 && options.mount == Some(dice_data::tum::CameraMount::Down) {
         eprintln!(
-            "warning: the run was trained on a downward camera's planar errors, in the camera's own x, y and yaw about \
-             its optical axis, not REP 103's forward, left and yaw about up: the twist covariance is in those axes"
+            "warning: the bag is read as a downward camera's (--camera-mount down, or the run's mount): planar errors \
+             in the camera's own x, y and yaw about its optical axis, not REP 103's forward, left and yaw about up; \
+             the twist covariance is in those axes"
         );
     }
 

@@ -17,8 +17,18 @@ pub fn train(args: Train, compute: &Compute) -> Result<()> {
     let outcome = if let Some(dir) = &args.resume {
         let f = &args.flags;
         // Only what does not change the data or the batches may differ from the original run.
-        if f.data.is_some() || f.seed.is_some() || f.batch_size.is_some() {
-            bail!("--resume continues a run as it was configured: only --epochs and --learning-rate may be given");
+        let o = &f.data_options;
+        let reading = o.full_motion
+            || o.max_time_difference.is_some()
+            || o.estimate.is_some()
+            || o.camera_mount.is_some()
+            || o.frames.is_some();
+        if f.data.is_some() || f.seed.is_some() || f.batch_size.is_some() || reading {
+            bail!(
+                "--resume continues a run as it was configured, reading its data as run.json records: only \
+                 --epochs and --learning-rate may be given (not --data, --seed, --batch-size, --frames, \
+                 --camera-mount, --full-motion, --max-time-difference or --estimate)"
+            );
         }
         let overrides = ResumeOverrides { epochs: f.epochs, learning_rate: f.learning_rate };
         dice_train::resume(dir, overrides, &device, &mut |p| observer.on(p))?

@@ -1,0 +1,97 @@
+"""The real-data fixture (data-fixtures/kitti00-16: KITTI 00's first 16 frames, reduced,
+with a real monocular odometry's estimate, bound and shift) read as a user's recording.
+
+Its labels against an independent computation from the two trajectories (the planar
+recipe of experiments/real/README.md: each motion in camera a's level axes, the world's
+up being KITTI's −y), and the whole path of the README on it: `train` on the first 10
+motions, `eval` of the last 5 (the constant's LL against a dense Gaussian density of
+its own constant.json), `predict` (a positive definite row per motion), and
+`trajectory --g2o` (Eq. 17 converged, a graph of every pose).
+"""
+
+import csv
+import io
+import json
+import math
+
+import numpy as np
+
+from conftest import FIXTURES, dice, read_predict_csv, tiny_config
+
+SEQUENCE = FIXTURES / "kitti00-16"
+
+
+def kitti_poses(path):
+    """KITTI's 12 numbers a line as 4×4 world-from-camera matrices."""
+    poses = []
+    for line in open(path):
+        pose = np.eye(4)
+        pose[:3, :] = np.array([float(v) for v in line.split()]).reshape(3, 4)
+        poses.append(pose)
+    return poses
+
+
+def planar_motion(a, b, up_world=np.array([0.0, -1.0, 0.0])):
+    """(forward, left, yaw) of the motion from pose a to pose b in camera a's level axes:
+    u = camera a's view of the world's up, f = its optical axis made level, l = u × f,
+    h = camera b's optical axis in camera a's axes."""
+    motion = np.linalg.inv(a) @ b
+    u = a[:3, :3].T @ up_world
+    u /= np.linalg.norm(u)
+    f = np.array([0.0, 0.0, 1.0]) - u[2] * u
+    f /= np.linalg.norm(f)
+    l = np.cross(u, f)
+    t, h = motion[:3, 3], motion[:3, 2]
+    return np.array([t @ f, t @ l, math.atan2(h @ l, h @ f)])
+
+
+def labels_of(text):
+    rows = list(csv.DictReader(io.StringIO(text)))
+    return [r["frame"] for r in rows], np.array([[float(r[f"e{k}"]) for k in range(3)] for r in rows])
+
+
+def test_labels_are_the_planar_difference_of_the_two_trajectories():
+    frames, e = labels_of(dice("labels", "--data", SEQUENCE))
+    truth, estimate = kitti_poses(SEQUENCE / "poses.txt"), kitti_poses(SEQUENCE / "estimate.txt")
+    assert frames == [f"image_0/{k:06d}.png" for k in range(1, 16)]
+    want = []
+    for k in range(1, 16):
+        d = planar_motion(estimate[k - 1], estimate[k]) - planar_motion(truth[k - 1], truth[k])
+        d[2] = (d[2] + math.pi) % (2 * math.pi) - math.pi
+        want.append(d)
+    want = np.array(want)
+    # poses.txt holds 7 significant digits: its rotations are orthonormal to about 1e-7,
+    # which dice (a rotation's nearest quaternion) and this computation (the matrix as
+    # written) take up differently: 8e-8 here, against labels of up to 0.044.
+    np.testing.assert_allclose(e, want, rtol=0, atol=5e-7)
+    assert np.abs(want).max() > 1e-4, "the labels are not all zero: the comparison can fail"
+
+
+def test_the_whole_path_runs_on_real_frames(tmp_path):
+    run, predicted, graphs = tmp_path / "run", tmp_path / "covariances.csv", tmp_path / "g2o"
+    config = tiny_config(tmp_path, epochs=3)
+    dice("train", "--config", config, "--data", SEQUENCE, "--frames", "0..10", "--out", run)
+    report = json.loads(
+        dice("eval", "--model", run, "--data", SEQUENCE, "--frames", "10..15", "--baseline", "constant,cello", "--json")
+    )
+    scores = {m["method"]: m for m in report["methods"]}
+    assert {"dice", "constant", "cello"} <= scores.keys()
+    assert all(m["n"] == 5 and math.isfinite(m["ll"]) for m in scores.values())
+    # The constant's LL, a dense Gaussian log-density of the held errors under C.
+    _, e = labels_of(dice("labels", "--data", SEQUENCE, "--frames", "10..15"))
+    upper = json.loads((run / "constant.json").read_text())["cov"]
+    c = np.zeros((3, 3))
+    c[np.triu_indices(3)] = upper
+    c = c + np.triu(c, 1).T
+    ll = [-0.5 * (3 * math.log(2 * math.pi) + math.log(np.linalg.det(c)) + x @ np.linalg.inv(c) @ x) for x in e]
+    assert abs(scores["constant"]["ll"] - np.mean(ll)) < 1e-9 * max(1.0, abs(np.mean(ll)))
+
+    dice("predict", "--model", run, SEQUENCE, "-o", predicted)
+    names, covs, _ = read_predict_csv(predicted.read_text(), 3)
+    assert names == [f"image_0/{k:06d}.png" for k in range(1, 16)]
+    assert all(np.all(np.linalg.eigvalsh(r) > 0) for r in covs)
+
+    closed = json.loads(dice("trajectory", "--model", run, "--data", SEQUENCE, "--g2o", graphs, "--json"))
+    assert all(m["converged"] for m in closed["methods"] if "converged" in m)
+    graph = (graphs / "dice.g2o").read_text().splitlines()
+    assert sum(line.startswith("VERTEX_SE2") for line in graph) == 16
