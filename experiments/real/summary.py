@@ -6,8 +6,9 @@ above; then one verdict line per sequence computed from them. Writes
 experiments/real/results/real-summary.md (or the --as name; spliced into the README and the pages by
 scripts/update-docs.sh) and copies each OUT/real.md to results/real-NAME.md.
 
-Usage: experiments/real/summary.py [--as real-NAME] NAME=OUT [NAME=OUT ...]   (from the
-repository root; --as names the summary file, default real-summary)
+Usage: experiments/real/summary.py [--as real-NAME] [--verdicts-as real-NAME] NAME=OUT [NAME=OUT ...]
+(from the repository root; --as names the summary file, default real-summary;
+--verdicts-as also writes the verdict lines alone, for the README)
 """
 import json
 import shutil
@@ -25,9 +26,11 @@ def spread(values, fmt="+.3f"):
 
 
 args = sys.argv[1:]
-summary = "real-summary"
+summary, verdicts = "real-summary", None
 if args[:1] == ["--as"]:
     summary, args = args[1], args[2:]
+if args[:1] == ["--verdicts-as"]:
+    verdicts, args = args[1], args[2:]
 reports = []
 for arg in args:
     name, out = arg.split("=", 1)
@@ -60,14 +63,19 @@ for m in methods:
     lines.append(f"| {m} | " + " | ".join(cells) + " |")
 lines += ["", "(mean ± standard deviation over the held folds, nats a sample; in brackets the folds whose LL is "
           "above the constant's)", ""]
+verdict_lines = []
 for name, table in reports:
     gains = {m: g for m, (g, _) in table.items() if m != "constant"}
     dice, cello = statistics.mean(gains["dice"]), statistics.mean(gains["cello"])
     best = max(gains, key=lambda m: statistics.mean(gains[m]))
-    lines.append(
+    verdict_lines.append(
         f"verdict, {name}: dice alone is {'above' if dice > 0 else 'below'} the constant covariance's LL by "
         f"{abs(dice):.3f} nats a sample ({sum(g > 0 for g in gains['dice'])} of {len(gains['dice'])} folds above) "
-        f"and {'above' if dice > cello else 'below'} CELLO's by {abs(dice - cello):.3f}; best on average: {best} "
+        f"and {'above' if dice > cello else 'below'} CELLO's by {abs(dice - cello):.3f}, its loop closure's APE "
+        f"{spread(table['dice'][1], '.2f')} times the constant's; best LL on average: {best} "
         f"({statistics.mean(gains[best]):+.3f})")
+lines += verdict_lines
 (results / f"{summary}.md").write_text("\n".join(lines) + "\n")
+if verdicts:
+    (results / f"{verdicts}.md").write_text("\n".join(["# The verdicts of " + summary, ""] + verdict_lines) + "\n")
 print("\n".join(lines))

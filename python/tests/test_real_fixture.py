@@ -6,7 +6,9 @@ recipe of experiments/real/README.md: each motion in camera a's level axes, the 
 up being KITTI's −y), and the whole path of the README on it: `train` on the first 10
 motions, `eval` of the last 5 (the constant's LL against a dense Gaussian density of
 its own constant.json), `predict` (a positive definite row per motion), and
-`trajectory --g2o` (Eq. 17 converged, a graph of every pose).
+`trajectory --g2o` (Eq. 17 converged, a graph of every pose); and the carry-over model
+of errors in runs (`constant+ar1`, issue 47): its fit and its sequence LL against a
+least-squares fit and conditional densities computed here.
 """
 
 import csv
@@ -95,3 +97,42 @@ def test_the_whole_path_runs_on_real_frames(tmp_path):
     assert all(m["converged"] for m in closed["methods"] if "converged" in m)
     graph = (graphs / "dice.g2o").read_text().splitlines()
     assert sum(line.startswith("VERTEX_SE2") for line in graph) == 16
+
+
+def log_normal(x, s):
+    return -0.5 * (len(x) * math.log(2 * math.pi) + math.log(np.linalg.det(s)) + x @ np.linalg.solve(s, x))
+
+
+def test_the_carry_over_model_is_fitted_and_scored_as_the_formulas_say(tmp_path):
+    run = tmp_path / "run"
+    config = tiny_config(tmp_path, epochs=1)
+    # validation_fraction 0: the whole of 0..10 is the training split the model is fitted on.
+    cfg = json.loads(config.read_text())
+    cfg["validation_fraction"] = 0.0
+    config.write_text(json.dumps(cfg))
+    dice("train", "--config", config, "--data", SEQUENCE, "--frames", "0..10", "--out", run)
+    _, train = labels_of(dice("labels", "--data", SEQUENCE, "--frames", "0..10"))
+    model = json.loads((run / "constant-ar1.json").read_text())
+    a, q, p = (np.array(model[k]).reshape(3, 3) for k in ("a", "q", "stationary"))
+    # Least squares of e_i on e_{i-1} (the 9 pairs of 10 consecutive errors), row-major.
+    before, after = train[:-1], train[1:]
+    want_a = (after.T @ before) @ np.linalg.inv(before.T @ before)
+    radius = max(abs(np.linalg.eigvals(want_a)))
+    if radius > 0.99:
+        want_a *= 0.99 / radius
+    np.testing.assert_allclose(a, want_a, rtol=1e-9, atol=1e-12)
+    residuals = after - before @ want_a.T
+    np.testing.assert_allclose(q, residuals.T @ residuals / len(residuals), rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(p, a @ p @ a.T + q, rtol=1e-9, atol=1e-15)
+
+    report = json.loads(
+        dice("eval", "--model", run, "--data", SEQUENCE, "--frames", "10..15", "--baseline", "constant,constant+ar1", "--json")
+    )
+    scores = {m["method"]: m for m in report["methods"]}
+    _, held = labels_of(dice("labels", "--data", SEQUENCE, "--frames", "10..15"))
+    # The held part is one run: its first error under P, each next one given the one before.
+    conditional = [log_normal(held[0], p)] + [log_normal(held[i] - a @ held[i - 1], q) for i in range(1, len(held))]
+    assert abs(scores["constant+ar1"]["sequence_ll"] - np.mean(conditional)) < 1e-9 * abs(np.mean(conditional))
+    assert abs(scores["constant+ar1"]["ll"] - np.mean([log_normal(e, p) for e in held])) < 1e-9 * abs(scores["constant+ar1"]["ll"])
+    # A per-frame method's sequence LL is its LL.
+    assert abs(scores["constant"]["sequence_ll"] - scores["constant"]["ll"]) < 1e-12 * abs(scores["constant"]["ll"])

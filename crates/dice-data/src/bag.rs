@@ -356,6 +356,79 @@ pub(crate) fn stream(
     Ok(found)
 }
 
+/// The topics the summary section of the MCAP file `path` declares, each with its type
+/// and, where the summary has statistics, its message count (else `u64::MAX`, unknown),
+/// read from the file's end without streaming its data; `None` where the file has no
+/// summary section. The footer (the 29 bytes before the closing magic) gives where it
+/// starts; every record length is checked against the section before it is read.
+pub(crate) fn summary_topics(path: &Path) -> Result<Option<Vec<(String, Topic)>>, DataError> {
+    use std::io::{Read, Seek, SeekFrom};
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    let io = |e: std::io::Error| DataError::from(FileError::Io(path.to_path_buf(), e));
+    let bad = |m: String| DataError::from(FileError::File(path.to_path_buf(), format!("not a valid MCAP file: {m}")));
+    let mut file = dice_core::open_regular(path)?;
+    let length = file.metadata().map_err(io)?.len();
+    if length < (MAGIC.len() * 2 + 29) as u64 {
+        return Ok(None); // too short for a footer: the stream will say what is wrong
+    }
+    let footer_at = length - 8 - 29;
+    let mut tail = [0u8; 37];
+    file.seek(SeekFrom::Start(footer_at)).map_err(io)?;
+    file.read_exact(&mut tail).map_err(io)?;
+    if tail[0] != 0x02 || &tail[29..] != MAGIC {
+        return Ok(None);
+    }
+    let word = |at: usize| u64::from_le_bytes(tail[at..at + 8].try_into().expect("8 bytes"));
+    let (start, offsets) = (word(9), word(17));
+    if start == 0 {
+        return Ok(None);
+    }
+    let end = if offsets != 0 { offsets } else { footer_at };
+    if start > end || end > footer_at {
+        return Err(bad(format!("its footer puts the summary section at bytes {start}..{end} of {length}")));
+    }
+    let mut section = vec![0u8; (end - start) as usize];
+    file.seek(SeekFrom::Start(start)).map_err(io)?;
+    file.read_exact(&mut section).map_err(io)?;
+    let (mut schemas, mut channels, mut counts) = (HashMap::new(), Vec::new(), None);
+    let mut at = 0usize;
+    while at < section.len() {
+        if section.len() - at < 9 {
+            return Err(bad(format!("a record header cut short at byte {}", start + at as u64)));
+        }
+        let opcode = section[at];
+        let len = u64::from_le_bytes(section[at + 1..at + 9].try_into().expect("8 bytes"));
+        let body = at + 9;
+        if len > (section.len() - body) as u64 {
+            return Err(bad(format!(
+                "a summary record at byte {} claims {len} bytes and the section has {} left",
+                start + at as u64,
+                section.len() - body
+            )));
+        }
+        let data = &section[body..body + len as usize];
+        match mcap::parse_record(opcode, data).map_err(|e| bad(format!("a malformed summary record: {e}")))? {
+            mcap::records::Record::Schema { header, .. } => {
+                schemas.insert(header.id, header.name);
+            }
+            mcap::records::Record::Channel(c) => channels.push((c.id, c.topic, c.schema_id)),
+            mcap::records::Record::Statistics(st) => counts = Some(st.channel_message_counts),
+            _ => {}
+        }
+        at = body + len as usize;
+    }
+    let mut topics: Vec<(String, Topic)> = Vec::new();
+    for (id, topic, schema_id) in channels {
+        let schema = schemas.get(&schema_id).cloned().unwrap_or_else(|| "(no schema)".into());
+        let messages = counts.as_ref().map_or(u64::MAX, |c| c.get(&id).copied().unwrap_or(0));
+        match topics.iter_mut().find(|(t, _)| *t == topic) {
+            Some((_, t)) => t.messages = t.messages.saturating_add(messages),
+            None => topics.push((topic, Topic { schema, messages })),
+        }
+    }
+    Ok(Some(topics))
+}
+
 /// Fails, with the bag's topics listed, unless each `(topic, what, types)` is in it,
 /// of one of `types`, with messages.
 pub(crate) fn check_topics(
@@ -389,6 +462,15 @@ pub fn topic_listing(path: &Path) -> Result<String, DataError> {
 pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Recording, DataError> {
     let file_path = mcap_file(path)?;
     let err = |m: String| DataError::from(FileError::File(file_path.clone(), m));
+    let checks = [
+        (&topics.image, "image", &IMAGE_TYPES[..]),
+        (&topics.groundtruth, "ground-truth", &POSE_TYPES[..]),
+        (&topics.estimate, "estimate", &POSE_TYPES[..]),
+    ];
+    // From the summary section, before a frame is read, where the bag has one.
+    if let Some(declared) = summary_topics(&file_path)? {
+        check_topics(&file_path, &declared, &checks)?;
+    }
     let (mut frames, mut truth, mut estimate) = (Vec::new(), Vec::new(), Vec::new());
     let wanted = [topics.image.as_str(), topics.groundtruth.as_str(), topics.estimate.as_str()];
     let seen = stream(&file_path, &wanted, |topic, schema, number, data| {
@@ -411,11 +493,6 @@ pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Re
         }
         Ok(())
     })?;
-    let checks = [
-        (&topics.image, "image", &IMAGE_TYPES[..]),
-        (&topics.groundtruth, "ground-truth", &POSE_TYPES[..]),
-        (&topics.estimate, "estimate", &POSE_TYPES[..]),
-    ];
     check_topics(&file_path, &seen.topics, &checks)?;
     // REP 103: world frames are z up.
     let up = nalgebra::Vector3::z();
@@ -435,7 +512,8 @@ fn seen_list(seen: &[(String, Topic)]) -> String {
     if seen.is_empty() {
         return "no topics".into();
     }
-    let items: Vec<String> = seen.iter().map(|(t, i)| format!("{t} ({}, {} messages)", i.schema, i.messages)).collect();
+    let count = |n: u64| if n == u64::MAX { "messages not counted".to_string() } else { format!("{n} messages") };
+    let items: Vec<String> = seen.iter().map(|(t, i)| format!("{t} ({}, {})", i.schema, count(i.messages))).collect();
     items.join(", ")
 }
 

@@ -13,7 +13,7 @@ use std::path::Path;
 
 use mcap::records::{MessageHeader, Record};
 
-use crate::bag::{Cdr, IMAGE_TYPES, check_topics, decode_image, mcap_file, records, stream};
+use crate::bag::{Cdr, IMAGE_TYPES, check_topics, decode_image, mcap_file, records, stream, summary_topics};
 use crate::{DataError, FileError};
 
 /// The message type whose covariance dice writes.
@@ -47,6 +47,12 @@ pub fn scan_odometry(
 ) -> Result<OdometryScan, DataError> {
     let file = mcap_file(path)?;
     let err = |m: String| DataError::from(FileError::File(file.clone(), m));
+    let (image, odom) = (image_topic.to_string(), odometry_topic.to_string());
+    let checks = [(&image, "image", &IMAGE_TYPES[..]), (&odom, "odometry", &[ODOMETRY_TYPE][..])];
+    // From the summary section, before a frame is predicted, where the bag has one.
+    if let Some(declared) = summary_topics(&file)? {
+        check_topics(&file, &declared, &checks)?;
+    }
     let mut odometry = Vec::new();
     let seen = stream(&file, &[image_topic, odometry_topic], |topic, schema, number, data| {
         let at = |m: String| err(format!("topic {topic}, message {number}: {m}"));
@@ -58,8 +64,7 @@ pub fn scan_odometry(
         }
         Ok(())
     })?;
-    let (image, odom) = (image_topic.to_string(), odometry_topic.to_string());
-    check_topics(&file, &seen.topics, &[(&image, "image", &IMAGE_TYPES[..]), (&odom, "odometry", &[ODOMETRY_TYPE])])?;
+    check_topics(&file, &seen.topics, &checks)?;
     let new_channel_id = seen.max_channel_id.checked_add(1).ok_or_else(|| err("uses every channel id".into()))?;
     let topics = seen.topics.into_iter().map(|(t, _)| t).collect();
     Ok(OdometryScan { odometry, topics, profile: seen.profile, new_channel_id })

@@ -41,6 +41,9 @@ pub type Labelled = (String, Vec<DMatrix<f64>>);
 pub enum Method {
     /// The training set's constant covariance.
     Constant,
+    /// The constant carry-over model of errors in runs ([`crate::sequence::ConstantAr1`]):
+    /// per frame its stationary covariance P, in a run e_i = A e_{i−1} + w_i, w_i ~ N(0, Q).
+    ConstantAr1,
     /// CELLO, fitted on the training split.
     Cello,
     /// The true covariance of the labels.
@@ -58,11 +61,12 @@ pub enum Method {
 }
 
 impl Method {
-    /// Parses `constant`, `cello`, `oracle`, `cramer-rao`, `dice+cramer-rao`,
+    /// Parses `constant`, `constant+ar1`, `cello`, `oracle`, `cramer-rao`, `dice+cramer-rao`,
     /// `cramer-rao+shift`, `dice+cramer-rao+shift` or `file:PATH`.
     pub fn parse(text: &str) -> Result<Self, String> {
         match text.trim() {
             "constant" => Ok(Method::Constant),
+            "constant+ar1" => Ok(Method::ConstantAr1),
             "oracle" => Ok(Method::Oracle),
             "cello" => Ok(Method::Cello),
             "cramer-rao" => Ok(Method::CramerRao),
@@ -72,8 +76,8 @@ impl Method {
             t => match t.strip_prefix("file:") {
                 Some(p) if !p.is_empty() => Ok(Method::File(PathBuf::from(p))),
                 _ => Err(format!(
-                    "unknown baseline `{t}`: expected constant, cello, oracle, cramer-rao, dice+cramer-rao, \
-                     cramer-rao+shift, dice+cramer-rao+shift or file:PATH"
+                    "unknown baseline `{t}`: expected constant, constant+ar1, cello, oracle, cramer-rao, \
+                     dice+cramer-rao, cramer-rao+shift, dice+cramer-rao+shift or file:PATH"
                 )),
             },
         }
@@ -83,6 +87,7 @@ impl Method {
     pub fn label(&self) -> String {
         match self {
             Method::Constant => "constant".into(),
+            Method::ConstantAr1 => "constant+ar1".into(),
             Method::Cello => "cello".into(),
             Method::Oracle => "oracle".into(),
             Method::CramerRao => "cramer-rao".into(),

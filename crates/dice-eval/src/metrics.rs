@@ -173,6 +173,10 @@ pub struct MethodScores {
     /// The scores of each class of samples.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub classes: BTreeMap<String, Scores>,
+    /// The joint log-likelihood of the errors in their runs, per sample
+    /// ([`crate::sequence`]): the LL for a per-frame method, its own for a sequence model.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sequence_ll: Option<f64>,
 }
 
 /// The scores of each method's covariances `(label, R_i)` for `errors` (and
@@ -201,7 +205,14 @@ pub fn score_methods(
                 .map_err(context(format!("{method} on class {class}")))?;
             by_class.insert(class.clone(), s);
         }
-        rows.push(MethodScores { method: method.clone(), scores, scale, ll_scaled, classes: by_class });
+        rows.push(MethodScores {
+            method: method.clone(),
+            scores,
+            scale,
+            ll_scaled,
+            classes: by_class,
+            sequence_ll: None,
+        });
     }
     Ok(rows)
 }

@@ -18,6 +18,15 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
+/// The file a run keeps its [`ConstantAr1`] in.
+pub const CONSTANT_AR1_FILE: &str = "constant-ar1.json";
+
+/// Each sample's predecessor: i − 1 where sample i's motion starts at the frame sample
+/// i − 1's ends at (`previous[i] == frame[i − 1]`), else none (a run starts there).
+pub fn predecessors<P: PartialEq>(frames: &[(P, Option<P>)]) -> Vec<Option<usize>> {
+    (0..frames.len()).map(|i| i.checked_sub(1).filter(|&j| frames[i].1.as_ref() == Some(&frames[j].0))).collect()
+}
+
 /// log N(x; 0, S) for a positive definite S, by its Cholesky factor.
 pub fn gaussian_log_density(x: &DVector<f64>, s: &DMatrix<f64>) -> Option<f64> {
     let chol = s.clone().cholesky()?;
@@ -103,22 +112,22 @@ impl ConstantAr1 {
             return Err("the residuals' covariance Q is not positive definite".into());
         }
         let stationary = stationary_covariance(&a, &q);
-        Ok(Self { p, pairs: pairs.len(), a: a.as_slice().to_vec(), q: q.as_slice().to_vec(), stationary })
+        Ok(Self { p, pairs: pairs.len(), a: row_major(&a), q: row_major(&q), stationary })
     }
 
     /// A as a matrix.
     pub fn a(&self) -> DMatrix<f64> {
-        DMatrix::from_column_slice(self.p, self.p, &self.a)
+        DMatrix::from_row_slice(self.p, self.p, &self.a)
     }
 
     /// Q as a matrix.
     pub fn q(&self) -> DMatrix<f64> {
-        DMatrix::from_column_slice(self.p, self.p, &self.q)
+        DMatrix::from_row_slice(self.p, self.p, &self.q)
     }
 
     /// P as a matrix.
     pub fn stationary(&self) -> DMatrix<f64> {
-        DMatrix::from_column_slice(self.p, self.p, &self.stationary)
+        DMatrix::from_row_slice(self.p, self.p, &self.stationary)
     }
 }
 
@@ -133,8 +142,12 @@ fn stationary_covariance(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Vec<f64> {
             break;
         }
     }
-    let p = (&p + p.transpose()) * 0.5;
-    p.as_slice().to_vec()
+    row_major(&((&p + p.transpose()) * 0.5))
+}
+
+/// A matrix's entries row by row.
+fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
+    m.transpose().as_slice().to_vec()
 }
 
 #[cfg(test)]

@@ -30,9 +30,10 @@ use dice_data::split::FrameSelection;
 use dice_data::tum::{CameraMount, MotionError, ReadOptions};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
+use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1, predecessors};
 use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, Target, TrainedModel};
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
@@ -518,6 +519,17 @@ fn over_frames<T>(
     Ok(out)
 }
 
+/// The constant carry-over model (issue 47) of the training split's errors in the data
+/// set's order, each paired with the one before where its motion starts at that one's
+/// frame; `None` where the split has too few such pairs to fit it.
+fn fit_constant_ar1(data: &Dataset, train: &[usize]) -> Option<ConstantAr1> {
+    let mut idx = train.to_vec();
+    idx.sort_unstable();
+    let frames: Vec<_> = idx.iter().map(|&i| (&data.samples[i].frame, data.samples[i].previous.as_ref())).collect();
+    let errors: Vec<DVector<f64>> = idx.iter().map(|&i| DVector::from_vec(data.samples[i].error.clone())).collect();
+    ConstantAr1::fit(&errors, &predecessors(&frames)).ok()
+}
+
 /// The split, decoded frames and scaled errors of a run (the first member's split),
 /// on `device`.
 fn prepare(
@@ -843,6 +855,9 @@ fn start_run(
     run.write_json("run.json", &info)?;
     run.write_json("model.json", &meta)?;
     run.write_json("constant.json", &prep.constant)?;
+    if let Some(ar1) = fit_constant_ar1(data, &prep.train_indices) {
+        run.write_json(CONSTANT_AR1_FILE, &ar1)?;
+    }
     if let Some(factor) = fit_cramer_rao(data, &prep.train_indices)? {
         run.write_json(CRAMER_RAO_SCALE, &factor)?;
     }

@@ -25,6 +25,7 @@ use dice_data::covcsv::{match_frames, read_covariances, read_shifts};
 use dice_data::{DataError, Dataset};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
+use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1};
 use dice_model::familiarity::guarded_covariance;
 use dice_model::{Combination, Familiarity, Target, TrainedModel};
 use nalgebra::{DMatrix, DVector};
@@ -474,6 +475,7 @@ impl Predictor {
                     let c: ConstantBaseline = self.run.read_json("constant.json")?;
                     vec![c.matrix(); data.len()]
                 }
+                Method::ConstantAr1 => vec![self.constant_ar1()?.stationary(); data.len()],
                 Method::Cello => std::mem::take(&mut cello_covs),
                 Method::Oracle => {
                     if !data.has_true_cov() {
@@ -501,6 +503,18 @@ impl Predictor {
         }
         all.extend(baselines);
         Ok(all)
+    }
+
+    /// The run's constant carry-over model (constant-ar1.json), or an error where it has none.
+    pub fn constant_ar1(&self) -> Result<ConstantAr1, TrainError> {
+        if !self.run.file(CONSTANT_AR1_FILE).exists() {
+            return Err(TrainError::Mismatch(format!(
+                "{}: no {CONSTANT_AR1_FILE}: the run was trained before it, or its training split had too few \
+                 consecutive samples to fit it",
+                self.run.path.display()
+            )));
+        }
+        Ok(self.run.read_json(CONSTANT_AR1_FILE)?)
     }
 
     /// The factor c that scales the odometry's Cramér–Rao bound to its errors, fitted on

@@ -2,8 +2,13 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
+use dice_data::Dataset;
+use dice_eval::baseline::{Labelled, Method};
 use dice_eval::metrics::{MethodScores, score_methods};
+use dice_eval::sequence::{predecessors, sequence_log_likelihoods};
+use dice_train::Predictor;
+use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::cli::{Compute, Eval};
@@ -48,7 +53,8 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     }
     let calibration = if args.fit_scale { Some(predictor.calibration()?) } else { None };
     let scales = calibration.as_ref().map(|c| &c.scales);
-    let rows = score_methods(&errors, truth.as_deref(), &all, scales, &classes)?;
+    let mut rows = score_methods(&errors, truth.as_deref(), &all, scales, &classes)?;
+    add_sequence_ll(&mut rows, &all, &data, &predictor)?;
     if let Some(dir) = &args.plots {
         let positions: Vec<Option<(f64, f64)>> = data.samples.iter().map(|s| s.position).collect();
         dice_plot::evaluation_figures(dir, &errors, &positions, &all, truth.as_deref())?;
@@ -63,7 +69,7 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
         };
         crate::out::line(serde_json::to_string_pretty(&report)?)?;
     } else {
-        crate::out::line(table(&rows, args.fit_scale).trim_end())?;
+        crate::out::line(table(&rows, args.fit_scale, methods.contains(&Method::ConstantAr1)).trim_end())?;
         if let Some(column) = &args.group_by {
             crate::out::line(class_table(&rows, column).trim_end())?;
         }
@@ -77,8 +83,32 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     Ok(())
 }
 
-/// The comparison table: one row per method.
-fn table(rows: &[MethodScores], with_scale: bool) -> String {
+/// Each method's joint log-likelihood of the errors in their runs, per sample (issue 47):
+/// a run is samples whose motions follow on (`predecessors`); a per-frame method's R_i
+/// scores each error alone (A = 0: its LL again), `constant+ar1` the carry-over model's
+/// conditionals log N(e_i − A e_{i−1}; 0, Q), a run's first error under P.
+fn add_sequence_ll(rows: &mut [MethodScores], all: &[Labelled], data: &Dataset, predictor: &Predictor) -> Result<()> {
+    let frames: Vec<_> = data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect();
+    let preds = predecessors(&frames);
+    let errors: Vec<DVector<f64>> = data.samples.iter().map(|s| DVector::from_vec(s.error.clone())).collect();
+    let ar1 = match all.iter().any(|(label, _)| *label == Method::ConstantAr1.label()) {
+        true => Some(predictor.constant_ar1()?),
+        false => None,
+    };
+    let zero = DMatrix::zeros(data.p, data.p);
+    for (row, (label, covs)) in rows.iter_mut().zip(all) {
+        let lls = match (&ar1, *label == Method::ConstantAr1.label()) {
+            (Some(m), true) => sequence_log_likelihoods(&errors, &preds, |_| (m.a(), m.q(), m.stationary())),
+            _ => sequence_log_likelihoods(&errors, &preds, |i| (zero.clone(), covs[i].clone(), covs[i].clone())),
+        };
+        let lls = lls.with_context(|| format!("{label}: a covariance that is not positive definite"))?;
+        row.sequence_ll = Some(lls.iter().sum::<f64>() / lls.len().max(1) as f64);
+    }
+    Ok(())
+}
+
+/// The comparison table: one row per method (the sequence LL where a sequence model is asked for).
+fn table(rows: &[MethodScores], with_scale: bool, with_sequence: bool) -> String {
     let width = rows.iter().map(|r| r.method.len()).max().unwrap_or(6).max(6);
     let mut out = format!(
         "{:<width$} {:>10} {:>10} {:>10} {:>9} {:>7} {:>7} {:>7} {:>8} {:>7}",
@@ -86,6 +116,9 @@ fn table(rows: &[MethodScores], with_scale: bool) -> String {
     );
     if with_scale {
         out += &format!(" {:>9} {:>10}", "scale", "LL@scale");
+    }
+    if with_sequence {
+        out += &format!(" {:>10}", "seq LL");
     }
     out.push('\n');
     for r in rows {
@@ -99,6 +132,9 @@ fn table(rows: &[MethodScores], with_scale: bool) -> String {
         if with_scale {
             let opt = |v: Option<f64>, prec: usize| v.map(|v| format!("{v:.prec$}")).unwrap_or_else(|| "-".into());
             out += &format!(" {:>9} {:>10}", opt(r.scale, 3), opt(r.ll_scaled, 4));
+        }
+        if with_sequence {
+            out += &format!(" {:>10}", r.sequence_ll.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into()));
         }
         out.push('\n');
     }

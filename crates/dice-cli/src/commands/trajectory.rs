@@ -70,6 +70,13 @@ impl TumPose for Pose3 {
 
 pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     let methods = super::parse_methods(&args.scoring.baseline)?;
+    if methods.contains(&Method::ConstantAr1) {
+        bail!(
+            "--baseline constant+ar1: a model of errors that come in runs; Eq. 17 with correlated errors (the \
+             whitened residuals) is not built yet, and its per-frame covariance alone would close the loop as \
+             if the errors were independent"
+        );
+    }
     if !(args.closure_sigma > 0.0 && args.closure_sigma_yaw > 0.0) {
         bail!("--closure-sigma and --closure-sigma-yaw must be positive");
     }
