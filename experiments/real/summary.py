@@ -27,10 +27,12 @@ def spread(values, fmt="+.3f"):
 
 args = sys.argv[1:]
 summary, verdicts = "real-summary", None
-if args[:1] == ["--as"]:
-    summary, args = args[1], args[2:]
-if args[:1] == ["--verdicts-as"]:
-    verdicts, args = args[1], args[2:]
+while args[:1] in (["--as"], ["--verdicts-as"]):
+    if args[0] == "--as":
+        summary = args[1]
+    else:
+        verdicts = args[1]
+    args = args[2:]
 reports = []
 for arg in args:
     name, out = arg.split("=", 1)

@@ -26,4 +26,13 @@ for c in "${candidates[@]}"; do
     done
     echo "scored $name" >&2
 done
+# v1 again must be the first scoring again: every row of its tables (experiments/real/results).
+for seq in "$euroc" "$kitti"; do
+    name=$(basename "$seq")
+    if cmp -s <(grep '^|' "$out/v1/$name/real.md") <(grep '^|' "experiments/real/results/real-$name.md"); then
+        echo "v1 on $name: every row equals the first scoring's" >&2
+    else
+        echo "v1 on $name: differs from the first scoring (experiments/real/results/real-$name.md)" >&2
+    fi
+done
 python3 experiments/real/choose.py "$out" "$(basename "$euroc")" "$(basename "$kitti")" | tee "$out/choice.md"

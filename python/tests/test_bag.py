@@ -94,7 +94,7 @@ def test_bad_topics_and_outputs_are_refused_before_anything_is_written(tum_run, 
     assert "none of the 17 messages of /odom ends a step" in err
     assert not out.exists()
     err = fails("predict", "--model", tum_run, "--bag", BAG, *TOPICS, "-o", BAG / "bag.mcap")
-    assert "is the bag it reads" in err
+    assert "which the command reads" in err  # the bag it reads
     err = fails("predict", "--model", tum_run, "--bag", BAG / "bag.mcap", *TOPICS, "-o", BAG / "second.mcap")
     assert "inside its folder" in err  # a rosbag2 folder holds one .mcap
     err = fails(*base, *TOPICS, "--dice-topic", "/truth")

@@ -289,7 +289,7 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
         assert!(err.contains("holds files dice did not write"), "{flag}: {err}");
     }
     let err = String::from_utf8_lossy(&trajectory("--plot", &seq.join("groundtruth.txt")).stderr).into_owned();
-    assert!(err.contains("exists inside") && err.contains("dice does not replace it"), "{err}");
+    assert!(err.contains("which the command reads") && err.contains("dice does not write into its inputs"), "{err}");
     // A new folder is taken, and taken again by the next run (it holds dice's marker).
     let poses = tmp.path().join("poses");
     for _ in 0..2 {
@@ -307,13 +307,13 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
     let copy = tmp.path().join("light");
     assert!(std::process::Command::new("cp").arg("-r").arg(&light).arg(&copy).status().unwrap().success());
     let err = fails(&["predict", "--model", s(&run), s(&copy), "-o", s(&copy.join("labels.csv"))]);
-    assert!(err.contains("which this prediction reads"), "{err}");
+    assert!(err.contains("which the command reads"), "{err}");
     let err = fails(&["export", "--model", s(&run), "--onnx", s(&run.join("model.onnx"))]);
     assert!(err.contains("lies inside the run"), "{err}");
     assert!(!run.join("model.onnx").exists());
     let before = snapshot(&run);
     let err = fails(&["predict", "--model", s(&run), s(&light), "-o", s(&run.join("model.json"))]);
-    assert!(err.contains("lies inside the run"), "{err}");
+    assert!(err.contains("inside") && err.contains("which the command reads"), "{err}");
     assert_eq!(snapshot(&run), before);
     // A folder that does not exist yet and `..` back into the sequence is still inside it.
     let back = tmp.path().join("new/../seq/poses");
@@ -345,6 +345,38 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
 }
 
 #[test]
+fn dices_own_outputs_inside_an_input_are_its_to_replace_and_the_users_files_are_not() {
+    let tmp = tempfile::tempdir().unwrap();
+    let light = tmp.path().join("light");
+    assert!(
+        std::process::Command::new("cp")
+            .arg("-r")
+            .arg(fixtures().join("light-test"))
+            .arg(&light)
+            .status()
+            .unwrap()
+            .success()
+    );
+    // A run kept in its data folder, and its figure drawn again.
+    let run = light.join("run");
+    ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&light), "--out", s(&run)]);
+    for _ in 0..2 {
+        ok(&["plot-training", s(&run)]);
+    }
+    // A new file beside the data may be made; made, it is inside what the next
+    // prediction reads, and is refused before any frame is predicted.
+    let covs = light.join("covs.csv");
+    ok(&["predict", "--model", s(&run), s(&light), "-o", s(&covs)]);
+    let before = std::fs::read(&covs).unwrap();
+    let err = fails(&["predict", "--model", s(&run), s(&light), "-o", s(&covs)]);
+    assert!(
+        err.starts_with(&format!("dice: error: -o {}", covs.display())) && err.contains("which the command reads"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&covs).unwrap(), before);
+}
+
+#[test]
 fn flags_that_contradict_the_run_or_its_data_are_refused_naming_both() {
     let tmp = tempfile::tempdir().unwrap();
     let run = trained_run(tmp.path());
@@ -364,8 +396,11 @@ fn flags_that_contradict_the_run_or_its_data_are_refused_naming_both() {
     ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&seq), "--out", s(&tum_run)]);
     let out = dice(&["predict", "--model", s(&tum_run), s(&seq)]);
     let (rows, err) = (String::from_utf8_lossy(&out.stdout).lines().count() - 1, String::from_utf8_lossy(&out.stderr));
-    let want = format!("{rows} samples of its 37 frames");
-    assert!(err.contains(&want) && err.contains("the first associated one starts the first motion"), "{err}");
+    // The slice: 31 of its 37 frames have both poses within 0.02 s, so 30 motions (issue 44).
+    assert_eq!(rows, 30);
+    let want = "30 samples of its 37 frames (6 have no ground-truth and estimated pose within the time tolerance; \
+                the first associated one starts the first motion)";
+    assert!(err.contains(want), "{err}");
     let before = snapshot(&run);
     for flag in [&["--frames", "0..5"][..], &["--camera-mount", "down"], &["--full-motion"]] {
         let mut args = vec!["train", "--resume", s(&run), "--epochs", "3"];

@@ -108,11 +108,30 @@ pub fn protect_inputs(inputs: &[&Path]) {
     paths.extend(inputs.iter().filter_map(|p| p.canonicalize().ok()));
 }
 
+/// The outputs this process makes (a run it trains, a figure it draws), resolved: a
+/// file there is its own to replace even inside an input (a run kept in its data folder).
+fn own_outputs() -> &'static Mutex<Vec<PathBuf>> {
+    static PATHS: OnceLock<Mutex<Vec<PathBuf>>> = OnceLock::new();
+    PATHS.get_or_init(|| Mutex::new(Vec::new()))
+}
+
+/// Records `path` (a folder or a file) as this process's own output: [`check_outside_inputs`]
+/// lets it replace what lies there, where nothing read can be (a link from there into an
+/// input still leads into the input, and is refused).
+pub fn own_output(path: &Path) -> std::io::Result<()> {
+    let real = resolved(path)?;
+    own_outputs().lock().unwrap_or_else(|e| e.into_inner()).push(real);
+    Ok(())
+}
+
 /// Fails where `target` is an existing file inside an input recorded by
-/// [`protect_inputs`], whatever links lead there.
+/// [`protect_inputs`], whatever links lead there, unless it lies in an [`own_output`].
 pub fn check_outside_inputs(target: &Path) -> std::io::Result<()> {
     let real = resolved(target)?;
     if !real.exists() {
+        return Ok(());
+    }
+    if own_outputs().lock().unwrap_or_else(|e| e.into_inner()).iter().any(|own| real.starts_with(own)) {
         return Ok(());
     }
     let paths = protected().lock().unwrap_or_else(|e| e.into_inner());
@@ -232,21 +251,6 @@ pub fn prepare_output_dir(dir: &Path, inputs: &[&Path]) -> std::io::Result<()> {
         }
     }
     write_atomic(&dir.join(OUTPUT_MARKER), b"a folder of dice's outputs: a later dice command may replace them\n")
-}
-
-/// Fails where the output file `path` exists inside one of `inputs` (the folders or
-/// files a command reads): it could be one of the files read, and is the user's.
-pub fn check_output_file(path: &Path, inputs: &[&Path]) -> std::io::Result<()> {
-    if !path.is_file() {
-        return Ok(());
-    }
-    match input_holding(path, inputs)? {
-        Some(input) => Err(std::io::Error::other(format!(
-            "exists inside {}, which the command reads: dice does not replace it; give a new file",
-            input.display()
-        ))),
-        None => Ok(()),
-    }
 }
 
 /// The first of `inputs` (those that exist) that is, or holds, `path`, both [`resolved`].
@@ -403,11 +407,6 @@ mod tests {
         assert!(!users.join("out").exists());
         std::fs::create_dir(dir.path().join("empty")).unwrap();
         prepare_output_dir(&dir.path().join("empty"), &[&users]).unwrap();
-        // A file: a new one anywhere, an existing one only outside what is read.
-        check_output_file(&users.join("new.csv"), &[&users]).unwrap();
-        let err = check_output_file(&users.join("groundtruth.txt"), &[&users]).unwrap_err().to_string();
-        assert!(err.contains("which the command reads"), "{err}");
-        check_output_file(&users.join("groundtruth.txt"), &[&fresh]).unwrap();
     }
 
     #[test]
@@ -420,7 +419,9 @@ mod tests {
         std::fs::create_dir(&out).unwrap();
         std::os::unix::fs::symlink(input.join("groundtruth.txt"), out.join("groundtruth.txt")).unwrap();
         // Before the input is protected, a link is written through (as documented) ...
-        write_atomic(&out.join("other.txt"), b"x").unwrap();
+        write_atomic(&out.join("groundtruth.txt"), b"through").unwrap();
+        assert_eq!(std::fs::read_to_string(input.join("groundtruth.txt")).unwrap(), "through");
+        std::fs::write(input.join("groundtruth.txt"), "truth").unwrap();
         protect_inputs(&[&input]);
         // ... after, neither the link nor a path leading back into the input replaces
         // what the input holds; a new file may be added beside it.
@@ -430,6 +431,16 @@ mod tests {
         assert_eq!(std::fs::read_to_string(input.join("groundtruth.txt")).unwrap(), "truth");
         write_atomic(&out.join("../sequence/labels.csv"), b"x").unwrap();
         write_atomic(&out.join("fine.txt"), b"x").unwrap();
+        // A folder of the process's own output inside the input (a run kept in its data
+        // folder) is its own to replace; a link from it into the input is still refused.
+        let run = input.join("run");
+        std::fs::create_dir(&run).unwrap();
+        std::fs::write(run.join("manifest.json"), "{}").unwrap();
+        own_output(&run).unwrap();
+        write_atomic(&run.join("manifest.json"), b"{ }").unwrap();
+        std::os::unix::fs::symlink(input.join("groundtruth.txt"), run.join("truth.txt")).unwrap();
+        assert!(write_atomic(&run.join("truth.txt"), b"x").is_err());
+        assert_eq!(std::fs::read_to_string(input.join("groundtruth.txt")).unwrap(), "truth");
     }
 
     #[test]

@@ -226,6 +226,7 @@ pub(crate) fn decode_image(schema: &str, data: &[u8]) -> Result<(f64, &'static s
 const CHUNK_LIMIT: usize = 1 << 30;
 
 /// What a topic of the bag is: its message type, and how many messages it has.
+#[derive(Debug)]
 pub(crate) struct Topic {
     pub(crate) schema: String,
     pub(crate) messages: u64,
@@ -288,6 +289,8 @@ pub(crate) struct Streamed {
     pub(crate) topics: Vec<(String, Topic)>,
     pub(crate) profile: String,
     pub(crate) max_channel_id: u16,
+    /// The first record of an opcode dice does not know, if any.
+    pub(crate) unknown_opcode: Option<u8>,
 }
 
 /// Streams the MCAP file `path`, calling `on_message(topic, schema, n, data)` for the
@@ -300,7 +303,7 @@ pub(crate) fn stream(
     let mut schemas: HashMap<u16, String> = HashMap::new();
     // Channel id → index into `seen`.
     let mut channels: HashMap<u16, usize> = HashMap::new();
-    let mut found = Streamed { topics: Vec::new(), profile: String::new(), max_channel_id: 0 };
+    let mut found = Streamed { topics: Vec::new(), profile: String::new(), max_channel_id: 0, unknown_opcode: None };
     let bad = |m: String| DataError::from(FileError::File(path.to_path_buf(), format!("not a valid MCAP file: {m}")));
     records(path, |record| {
         match record {
@@ -349,6 +352,9 @@ pub(crate) fn stream(
                     on_message(topic, &info.schema, info.messages, &data)?;
                 }
             }
+            mcap::records::Record::Unknown { opcode, .. } => {
+                found.unknown_opcode.get_or_insert(opcode);
+            }
             _ => {}
         }
         Ok(())
@@ -359,10 +365,15 @@ pub(crate) fn stream(
 /// The topics the summary section of the MCAP file `path` declares, each with its type
 /// and, where the summary has statistics, its message count (else `u64::MAX`, unknown),
 /// read from the file's end without streaming its data; `None` where the file has no
-/// summary section. The footer (the 29 bytes before the closing magic) gives where it
-/// starts; every record length is checked against the section before it is read.
+/// summary section, or one that does not repeat the channels and their schemas, or one
+/// over [`SUMMARY_LIMIT`]. The footer (the 29 bytes before the closing magic) gives
+/// where it starts; the section is checked against the footer's CRC, and every record
+/// length against the section before the record is read.
+/// Largest summary section (with its offsets) [`summary_topics`] reads.
+const SUMMARY_LIMIT: u64 = 16 << 20;
+
 pub(crate) fn summary_topics(path: &Path) -> Result<Option<Vec<(String, Topic)>>, DataError> {
-    use std::io::{Read, Seek, SeekFrom};
+    use std::io::{Seek, SeekFrom};
     const MAGIC: &[u8] = b"\x89MCAP0\r\n";
     let io = |e: std::io::Error| DataError::from(FileError::Io(path.to_path_buf(), e));
     let bad = |m: String| DataError::from(FileError::File(path.to_path_buf(), format!("not a valid MCAP file: {m}")));
@@ -379,7 +390,11 @@ pub(crate) fn summary_topics(path: &Path) -> Result<Option<Vec<(String, Topic)>>
         return Ok(None);
     }
     let word = |at: usize| u64::from_le_bytes(tail[at..at + 8].try_into().expect("8 bytes"));
-    let (start, offsets) = (word(9), word(17));
+    let (record_length, start, offsets) = (word(1), word(9), word(17));
+    let crc = u32::from_le_bytes(tail[25..29].try_into().expect("4 bytes"));
+    if record_length != 20 {
+        return Err(bad(format!("its footer record is {record_length} bytes long, not 20")));
+    }
     if start == 0 {
         return Ok(None);
     }
@@ -387,9 +402,24 @@ pub(crate) fn summary_topics(path: &Path) -> Result<Option<Vec<(String, Topic)>>
     if start > end || end > footer_at {
         return Err(bad(format!("its footer puts the summary section at bytes {start}..{end} of {length}")));
     }
-    let mut section = vec![0u8; (end - start) as usize];
+    // A summary is the channels, schemas and indexes: kilobytes. One far larger is left
+    // to the stream, which reads the file record by record.
+    if footer_at - start > SUMMARY_LIMIT {
+        return Ok(None);
+    }
+    let mut summary = vec![0u8; (footer_at - start) as usize];
     file.seek(SeekFrom::Start(start)).map_err(io)?;
-    file.read_exact(&mut section).map_err(io)?;
+    file.read_exact(&mut summary).map_err(io)?;
+    // The CRC runs from the section's start through the footer's summary_offset_start.
+    if crc != 0 {
+        let mut hasher = crc32fast::Hasher::new();
+        hasher.update(&summary);
+        hasher.update(&tail[..25]);
+        if hasher.finalize() != crc {
+            return Err(bad("its summary section does not match its CRC".into()));
+        }
+    }
+    let section = &summary[..(end - start) as usize];
     let (mut schemas, mut channels, mut counts) = (HashMap::new(), Vec::new(), None);
     let mut at = 0usize;
     while at < section.len() {
@@ -417,6 +447,13 @@ pub(crate) fn summary_topics(path: &Path) -> Result<Option<Vec<(String, Topic)>>
         }
         at = body + len as usize;
     }
+    // The summary repeats channels and schemas only if its writer chose to: without
+    // them it says nothing, and without statistics (or with none per channel) nothing
+    // of the counts.
+    if channels.is_empty() || channels.iter().any(|&(_, _, schema)| schema != 0 && !schemas.contains_key(&schema)) {
+        return Ok(None);
+    }
+    let counts = counts.filter(|c| !c.is_empty());
     let mut topics: Vec<(String, Topic)> = Vec::new();
     for (id, topic, schema_id) in channels {
         let schema = schemas.get(&schema_id).cloned().unwrap_or_else(|| "(no schema)".into());
@@ -520,6 +557,54 @@ fn seen_list(seen: &[(String, Topic)]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An MCAP file written by the mcap crate (an independent writer): an image topic of
+    /// 3 messages and an odometry topic of 2, its summary repeating channels and schemas
+    /// or not.
+    fn written_bag(path: &Path, repeat: bool) {
+        let file = std::fs::File::create(path).unwrap();
+        let options = mcap::WriteOptions::new().repeat_channels(repeat).repeat_schemas(repeat);
+        let mut w = options.create(std::io::BufWriter::new(file)).unwrap();
+        let image = w.add_schema("sensor_msgs/msg/Image", "ros2msg", b"").unwrap();
+        let odom = w.add_schema("nav_msgs/msg/Odometry", "ros2msg", b"").unwrap();
+        let none = std::collections::BTreeMap::new();
+        let channels =
+            [w.add_channel(image, "/cam", "cdr", &none).unwrap(), w.add_channel(odom, "/odom", "cdr", &none).unwrap()];
+        for (k, &channel) in [0, 0, 0, 1, 1].iter().enumerate() {
+            let header = mcap::records::MessageHeader {
+                channel_id: channels[channel],
+                sequence: k as u32,
+                log_time: k as u64,
+                publish_time: k as u64,
+            };
+            w.write_to_known_channel(&header, b"not read").unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn the_summary_section_gives_the_topics_their_types_and_counts_without_the_data() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bag.mcap");
+        written_bag(&path, true);
+        let topics = summary_topics(&path).unwrap().unwrap();
+        let listed: Vec<(&str, &str, u64)> =
+            topics.iter().map(|(t, i)| (t.as_str(), i.schema.as_str(), i.messages)).collect();
+        assert_eq!(listed, [("/cam", "sensor_msgs/msg/Image", 3), ("/odom", "nav_msgs/msg/Odometry", 2)]);
+        // A summary that does not repeat the channels says nothing; the stream decides.
+        written_bag(&path, false);
+        assert!(summary_topics(&path).unwrap().is_none());
+        // A summary byte changed: its CRC says so.
+        written_bag(&path, true);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let footer = bytes.len() - 8 - 29;
+        let start = u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().unwrap()) as usize;
+        let at = start + bytes[start..footer].windows(4).position(|w| w == b"/cam").unwrap() + 1;
+        bytes[at] = b'd';
+        std::fs::write(&path, &bytes).unwrap();
+        let err = summary_topics(&path).unwrap_err().to_string();
+        assert!(err.contains("does not match its CRC"), "{err}");
+    }
 
     /// A little-endian CDR message: header (stamp 12.5 s, frame "cam"), then `body`.
     fn message(body: impl FnOnce(&mut Vec<u8>)) -> Vec<u8> {

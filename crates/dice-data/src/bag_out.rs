@@ -65,6 +65,12 @@ pub fn scan_odometry(
         Ok(())
     })?;
     check_topics(&file, &seen.topics, &checks)?;
+    if let Some(opcode) = seen.unknown_opcode {
+        return Err(err(format!(
+            "holds a record of opcode {opcode:#04x}, which dice does not know and cannot copy: the copy would lose \
+             it, so none is written"
+        )));
+    }
     let new_channel_id = seen.max_channel_id.checked_add(1).ok_or_else(|| err("uses every channel id".into()))?;
     let topics = seen.topics.into_iter().map(|(t, _)| t).collect();
     Ok(OdometryScan { odometry, topics, profile: seen.profile, new_channel_id })
@@ -162,10 +168,10 @@ pub fn copy_with_twist_covariances(
                 writer.attach(&attachment).map_err(wrote)?;
             }
             Record::Metadata(m) => writer.write_metadata(&m).map_err(wrote)?,
+            // scan_odometry refused these before the frames were predicted.
             Record::Unknown { opcode, .. } => {
                 return Err(err(format!(
-                    "holds a record of opcode {opcode:#04x}, which dice does not know and cannot copy: the copy \
-                     would lose it, so none is written"
+                    "a record of opcode {opcode:#04x} the first pass did not see: did the bag change?"
                 )));
             }
             // The rest (header, footer, chunks and their indexes, statistics, summary

@@ -82,22 +82,44 @@ pub fn frame_from_bytes(bytes: &[u8], height: usize, width: usize) -> Result<Vec
     Ok(out)
 }
 
-/// Most bytes a PNG of `length` bytes can decode to: its pixels are deflate streams,
-/// which expand at most 1032:1 (RFC 1951's longest match of 258 bytes for 2 bits).
-fn png_decoded_limit(length: u64) -> u64 {
+/// Most bytes a PNG of `length` bytes can inflate to: its pixels are one deflate
+/// stream, which expands at most 1032:1 (RFC 1951's longest match of 258 bytes for 2 bits).
+fn png_inflated_limit(length: u64) -> u64 {
     length.saturating_mul(1032).saturating_add(1 << 16)
+}
+
+/// The bytes a PNG's pixels inflate to, from its IHDR (the 8-byte signature, then the
+/// chunk's length, type, width, height, bit depth and colour type): each row's
+/// ⌈width · bits per pixel / 8⌉ bytes and its filter byte (interlacing adds a little,
+/// which the limit's slack covers). `None` for a header that is not one.
+fn png_inflated_size(head: &[u8]) -> Option<u64> {
+    if head.len() < 26 || &head[12..16] != b"IHDR" {
+        return None;
+    }
+    let (w, h) = (u32::from_be_bytes(head[16..20].try_into().ok()?), u32::from_be_bytes(head[20..24].try_into().ok()?));
+    let channels = match head[25] {
+        0 | 3 => 1, // grey, palette
+        2 => 3,     // RGB
+        4 => 2,     // grey and alpha
+        6 => 4,     // RGBA
+        _ => return None,
+    };
+    let row = (w as u64 * head[24] as u64 * channels).div_ceil(8) + 1;
+    Some(row.saturating_mul(h as u64))
 }
 
 /// Decodes the image `source` (of `length` bytes) holds into `out` (see [`load_frame_into`]).
 fn decode_into(
-    source: impl std::io::BufRead + std::io::Seek,
+    mut source: impl std::io::BufRead + std::io::Seek,
     length: u64,
     height: usize,
     width: usize,
     out: &mut [f32],
 ) -> Result<(), String> {
-    let mut reader = ImageReader::new(source).with_guessed_format().map_err(|e| format!("cannot read: {e}"))?;
-    let png = reader.format() == Some(image::ImageFormat::Png);
+    let inflated = png_inflated_size(source.fill_buf().map_err(|e| format!("cannot read: {e}"))?);
+    let reader = ImageReader::new(source).with_guessed_format().map_err(|e| format!("cannot read: {e}"));
+    let mut reader = reader?;
+    let inflated = inflated.filter(|_| reader.format() == Some(image::ImageFormat::Png));
     // The decoder's own allocations are bounded; the size is checked here, from the
     // header, so that both limits get one message with the image's figures.
     let mut limits = Limits::default();
@@ -115,7 +137,9 @@ fn decode_into(
             MAX_DECODED_BYTES >> 20
         ));
     }
-    if png && decoded > png_decoded_limit(length) {
+    if let Some(inflated) = inflated
+        && inflated > png_inflated_limit(length)
+    {
         return Err(format!(
             "the PNG's header claims {w}x{h} pixels ({} MiB decoded), more than its {length} bytes can hold \
              (deflate expands at most 1032:1): a corrupt header",
@@ -426,6 +450,20 @@ mod tests {
         let want = format!("claims 8192x8192 pixels (64 MiB decoded), more than its {} bytes can hold", bytes.len());
         assert!(err.contains(&want), "{err}");
         assert!(frame_from_bytes(&bytes, 48, 64).unwrap_err().contains(&want));
+        // A 1-bit frame of 4000² (2 MB of pixels, 16 MB decoded to 8 bits) from a file of
+        // a few kilobytes: within what its deflate stream can hold, so it reads.
+        let one_bit = dir.path().join("one-bit.png");
+        let mut png = Vec::new();
+        {
+            let mut encoder = png::Encoder::new(&mut png, 4000, 4000);
+            encoder.set_color(png::ColorType::Grayscale);
+            encoder.set_depth(png::BitDepth::One);
+            encoder.set_compression(png::Compression::High);
+            encoder.write_header().unwrap().write_image_data(&vec![0u8; 500 * 4000]).unwrap();
+        }
+        std::fs::write(&one_bit, &png).unwrap();
+        assert!((png.len() as u64) * 1032 < 4000 * 4000, "8-bit pixels would exceed the bound");
+        assert!(load_frame(&one_bit, 48, 64).is_ok());
         // A real PNG of a uniform frame (deflate at its best) still reads.
         let uniform = dir.path().join("uniform.png");
         image::GrayImage::from_pixel(2000, 2000, image::Luma([7])).save(&uniform).unwrap();

@@ -72,7 +72,7 @@ pub struct ConstantAr1 {
     pub stationary: Vec<f64>,
 }
 
-/// Largest spectral radius a fitted A keeps: an A at or past 1 is scaled to it.
+/// Largest spectral radius a fitted A keeps: an A past it is scaled back to it.
 pub const MAX_SPECTRAL_RADIUS: f64 = 0.99;
 
 impl ConstantAr1 {
@@ -203,9 +203,17 @@ mod tests {
                 + sigma.determinant().ln()
                 + (stacked.transpose() * inv * &stacked)[(0, 0)]);
         assert!((got - dense).abs() < 1e-9 * dense.abs().max(1.0), "{got} vs dense {dense}");
-        // A = 0 and Q = P = R: the sum of the per-frame log-likelihoods.
+        // A = 0 and Q = P = R: the sum of the per-frame log-likelihoods, each dense.
         let r = spd(p, 7);
-        let per_frame: f64 = errors.iter().map(|e| gaussian_log_density(e, &r).unwrap()).sum();
+        let (r_inv, r_det) = (r.clone().try_inverse().unwrap(), r.determinant());
+        let per_frame: f64 = errors
+            .iter()
+            .map(|e| {
+                -0.5 * (p as f64 * (2.0 * std::f64::consts::PI).ln()
+                    + r_det.ln()
+                    + (e.transpose() * &r_inv * e)[(0, 0)])
+            })
+            .sum();
         let zero = sequence_log_likelihoods(&errors, &preds, |_| (DMatrix::zeros(p, p), r.clone(), r.clone())).unwrap();
         assert!((zero.iter().sum::<f64>() - per_frame).abs() < 1e-12);
     }

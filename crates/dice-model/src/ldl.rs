@@ -63,6 +63,7 @@ pub fn beta_nll_loss(alpha: Tensor<2>, e: Tensor<2>, beta: f64) -> Tensor<1> {
 /// odometry failures pull R up less than under Eq. 13, which it becomes as ν → ∞; the
 /// network still predicts a covariance, which is what every consumer reads.
 pub fn student_t_nll_loss(alpha: Tensor<2>, e: Tensor<2>, nu: f64) -> Tensor<1> {
+    assert!(nu > 2.0, "a Student-t has a covariance only for ν > 2, got {nu}");
     let p = e.dims()[1] as f64;
     let (log_det, quad) = log_det_and_mahalanobis(alpha, e);
     (log_det * 0.5 + (quad / (nu - 2.0)).log1p() * (0.5 * (nu + p))).mean()

@@ -13,10 +13,6 @@ pub fn labels(args: Labels) -> Result<()> {
     if is_bag(&args.data) {
         return bag_labels(&args);
     }
-    if let Some(path) = &args.output {
-        dice_data::atomic::check_output_file(path, &[&args.data])
-            .map_err(|e| anyhow::anyhow!("-o {}: {e}", path.display()))?;
-    }
     let data = super::read_dataset(&args.data, &args.data_options)?;
     let csv = dice_data::dataset::labels_csv(&data);
     match &args.output {

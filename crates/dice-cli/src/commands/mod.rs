@@ -22,9 +22,33 @@ use dice_train::Predictor;
 use crate::backend;
 use crate::cli::{Cli, Command, Compute, DataOptions, RunArgs, Simulate};
 
-/// Runs the parsed command line, with what it reads protected from what it writes.
+/// Runs the parsed command line, with what it reads protected from what it writes:
+/// its own new outputs (a run it trains, the figure `plot-training` redraws) are its
+/// to replace, and an output file that would replace something inside an input is
+/// refused before any work.
 pub fn run(cli: Cli) -> Result<()> {
     dice_data::atomic::protect_inputs(&inputs_of(&cli.command));
+    let default_figure;
+    let (own, files): (Option<&Path>, Vec<(&str, &Path)>) = match &cli.command {
+        Command::Train(a) if a.resume.is_none() => (Some(&a.out), vec![]),
+        Command::FineTune(a) => (Some(&a.out), vec![]),
+        Command::PlotTraining(a) => {
+            default_figure = a.run.join("training.png");
+            let figure = a.out.as_deref().unwrap_or(&default_figure);
+            (Some(figure), vec![("--out", figure)])
+        }
+        Command::Predict(a) => (None, a.output.iter().map(|o| ("-o", o.as_path())).collect()),
+        Command::Labels(a) => (None, a.output.iter().map(|o| ("-o", o.as_path())).collect()),
+        Command::Export(a) => (None, vec![("--onnx", a.onnx.as_path())]),
+        Command::Trajectory(a) => (None, a.plot.iter().map(|o| ("--plot", o.as_path())).collect()),
+        _ => (None, vec![]),
+    };
+    if let Some(path) = own {
+        dice_data::atomic::own_output(path)?;
+    }
+    for (flag, path) in files {
+        dice_data::atomic::check_outside_inputs(path).map_err(|e| anyhow::anyhow!("{flag} {}: {e}", path.display()))?;
+    }
     match cli.command {
         Command::Simulate(Simulate::Light(args)) => simulate::light(args),
         Command::Simulate(Simulate::Vo(args)) => simulate::vo(args),

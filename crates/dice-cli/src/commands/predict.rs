@@ -97,9 +97,6 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
             );
         }
     }
-    if let Some(path) = &args.output {
-        refuse_replacing_an_input(path, &sets)?;
-    }
     // Each set's bounds and shifts where the method takes them, read (and matched to the
     // frames) before any frame is predicted.
     let (bound, shift) = predictor.method_inputs();
@@ -159,29 +156,6 @@ fn predict_into(
         pb.inc(n as u64);
         Ok(())
     })
-}
-
-/// Fails where `-o` is one of the files predicting `sets` reads: a data set's labels
-/// file, its bounds or shifts, or a frame.
-fn refuse_replacing_an_input(output: &Path, sets: &[Dataset]) -> Result<()> {
-    if !output.exists() {
-        return Ok(());
-    }
-    let real = dice_data::atomic::resolved(output)?;
-    for set in sets {
-        let files = [set.source.clone(), set.root.join("cramer-rao.csv"), set.root.join("robust-shift.csv")];
-        let frames = set.samples.iter().map(|s| set.root.join(&s.frame));
-        if let Some(read) =
-            files.into_iter().chain(frames).find(|f| dice_data::atomic::resolved(f).is_ok_and(|f| f == real))
-        {
-            anyhow::bail!(
-                "-o {}: is {}, which this prediction reads; write elsewhere",
-                output.display(),
-                read.display()
-            );
-        }
-    }
-    Ok(())
 }
 
 /// Fails if two of the PATHs give a frame the same name in the CSV (two folders

@@ -115,8 +115,6 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     }
     if let Some(path) = &args.plot {
         super::refuse_inside_run("--plot", path, &args.scoring.run.model)?;
-        dice_data::atomic::check_output_file(path, &inputs)
-            .map_err(|e| anyhow::anyhow!("--plot {}: {e}", path.display()))?;
         // The folder it goes into is checked now, not after the loop is closed.
         let folder = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
         if !folder.is_dir() {
