@@ -494,6 +494,10 @@ fn simulated_visual_odometry_trains_and_scores_against_its_cramer_rao_bound() {
     assert!(out.contains("wrote 60 measurements") && out.contains("RMS error"), "{out}");
     let err = fails(&["simulate", "vo", "--out", s(&data), "--n", "60"]);
     assert!(err.contains("is not empty; a simulated data set goes into a new or empty folder"), "{err}");
+    let dangling = tmp.path().join("dangling");
+    std::os::unix::fs::symlink(tmp.path().join("nowhere"), &dangling).unwrap();
+    let err = fails(&["simulate", "vo", "--out", s(&dangling), "--n", "60"]);
+    assert!(err.contains("is a symbolic link to nothing"), "{err}");
     let run = tmp.path().join("run");
     ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&data), "--out", s(&run)]);
     let cramer_rao = format!("file:{}", s(&data.join("cramer-rao.csv")));

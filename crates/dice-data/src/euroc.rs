@@ -66,12 +66,42 @@ pub fn read_euroc_poses(path: &Path) -> Result<Vec<StampedPose>, DataError> {
         })
 }
 
+/// Fails unless a camera's data.csv header, where it has one, is EuRoC's two columns,
+/// `#timestamp [ns],filename`: another names columns dice would read as those.
+fn check_frame_list_header(path: &Path) -> Result<(), DataError> {
+    let text = dice_core::read_regular_to_string(path)?;
+    let Some((i, header)) = text.lines().enumerate().find(|(_, l)| !l.trim().is_empty()) else { return Ok(()) };
+    let Some(columns) = header.trim().strip_prefix('#') else { return Ok(()) };
+    let names: Vec<&str> = columns.split(',').map(str::trim).collect();
+    if names.len() != 2 || !names[0].starts_with("timestamp") || names[1] != "filename" {
+        return Err(FileError::Line {
+            path: path.to_path_buf(),
+            line: i as u64 + 1,
+            message: format!("the header `{}` is not EuRoC's `#timestamp [ns],filename`", header.trim()),
+        }
+        .into());
+    }
+    Ok(())
+}
+
 /// `T_BS` of a sensor.yaml: the 16 numbers of `data: [...]` after `T_BS:`, row-major.
 pub fn read_body_from_sensor(path: &Path) -> Result<Isometry3<f64>, DataError> {
     let text = dice_core::read_regular_to_string(path)?;
     let err = |m: &str| DataError::from(FileError::File(path.to_path_buf(), m.to_string()));
+    let keys = text.lines().filter(|l| l.trim_start().starts_with("T_BS:")).count();
+    if keys > 1 {
+        return Err(err(&format!("`T_BS:` appears {keys} times: which is the camera's pose is not said")));
+    }
     let after = text.split_once("T_BS:").ok_or_else(|| err("no `T_BS:` (the camera's pose in the body frame)"))?.1;
-    let list = after.split_once("data:").ok_or_else(|| err("no `data:` list under `T_BS:`"))?.1;
+    let (block, list) = after.split_once("data:").ok_or_else(|| err("no `data:` list under `T_BS:`"))?;
+    // The matrix's declared shape, where the block states it, is a 4×4's.
+    for key in ["rows:", "cols:"] {
+        if let Some(value) = block.lines().find_map(|l| l.trim().strip_prefix(key))
+            && value.trim() != "4"
+        {
+            return Err(err(&format!("`T_BS`'s `{key} {}`: a pose in the body frame is a 4×4 matrix", value.trim())));
+        }
+    }
     let (open, close) = (list.find('['), list.find(']'));
     let (Some(open), Some(close)) = (open, close) else {
         return Err(err("`T_BS`'s `data:` is not a [ … ] list"));
@@ -91,8 +121,11 @@ pub fn read_body_from_sensor(path: &Path) -> Result<Isometry3<f64>, DataError> {
     }
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
     let off = (r.transpose() * r - Matrix3::identity()).norm();
-    if off > 1e-4 || r.determinant() < 0.0 {
+    if off > 1e-4 {
         return Err(err(&format!("`T_BS`'s 3×3 part is not a rotation (‖RᵀR − I‖ = {off:.2e})")));
+    }
+    if r.determinant() < 0.0 {
+        return Err(err("`T_BS`'s 3×3 part is a reflection (determinant −1), not a rotation"));
     }
     Ok(Isometry3::from_parts(
         Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
@@ -120,6 +153,7 @@ pub fn read_euroc(dir: &Path, estimate: Option<&Path>) -> Result<Recording, Data
     let m = mav0(dir).ok_or_else(|| FileError::File(dir.to_path_buf(), "no mav0/cam0/data.csv".into()))?;
     let prefix = m.strip_prefix(dir).unwrap_or(Path::new("")).join("cam0/data");
     let frames_path = m.join("cam0/data.csv");
+    check_frame_list_header(&frames_path)?;
     let frames = csv_rows(&frames_path)?
         .into_iter()
         .map(|(line, f)| {
@@ -173,5 +207,33 @@ mod tests {
         assert!(err.contains("last row is [0.0, 0.0, 0.5, 1.0], not [0, 0, 0, 1]"), "{err}");
         write("2, 0, 0, 0.1,  0, 1, 0, 0.2,  0, 0, 1, 0.3,  0, 0, 0, 1");
         assert!(read_body_from_sensor(&yaml).unwrap_err().to_string().contains("is not a rotation"));
+        write("-1, 0, 0, 0.1,  0, 1, 0, 0.2,  0, 0, 1, 0.3,  0, 0, 0, 1");
+        assert!(read_body_from_sensor(&yaml).unwrap_err().to_string().contains("is a reflection (determinant −1)"));
+        let identity = "1, 0, 0, 0,  0, 1, 0, 0,  0, 0, 1, 0,  0, 0, 0, 1";
+        std::fs::write(&yaml, format!("T_BS:\n  rows: 3\n  data: [{identity}]\n")).unwrap();
+        assert!(
+            read_body_from_sensor(&yaml)
+                .unwrap_err()
+                .to_string()
+                .contains("`rows: 3`: a pose in the body frame is a 4×4")
+        );
+        std::fs::write(&yaml, format!("T_BS:\n  data: [{identity}]\nT_BS:\n  data: [{identity}]\n")).unwrap();
+        assert!(read_body_from_sensor(&yaml).unwrap_err().to_string().contains("`T_BS:` appears 2 times"));
+    }
+
+    #[test]
+    fn a_frame_list_header_must_be_eurocs() {
+        let tmp = tempfile::tempdir().unwrap();
+        let csv = tmp.path().join("data.csv");
+        for (header, ok) in
+            [("#timestamp [ns],filename", true), ("#time,file", false), ("#timestamp [ns],filename,exposure", false)]
+        {
+            std::fs::write(&csv, format!("{header}\n1403636579763555584,1403636579763555584.png\n")).unwrap();
+            let got = check_frame_list_header(&csv);
+            assert_eq!(got.is_ok(), ok, "{header}: {got:?}");
+            if !ok {
+                assert!(got.unwrap_err().to_string().contains("data.csv: line 1"), "{header}");
+            }
+        }
     }
 }

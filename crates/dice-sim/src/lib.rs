@@ -27,6 +27,13 @@ pub enum SimError {
 /// into a folder of its own, never among a user's files or over an earlier data set.
 fn check_new_or_empty(out: &std::path::Path) -> Result<(), SimError> {
     let entries = match std::fs::read_dir(out) {
+        // A link to nothing is there, though not found: the folder could not be made.
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && std::fs::symlink_metadata(out).is_ok() => {
+            return Err(SimError::Invalid(format!(
+                "{}: is a symbolic link to nothing; a simulated data set goes into a new or empty folder",
+                out.display()
+            )));
+        }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
         Err(e) => return Err(SimError::Io(out.to_path_buf(), e)),
         Ok(entries) => entries,
