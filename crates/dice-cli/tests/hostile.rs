@@ -34,6 +34,11 @@ fn dice_within(limit: Duration, args: &[&str], env: &[(&str, &str)]) -> std::pro
     child.wait_with_output().unwrap()
 }
 
+/// A copy of the fixture `name` at `to`, for a test that may write beside it.
+fn copy_fixture(name: &str, to: &Path) {
+    assert!(std::process::Command::new("cp").arg("-r").arg(fixtures().join(name)).arg(to).status().unwrap().success());
+}
+
 #[test]
 fn outputs_never_replace_what_dice_did_not_make() {
     let tmp = tempfile::tempdir().unwrap();
@@ -265,15 +270,7 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
     let light = fixtures().join("light-test");
     // A copy of the TUM slice, a run trained on it, and a folder of the user's.
     let seq = tmp.path().join("seq");
-    assert!(
-        std::process::Command::new("cp")
-            .arg("-r")
-            .arg(fixtures().join("tum-fr1-xyz-37"))
-            .arg(&seq)
-            .status()
-            .unwrap()
-            .success()
-    );
+    copy_fixture("tum-fr1-xyz-37", &seq);
     let tum_run = tmp.path().join("tum-run");
     ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&seq), "--out", s(&tum_run)]);
     let users = tmp.path().join("users");
@@ -305,7 +302,7 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
     let err = fails(&["labels", "--data", s(&seq), "-o", s(&seq.join("groundtruth.txt"))]);
     assert!(err.contains("which the command reads"), "{err}");
     let copy = tmp.path().join("light");
-    assert!(std::process::Command::new("cp").arg("-r").arg(&light).arg(&copy).status().unwrap().success());
+    copy_fixture("light-test", &copy);
     let err = fails(&["predict", "--model", s(&run), s(&copy), "-o", s(&copy.join("labels.csv"))]);
     assert!(err.contains("which the command reads"), "{err}");
     let err = fails(&["export", "--model", s(&run), "--onnx", s(&run.join("model.onnx"))]);
@@ -348,15 +345,7 @@ fn outputs_stay_out_of_the_users_folders_and_of_what_is_read() {
 fn dices_own_outputs_inside_an_input_are_its_to_replace_and_the_users_files_are_not() {
     let tmp = tempfile::tempdir().unwrap();
     let light = tmp.path().join("light");
-    assert!(
-        std::process::Command::new("cp")
-            .arg("-r")
-            .arg(fixtures().join("light-test"))
-            .arg(&light)
-            .status()
-            .unwrap()
-            .success()
-    );
+    copy_fixture("light-test", &light);
     // A run kept in its data folder, and its figure drawn again.
     let run = light.join("run");
     ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&light), "--out", s(&run)]);

@@ -82,6 +82,22 @@ fn ldl_nll_gradient_matches_finite_differences() {
     }
 }
 
+/// A Burn loss of α (`alpha` as the tensor `a`) against its dense counterpart: the value
+/// to 1e-3 and every entry of the autodiff gradient against central finite differences.
+fn assert_value_and_gradient(a: &Tensor<2>, loss: Tensor<1>, alpha: &[f64], dense: impl Fn(&[f64]) -> f64) {
+    let value = loss.clone().into_scalar::<f32>() as f64;
+    assert!((value - dense(alpha)).abs() < 1e-3 * dense(alpha).abs().max(1.0), "{value} vs {}", dense(alpha));
+    let g = a.grad(&loss.backward()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let h = 1e-5;
+    for k in 0..alpha.len() {
+        let (mut up, mut down) = (alpha.to_vec(), alpha.to_vec());
+        up[k] += h;
+        down[k] -= h;
+        let fd = (dense(&up) - dense(&down)) / (2.0 * h);
+        assert!((g[k] as f64 - fd).abs() < 2e-3 * fd.abs().max(1.0), "dα_{k}: autodiff {} vs {fd}", g[k]);
+    }
+}
+
 /// −log p(e) of the multivariate Student-t with ν = 5 degrees of freedom and covariance R
 /// (scale Σ = (ν − 2)/ν · R), with Σ built densely and inverted and the normalising constant
 /// log Γ((ν+p)/2) − log Γ(ν/2) − (p/2) log(νπ) from closed forms for p = 3: Γ(4) = 6,
@@ -116,17 +132,7 @@ fn student_t_loss_is_the_t_density_with_covariance_r_and_tends_to_eq_13() {
     };
     let a = to_tensor(&alpha, batch, q, &device).require_grad();
     let loss = dice_model::ldl::student_t_nll_loss(a.clone(), to_tensor(&e, batch, p, &device), nu);
-    let value = loss.clone().into_scalar::<f32>() as f64;
-    assert!((value - dense(&alpha)).abs() < 1e-3 * dense(&alpha).abs().max(1.0), "{value} vs {}", dense(&alpha));
-    let g = a.grad(&loss.backward()).unwrap().into_data().try_to_vec::<f32>().unwrap();
-    let h = 1e-5;
-    for k in 0..batch * q {
-        let (mut up, mut down) = (alpha.clone(), alpha.clone());
-        up[k] += h;
-        down[k] -= h;
-        let fd = (dense(&up) - dense(&down)) / (2.0 * h);
-        assert!((g[k] as f64 - fd).abs() < 2e-3 * fd.abs().max(1.0), "dα_{k}: autodiff {} vs {fd}", g[k]);
-    }
+    assert_value_and_gradient(&a, loss, &alpha, dense);
     // ν → ∞ is Eq. 13 (the Gaussian), without the outlier whose log1p is far from linear.
     let e_small = pseudo_random(batch * p, 23, 1.0);
     let (a0, e0) = (to_tensor(&alpha, batch, q, &device), to_tensor(&e_small, batch, p, &device));
@@ -152,17 +158,7 @@ fn beta_nll_is_the_weighted_nll_with_a_frozen_weight() {
     };
     let a = to_tensor(&alpha, batch, q, &device).require_grad();
     let loss = dice_model::ldl::beta_nll_loss(a.clone(), to_tensor(&e, batch, p, &device), beta);
-    let value = loss.clone().into_scalar::<f32>() as f64;
-    assert!((value - dense(&alpha)).abs() < 1e-3 * dense(&alpha).abs().max(1.0), "{value} vs {}", dense(&alpha));
-    let g = a.grad(&loss.backward()).unwrap().into_data().try_to_vec::<f32>().unwrap();
-    let h = 1e-5;
-    for k in 0..batch * q {
-        let (mut up, mut down) = (alpha.clone(), alpha.clone());
-        up[k] += h;
-        down[k] -= h;
-        let fd = (dense(&up) - dense(&down)) / (2.0 * h);
-        assert!((g[k] as f64 - fd).abs() < 2e-3 * fd.abs().max(1.0), "dα_{k}: autodiff {} vs {fd}", g[k]);
-    }
+    assert_value_and_gradient(&a, loss, &alpha, dense);
     // β = 0 is Eq. 13.
     let a0 = to_tensor(&alpha, batch, q, &device);
     let e0 = to_tensor(&e, batch, p, &device);
