@@ -98,17 +98,21 @@ fn assert_value_and_gradient(a: &Tensor<2>, loss: Tensor<1>, alpha: &[f64], dens
     }
 }
 
+/// The normalising constant of the trivariate Student-t with ν = 5,
+/// log Γ((ν+p)/2) − log Γ(ν/2) − (p/2) log(νπ), from Γ(4) = 6 and Γ(5/2) = (3/4)√π.
+fn student_t_5_log_norm() -> f64 {
+    let pi = std::f64::consts::PI;
+    6f64.ln() - (0.75 * pi.sqrt()).ln() - 1.5 * (5.0f64 * pi).ln()
+}
+
 /// −log p(e) of the multivariate Student-t with ν = 5 degrees of freedom and covariance R
-/// (scale Σ = (ν − 2)/ν · R), with Σ built densely and inverted and the normalising constant
-/// log Γ((ν+p)/2) − log Γ(ν/2) − (p/2) log(νπ) from closed forms for p = 3: Γ(4) = 6,
-/// Γ(5/2) = (3/4)√π.
+/// (scale Σ = (ν − 2)/ν · R), with Σ built densely and inverted, for p = 3.
 fn dense_student_t_5_nll(alpha: &[f64], e: &[f64]) -> f64 {
     let (nu, p) = (5.0f64, 3usize);
     let sigma = alpha_to_cov(alpha, p) * ((nu - 2.0) / nu);
     let ev = DVector::from_row_slice(e);
     let m = (ev.transpose() * sigma.clone().try_inverse().expect("invertible") * &ev)[(0, 0)];
-    let log_norm = 6f64.ln() - (0.75 * std::f64::consts::PI.sqrt()).ln() - 1.5 * (nu * std::f64::consts::PI).ln();
-    -log_norm + 0.5 * sigma.determinant().ln() + 0.5 * (nu + p as f64) * (m / nu).ln_1p()
+    -student_t_5_log_norm() + 0.5 * sigma.determinant().ln() + 0.5 * (nu + p as f64) * (m / nu).ln_1p()
 }
 
 #[test]
@@ -116,15 +120,12 @@ fn student_t_loss_is_the_t_density_with_covariance_r_and_tends_to_eq_13() {
     // Value: the mean over the batch of the dense −log p_t(e) less its constant in ν and p,
     // ½ log((ν−2)/ν)·p − log_norm; gradient by finite differences of that dense mean.
     let device = Device::flex().autodiff();
-    let (p, batch, nu) = (3, 5, 5.0);
+    let (p, batch, nu) = (3, 5, 5.0f64);
     let q = n_params(p);
     let alpha = pseudo_random(batch * q, 21, 0.9);
     let mut e = pseudo_random(batch * p, 22, 1.5);
     e[0] = 40.0; // an odometry failure, far out in the tail
-    let constant = {
-        let log_norm = 6f64.ln() - (0.75 * std::f64::consts::PI.sqrt()).ln() - 1.5 * (nu * std::f64::consts::PI).ln();
-        -log_norm + 0.5 * p as f64 * ((nu - 2.0) / nu).ln()
-    };
+    let constant = -student_t_5_log_norm() + 0.5 * p as f64 * ((nu - 2.0) / nu).ln();
     let dense = |al: &[f64]| {
         (0..batch).map(|b| dense_student_t_5_nll(&al[b * q..(b + 1) * q], &e[b * p..(b + 1) * p])).sum::<f64>()
             / batch as f64
