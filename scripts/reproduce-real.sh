@@ -18,15 +18,17 @@
 # OUT/real.md (the table, the spread over folds and a one-line verdict computed
 # from them). Nothing is chosen here: the config and what is scored are fixed before
 # any block is scored.
+# --baseline LIST scores more methods beside those (a comma-separated list, as `dice eval
+# --baseline` takes it, e.g. constant+ar1); every method's sequence LL is in real.json.
 # Usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion] [--config FILE]
-#        (DICE_BIN: a built dice)
+#        [--baseline LIST]   (DICE_BIN: a built dice)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion] [--config FILE]"
+usage="usage: scripts/reproduce-real.sh SEQUENCE OUT [--folds K | --pretrained RUN --first N] [--full-motion] [--config FILE] [--baseline LIST]"
 [[ $# -ge 2 ]] || { echo "$usage" >&2; exit 2; }
 seq=$1 out=$2
 shift 2
-folds=3 motion=() pretrained="" first="" config=configs/real.json
+folds=3 motion=() pretrained="" first="" config=configs/real.json extra=""
 while [[ $# -gt 0 ]]; do
     case $1 in
         --folds) folds=$2; shift 2 ;;
@@ -34,6 +36,7 @@ while [[ $# -gt 0 ]]; do
         --first) first=$2; shift 2 ;;
         --full-motion) motion=(--full-motion); shift ;;
         --config) config=$2; shift 2 ;;
+        --baseline) extra=$2; shift 2 ;;
         *) echo "reproduce-real.sh: unknown option $1" >&2; exit 2 ;;
     esac
 done
@@ -63,6 +66,7 @@ if [[ ${#motion[@]} == 0 && -f $seq/cramer-rao.csv ]]; then
     baselines+=,cramer-rao,dice+cramer-rao
     [[ -f $seq/robust-shift.csv ]] && baselines+=,cramer-rao+shift,dice+cramer-rao+shift
 fi
+baselines+=${extra:+,$extra}
 mkdir -p "$out"
 start=$(date +%s)
 for ((k = 0; k < folds; k++)); do
@@ -101,7 +105,7 @@ for k in range(folds):
     for name, m in ev.items():
         t = tr.get(name)
         rows.append({"fold": k, "held": held, "method": "dice (from scratch)" if name.startswith("file:") else name, "n": m["n"], "ll": m["ll"],
-                     "ll_worst_decile": m["ll_worst_decile"], "nees": m["nees"], "coverage": m["coverage"],
+                     "sequence_ll": m["sequence_ll"], "ll_worst_decile": m["ll_worst_decile"], "nees": m["nees"], "coverage": m["coverage"],
                      "ape_mean": t and t["ape_mean"], "converged": t and t["converged"],
                      "ape_ratio": t and t["ape_mean"] / tr["constant"]["ape_mean"]})
     rows.append({"fold": k, "held": held, "method": "odometry", "ape_mean": tr["odometry"]["ape_mean"],

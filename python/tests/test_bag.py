@@ -102,3 +102,6 @@ def test_bad_topics_and_outputs_are_refused_before_anything_is_written(tum_run, 
     err = fails(*base, *TOPICS, "--dice-topic", "/odom dice")
     assert "not a ROS 2 topic name" in err
     assert not out.exists() and not (BAG / "second.mcap").exists()
+    # A bag is written with seeks: a device (or a pipe) is refused before any work.
+    err = fails("predict", "--model", tum_run, "--bag", BAG, *TOPICS, "-o", "/dev/full")
+    assert "-o /dev/full: not a regular file" in err, err

@@ -21,16 +21,20 @@ def gauss_newton(graph, initial):
     return gtsam.GaussNewtonOptimizer(graph, initial, params).optimize()
 
 
-def test_gtsam_solves_the_written_graphs_to_dices_trajectories(tmp_path):
+def closed_simulated_loop(tmp_path, n, baseline):
+    """A simulated dynamic loop of n frames, a tiny run trained on it, and its loop closed
+    with `baseline` beside dice: the folders of `--g2o` and `--out`."""
     data = tmp_path / "vo"
-    dice_cli("simulate", "vo", "--out", data, "--scenario", "dynamic", "--n", "300", "--seed", "11")
+    dice_cli("simulate", "vo", "--out", data, "--scenario", "dynamic", "--n", str(n), "--seed", "11")
     run = tmp_path / "run"
     dice_cli("train", "--config", tiny_config(tmp_path), "--data", data, "--out", run)
     graphs, poses = tmp_path / "g2o", tmp_path / "poses"
-    dice_cli(
-        "trajectory", "--model", run, "--data", data / "tum", "--baseline", "constant",
-        "--g2o", graphs, "--out", poses,
-    )
+    dice_cli("trajectory", "--model", run, "--data", data / "tum", "--baseline", baseline, "--g2o", graphs, "--out", poses)
+    return graphs, poses
+
+
+def test_gtsam_solves_the_written_graphs_to_dices_trajectories(tmp_path):
+    graphs, poses = closed_simulated_loop(tmp_path, 300, "constant")
     for name in ["dice", "constant"]:
         graph, initial = gtsam.readG2o(str(graphs / f"{name}.g2o"), False)
         assert initial.size() == 301 and graph.size() == 301, (initial.size(), graph.size())
@@ -113,3 +117,68 @@ def test_gtsam_solves_the_written_se3_graphs_to_dices_trajectories(tmp_path):
         assert gap < 1e-4, f"{name}: GTSAM's optimum is {gap} m from dice's trajectory"
         start = np.array([initial.atPose3(k).translation() for k in range(301)])
         assert np.linalg.norm(start - want, axis=1).max() > 1e-3
+
+
+def dice_residual(a, b, z):
+    """dice's SE(2) residual r = h(a, b) ⊖ z: (t_h − t_z, θ_h − θ_z), h = a⁻¹ b."""
+    h = a.between(b)
+    return np.array([h.x() - z.x(), h.y() - z.y(), np.remainder(h.theta() - z.theta() + np.pi, 2 * np.pi) - np.pi])
+
+
+def whitened_factor(keys, noise, error):
+    """A GTSAM CustomFactor of `error(poses)` over `keys`, its Jacobians by central differences
+    in GTSAM's own retraction."""
+
+    def evaluate(this, values, jacobians):
+        poses = [values.atPose2(k) for k in this.keys()]
+        if jacobians is not None:
+            for j in range(len(poses)):
+                columns = []
+                for c in range(3):
+                    step = np.eye(3)[c] * 1e-7
+                    up, down = list(poses), list(poses)
+                    up[j], down[j] = poses[j].retract(step), poses[j].retract(-step)
+                    columns.append((error(up) - error(down)) / 2e-7)
+                jacobians[j] = np.column_stack(columns)
+        return error(poses)
+
+    return gtsam.CustomFactor(noise, keys, evaluate)
+
+
+def test_gtsam_solves_the_written_carry_over_graph_to_dices_trajectory(tmp_path):
+    """`--g2o` writes constant+ar1's graph, whose whitened residuals r_i − A r_{i−1} couple three
+    poses, in dice's line format; GTSAM solves it with a custom factor per motion to dice's
+    loop-closed trajectory."""
+    graphs, poses = closed_simulated_loop(tmp_path, 120, "constant+ar1")
+    lines = [l.split() for l in (graphs / "constant+ar1.carry-over.txt").read_text().splitlines()]
+    vertices = [gtsam.Pose2(*map(float, l[2:5])) for l in lines if l[0] == "VERTEX"]
+    motions = [l for l in lines if l[0] == "MOTION"]
+    (closure,) = [l for l in lines if l[0] == "CLOSURE"]
+    assert len(vertices) == 121 and len(motions) == 120 and lines[-1] == ["FIX", "0"]
+    z = [gtsam.Pose2(*map(float, m[2:5])) for m in motions]
+    r = [np.array(list(map(float, m[5:14]))).reshape(3, 3) for m in motions]
+    a = [np.array(list(map(float, m[14:23]))).reshape(3, 3) for m in motions]
+    assert np.allclose(a[0], 0) and not np.allclose(a[1], 0)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.PriorFactorPose2(0, vertices[0], gtsam.noiseModel.Constrained.All(3)))
+    for i in range(120):
+        noise = gtsam.noiseModel.Gaussian.Covariance(r[i])
+        if i == 0:
+            error = lambda p, z=z[0]: dice_residual(p[0], p[1], z)
+            graph.add(whitened_factor([0, 1], noise, error))
+        else:
+            error = lambda p, i=i: dice_residual(p[1], p[2], z[i]) - a[i] @ dice_residual(p[0], p[1], z[i - 1])
+            graph.add(whitened_factor([i - 1, i, i + 1], noise, error))
+    s_star = gtsam.Pose2(*map(float, closure[3:6]))
+    s = np.array(list(map(float, closure[6:15]))).reshape(3, 3)
+    graph.add(whitened_factor([0, 120], gtsam.noiseModel.Gaussian.Covariance(s), lambda p: dice_residual(p[0], p[1], s_star)))
+    initial = gtsam.Values()
+    for k, v in enumerate(vertices):
+        initial.insert(k, v)
+    solved = gauss_newton(graph, initial)
+    xy = np.array([[solved.atPose2(k).x(), solved.atPose2(k).y()] for k in range(121)])
+    want = read_tum_xy(poses / "constant+ar1.txt")
+    gap = np.hypot(*(xy - want).T).max()
+    assert gap < 1e-4, f"GTSAM's optimum is {gap} m from dice's trajectory"
+    start = np.array([[v.x(), v.y()] for v in vertices])
+    assert np.hypot(*(start - want).T).max() > 1e-3

@@ -8,7 +8,8 @@ motions, `eval` of the last 5 (the constant's LL against a dense Gaussian densit
 its own constant.json), `predict` (a positive definite row per motion), and
 `trajectory --g2o` (Eq. 17 converged, a graph of every pose); and the carry-over model
 of errors in runs (`constant+ar1`, issue 47): its fit and its sequence LL against a
-least-squares fit and conditional densities computed here.
+least-squares fit and conditional densities computed here, and its loop closure (Eq. 17
+with whitened residuals) against a dense Gauss–Newton solve here.
 """
 
 import csv
@@ -136,3 +137,69 @@ def test_the_carry_over_model_is_fitted_and_scored_as_the_formulas_say(tmp_path)
     assert abs(scores["constant+ar1"]["ll"] - np.mean([log_normal(e, p) for e in held])) < 1e-9 * abs(scores["constant+ar1"]["ll"])
     # A per-frame method's sequence LL is its LL.
     assert abs(scores["constant"]["sequence_ll"] - scores["constant"]["ll"]) < 1e-12 * abs(scores["constant"]["ll"])
+
+
+def read_planar_tum(path):
+    rows = [l.split() for l in open(path) if l.strip() and not l.startswith("#")]
+    return np.array([[float(r[1]), float(r[2]), 2 * math.atan2(float(r[6]), float(r[7]))] for r in rows])
+
+
+def se2_relative(a, b):
+    c, s = math.cos(a[2]), math.sin(a[2])
+    d = b[:2] - a[:2]
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], b[2] - a[2]])
+
+
+def test_eq_17_with_carried_over_errors_is_the_whitened_least_squares_solved_here(tmp_path):
+    """`trajectory --baseline constant+ar1` minimises ‖r_1‖²_P + Σ ‖r_i − A r_{i−1}‖²_Q + the
+    closure's term, r_i = h(x_{i−1}, x_i) ⊖ z_i: solved here by Gauss–Newton on a dense,
+    finitely differenced Jacobian, from the motions of KITTI's estimate (planar_motion)."""
+    run, out = tmp_path / "run", tmp_path / "out"
+    config = tiny_config(tmp_path, epochs=1)
+    cfg = json.loads(config.read_text())
+    cfg["validation_fraction"] = 0.0
+    config.write_text(json.dumps(cfg))
+    dice("train", "--config", config, "--data", SEQUENCE, "--out", run)
+    report = json.loads(
+        dice("trajectory", "--model", run, "--data", SEQUENCE, "--baseline", "constant,constant+ar1", "--out", out, "--json")
+    )
+    assert all(m["converged"] for m in report["methods"] if m["method"] != "odometry")
+    model = json.loads((run / "constant-ar1.json").read_text())
+    a, q, p = (np.array(model[k]).reshape(3, 3) for k in ("a", "q", "stationary"))
+    estimate = kitti_poses(SEQUENCE / "estimate.txt")
+    z = [planar_motion(estimate[k - 1], estimate[k]) for k in range(1, 16)]
+    closure = np.array(report["closure"])
+    s = np.diag([report["closure_sigma"] ** 2, report["closure_sigma"] ** 2, report["closure_sigma_yaw"] ** 2])
+    whiten = [np.linalg.inv(np.linalg.cholesky(m)) for m in (p, q, s)]
+    wrap = lambda v: np.array([v[0], v[1], math.remainder(v[2], 2 * math.pi)])
+
+    def residuals(flat):
+        x = np.vstack([np.zeros(3), flat.reshape(-1, 3)])
+        r = [wrap(se2_relative(x[i], x[i + 1]) - z[i]) for i in range(15)]
+        w = [whiten[0] @ r[0]] + [whiten[1] @ (r[i] - a @ r[i - 1]) for i in range(1, 15)]
+        return np.concatenate(w + [whiten[2] @ wrap(se2_relative(x[0], x[15]) - closure)])
+
+    # From the dead-reckoned chain, in x_0's axes (x_0 is held fixed).
+    x = [np.zeros(3)]
+    for m in z:
+        c, sn = math.cos(x[-1][2]), math.sin(x[-1][2])
+        x.append(x[-1] + np.array([c * m[0] - sn * m[1], sn * m[0] + c * m[1], m[2]]))
+    flat = np.concatenate(x[1:])
+    for _ in range(30):
+        v = residuals(flat)
+        jac = np.column_stack([(residuals(flat + h) - residuals(flat - h)) / 2e-7 for h in 1e-7 * np.eye(len(flat))])
+        flat = flat + np.linalg.lstsq(jac, -v, rcond=None)[0]
+    want = flat.reshape(-1, 3)
+    # planar_motion's motions (each in its first camera's level axes) differ from dice's
+    # (every pose projected on one level plane) by up to 9e-8 m, which the whitening by
+    # Q (σ_x 4e-5 m) and A (an entry of −20) carries to about 2e-6 m in the poses; the
+    # independent errors' solution is 5 mm away.
+    for method, tolerance in (("constant+ar1", 2e-5), ("constant", None)):
+        poses = read_planar_tum(out / f"{method}.txt")
+        got = np.array([se2_relative(poses[0], poses[k]) for k in range(1, 16)])
+        gap = np.abs(got[:, :2] - want[:, :2]).max()
+        if tolerance:
+            assert gap < tolerance, f"{method}: {gap} m from the whitened solution"
+        else:
+            # Independent errors close the loop elsewhere: the carry-over is what was solved.
+            assert gap > 1e-3, f"{method}: {gap} m"

@@ -335,7 +335,9 @@ pub struct Trajectory {
     /// Write each method's problem (Eq. 17) as a g2o pose graph, METHOD.g2o (the names
     /// `--out` uses), into this directory: the dead-reckoned chain as initial values,
     /// the information matrices for g2o's between-factor residual (VERTEX_SE2 and
-    /// EDGE_SE2; VERTEX_SE3:QUAT and EDGE_SE3:QUAT with --full-motion).
+    /// EDGE_SE2; VERTEX_SE3:QUAT and EDGE_SE3:QUAT with --full-motion). A method whose
+    /// errors carry over (constant+ar1) couples three poses a term, which g2o cannot
+    /// hold: METHOD.carry-over.txt, dice's line format (the guide, `dice trajectory`).
     #[arg(long)]
     pub g2o: Option<PathBuf>,
     // How the sequence is read: with --full-motion the loop is closed in space (SE(3))

@@ -88,6 +88,14 @@ fn bad_bags_and_topics_are_named_and_nothing_is_written() {
         err.contains("needs --image-topic, --groundtruth-topic and --estimate-topic") && err.contains("/truth"),
         "{err}"
     );
+    // A rosbag2 folder of two .mcap files (a split bag) is named as one, not read as a labelled set.
+    let split = tempfile::tempdir().unwrap();
+    for f in ["metadata.yaml", "bag.mcap"] {
+        std::fs::copy(bag().join(f), split.path().join(f)).unwrap();
+    }
+    std::fs::copy(bag().join("bag.mcap"), split.path().join("bag_1.mcap")).unwrap();
+    let err = refused(split.path(), &TOPICS);
+    assert!(err.contains("2 .mcap files; dice reads a bag of one"), "{err}");
     // A bag cut short.
     let bytes = std::fs::read(bag().join("bag.mcap")).unwrap();
     let cut = tmp.path().join("cut.mcap");

@@ -346,8 +346,23 @@ fn dices_own_outputs_inside_an_input_are_its_to_replace_and_the_users_files_are_
     let tmp = tempfile::tempdir().unwrap();
     let light = tmp.path().join("light");
     copy_fixture("light-test", &light);
-    // A run kept in its data folder, and its figure drawn again.
-    let run = light.join("run");
+    // A run is not trained inside the data it reads (its files would join the data set)...
+    let inside = light.join("run");
+    let err = fails(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&light), "--out", s(&inside)]);
+    assert!(err.contains("lies inside the data it trains on"), "{err}");
+    assert!(!inside.exists());
+    let err = fails(&[
+        "train",
+        "--config",
+        s(&tiny_config(tmp.path(), 1)),
+        "--data",
+        s(&light.join("labels.csv")),
+        "--out",
+        s(&inside),
+    ]);
+    assert!(err.contains("lies inside the data it trains on"), "{err}");
+    // ...and a run's figure, inside the run plot-training reads, is its own to draw again.
+    let run = tmp.path().join("run");
     ok(&["train", "--config", s(&tiny_config(tmp.path(), 1)), "--data", s(&light), "--out", s(&run)]);
     for _ in 0..2 {
         ok(&["plot-training", s(&run)]);
@@ -373,9 +388,10 @@ fn flags_that_contradict_the_run_or_its_data_are_refused_naming_both() {
     // The light run predicts 2×2 covariances; the TUM slice's errors are planar, p = 3.
     let err = fails(&["predict", "--model", s(&run), s(&seq)]);
     assert!(err.contains("its errors are 3-dimensional") && err.contains("predicts 2x2 covariances"), "{err}");
+    // The association's tolerance does nothing to a labelled set: no note there.
     let out = dice(&["eval", "--model", s(&run), "--data", s(&light), "--max-time-difference", "0.05"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success() && err.contains("--max-time-difference 0.05 overrides the run's 0.02"), "{err}");
+    assert!(out.status.success() && !err.contains("--max-time-difference"), "{err}");
     let err = fails(&["predict", "--model", s(&run), s(&light.join("frames")), "--frames", "0..1"]);
     assert!(err.contains("--frames selects samples of a data set"), "{err}");
     let err = fails(&["predict", "--model", s(&run), s(&light), s(&light)]);
@@ -390,6 +406,9 @@ fn flags_that_contradict_the_run_or_its_data_are_refused_naming_both() {
     let want = "30 samples of its 37 frames (6 have no ground-truth and estimated pose within the time tolerance; \
                 the first associated one starts the first motion)";
     assert!(err.contains(want), "{err}");
+    let out = dice(&["eval", "--model", s(&tum_run), "--data", s(&seq), "--max-time-difference", "0.05"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("--max-time-difference 0.05 overrides the run's 0.02"), "{err}");
     let before = snapshot(&run);
     for flag in [&["--frames", "0..5"][..], &["--camera-mount", "down"], &["--full-motion"]] {
         let mut args = vec!["train", "--resume", s(&run), "--epochs", "3"];
@@ -500,7 +519,13 @@ fn resume_refuses_changed_ground_truth_or_frames_and_survives_a_kill_while_recor
     std::fs::write(seq.join("groundtruth.txt"), moved.collect::<Vec<_>>().join("\n") + "\n").unwrap();
     let before = snapshot(&run);
     let err = fails(&["train", "--resume", s(&run), "--epochs", "2"]);
-    assert!(err.contains("labels read from it") && err.contains("changed since the run began"), "{err}");
+    // The message blames the sequence's labels, not its frame list alone (rgb.txt is unchanged).
+    assert!(
+        err.contains("the labels of this sequence")
+            && err.contains("ground truth")
+            && err.contains("changed since the run began"),
+        "{err}"
+    );
     assert_eq!(snapshot(&run), before, "a refused resume changes nothing");
     std::fs::write(seq.join("groundtruth.txt"), &truth).unwrap();
     ok(&["train", "--resume", s(&run), "--epochs", "2"]);

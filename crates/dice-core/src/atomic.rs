@@ -73,8 +73,9 @@ fn unfinished() -> &'static Mutex<Vec<PathBuf>> {
     PATHS.get_or_init(|| Mutex::new(Vec::new()))
 }
 
-/// Records `path` as made by this process and not finished: removed by
-/// [`remove_unfinished`] (the interrupt handler) until [`finished`] is called.
+/// Records `path` (a file, or a temporary folder) as made by this process and not
+/// finished: removed by [`remove_unfinished`] (the interrupt handler) until [`finished`]
+/// is called.
 pub fn unfinished_file(path: &Path) {
     unfinished().lock().unwrap_or_else(|e| e.into_inner()).push(path.to_path_buf());
 }
@@ -88,7 +89,11 @@ pub fn finished(path: &Path) {
 /// the binary's SIGINT and SIGTERM handler calls before it exits.
 pub fn remove_unfinished() {
     for path in unfinished().lock().unwrap_or_else(|e| e.into_inner()).drain(..) {
-        let _ = std::fs::remove_file(path);
+        if std::fs::symlink_metadata(&path).is_ok_and(|m| m.is_dir()) {
+            let _ = std::fs::remove_dir_all(path);
+        } else {
+            let _ = std::fs::remove_file(path);
+        }
     }
 }
 

@@ -40,14 +40,18 @@ pub(crate) const IMAGE_TYPES: [&str; 2] = ["sensor_msgs/msg/Image", "sensor_msgs
 const POSE_TYPES: [&str; 3] =
     ["geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped"];
 
-/// Whether `path` is a bag: an `.mcap` file, or a rosbag2 directory (metadata.yaml) holding one.
+/// Whether `path` is a bag: an `.mcap` file, or a rosbag2 directory (metadata.yaml),
+/// whether or not it holds the one `.mcap` file dice reads ([`mcap_file`] says).
 pub fn is_bag(path: &Path) -> bool {
-    mcap_file(path).is_ok()
+    path.is_file() && is_mcap(path) || path.is_dir() && path.join("metadata.yaml").is_file()
+}
+
+fn is_mcap(p: &Path) -> bool {
+    p.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
 }
 
 /// The MCAP file of `path`: itself, or the one `*.mcap` of a rosbag2 directory.
-pub(crate) fn mcap_file(path: &Path) -> Result<PathBuf, FileError> {
-    let is_mcap = |p: &Path| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+pub fn mcap_file(path: &Path) -> Result<PathBuf, FileError> {
     if path.is_file() && is_mcap(path) {
         return Ok(path.to_path_buf());
     }
@@ -221,10 +225,6 @@ pub(crate) fn decode_image(schema: &str, data: &[u8]) -> Result<(f64, &'static s
     Ok((t, "png", png))
 }
 
-/// The largest chunk, compressed or decompressed, read from a bag smaller than it: a
-/// chunk is held whole while its CRC is checked (writers make chunks of a few MiB).
-const CHUNK_LIMIT: usize = 1 << 30;
-
 /// What a topic of the bag is: its message type, and how many messages it has.
 #[derive(Debug)]
 pub(crate) struct Topic {
@@ -232,12 +232,12 @@ pub(crate) struct Topic {
     pub(crate) messages: u64,
 }
 
-/// Every record of the MCAP file `path`, in file order, handed to `each` (chunks
-/// decompressed one at a time). Every length the file claims is checked before
-/// anything is allocated for it: a record against what is left of the file, a
-/// chunk's compressed and decompressed sizes against [`CHUNK_LIMIT`] (or the file's
-/// length, if larger); chunks are checked against their CRCs before their messages are
-/// read, and the data and summary sections against theirs.
+/// Every record of the MCAP file `path`, in file order, handed to `each` (the records
+/// of a chunk in place of the chunk). Every length the file claims is checked before
+/// anything is allocated for it: a record against what is left of the file, a record
+/// inside a chunk against the bytes its decompressor actually gave and against
+/// [`record_limit`] ([`chunk_records`]). A chunk is checked against its CRC and its size
+/// before its records are read, and the data and summary sections against theirs.
 pub(crate) fn records(
     path: &Path,
     mut each: impl FnMut(mcap::records::Record<'_>) -> Result<(), DataError>,
@@ -245,10 +245,9 @@ pub(crate) fn records(
     let mut file = dice_core::open_regular(path)?;
     let err = |m: String| DataError::from(FileError::File(path.to_path_buf(), m));
     let length = file.metadata().map_err(|e| DataError::from(FileError::Io(path.to_path_buf(), e)))?.len();
-    let limit = usize::try_from(length).unwrap_or(usize::MAX).max(CHUNK_LIMIT);
     let options = LinearReaderOptions::default()
-        .with_record_length_limit(limit)
-        .with_prevalidate_chunk_crcs(true)
+        .with_record_length_limit(usize::try_from(length).unwrap_or(usize::MAX))
+        .with_emit_chunks(true)
         .with_validate_data_section_crc(true)
         .with_validate_summary_section_crc(true);
     let mut reader = LinearReader::new_with_options(options);
@@ -270,7 +269,18 @@ pub(crate) fn records(
                 reader.notify_read(n);
             }
             LinearReadEvent::Record { opcode, data } => {
-                each(mcap::parse_record(opcode, data).map_err(|e| err(format!("a malformed record: {e}")))?)?;
+                let malformed = |e| {
+                    err(format!(
+                        "a malformed record of opcode {opcode:#04x} ({} bytes) before byte {consumed}: {e}",
+                        data.len()
+                    ))
+                };
+                match mcap::parse_record(opcode, data).map_err(malformed)? {
+                    mcap::records::Record::Chunk { header, data } => {
+                        chunk_records(&header, &data, length, &err, &mut each)?
+                    }
+                    record => each(record)?,
+                }
             }
         }
     }
@@ -283,6 +293,136 @@ pub(crate) fn records(
     Ok(())
 }
 
+/// The largest record a chunk of a bag of `length` bytes may decompress to, and the
+/// most bytes a frame of it may decode to: 32 MiB (a raw 4K RGBA frame is 33.2 MB), or
+/// 16 times the bag's length where that is more (camera frames compress by a few times,
+/// not by thousands): what a record or a frame takes in memory is bounded by its file,
+/// not by a decompressor (zstd, or a PNG inside zstd, turns a few bytes into gigabytes).
+pub fn frame_limit(length: u64) -> u64 {
+    (32u64 << 20).max(length.saturating_mul(16)).min(crate::frames::MAX_DECODED_BYTES)
+}
+
+/// The largest size a chunk of a bag of `length` bytes may claim decompressed: 256 MiB
+/// (a writer's chunks are a few MiB), or 64 times the bag's length where that is more;
+/// checked on the claim, before a byte is decompressed.
+fn chunk_limit(length: u64) -> u64 {
+    (256u64 << 20).max(length.saturating_mul(64))
+}
+
+/// A decoder of a chunk's `compression` (none, `zstd` or `lz4`) over its compressed bytes.
+fn chunk_decoder<'a>(compression: &str, data: &'a [u8]) -> Result<Box<dyn Read + 'a>, String> {
+    Ok(match compression {
+        "" => Box::new(data),
+        "zstd" => Box::new(zstd::stream::read::Decoder::with_buffer(data).map_err(|e| format!("zstd: {e}"))?),
+        "lz4" => Box::new(lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?),
+        other => {
+            let shown: String = other.chars().take(40).collect();
+            let more = if other.chars().count() > 40 { "…" } else { "" };
+            return Err(format!("compressed as {shown:?}{more}, which dice does not read (zstd or lz4)"));
+        }
+    })
+}
+
+/// The records of one chunk, handed to `each`, read in two passes over its
+/// decompressed stream: the first checks the stream's length and CRC against the
+/// chunk's header through a fixed 64 KiB buffer, the second reads record by record,
+/// each record's bytes read through `Read::take`, so that what is allocated is what the
+/// decompressor gave.
+fn chunk_records(
+    header: &mcap::records::ChunkHeader,
+    data: &[u8],
+    bag_length: u64,
+    err: &impl Fn(String) -> DataError,
+    each: &mut impl FnMut(mcap::records::Record<'_>) -> Result<(), DataError>,
+) -> Result<(), DataError> {
+    let bad = |m: String| {
+        err(format!(
+            "not a valid MCAP file: the chunk whose messages start at log time {} ns {m}",
+            header.message_start_time
+        ))
+    };
+    let at = |e: std::io::Error| bad(format!("does not decompress: {e}"));
+    let (size, limit) = (header.uncompressed_size, frame_limit(bag_length));
+    if size > chunk_limit(bag_length) {
+        return Err(bad(format!(
+            "claims {size} bytes decompressed, more than the {} dice decompresses from a bag of this size \
+             (64 times the file, at least 256 MiB)",
+            chunk_limit(bag_length)
+        )));
+    }
+    let mut decoder = chunk_decoder(&header.compression, data).map_err(bad)?;
+    let (mut hasher, mut buffer, mut total) = (crc32fast::Hasher::new(), vec![0u8; 64 << 10], 0u64);
+    loop {
+        let n = decoder.read(&mut buffer).map_err(at)?;
+        if n == 0 {
+            break;
+        }
+        total += n as u64;
+        if total > size {
+            return Err(bad(format!("decompresses to more than the {size} bytes its header claims")));
+        }
+        hasher.update(&buffer[..n]);
+    }
+    if total != size {
+        return Err(bad(format!("decompresses to {total} bytes where its header claims {size}")));
+    }
+    let crc = hasher.finalize();
+    if header.uncompressed_crc != 0 && crc != header.uncompressed_crc {
+        return Err(bad(format!(
+            "has the CRC {crc:#010x} where its header records {:#010x} (corrupt)",
+            header.uncompressed_crc
+        )));
+    }
+    let mut decoder = chunk_decoder(&header.compression, data).map_err(bad)?;
+    let mut left = size;
+    let mut record = Vec::new();
+    while left > 0 {
+        if left < 9 {
+            return Err(bad(format!("ends in {left} bytes that are no record (an opcode and a length take 9)")));
+        }
+        let mut opcode_len = [0u8; 9];
+        decoder.read_exact(&mut opcode_len).map_err(at)?;
+        let len = u64::from_le_bytes(opcode_len[1..].try_into().expect("8 bytes"));
+        left -= 9;
+        if len > left {
+            return Err(bad(format!(
+                "holds a record of {len} bytes with {left} bytes of the chunk left (a length that is not true)"
+            )));
+        }
+        if len > limit {
+            return Err(bad(format!(
+                "holds a record of {len} bytes, more than the {limit} dice reads from a bag of this size \
+                 (16 times the file, at least 32 MiB)"
+            )));
+        }
+        // The first pass counted the stream's bytes: `len` of them are there to read.
+        record.clear();
+        record.reserve_exact(len as usize);
+        (&mut decoder).take(len).read_to_end(&mut record).map_err(at)?;
+        left -= len;
+        // A chunk holds schemas, channels and messages (MCAP's specification), and
+        // records of opcodes dice does not know; a chunk, header or index inside one is corrupt.
+        use mcap::records::Record;
+        match mcap::parse_record(opcode_len[0], &record) {
+            Ok(r @ (Record::Schema { .. } | Record::Channel(_) | Record::Message { .. } | Record::Unknown { .. })) => {
+                each(r)?
+            }
+            Ok(_) => {
+                return Err(bad(format!(
+                    "holds a record of opcode {:#04x}, which belongs outside chunks",
+                    opcode_len[0]
+                )));
+            }
+            Err(e) => {
+                return Err(bad(format!(
+                    "holds a malformed record of opcode {:#04x} ({len} bytes): {e}",
+                    opcode_len[0]
+                )));
+            }
+        }
+    }
+    Ok(())
+}
 /// What streaming a bag found: every topic with its type and message count, in the
 /// order the bag declares them, the header's profile and the largest channel id.
 pub(crate) struct Streamed {
@@ -499,6 +639,8 @@ pub fn topic_listing(path: &Path) -> Result<String, DataError> {
 pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Recording, DataError> {
     let file_path = mcap_file(path)?;
     let err = |m: String| DataError::from(FileError::File(file_path.clone(), m));
+    let bag_length =
+        std::fs::metadata(&file_path).map_err(|e| DataError::from(FileError::Io(file_path.clone(), e)))?.len();
     let checks = [
         (&topics.image, "image", &IMAGE_TYPES[..]),
         (&topics.groundtruth, "ground-truth", &POSE_TYPES[..]),
@@ -515,6 +657,9 @@ pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Re
         // A topic of another type is skipped here and refused below, with the bag's topics.
         if topic == topics.image && IMAGE_TYPES.contains(&schema) {
             let (t, ext, bytes) = decode_image(schema, data).map_err(at)?;
+            // A compressed frame is kept as its bytes: checked now as a frame is before
+            // decoding (its header, its size), not first by `train`.
+            crate::frames::check_frame_bytes(&bytes, frame_limit(bag_length)).map_err(at)?;
             let name = format!("{:06}.{ext}", frames.len());
             let file = frames_dir.join(&name);
             crate::atomic::write_atomic(&file, &bytes).map_err(|e| DataError::from(FileError::Io(file, e)))?;

@@ -121,8 +121,12 @@ pub fn copy_with_twist_covariances(
     let file = mcap_file(path)?;
     let err = |m: String| DataError::from(FileError::File(file.clone(), m));
     let options = mcap::WriteOptions::new().profile(scan.profile.clone()).library("dice").compression(compression);
-    let mut writer = options.create(std::io::BufWriter::new(out)).map_err(|e| err(format!("writing the copy: {e}")))?;
-    let wrote = |e: mcap::McapError| err(format!("writing the copy: {e}"));
+    // mcap's I/O error says only "I/O error from writing": the cause (a full disk) is its source.
+    let wrote = |e: mcap::McapError| match e {
+        mcap::McapError::Io(io) => err(format!("writing the copy: {io}")),
+        other => err(format!("writing the copy: {other}")),
+    };
+    let mut writer = options.create(std::io::BufWriter::new(out)).map_err(wrote)?;
     let (mut odometry_channel, mut added, mut messages) = (None, 0, 0u64);
     records(&file, |record| {
         match record {

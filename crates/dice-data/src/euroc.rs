@@ -70,6 +70,7 @@ pub fn read_euroc_poses(path: &Path) -> Result<Vec<StampedPose>, DataError> {
 /// `#timestamp [ns],filename`: another names columns dice would read as those.
 fn check_frame_list_header(path: &Path) -> Result<(), DataError> {
     let text = dice_core::read_regular_to_string(path)?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let Some((i, header)) = text.lines().enumerate().find(|(_, l)| !l.trim().is_empty()) else { return Ok(()) };
     let Some(columns) = header.trim().strip_prefix('#') else { return Ok(()) };
     let names: Vec<&str> = columns.split(',').map(str::trim).collect();

@@ -67,19 +67,33 @@ pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]
     })?;
     check_jpeg_complete(&file)?;
     let length = file.metadata().map_err(|e| format!("cannot read: {e}"))?.len();
-    decode_into(std::io::BufReader::new(file), length, height, width, out)
+    let (decoder, w, h) = checked_decoder(std::io::BufReader::new(file), length, MAX_DECODED_BYTES)?;
+    decode_into(decoder, w, h, height, width, out)
 }
 
 /// The `height × width` greyscale pixels in [0, 1] of an image file's bytes held in
-/// memory (a bag's frame), exactly as [`load_frame`] gives them for the same file.
-pub fn frame_from_bytes(bytes: &[u8], height: usize, width: usize) -> Result<Vec<f32>, String> {
+/// memory (a bag's frame), exactly as [`load_frame`] gives them for the same file, the
+/// image at most `max_decoded` bytes decoded (a bag's frames are bounded by the bag's
+/// size, [`crate::bag::frame_limit`]).
+pub fn frame_from_bytes(bytes: &[u8], height: usize, width: usize, max_decoded: u64) -> Result<Vec<f32>, String> {
+    let (decoder, w, h) = checked_bytes(bytes, max_decoded)?;
+    let mut out = vec![0.0; height * width];
+    decode_into(decoder, w, h, height, width, &mut out)?;
+    Ok(out)
+}
+
+/// Whether an image file's bytes held in memory pass every check [`frame_from_bytes`]
+/// makes before decoding its pixels (a decodable header, the size limits, a whole JPEG).
+pub fn check_frame_bytes(bytes: &[u8], max_decoded: u64) -> Result<(), String> {
+    checked_bytes(bytes, max_decoded).map(|_| ())
+}
+
+fn checked_bytes(bytes: &[u8], max_decoded: u64) -> Result<(impl ImageDecoder + '_, usize, usize), String> {
     let end = bytes.iter().rposition(|&b| b != 0).map_or(0, |i| i + 1);
     if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) && !bytes[..end].ends_with(&[0xFF, 0xD9]) {
         return Err("a truncated JPEG: it does not end with the end-of-image marker (FF D9)".into());
     }
-    let mut out = vec![0.0; height * width];
-    decode_into(std::io::Cursor::new(bytes), bytes.len() as u64, height, width, &mut out)?;
-    Ok(out)
+    checked_decoder(std::io::Cursor::new(bytes), bytes.len() as u64, max_decoded)
 }
 
 /// Most bytes a PNG of `length` bytes can inflate to: its pixels are one deflate
@@ -108,14 +122,15 @@ fn png_inflated_size(head: &[u8]) -> Option<u64> {
     Some(row.saturating_mul(h as u64))
 }
 
-/// Decodes the image `source` (of `length` bytes) holds into `out` (see [`load_frame_into`]).
-fn decode_into(
-    mut source: impl std::io::BufRead + std::io::Seek,
+/// A decoder of the image `source` (of `length` bytes) holds, and its width and height,
+/// once its header has passed the checks: at most [`MAX_IMAGE_SIDE`] a side and
+/// `max_decoded` bytes decoded, not empty, and a PNG's pixels no more than its bytes can
+/// inflate to.
+fn checked_decoder<'a>(
+    mut source: impl std::io::BufRead + std::io::Seek + 'a,
     length: u64,
-    height: usize,
-    width: usize,
-    out: &mut [f32],
-) -> Result<(), String> {
+    max_decoded: u64,
+) -> Result<(impl ImageDecoder + 'a, usize, usize), String> {
     let inflated = png_inflated_size(source.fill_buf().map_err(|e| format!("cannot read: {e}"))?);
     let reader = ImageReader::new(source).with_guessed_format().map_err(|e| format!("cannot read: {e}"));
     let mut reader = reader?;
@@ -123,18 +138,22 @@ fn decode_into(
     // The decoder's own allocations are bounded; the size is checked here, from the
     // header, so that both limits get one message with the image's figures.
     let mut limits = Limits::default();
-    limits.max_alloc = Some(MAX_DECODED_BYTES);
+    limits.max_alloc = Some(max_decoded);
     reader.limits(limits);
-    let decode_error = |e: image::ImageError| format!("cannot decode the image: {e}");
     let decoder = reader.into_decoder().map_err(decode_error)?;
     let (w, h) = decoder.dimensions();
     let decoded = decoder.total_bytes();
-    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE || decoded > MAX_DECODED_BYTES {
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE || decoded > max_decoded {
         return Err(format!(
             "the image is too large: {w}x{h} pixels, {} MiB decoded; dice reads images of at most \
-             {MAX_IMAGE_SIDE} pixels a side and {} MiB decoded",
+             {MAX_IMAGE_SIDE} pixels a side and {} MiB decoded{}",
             decoded.div_ceil(1 << 20),
-            MAX_DECODED_BYTES >> 20
+            max_decoded >> 20,
+            if max_decoded < MAX_DECODED_BYTES {
+                " from a bag of this size (16 times the bag, at least 32 MiB)"
+            } else {
+                ""
+            }
         ));
     }
     if let Some(inflated) = inflated
@@ -146,10 +165,25 @@ fn decode_into(
             decoded.div_ceil(1 << 20)
         ));
     }
-    let (w, h) = (w as usize, h as usize);
     if w == 0 || h == 0 {
         return Err(format!("the image is empty ({w}x{h} pixels)"));
     }
+    Ok((decoder, w as usize, h as usize))
+}
+
+fn decode_error(e: image::ImageError) -> String {
+    format!("cannot decode the image: {e}")
+}
+
+/// Decodes a checked image (`w × h` pixels) into `out` (see [`load_frame_into`]).
+fn decode_into(
+    decoder: impl ImageDecoder,
+    w: usize,
+    h: usize,
+    height: usize,
+    width: usize,
+    out: &mut [f32],
+) -> Result<(), String> {
     SCRATCH.with_borrow_mut(|(bytes, rows)| {
         if decoder.color_type() == ColorType::L8 {
             bytes.resize(w * h, 0);
@@ -449,7 +483,14 @@ mod tests {
         let err = load_frame(&path, 48, 64).unwrap_err();
         let want = format!("claims 8192x8192 pixels (64 MiB decoded), more than its {} bytes can hold", bytes.len());
         assert!(err.contains(&want), "{err}");
-        assert!(frame_from_bytes(&bytes, 48, 64).unwrap_err().contains(&want));
+        assert!(frame_from_bytes(&bytes, 48, 64, MAX_DECODED_BYTES).unwrap_err().contains(&want));
+        // A bag's frames are bounded by the bag (a PNG inside zstd can come from a few
+        // bytes): from a bag of 1 MiB the same header is over the 32 MiB limit, by its size.
+        let err = check_frame_bytes(&bytes, crate::bag::frame_limit(1 << 20)).unwrap_err();
+        assert!(
+            err.contains("8192x8192 pixels, 64 MiB decoded") && err.contains("and 32 MiB decoded from a bag"),
+            "{err}"
+        );
         // A 1-bit frame of 4000² (2 MB of pixels, 16 MB decoded to 8 bits) from a file of
         // a few kilobytes: within what its deflate stream can hold, so it reads.
         let one_bit = dir.path().join("one-bit.png");

@@ -186,7 +186,10 @@ pub(crate) fn data_lines(path: &Path) -> Result<Vec<(u64, String)>, DataError> {
 
 /// The data lines of a file's text (see [`data_lines`]).
 fn data_lines_of(text: &str) -> Vec<(u64, String)> {
-    text.lines()
+    // A byte-order mark is no part of the first line (spreadsheets write one).
+    text.strip_prefix('\u{feff}')
+        .unwrap_or(text)
+        .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
         .map(|(i, l)| (i as u64 + 1, l.to_string()))

@@ -2,10 +2,11 @@
 //! closed onto the truth's s* by Eq. 17 ([`dice_graph::solve`]) and the result's
 //! absolute errors against the truth (Table II).
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{DMatrix, SMatrix, SVector};
 
 use crate::EvalError;
 use crate::baseline::Labelled;
+use crate::sequence::ConstantAr1;
 
 pub use dice_graph::{GraphPose, LoopClosure, Pose2, Pose3, PoseGraph, PoseGraph3, Stop, chain, solve};
 
@@ -72,16 +73,48 @@ pub struct ClosedLoop<P = Pose2, const D: usize = 3> {
     pub stop: Option<Stop>,
 }
 
+/// One method's model of the odometry's errors along the chain, for Eq. 17: the
+/// covariances R_i and, where the errors carry over from motion to motion
+/// (e_i = A_i e_{i−1} + w_i, w_i ~ N(0, R_i), the first error's covariance R_1), the
+/// A_i; without them the errors are independent ([`dice_graph`]'s module docs).
+#[derive(Clone, Debug)]
+pub struct ChainNoise {
+    /// The method's label.
+    pub method: String,
+    /// R_1 … R_N.
+    pub covariances: Vec<DMatrix<f64>>,
+    /// A_1 … A_N (A_1 = 0), or empty: independent errors.
+    pub carry_over: Vec<DMatrix<f64>>,
+}
+
+impl ChainNoise {
+    /// Independent errors with a method's per-frame covariances (Eq. 17 as the paper).
+    pub fn independent((method, covariances): Labelled) -> Self {
+        Self { method, covariances, carry_over: Vec::new() }
+    }
+
+    /// The constant carry-over model over `n` consecutive motions: the first error
+    /// under the stationary covariance P, each later w_i under Q with the one A.
+    pub fn constant_ar1(method: String, model: &ConstantAr1, n: usize) -> Self {
+        let (p, q, a) = (model.stationary(), model.q(), model.a());
+        Self {
+            method,
+            covariances: (0..n).map(|i| if i == 0 { p.clone() } else { q.clone() }).collect(),
+            carry_over: (0..n).map(|i| if i == 0 { DMatrix::zeros(a.nrows(), a.ncols()) } else { a.clone() }).collect(),
+        }
+    }
+}
+
 /// The experiment of Sec. V-F on one sequence: the odometry z_i = estimate_{i−1}⁻¹
 /// estimate_i, closed onto s* = truth_0⁻¹ truth_N with the covariance S =
 /// diag(σ_1², …, σ_D²) of `closure_sigma` (Eq. 17) once with each method's
-/// covariances `(label, R_i)`, x_0 held at the truth. The first result is the
+/// model of the chain's errors, x_0 held at the truth. The first result is the
 /// dead-reckoned odometry, then one per method.
 pub fn close_loops<P: GraphPose<D>, const D: usize>(
     truth: &[P],
     estimate: &[P],
     closure_sigma: [f64; D],
-    methods: &[Labelled],
+    methods: &[ChainNoise],
 ) -> Result<(LoopClosure<P, D>, Vec<ClosedLoop<P, D>>), EvalError> {
     if truth.len() != estimate.len() || truth.len() < 2 {
         return Err(EvalError::Invalid(format!(
@@ -109,15 +142,17 @@ pub fn close_loops<P: GraphPose<D>, const D: usize>(
         iterations: 0,
         stop: None,
     }];
-    for (method, rs) in methods {
-        if rs.iter().any(|r| r.shape() != (D, D)) {
+    let fixed = |m: &DMatrix<f64>| SMatrix::<f64, D, D>::from_iterator(m.iter().copied());
+    for ChainNoise { method, covariances, carry_over } in methods {
+        if covariances.iter().chain(carry_over).any(|r| r.shape() != (D, D)) {
             return Err(EvalError::Invalid(format!("the {method} covariances are not {D}×{D} ({})", P::MOTION)));
         }
         let graph = PoseGraph {
             start,
             motions: motions.clone(),
-            covariances: rs.iter().map(|r| SMatrix::<f64, D, D>::from_iterator(r.iter().copied())).collect(),
+            covariances: covariances.iter().map(fixed).collect(),
             closure: Some(closure.clone()),
+            carry_over: carry_over.iter().map(fixed).collect(),
         };
         let solution = solve(&graph)
             .map_err(|e| EvalError::Invalid(format!("loop-closing with the {method} covariances: {e}")))?;

@@ -21,12 +21,25 @@
 //! touches x_N alone and the Gauss–Newton normal matrix is block-tridiagonal:
 //! each step is an exact O(N) block-Cholesky solve, on any trajectory length.
 //!
+//! Errors that come in runs (issue 47): where the graph has carry-over terms A_i
+//! ([`PoseGraph::carry_over`]), the errors follow e_i = A_i e_{i−1} + w_i, and each
+//! motion's term is the whitened residual w_i = r_i − A_i r_{i−1} in the norm of
+//! R_i, the covariance of w_i (of e_1 for the first motion):
+//!
+//! argmin_{x_1:N} ‖r_1‖²_{R_1} + Σ_{i≥2} ‖r_i − A_i r_{i−1}‖²_{R_i} + ‖h(x_0, x_N) ⊖ s*‖²_S,
+//!
+//! the negative log-density of the stacked residuals under the block-banded
+//! covariance M D Mᵀ the model implies (M = (I − 𝒜)⁻¹, 𝒜 the A_i below the
+//! diagonal, D = diag(R_i)). Each w_i couples three poses, so the normal matrix
+//! is block-pentadiagonal, solved by the same banded block Cholesky; with every
+//! A_i = 0 it is Eq. 17 itself.
+//!
 //! It is its own crate because a user feeds dice's covariances to it as to any
 //! factor graph: it depends on no model, data set or metric, and [`solve`] says
 //! whether it converged ([`Stop`]). The g2o files it writes ([`PoseGraph::to_g2o`])
 //! are the same problem for another solver.
 
-use nalgebra::{Cholesky, Const, Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
 
 use dice_core::se2::wrap_angle;
 pub use dice_core::se2::{Pose2, relative};
@@ -251,6 +264,10 @@ pub struct PoseGraph<P = Pose2, const D: usize = 3> {
     pub covariances: Vec<SMatrix<f64, D, D>>,
     /// s* and S; without it the optimum is the dead-reckoned chain.
     pub closure: Option<LoopClosure<P, D>>,
+    /// A_1 … A_N, how each motion's error carries over to the next (see the module
+    /// docs; A_1 multiplies no residual and must be zero), or empty: independent
+    /// errors, Eq. 17 as the paper writes it.
+    pub carry_over: Vec<SMatrix<f64, D, D>>,
 }
 
 /// Eq. 17's problem on SE(3).
@@ -336,7 +353,31 @@ impl<P: GraphPose<D>, const D: usize> PoseGraph<P, D> {
             .map(|(i, r)| information(r, &format!("motion {}", i + 1)))
             .collect::<Result<_, _>>()?;
         let ws = self.closure.as_ref().map(|l| information(&l.covariance, "the loop closure")).transpose()?;
+        if !self.carry_over.is_empty() {
+            if self.carry_over.len() != self.motions.len() {
+                return Err(GraphError(format!(
+                    "{} motions but {} carry-over terms",
+                    self.motions.len(),
+                    self.carry_over.len()
+                )));
+            }
+            if self.carry_over[0].iter().any(|v| *v != 0.0) || self.carry_over.iter().flatten().any(|v| !v.is_finite())
+            {
+                return Err(GraphError(
+                    "the carry-over terms must be finite, and the first zero (no motion precedes it)".into(),
+                ));
+            }
+        }
         Ok((w, ws))
+    }
+
+    /// The whitened residual of motion i (from 0): w_i = r_i − A_i r_{i−1} (r_i alone
+    /// without carry-over), given the plain residuals `r`.
+    fn whitened(&self, r: &[SVector<f64, D>], i: usize) -> SVector<f64, D> {
+        match self.carry_over.get(i) {
+            Some(a) if i > 0 => r[i] - a * r[i - 1],
+            _ => r[i],
+        }
     }
 
     /// The value of Eq. 17 at `poses` (x_0 … x_N).
@@ -346,13 +387,12 @@ impl<P: GraphPose<D>, const D: usize> PoseGraph<P, D> {
     }
 
     fn cost_with(&self, poses: &[P], w: &[SMatrix<f64, D, D>], ws: Option<&SMatrix<f64, D, D>>) -> f64 {
-        let chain: f64 = self
-            .motions
-            .iter()
-            .enumerate()
-            .map(|(i, z)| {
-                let r = P::residual(&poses[i], &poses[i + 1], z);
-                (r.transpose() * w[i] * r)[0]
+        let r: Vec<_> =
+            self.motions.iter().enumerate().map(|(i, z)| P::residual(&poses[i], &poses[i + 1], z)).collect();
+        let chain: f64 = (0..r.len())
+            .map(|i| {
+                let v = self.whitened(&r, i);
+                (v.transpose() * w[i] * v)[0]
             })
             .sum();
         let closure = match (&self.closure, ws) {
@@ -373,6 +413,13 @@ impl<P: GraphPose<D>, const D: usize> PoseGraph<P, D> {
     /// it). `VERTEX_SE2`/`EDGE_SE2` on SE(2); `VERTEX_SE3:QUAT`/`EDGE_SE3:QUAT` (x y z
     /// qx qy qz qw, the information in g2o's order: translation, then rotation) on SE(3).
     pub fn to_g2o(&self) -> Result<String, GraphError> {
+        if !self.carry_over.is_empty() {
+            return Err(GraphError(
+                "errors that carry over from motion to motion couple three poses a term, which g2o's between \
+                 edges cannot hold: write the graph with to_carry_over_text"
+                    .into(),
+            ));
+        }
         let line = |x: &P| P::fields(x).iter().map(f64::to_string).collect::<Vec<_>>().join(" ");
         let mut out = String::new();
         for (i, x) in chain(&self.start, &self.motions).iter().enumerate() {
@@ -398,6 +445,44 @@ impl<P: GraphPose<D>, const D: usize> PoseGraph<P, D> {
     }
 }
 
+impl<P: GraphPose<D>, const D: usize> PoseGraph<P, D> {
+    /// The problem with carried-over errors in dice's line format, which g2o's between
+    /// edges cannot hold (each term couples three poses), for another solver to read:
+    ///
+    /// - `VERTEX i FIELDS`: pose i of the dead-reckoned chain, the initial values (x y θ
+    ///   on SE(2); x y z qx qy qz qw on SE(3), world from body);
+    /// - `MOTION i FIELDS R A`: motion i (from 1, pose i − 1 to pose i), the measured
+    ///   motion z_i, then R_i and A_i, each D×D row by row;
+    /// - `CLOSURE 0 N FIELDS S`: the loop closure s* from pose 0 to pose N and S;
+    /// - `FIX 0`: pose 0 held.
+    ///
+    /// The cost is ‖r_1‖²_{R_1} + Σ_{i≥2} ‖r_i − A_i r_{i−1}‖²_{R_i} + ‖r_s‖²_S with dice's
+    /// residual r = h(a, b) ⊖ z ([`GraphPose::residual`]: on SE(2) (t_h − t_z, θ_h − θ_z),
+    /// on SE(3) (t_h − t_z, log(R_zᵀ R_h))).
+    pub fn to_carry_over_text(&self) -> String {
+        let numbers = |v: &[f64]| v.iter().map(f64::to_string).collect::<Vec<_>>().join(" ");
+        let matrix = |m: &SMatrix<f64, D, D>| numbers(&m.transpose().iter().copied().collect::<Vec<_>>());
+        let mut out = String::new();
+        for (i, x) in chain(&self.start, &self.motions).iter().enumerate() {
+            out += &format!("VERTEX {i} {}\n", numbers(&P::fields(x)));
+        }
+        let zero = SMatrix::<f64, D, D>::zeros();
+        for (i, (z, r)) in self.motions.iter().zip(&self.covariances).enumerate() {
+            let a = self.carry_over.get(i).unwrap_or(&zero);
+            out += &format!("MOTION {} {} {} {}\n", i + 1, numbers(&P::fields(z)), matrix(r), matrix(a));
+        }
+        if let Some(c) = &self.closure {
+            out += &format!(
+                "CLOSURE 0 {} {} {}\n",
+                self.motions.len(),
+                numbers(&P::fields(&c.motion)),
+                matrix(&c.covariance)
+            );
+        }
+        out + "FIX 0\n"
+    }
+}
+
 /// Solves Eq. 17 by Gauss–Newton from the dead-reckoned chain, with a halving
 /// line search on the cost ([`SolveOptions::default`]); [`Solution::stop`] says whether
 /// it converged.
@@ -419,30 +504,36 @@ pub fn solve_with<P: GraphPose<D>, const D: usize>(
     let mut stop = if n == 0 { Stop::Converged } else { Stop::IterationLimit };
     while iterations < options.max_iterations && n > 0 {
         iterations += 1;
-        // Normal equations over x_1 … x_N: diagonal blocks a[k], upper blocks
-        // c[k] = H_{k,k+1}, right-hand side −g (pose k + 1 is index k).
-        let mut a = vec![SMatrix::<f64, D, D>::zeros(); n];
-        let mut c = vec![SMatrix::<f64, D, D>::zeros(); n.saturating_sub(1)];
+        // Normal equations over x_1 … x_N (pose k + 1 is index k): h[k][j] = H_{k,k+j}
+        // for j = 0, 1, 2 (block-pentadiagonal), right-hand side −g.
+        let mut h = vec![[SMatrix::<f64, D, D>::zeros(); BANDWIDTH + 1]; n];
         let mut g = vec![SVector::<f64, D>::zeros(); n];
-        for (i, z) in graph.motions.iter().enumerate() {
-            let r = P::residual(&poses[i], &poses[i + 1], z);
-            let (ja, jb) = P::jacobians(&poses[i], &poses[i + 1], z);
-            // Edge i + 1 joins pose i (index i − 1, fixed when i = 0) and pose i + 1 (index i).
-            a[i] += jb.transpose() * w[i] * jb;
-            g[i] += jb.transpose() * w[i] * r;
-            if i > 0 {
-                a[i - 1] += ja.transpose() * w[i] * ja;
-                g[i - 1] += ja.transpose() * w[i] * r;
-                c[i - 1] += ja.transpose() * w[i] * jb;
+        let r: Vec<_> = (0..n).map(|i| P::residual(&poses[i], &poses[i + 1], &graph.motions[i])).collect();
+        let jac: Vec<_> = (0..n).map(|i| P::jacobians(&poses[i], &poses[i + 1], &graph.motions[i])).collect();
+        for i in 0..n {
+            // Motion i joins poses i and i + 1 (indices i − 1 and i; pose 0 is fixed). Its
+            // term w_i = r_i − A_i r_{i−1} also reads motion i − 1's poses i − 1 and i.
+            let (ja, jb) = jac[i];
+            let mut terms: Vec<(usize, SMatrix<f64, D, D>)> = vec![(i, jb)];
+            match graph.carry_over.get(i).filter(|_| i > 0) {
+                Some(carry) => {
+                    let (ja_prev, jb_prev) = jac[i - 1];
+                    terms.push((i - 1, ja - carry * jb_prev));
+                    if i > 1 {
+                        terms.push((i - 2, -carry * ja_prev));
+                    }
+                }
+                None if i > 0 => terms.push((i - 1, ja)),
+                None => {}
             }
+            add_term(&mut h, &mut g, &terms, &w[i], &graph.whitened(&r, i));
         }
         if let (Some(l), Some(ws)) = (&graph.closure, &ws) {
             let r = P::residual(&poses[0], &poses[n], &l.motion);
             let (_, jb) = P::jacobians(&poses[0], &poses[n], &l.motion);
-            a[n - 1] += jb.transpose() * ws * jb;
-            g[n - 1] += jb.transpose() * ws * r;
+            add_term(&mut h, &mut g, &[(n - 1, jb)], ws, &r);
         }
-        let step = solve_block_tridiagonal(&a, &c, &g.iter().map(|v| -v).collect::<Vec<_>>())
+        let step = solve_block_banded(&h, &g.iter().map(|v| -v).collect::<Vec<_>>())
             .ok_or_else(|| GraphError("the normal equations of Eq. 17 are singular".into()))?;
         let largest = step.iter().map(|d| d.amax()).fold(0.0, f64::max);
         // With H δ = −g, the quadratic model's decrease along the full step is −gᵀδ − ½ δᵀHδ = −½ gᵀδ.
@@ -480,32 +571,72 @@ pub fn solve_with<P: GraphPose<D>, const D: usize>(
     Ok(Solution { poses, cost, iterations, stop })
 }
 
-/// Solves H x = b for a symmetric positive-definite block-tridiagonal H with
-/// diagonal blocks `a[k]` and upper blocks `c[k]` = H_{k,k+1}, by block
-/// Cholesky (block Thomas): D_0 = a_0, D_k = a_k − c_{k−1}ᵀ D_{k−1}⁻¹ c_{k−1}.
-fn solve_block_tridiagonal<const D: usize>(
-    a: &[SMatrix<f64, D, D>],
-    c: &[SMatrix<f64, D, D>],
+/// Block bands above the diagonal of the normal matrix: a whitened residual reads three
+/// consecutive poses (two without carry-over).
+const BANDWIDTH: usize = 2;
+
+/// Adds one term ‖v‖²_W of the cost to the normal equations: its Jacobians `terms`
+/// (unknown index, ∂v/∂δ_index) give H_{jk} += J_jᵀ W J_k, stored upper (h[j][k − j],
+/// j ≤ k), and g_j += J_jᵀ W v.
+fn add_term<const D: usize>(
+    h: &mut [[SMatrix<f64, D, D>; BANDWIDTH + 1]],
+    g: &mut [SVector<f64, D>],
+    terms: &[(usize, SMatrix<f64, D, D>)],
+    w: &SMatrix<f64, D, D>,
+    v: &SVector<f64, D>,
+) {
+    for &(j, jj) in terms {
+        g[j] += jj.transpose() * w * v;
+        for &(k, jk) in terms.iter().filter(|(k, _)| *k >= j) {
+            h[j][k - j] += jj.transpose() * w * jk;
+        }
+    }
+}
+
+/// Solves H x = b for a symmetric positive-definite block-banded H (h[k][j] = H_{k,k+j},
+/// j ≤ [`BANDWIDTH`]) by banded block Cholesky H = L Lᵀ: for each block row k,
+/// L_{kj} = (H_{jk}ᵀ − Σ_{m<j} L_{km} L_{jm}ᵀ) L_{jj}⁻ᵀ for k − BANDWIDTH ≤ j < k, and
+/// L_{kk} = chol(H_{kk} − Σ_{m<k} L_{km} L_{km}ᵀ); then L y = b forward and Lᵀ x = y
+/// back. O(N) blocks; for a block-tridiagonal H it is the block Thomas algorithm.
+fn solve_block_banded<const D: usize>(
+    h: &[[SMatrix<f64, D, D>; BANDWIDTH + 1]],
     b: &[SVector<f64, D>],
 ) -> Option<Vec<SVector<f64, D>>> {
-    let n = a.len();
-    let mut d: Vec<Cholesky<f64, Const<D>>> = Vec::with_capacity(n);
-    let mut y = Vec::with_capacity(n);
+    let n = h.len();
+    // l[k][d] = L_{k,k−d} for d = 0 … BANDWIDTH (zero where k − d < 0).
+    let mut l = vec![[SMatrix::<f64, D, D>::zeros(); BANDWIDTH + 1]; n];
+    let below = |l: &[[SMatrix<f64, D, D>; BANDWIDTH + 1]], k: usize, j: usize| l[k][k - j];
     for k in 0..n {
-        let (dk, yk) = if k == 0 {
-            (a[0], b[0])
-        } else {
-            let prev = &d[k - 1];
-            let l = prev.solve(&c[k - 1]); // D_{k−1}⁻¹ c_{k−1}
-            (a[k] - c[k - 1].transpose() * l, b[k] - c[k - 1].transpose() * prev.solve(&y[k - 1]))
-        };
-        d.push(dk.cholesky()?);
-        y.push(yk);
+        let first = k.saturating_sub(BANDWIDTH);
+        for j in first..k {
+            let mut m = h[j][k - j].transpose();
+            for q in first..j {
+                m -= below(&l, k, q) * below(&l, j, q).transpose();
+            }
+            // X L_jjᵀ = m ⇔ L_jj Xᵀ = mᵀ.
+            l[k][k - j] = l[j][0].solve_lower_triangular(&m.transpose())?.transpose();
+        }
+        let mut d = h[k][0];
+        for q in first..k {
+            d -= below(&l, k, q) * below(&l, k, q).transpose();
+        }
+        l[k][0] = d.cholesky()?.l();
+    }
+    let mut y = vec![SVector::<f64, D>::zeros(); n];
+    for k in 0..n {
+        let mut rhs = b[k];
+        for (q, yq) in y.iter().enumerate().take(k).skip(k.saturating_sub(BANDWIDTH)) {
+            rhs -= below(&l, k, q) * yq;
+        }
+        y[k] = l[k][0].solve_lower_triangular(&rhs)?;
     }
     let mut x = vec![SVector::<f64, D>::zeros(); n];
     for k in (0..n).rev() {
-        let rhs = if k + 1 < n { y[k] - c[k] * x[k + 1] } else { y[k] };
-        x[k] = d[k].solve(&rhs);
+        let mut rhs = y[k];
+        for (j, xj) in x.iter().enumerate().take(n.min(k + BANDWIDTH + 1)).skip(k + 1) {
+            rhs -= below(&l, j, k).transpose() * xj;
+        }
+        x[k] = l[k][0].tr_solve_lower_triangular(&rhs)?;
     }
     Some(x)
 }
@@ -571,29 +702,108 @@ mod tests {
     }
 
     #[test]
-    fn block_solve_matches_a_dense_solve() {
+    fn banded_solve_matches_a_dense_solve() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let n = 7;
-        // A random SPD block-tridiagonal matrix: JᵀJ of a random chain-structured J, plus I.
-        let mut dense = DMatrix::<f64>::identity(3 * n, 3 * n);
-        for k in 0..n {
-            let j = DMatrix::<f64>::from_fn(3, 3 * n, |_, col| {
-                if col / 3 == k || col / 3 == k + 1 { rng.random_range(-1.0..1.0) } else { 0.0 }
-            });
-            dense += j.transpose() * j;
-        }
-        let a: Vec<Matrix3<f64>> = (0..n).map(|k| dense.fixed_view::<3, 3>(3 * k, 3 * k).into_owned()).collect();
-        let c: Vec<Matrix3<f64>> =
-            (0..n - 1).map(|k| dense.fixed_view::<3, 3>(3 * k, 3 * k + 3).into_owned()).collect();
-        let b: Vec<Vector3<f64>> = (0..n).map(|_| Vector3::new(rng.random(), rng.random(), rng.random())).collect();
-        let x = solve_block_tridiagonal(&a, &c, &b).unwrap();
-        let rhs = DMatrix::from_iterator(3 * n, 1, b.iter().flat_map(|v| v.iter().copied()));
-        let want = dense.lu().solve(&rhs).unwrap();
-        for k in 0..n {
-            for i in 0..3 {
-                assert!((x[k][i] - want[3 * k + i]).abs() < 1e-10);
+        // Random SPD block-banded matrices: JᵀJ + I of random J whose rows read two
+        // consecutive blocks (tridiagonal) or three (pentadiagonal).
+        for reach in [2, 3] {
+            let mut dense = DMatrix::<f64>::identity(3 * n, 3 * n);
+            for k in 0..n {
+                let j = DMatrix::<f64>::from_fn(3, 3 * n, |_, col| {
+                    if (k..k + reach).contains(&(col / 3)) { rng.random_range(-1.0..1.0) } else { 0.0 }
+                });
+                dense += j.transpose() * j;
+            }
+            let h: Vec<[Matrix3<f64>; BANDWIDTH + 1]> = (0..n)
+                .map(|k| {
+                    std::array::from_fn(|d| {
+                        if k + d < n {
+                            dense.fixed_view::<3, 3>(3 * k, 3 * (k + d)).into_owned()
+                        } else {
+                            Matrix3::zeros()
+                        }
+                    })
+                })
+                .collect();
+            let b: Vec<Vector3<f64>> = (0..n).map(|_| Vector3::new(rng.random(), rng.random(), rng.random())).collect();
+            let x = solve_block_banded(&h, &b).unwrap();
+            let rhs = DMatrix::from_iterator(3 * n, 1, b.iter().flat_map(|v| v.iter().copied()));
+            let want = dense.lu().solve(&rhs).unwrap();
+            for k in 0..n {
+                for i in 0..3 {
+                    assert!((x[k][i] - want[3 * k + i]).abs() < 1e-10, "reach {reach}");
+                }
             }
         }
+    }
+
+    /// `graph` with random carry-over terms A_2 … A_N (spectral radius below one).
+    fn with_carry_over(mut graph: PoseGraph, seed: u64) -> PoseGraph {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = graph.motions.len();
+        graph.carry_over = (0..n)
+            .map(|i| if i == 0 { Matrix3::zeros() } else { Matrix3::from_fn(|_, _| rng.random_range(-0.3..0.3)) })
+            .collect();
+        graph
+    }
+
+    #[test]
+    fn carried_over_errors_cost_the_dense_density_of_the_stacked_residuals() {
+        let (graph, truth) = noisy_loop(12, 4);
+        let graph = with_carry_over(graph, 5);
+        let n = graph.motions.len();
+        // At poses off the optimum: the stacked residuals r (3N) against the covariance
+        // the model implies, M D Mᵀ with M = (I − 𝒜)⁻¹ (𝒜: A_i on the block below the diagonal).
+        let poses: Vec<Pose2> = truth.iter().map(|p| [p[0] + 0.01 * p[1], p[1] - 0.02, p[2] + 0.01]).collect();
+        let r = DMatrix::from_iterator(
+            3 * n,
+            1,
+            (0..n).flat_map(|i| {
+                GraphPose::residual(&poses[i], &poses[i + 1], &graph.motions[i]).iter().copied().collect::<Vec<_>>()
+            }),
+        );
+        let mut lower = DMatrix::<f64>::identity(3 * n, 3 * n);
+        let mut d = DMatrix::<f64>::zeros(3 * n, 3 * n);
+        for i in 0..n {
+            d.view_mut((3 * i, 3 * i), (3, 3)).copy_from(&graph.covariances[i]);
+            if i > 0 {
+                lower.view_mut((3 * i, 3 * (i - 1)), (3, 3)).copy_from(&(-graph.carry_over[i]));
+            }
+        }
+        let m = lower.try_inverse().unwrap();
+        let sigma = &m * d * m.transpose();
+        let chain = (r.transpose() * sigma.try_inverse().unwrap() * &r)[0];
+        let closure = graph.closure.as_ref().unwrap();
+        let rc = GraphPose::residual(&poses[0], &poses[n], &closure.motion);
+        let want = chain + (rc.transpose() * closure.covariance.try_inverse().unwrap() * rc)[0];
+        let got = graph.cost(&poses).unwrap();
+        assert!((got - want).abs() < 1e-9 * want.abs(), "{got} against {want}");
+    }
+
+    #[test]
+    fn with_carry_over_the_solution_is_a_stationary_point_and_zero_carry_over_is_eq_17() {
+        let (graph, _) = noisy_loop(40, 1);
+        let carried = with_carry_over(graph.clone(), 2);
+        let sol = solve(&carried).unwrap();
+        assert!(sol.stop.converged());
+        assert_stationary(&carried, &sol);
+        assert!(carried.to_g2o().unwrap_err().0.contains("g2o's between edges cannot hold"));
+        let plain = solve(&graph).unwrap();
+        // The correlated model spreads the closure's correction otherwise.
+        let moved =
+            sol.poses.iter().zip(&plain.poses).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
+        assert!(moved > 1e-4, "{moved}");
+        let zero = PoseGraph { carry_over: vec![Matrix3::zeros(); graph.motions.len()], ..graph.clone() };
+        let same = solve(&zero).unwrap();
+        for (a, b) in same.poses.iter().zip(&plain.poses) {
+            assert!((0..3).all(|k| (a[k] - b[k]).abs() < 1e-12), "{a:?} against {b:?}");
+        }
+        // A first carry-over term, or one of another length, is refused.
+        let first = PoseGraph { carry_over: vec![Matrix3::identity(); graph.motions.len()], ..graph.clone() };
+        assert!(solve(&first).unwrap_err().0.contains("the first zero"));
+        let short = PoseGraph { carry_over: vec![Matrix3::zeros(); 3], ..graph };
+        assert!(solve(&short).unwrap_err().0.contains("carry-over terms"));
     }
 
     /// A random curved loop, its noisy motions and random covariances.
@@ -620,7 +830,7 @@ mod tests {
             })
             .collect();
         let closure = Some(LoopClosure { motion: relative(&truth[0], &truth[n]), covariance: diag(1e-8) });
-        (PoseGraph { start: truth[0], motions, covariances, closure }, truth)
+        (PoseGraph { start: truth[0], motions, covariances, closure, carry_over: vec![] }, truth)
     }
 
     /// Central differences of Eq. 17 along every retraction coordinate of x_1 … x_N
@@ -717,6 +927,7 @@ mod tests {
                 .closure
                 .as_ref()
                 .map(|l| LoopClosure { motion: UphillPose(l.motion), covariance: l.covariance }),
+            carry_over: vec![],
         };
         let start = chain(&uphill.start, &uphill.motions);
         let cost0 = uphill.cost(&start).unwrap();
@@ -750,6 +961,7 @@ mod tests {
             motions: vec![[0.09, 0.0, 0.0]; n],
             covariances: variances.iter().map(|&v| diag(v)).collect(),
             closure: Some(LoopClosure { motion: [0.1 * n as f64, 0.0, 0.0], covariance: diag(loop_variance) }),
+            carry_over: vec![],
         }
     }
 
@@ -866,23 +1078,27 @@ mod tests {
     }
 
     #[test]
-    fn a_planar_loop_solved_on_se3_is_the_se2_solution() {
-        let (graph, _) = noisy_loop(40, 1);
-        let planar = solve(&graph).unwrap();
-        let spatial = solve(&PoseGraph3 {
-            start: embed(&graph.start),
-            motions: graph.motions.iter().map(embed).collect(),
-            covariances: graph.covariances.iter().map(|r| embed_covariance(r, 1e-4)).collect(),
-            closure: graph
-                .closure
-                .as_ref()
-                .map(|l| LoopClosure { motion: embed(&l.motion), covariance: embed_covariance(&l.covariance, 1e-8) }),
-        })
-        .unwrap();
-        assert!((planar.cost - spatial.cost).abs() < 1e-9 * planar.cost, "{} vs {}", planar.cost, spatial.cost);
-        for (p, s) in planar.poses.iter().zip(&spatial.poses) {
-            assert!((s.translation.vector - Vector3::new(p[0], p[1], 0.0)).amax() < 1e-9, "{p:?} vs {s}");
-            assert!(s.rotation.angle_to(&embed(p).rotation) < 1e-9, "{p:?} vs {s}");
+    fn a_planar_loop_solved_on_se3_is_the_se2_solution_with_and_without_carry_over() {
+        let (plain, _) = noisy_loop(40, 1);
+        for graph in [plain.clone(), with_carry_over(plain, 6)] {
+            let planar = solve(&graph).unwrap();
+            let spatial = solve(&PoseGraph3 {
+                start: embed(&graph.start),
+                motions: graph.motions.iter().map(embed).collect(),
+                covariances: graph.covariances.iter().map(|r| embed_covariance(r, 1e-4)).collect(),
+                closure: graph.closure.as_ref().map(|l| LoopClosure {
+                    motion: embed(&l.motion),
+                    covariance: embed_covariance(&l.covariance, 1e-8),
+                }),
+                // The planar A on (x, y, yaw); the errors out of the plane carry nothing over.
+                carry_over: graph.carry_over.iter().map(|a| embed_covariance(a, 0.0)).collect(),
+            })
+            .unwrap();
+            assert!((planar.cost - spatial.cost).abs() < 1e-9 * planar.cost, "{} vs {}", planar.cost, spatial.cost);
+            for (p, s) in planar.poses.iter().zip(&spatial.poses) {
+                assert!((s.translation.vector - Vector3::new(p[0], p[1], 0.0)).amax() < 1e-9, "{p:?} vs {s}");
+                assert!(s.rotation.angle_to(&embed(p).rotation) < 1e-9, "{p:?} vs {s}");
+            }
         }
     }
 
@@ -914,7 +1130,7 @@ mod tests {
             motion: Pose3::between(&truth[0], &truth[n]),
             covariance: SMatrix::<f64, 6, 6>::from_diagonal_element(1e-8),
         });
-        (PoseGraph3 { start: truth[0], motions, covariances, closure }, truth)
+        (PoseGraph3 { start: truth[0], motions, covariances, closure, carry_over: vec![] }, truth)
     }
 
     #[test]

@@ -369,7 +369,15 @@ fn check_inputs_unchanged(info: &RunInfo, now: &InputDigests, data: &Dataset) ->
         ))
     };
     if info.labels_sha256.as_ref().is_some_and(|sha| *sha != now.labels) {
-        return Err(changed("the labels read from it (frame paths or errors)"));
+        // A sequence's labels come from its frame list and both trajectories, not the
+        // frame list (`data.source`) alone: a changed poses.txt must not blame times.txt.
+        let sequence = data.source.file_name().is_some_and(|n| n != "labels.csv");
+        return Err(changed(if sequence {
+            "the labels of this sequence (frame paths or errors, from its frame list, ground truth, estimate or \
+             camera transform)"
+        } else {
+            "the labels read from it (frame paths or errors)"
+        }));
     }
     if info.frames_sha256.as_ref().is_some_and(|sha| *sha != now.frames) {
         return Err(changed("the frames it names (their decoded pixels)"));

@@ -24,7 +24,7 @@ struct Report {
 pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     let methods = super::parse_methods(&args.scoring.baseline)?;
     let predictor = super::open_predictor(&args.scoring.run, compute)?;
-    let options = super::read_options_for_run(&args.data_options, &predictor)?;
+    let options = super::read_options_for_run(&args.data_options, &predictor, Some(&args.scoring.data))?;
     if let Some(dir) = &args.plots {
         let inputs = [args.scoring.data.as_path(), args.scoring.run.model.as_path()];
         dice_data::atomic::prepare_output_dir(dir, &inputs)

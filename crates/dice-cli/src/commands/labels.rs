@@ -51,6 +51,8 @@ fn bag_labels(args: &Labels) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let temporary = out.join(format!(".frames.tmp-{}", std::process::id()));
     std::fs::create_dir(&temporary).with_context(|| format!("creating {}", temporary.display()))?;
+    // An interrupt removes it with the other temporary files.
+    dice_data::atomic::unfinished_file(&temporary);
     let topics = BagTopics { image: image.clone(), groundtruth: groundtruth.clone(), estimate: estimate.clone() };
     let options = super::read_options(&args.data_options);
     let made = dice_data::tum::read_bag_sequence(&args.data, &topics, out, &temporary, &options)
@@ -65,6 +67,7 @@ fn bag_labels(args: &Labels) -> Result<()> {
             written.map(|_| data)
         });
     let _ = std::fs::remove_dir_all(&temporary);
+    dice_data::atomic::finished(&temporary);
     let data = made?;
     eprintln!(
         "wrote {} labels (p = {}) to {} and their frames to {}",

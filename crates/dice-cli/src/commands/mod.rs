@@ -43,6 +43,31 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Trajectory(a) => (None, a.plot.iter().map(|o| ("--plot", o.as_path())).collect()),
         _ => (None, vec![]),
     };
+    // A run trained inside the data it reads would join that data set (its figures are
+    // images a folder walk finds): refused, as every other output inside an input is.
+    let trained_on = match &cli.command {
+        Command::Train(a) if a.resume.is_none() => a.flags.data.as_deref().map(|d| (&a.out, d)),
+        Command::FineTune(a) => a.flags.data.as_deref().map(|d| (&a.out, d)),
+        _ => None,
+    };
+    if let Some((out, data)) = trained_on {
+        let folder = if data.is_file() {
+            data.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
+        } else {
+            data
+        };
+        let resolved = dice_data::atomic::resolved;
+        if let (Ok(out_r), Ok(folder_r)) = (resolved(out), resolved(folder))
+            && out_r.starts_with(&folder_r)
+        {
+            anyhow::bail!(
+                "--out {}: lies inside the data it trains on, {}; write the run elsewhere (its files would join \
+                 the data set)",
+                out.display(),
+                folder.display()
+            );
+        }
+    }
     if let Some(path) = own {
         dice_data::atomic::own_output(path)?;
     }
@@ -149,8 +174,10 @@ fn read_dataset(path: &Path, o: &DataOptions) -> Result<Dataset> {
 /// How a sequence scored or predicted by `predictor`'s run is read: the flags, and where
 /// a flag is not given what the run recorded at training (run.json: the camera mount,
 /// 6-DoF errors, the association's largest time difference), so that its labels are
-/// taken as the run's were; a flag that contradicts the run is refused with both.
-fn read_options_for_run(o: &DataOptions, predictor: &Predictor) -> Result<ReadOptions> {
+/// taken as the run's were; a flag that contradicts the run is refused with both. `data`
+/// is what will be read with them, where it is one data set: a labelled one takes no
+/// association, so an overriding `--max-time-difference` is noted only for a sequence.
+fn read_options_for_run(o: &DataOptions, predictor: &Predictor, data: Option<&Path>) -> Result<ReadOptions> {
     let run = predictor.run();
     let info = predictor.training_read_options()?;
     let contradicts = |flag: String, recorded: String| {
@@ -173,8 +200,14 @@ fn read_options_for_run(o: &DataOptions, predictor: &Predictor) -> Result<ReadOp
     let recorded_full = info.motion == MotionError::Full;
     // The association's tolerance changes which frames are scored, not what a label
     // means (as the mount and the 6-DoF choice do): another value overrides the run's, said.
+    // A labelled set, or a bag (which must be labelled first): no association to note.
+    let labelled = data.is_some_and(|d| {
+        dice_data::dataset::sequence_of_index(d).is_none()
+            && (d.is_file() || d.join("labels.csv").is_file() || dice_data::bag::is_bag(d))
+    });
     if let Some(given) = o.max_time_difference
         && given != info.max_difference
+        && !labelled
     {
         eprintln!(
             "note: --max-time-difference {given} overrides the run's {} (run.json): frames are associated as \

@@ -74,7 +74,13 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     if let Some(bag) = &args.bag {
         return super::predict_bag::predict_bag(&args, bag, &predictor);
     }
-    let options = super::read_options_for_run(&args.data_options, &predictor)?;
+    let options = {
+        let one = match args.paths.as_slice() {
+            [one] => Some(one.as_path()),
+            _ => None,
+        };
+        super::read_options_for_run(&args.data_options, &predictor, one)?
+    };
     let sets =
         args.paths.iter().map(|p| frames_of(p, &options, predictor.input_frames())).collect::<Result<Vec<_>>>()?;
     refuse_shared_names(&sets, &args.paths)?;

@@ -66,9 +66,17 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
     if out == input || out.starts_with(&folder) {
         bail!("-o {}: is the bag it reads, or inside its folder; write the new bag elsewhere", output.display());
     }
+    // An MCAP writer seeks back to finish its records: a pipe or a device cannot take it.
+    if std::fs::metadata(output).is_ok_and(|m| !m.is_file()) {
+        bail!(
+            "-o {}: not a regular file; a bag is written with seeks (its chunks point back into it), so write it \
+             to a file",
+            output.display()
+        );
+    }
     check_topic_name(&new_topic)?;
     // The run's reading options: a contradicting --camera-mount or --full-motion is refused.
-    let options = super::read_options_for_run(&args.data_options, predictor)?;
+    let options = super::read_options_for_run(&args.data_options, predictor, None)?;
     if p == 3 && options.mount == Some(dice_data::tum::CameraMount::Down) {
         eprintln!(
             "warning: the bag is read as a downward camera's (--camera-mount down, or the run's mount): planar errors \
@@ -95,9 +103,12 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
         inputs.clear();
         Ok(())
     };
+    let file = dice_data::bag::mcap_file(bag)?;
+    let limit =
+        dice_data::bag::frame_limit(std::fs::metadata(&file).with_context(|| format!("{}", file.display()))?.len());
     let pb = crate::progress::counter("frames");
     let scan = scan_odometry(bag, image_topic, odometry_topic, |t, bytes| {
-        let frame = dice_data::frames::frame_from_bytes(&bytes, h, w).map_err(|m| {
+        let frame = dice_data::frames::frame_from_bytes(&bytes, h, w, limit).map_err(|m| {
             dice_data::FileError::File(bag.to_path_buf(), format!("topic {image_topic}, frame at {t} s: {m}"))
         })?;
         inputs.extend_from_slice(&frame);

@@ -9,7 +9,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use dice_data::tum::{TRAJECTORY_HEADER, Track, planar_pose_line, pose_line};
 use dice_eval::baseline::Method;
-use dice_eval::trajectory::{ClosedLoop, GraphPose, Pose2, Pose3, Stop, TrajectoryErrors, close_loops};
+use dice_eval::trajectory::{ChainNoise, ClosedLoop, GraphPose, Pose2, Pose3, Stop, TrajectoryErrors, close_loops};
 use dice_train::Predictor;
 use serde::Serialize;
 
@@ -70,13 +70,6 @@ impl TumPose for Pose3 {
 
 pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
     let methods = super::parse_methods(&args.scoring.baseline)?;
-    if methods.contains(&Method::ConstantAr1) {
-        bail!(
-            "--baseline constant+ar1: a model of errors that come in runs; Eq. 17 with correlated errors (the \
-             whitened residuals) is not built yet, and its per-frame covariance alone would close the loop as \
-             if the errors were independent"
-        );
-    }
     if !(args.closure_sigma > 0.0 && args.closure_sigma_yaw > 0.0) {
         bail!("--closure-sigma and --closure-sigma-yaw must be positive");
     }
@@ -121,7 +114,7 @@ pub fn trajectory(args: Trajectory, compute: &Compute) -> Result<()> {
             bail!("--plot {}: the folder {} does not exist", path.display(), folder.display());
         }
     }
-    let options = super::read_options_for_run(&args.data_options, &predictor)?;
+    let options = super::read_options_for_run(&args.data_options, &predictor, Some(&args.scoring.data))?;
     let (s, r) = (args.closure_sigma, args.closure_sigma_yaw);
     if options.motion == dice_data::tum::MotionError::Full {
         let track = dice_data::tum::read_full_track(sequence, &options)?;
@@ -142,7 +135,19 @@ fn close_and_report<P: GraphPose<D> + TumPose, const D: usize>(
 ) -> Result<()> {
     predictor.check_dimension(&track.data)?;
     let covs = predictor.method_covariances(&track.data, methods, args.scoring.run.batch_size)?;
-    let (closure, loops) = close_loops(&track.truth, &track.estimate, sigma, &covs)?;
+    // constant+ar1 closes the loop with its carry-over (the whitened residuals), not with
+    // its stationary covariance alone, which would treat its errors as independent.
+    let chain_noise = covs
+        .into_iter()
+        .map(|(label, rs)| {
+            Ok(if label == Method::ConstantAr1.label() {
+                ChainNoise::constant_ar1(label, &predictor.constant_ar1()?, rs.len())
+            } else {
+                ChainNoise::independent((label, rs))
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let (closure, loops) = close_loops(&track.truth, &track.estimate, sigma, &chain_noise)?;
 
     if let Some(dir) = &args.out {
         write_tum(dir, &track.timestamps, &track.truth, &loops)?;
@@ -246,8 +251,14 @@ fn write_g2o<P: GraphPose<D>, const D: usize>(dir: &Path, loops: &[ClosedLoop<P,
     let names = distinct_file_names(loops.iter().map(|l| l.method.as_str()));
     for (l, name) in loops.iter().zip(names) {
         let Some(graph) = &l.graph else { continue };
-        let path = dir.join(format!("{name}.g2o"));
-        dice_data::atomic::write_atomic(&path, graph.to_g2o()?.as_bytes())
+        // Errors carried over couple three poses a term, which g2o's edges cannot hold:
+        // such a graph goes into dice's line format (PoseGraph::to_carry_over_text).
+        let (path, text) = if graph.carry_over.is_empty() {
+            (dir.join(format!("{name}.g2o")), graph.to_g2o()?)
+        } else {
+            (dir.join(format!("{name}.carry-over.txt")), graph.to_carry_over_text())
+        };
+        dice_data::atomic::write_atomic(&path, text.as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
