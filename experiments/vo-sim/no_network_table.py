@@ -111,7 +111,8 @@ for name, xs in carry.items():
 write(carry_out, (
     "# The carry-over baseline on the tuning loops\n\n"
     "The constant covariance and its carry-over counterpart constant+ar1 (one A and one Q fitted on the training\n"
-    "split's consecutive errors, issue 47) on the 22 tuning loops only (experiments/vo-sim/score-no-network.sh):\n"
+    f"split's consecutive errors, issue 47) on the {sum(map(len, carry.values()))} tuning loops only "
+    "(experiments/vo-sim/score-no-network.sh):\n"
     "the mean sequence LL per sample (the joint log-likelihood of a loop's errors; the constant's is its\n"
     "per-frame LL), and the APE of Eq. 17 closed with constant+ar1's whitened residuals against the constant's.\n\n"
     + "\n".join(lines) + "\n"))

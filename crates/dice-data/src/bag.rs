@@ -40,10 +40,12 @@ pub(crate) const IMAGE_TYPES: [&str; 2] = ["sensor_msgs/msg/Image", "sensor_msgs
 const POSE_TYPES: [&str; 3] =
     ["geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped"];
 
-/// Whether `path` is a bag: an `.mcap` file, or a rosbag2 directory (metadata.yaml),
-/// whether or not it holds the one `.mcap` file dice reads ([`mcap_file`] says).
+/// Whether `path` is a bag: an `.mcap` file, or a rosbag2 directory (metadata.yaml, and
+/// no sequence's files beside it), whether or not it holds the one `.mcap` file dice
+/// reads ([`mcap_file`] says).
 pub fn is_bag(path: &Path) -> bool {
-    path.is_file() && is_mcap(path) || path.is_dir() && path.join("metadata.yaml").is_file()
+    path.is_file() && is_mcap(path)
+        || path.is_dir() && path.join("metadata.yaml").is_file() && !crate::tum::is_sequence(path)
 }
 
 fn is_mcap(p: &Path) -> bool {
@@ -236,7 +238,7 @@ pub(crate) struct Topic {
 /// of a chunk in place of the chunk). Every length the file claims is checked before
 /// anything is allocated for it: a record against what is left of the file, a record
 /// inside a chunk against the bytes its decompressor actually gave and against
-/// [`record_limit`] ([`chunk_records`]). A chunk is checked against its CRC and its size
+/// [`frame_limit`], a chunk's claimed size against [`chunk_limit`] ([`chunk_records`]). A chunk is checked against its CRC and its size
 /// before its records are read, and the data and summary sections against theirs.
 pub(crate) fn records(
     path: &Path,
@@ -296,8 +298,9 @@ pub(crate) fn records(
 /// The largest record a chunk of a bag of `length` bytes may decompress to, and the
 /// most bytes a frame of it may decode to: 32 MiB (a raw 4K RGBA frame is 33.2 MB), or
 /// 16 times the bag's length where that is more (camera frames compress by a few times,
-/// not by thousands): what a record or a frame takes in memory is bounded by its file,
-/// not by a decompressor (zstd, or a PNG inside zstd, turns a few bytes into gigabytes).
+/// not by thousands), and at most the 512 MiB of any frame: what a record or a frame
+/// takes in memory is bounded by its file, not by a decompressor (zstd, or a PNG inside
+/// zstd, turns a few bytes into gigabytes).
 pub fn frame_limit(length: u64) -> u64 {
     (32u64 << 20).max(length.saturating_mul(16)).min(crate::frames::MAX_DECODED_BYTES)
 }
@@ -314,13 +317,37 @@ fn chunk_decoder<'a>(compression: &str, data: &'a [u8]) -> Result<Box<dyn Read +
     Ok(match compression {
         "" => Box::new(data),
         "zstd" => Box::new(zstd::stream::read::Decoder::with_buffer(data).map_err(|e| format!("zstd: {e}"))?),
-        "lz4" => Box::new(lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?),
+        "lz4" => Box::new(Lz4Frames { decoder: Some(lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?) }),
         other => {
             let shown: String = other.chars().take(40).collect();
             let more = if other.chars().count() > 40 { "…" } else { "" };
             return Err(format!("compressed as {shown:?}{more}, which dice does not read (zstd or lz4)"));
         }
     })
+}
+
+/// lz4 frames one after another, as a chunk may hold them, decoded as one stream: lz4's
+/// decoder reads no byte past its frame's end, where the next frame starts; a frame cut
+/// short is an error (its `finish`).
+struct Lz4Frames<'a> {
+    decoder: Option<lz4::Decoder<&'a [u8]>>,
+}
+
+impl Read for Lz4Frames<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        while let Some(decoder) = self.decoder.as_mut() {
+            let n = decoder.read(buf)?;
+            if n > 0 || buf.is_empty() {
+                return Ok(n);
+            }
+            let (rest, finished) = self.decoder.take().expect("decoding").finish();
+            finished?;
+            if !rest.is_empty() {
+                self.decoder = Some(lz4::Decoder::new(rest)?);
+            }
+        }
+        Ok(0)
+    }
 }
 
 /// The records of one chunk, handed to `each`, read in two passes over its
@@ -392,13 +419,16 @@ fn chunk_records(
         if len > limit {
             return Err(bad(format!(
                 "holds a record of {len} bytes, more than the {limit} dice reads from a bag of this size \
-                 (16 times the file, at least 32 MiB)"
+                 (16 times the file, at least 32 MiB, at most 512 MiB)"
             )));
         }
         // The first pass counted the stream's bytes: `len` of them are there to read.
         record.clear();
         record.reserve_exact(len as usize);
         (&mut decoder).take(len).read_to_end(&mut record).map_err(at)?;
+        if record.len() as u64 != len {
+            return Err(bad(format!("ends inside a record of {len} bytes, {} of them there", record.len())));
+        }
         left -= len;
         // A chunk holds schemas, channels and messages (MCAP's specification), and
         // records of opcodes dice does not know; a chunk, header or index inside one is corrupt.
@@ -659,7 +689,9 @@ pub fn read_bag(path: &Path, topics: &BagTopics, frames_dir: &Path) -> Result<Re
             let (t, ext, bytes) = decode_image(schema, data).map_err(at)?;
             // A compressed frame is kept as its bytes: checked now as a frame is before
             // decoding (its header, its size), not first by `train`.
-            crate::frames::check_frame_bytes(&bytes, frame_limit(bag_length)).map_err(at)?;
+            if schema == "sensor_msgs/msg/CompressedImage" {
+                crate::frames::check_frame_bytes(&bytes, frame_limit(bag_length)).map_err(at)?;
+            }
             let name = format!("{:06}.{ext}", frames.len());
             let file = frames_dir.join(&name);
             crate::atomic::write_atomic(&file, &bytes).map_err(|e| DataError::from(FileError::Io(file, e)))?;

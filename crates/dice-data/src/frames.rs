@@ -72,9 +72,9 @@ pub fn load_frame_into(path: &Path, height: usize, width: usize, out: &mut [f32]
 }
 
 /// The `height × width` greyscale pixels in [0, 1] of an image file's bytes held in
-/// memory (a bag's frame), exactly as [`load_frame`] gives them for the same file, the
-/// image at most `max_decoded` bytes decoded (a bag's frames are bounded by the bag's
-/// size, [`crate::bag::frame_limit`]).
+/// memory (a bag's frame), exactly as [`load_frame`] gives them for the same file where
+/// both read it, the image at most `max_decoded` bytes decoded (a bag's frames are
+/// bounded by the bag's size, [`crate::bag::frame_limit`]).
 pub fn frame_from_bytes(bytes: &[u8], height: usize, width: usize, max_decoded: u64) -> Result<Vec<f32>, String> {
     let (decoder, w, h) = checked_bytes(bytes, max_decoded)?;
     let mut out = vec![0.0; height * width];

@@ -3,7 +3,7 @@
 //! (0, 1, one short, one over, 2³², 2⁶², u64::MAX, NaN, 1e308): each input is
 //! refused or read within seconds, never with a panic, and the peak resident
 //! memory of the whole run stays under 200 MiB, every input being under 1 MiB
-//! (issue 44). The bags include chunks that claim more than they hold and zstd
+//! (issue 44). The bags include chunks that claim more than they hold, lz4 chunks of two frames, and zstd
 //! chunks that decompress to far more than their file (32 and 40 MiB of zeros
 //! from a few kilobytes). This binary holds one test, so that the process's
 //! peak (`VmHWM`) is this test's. `PROPTEST_CASES` sets the inputs per reader
@@ -73,7 +73,7 @@ fn inner_records(payload: &[u8]) -> Vec<u8> {
 /// made (never whole in memory): the decompressed length, its CRC, the compressed bytes.
 fn zstd_bomb(zeros: u64) -> (u64, u32, Vec<u8>) {
     let head = inner_head(zeros);
-    let (mut crc, mut encoder) = (crc32fast::Hasher::new(), zstd::stream::Encoder::new(Vec::new(), 19).unwrap());
+    let (mut crc, mut encoder) = (crc32fast::Hasher::new(), zstd::stream::Encoder::new(Vec::new(), 3).unwrap());
     crc.update(&head);
     encoder.write_all(&head).unwrap();
     let block = vec![0u8; 1 << 20];
@@ -119,7 +119,7 @@ fn bag(records: &[Vec<u8>], close: bool) -> Vec<u8> {
 }
 
 fn zstd(bytes: &[u8]) -> Vec<u8> {
-    zstd::stream::encode_all(bytes, 19).unwrap()
+    zstd::stream::encode_all(bytes, 3).unwrap()
 }
 
 fn lz4(bytes: &[u8]) -> Vec<u8> {
@@ -231,6 +231,29 @@ fn sequence_readers_refuse_edge_inputs_in_bounded_time_and_memory() {
             }
         }
     }
+    // An honest chunk of more than 256 MiB in a small bag is refused on its claim, before
+    // a byte is decompressed.
+    let (size, crc, packed) = zstd_bomb(300 << 20);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bag.mcap");
+    std::fs::write(&path, bag(&[chunk("zstd", size, crc, &packed, packed.len() as u64)], true)).unwrap();
+    let started = Instant::now();
+    let err = dice_data::bag::topic_listing(&path).unwrap_err().to_string();
+    assert!(err.contains(&format!("claims {size} bytes decompressed, more than the")), "{err}");
+    assert!(started.elapsed() < Duration::from_millis(500), "decompressed before refusing: {:?}", started.elapsed());
+    // Two lz4 frames one after another are one chunk's stream; a frame cut short is refused.
+    let raw = inner_records(b"frame");
+    let (first, second) = raw.split_at(raw.len() / 2);
+    let two = [lz4(first), lz4(second)].concat();
+    std::fs::write(&path, bag(&[chunk("lz4", raw.len() as u64, crc32fast::hash(&raw), &two, two.len() as u64)], true))
+        .unwrap();
+    let listing = dice_data::bag::topic_listing(&path).unwrap();
+    assert!(listing.contains("/camera"), "{listing}");
+    let one = lz4(&raw);
+    let cut = &one[..one.len() - 4]; // without its end mark
+    std::fs::write(&path, bag(&[chunk("lz4", raw.len() as u64, crc32fast::hash(&raw), cut, cut.len() as u64)], true))
+        .unwrap();
+    assert!(dice_data::bag::topic_listing(&path).is_err());
     // A chunk inside a chunk (MCAP's chunks hold schemas, channels and messages) is refused.
     let inner = chunk("", 0, 0, &[], 0);
     let dir = tempfile::tempdir().unwrap();

@@ -59,11 +59,14 @@ fn bag_labels(args: &Labels) -> Result<()> {
         .map_err(anyhow::Error::from)
         .and_then(|data| {
             std::fs::rename(&temporary, &frames).with_context(|| format!("renaming into {}", frames.display()))?;
+            // Until labels.csv is in place the frames are unfinished: an interrupt removes them.
+            dice_data::atomic::unfinished_file(&frames);
             let written = dice_data::atomic::write_atomic(output, &dice_data::dataset::labels_csv(&data))
                 .with_context(|| format!("writing {}", output.display()));
             if written.is_err() {
                 let _ = std::fs::remove_dir_all(&frames);
             }
+            dice_data::atomic::finished(&frames);
             written.map(|_| data)
         });
     let _ = std::fs::remove_dir_all(&temporary);
