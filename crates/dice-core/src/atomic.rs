@@ -259,7 +259,7 @@ pub fn prepare_output_dir(dir: &Path, inputs: &[&Path]) -> std::io::Result<()> {
 }
 
 /// The first of `inputs` (those that exist) that is, or holds, `path`, both [`resolved`].
-fn input_holding<'a>(path: &Path, inputs: &[&'a Path]) -> std::io::Result<Option<&'a Path>> {
+pub fn input_holding<'a>(path: &Path, inputs: &[&'a Path]) -> std::io::Result<Option<&'a Path>> {
     let real = resolved(path)?;
     Ok(inputs.iter().copied().find(|input| input.canonicalize().is_ok_and(|read| real.starts_with(read))))
 }

@@ -238,8 +238,9 @@ pub(crate) struct Topic {
 /// of a chunk in place of the chunk). Every length the file claims is checked before
 /// anything is allocated for it: a record against what is left of the file, a record
 /// inside a chunk against the bytes its decompressor actually gave and against
-/// [`frame_limit`], a chunk's claimed size against [`chunk_limit`] ([`chunk_records`]). A chunk is checked against its CRC and its size
-/// before its records are read, and the data and summary sections against theirs.
+/// [`frame_limit`], a chunk's claimed size against [`chunk_limit`] ([`chunk_records`]).
+/// A chunk is checked against its CRC and its size before its records are read, and the
+/// data and summary sections against theirs.
 pub(crate) fn records(
     path: &Path,
     mut each: impl FnMut(mcap::records::Record<'_>) -> Result<(), DataError>,

@@ -56,10 +56,7 @@ pub fn run(cli: Cli) -> Result<()> {
         } else {
             data
         };
-        let resolved = dice_data::atomic::resolved;
-        if let (Ok(out_r), Ok(folder_r)) = (resolved(out), resolved(folder))
-            && out_r.starts_with(&folder_r)
-        {
+        if dice_data::atomic::input_holding(out, &[folder])?.is_some() {
             anyhow::bail!(
                 "--out {}: lies inside the data it trains on, {}; write the run elsewhere (its files would join \
                  the data set)",
