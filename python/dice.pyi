@@ -38,6 +38,10 @@ class Model:
     def input_frames(self) -> int:
         """Frames per sample: 1, or 2 for a network that reads the pair the odometry aligned."""
     @property
+    def carry_over(self) -> bool:
+        """Whether the model is a carry-over network (the sequence model, network.carry_over):
+        its covariance of a frame is that of e_i − A_i e_{i−1}; predict(..., carry_over=True) gives A_i."""
+    @property
     def target(self) -> str:
         """What the networks give the covariance of: "error", or "error_less_shift",
         the rest e − δ after the robust shift (every method then adds δδᵀ: predict needs robust_shift)."""
@@ -59,7 +63,19 @@ class Model:
     def predict(
         self, images: Frames, *, previous: Optional[Frames] = None, guard: Literal[True], batch_size: int = 256
     ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
-    def predict(self, images, *, previous=None, guard=False, cramer_rao=None, robust_shift=None, batch_size=256):
+    @overload
+    def predict(
+        self,
+        images: Frames,
+        *,
+        previous: Optional[Frames] = None,
+        guard: Literal[False] = False,
+        carry_over: Literal[True],
+        batch_size: int = 256,
+    ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+    def predict(
+        self, images, *, previous=None, guard=False, cramer_rao=None, robust_shift=None, carry_over=False, batch_size=256
+    ):
         """The covariance of each frame, an N×p×p float64 array in the data's units,
         equal to what `dice predict` writes for the same frames.
 
@@ -75,4 +91,8 @@ class Model:
         data set's cramer-rao.csv holds), mixed in as ½(R + c·B), c the factor fitted at
         training; with the shift ("dice+cramer-rao+shift", and every method of a model
         trained on e − δ), robust_shift, an N×p float64 array of the odometry's robust shifts
-        δ = z − z_robust (what a data set's robust-shift.csv holds), adding δδᵀ."""
+        δ = z − z_robust (what a data set's robust-shift.csv holds), adding δδᵀ.
+
+        With carry_over=True (a carry-over model only), returns the covariances and each
+        frame's carry-over A_i (N×p×p) of the previous frame's error, e_i = A_i e_{i−1} + w_i,
+        the covariances being those of w_i (then φ, with the guard)."""

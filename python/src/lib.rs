@@ -284,6 +284,13 @@ impl Model {
 
     /// What the networks give the covariance of: `"error"`, or `"error_less_shift"`, the
     /// rest e − δ after the robust shift (`predict` then needs `robust_shift`).
+    /// Whether the model is a carry-over network (the sequence model): its covariance of
+    /// a frame is that of e_i − A_i e_{i−1}, and `predict(..., carry_over=True)` gives A_i.
+    #[getter]
+    fn carry_over(&self) -> bool {
+        self.plain.has_carry_over()
+    }
+
     #[getter]
     fn target(&self) -> &'static str {
         self.plain.target().name()
@@ -312,7 +319,11 @@ impl Model {
     /// (`dice+cramer-rao+shift`, and every method of a model trained on e − δ, `target`
     /// `error_less_shift`), `robust_shift`, an N×p `float64` array of the odometry's robust
     /// shifts δ = z − z_robust (what a data set's robust-shift.csv holds), adding δδᵀ.
-    #[pyo3(signature = (images, *, previous=None, guard=false, cramer_rao=None, robust_shift=None, batch_size=256))]
+    ///
+    /// With `carry_over=True` (a carry-over model only), returns the covariances and each
+    /// frame's carry-over A_i (N×p×p) of the previous frame's error, e_i = A_i e_{i−1} + w_i,
+    /// the covariances being those of w_i (then φ, with the guard).
+    #[pyo3(signature = (images, *, previous=None, guard=false, cramer_rao=None, robust_shift=None, carry_over=false, batch_size=256))]
     #[allow(clippy::too_many_arguments)] // each is one of Python's keyword arguments
     fn predict<'py>(
         &self,
@@ -322,10 +333,18 @@ impl Model {
         guard: bool,
         cramer_rao: Option<&Bound<'py, PyAny>>,
         robust_shift: Option<&Bound<'py, PyAny>>,
+        carry_over: bool,
         batch_size: usize,
     ) -> PyResult<Py<PyAny>> {
         if batch_size == 0 {
             return Err(DiceError::new_err("batch_size must be at least 1"));
+        }
+        if carry_over && !self.plain.has_carry_over() {
+            return Err(DiceError::new_err(format!(
+                "the model in {} treats errors as independent (no network.carry_over): carry_over=True is for a \
+                 sequence model",
+                self.path.display()
+            )));
         }
         let predictor = self.predictor(guard)?;
         predictor.check_method_inputs(cramer_rao.is_some(), robust_shift.is_some()).map_err(dice_error)?;
@@ -350,16 +369,19 @@ impl Model {
         // B_i and δ_i, checked before any frame is predicted.
         let bounds = cramer_rao.map(|b| bounds(b, n, p)).transpose()?;
         let shifts = robust_shift.map(|d| shifts(d, n, p)).transpose()?;
-        let (covariances, familiarity) = py
+        let (covariances, familiarity, carry_overs) = py
             .detach(|| -> Result<_, dice_train::TrainError> {
                 let mut covs = Vec::with_capacity(n);
-                let mut phi = Vec::new();
-                let mut keep = |c: dice_train::Covariances| match c.guarded {
-                    Some((g, f)) => {
-                        covs.extend(g);
-                        phi.extend(f);
+                let (mut phi, mut carry_overs) = (Vec::new(), Vec::new());
+                let mut keep = |c: dice_train::Covariances| {
+                    carry_overs.extend(c.carry_over);
+                    match c.guarded {
+                        Some((g, f)) => {
+                            covs.extend(g);
+                            phi.extend(f);
+                        }
+                        None => covs.extend(c.dice),
                     }
-                    None => covs.extend(c.dice),
                 };
                 match input {
                     Frames::Pixels(pixels) => keep(predictor.predict_input(&pixels, batch_size)?),
@@ -368,7 +390,7 @@ impl Model {
                         Ok::<_, dice_train::TrainError>(())
                     })?,
                 }
-                Ok((covs, phi))
+                Ok((covs, phi, carry_overs))
             })
             .map_err(dice_error)?;
         let covariances = covariances
@@ -377,15 +399,17 @@ impl Model {
             .map(|(i, r)| predictor.combine(r, bounds.as_ref().map(|b| &b[i]), shifts.as_ref().map(|d| &d[i])))
             .collect::<Result<Vec<_>, _>>()
             .map_err(dice_error)?;
-        let values: Vec<f64> =
-            covariances.iter().flat_map(|r| r.transpose().iter().copied().collect::<Vec<_>>()).collect();
-        let array = Array3::from_shape_vec((n, p, p), values).expect("n covariances of p×p");
-        let array: Bound<'py, PyArray3<f64>> = array.into_pyarray(py);
-        if guard {
-            let phi: Bound<'py, PyArray1<f64>> = Array1::from(familiarity).into_pyarray(py);
-            Ok((array, phi).into_pyobject(py)?.into_any().unbind())
-        } else {
-            Ok(array.into_any().unbind())
+        let matrices = |ms: &[nalgebra::DMatrix<f64>]| -> Bound<'py, PyArray3<f64>> {
+            let values: Vec<f64> = ms.iter().flat_map(|r| r.transpose().iter().copied().collect::<Vec<_>>()).collect();
+            Array3::from_shape_vec((n, p, p), values).expect("n matrices of p×p").into_pyarray(py)
+        };
+        let array = matrices(&covariances);
+        let phi = || -> Bound<'py, PyArray1<f64>> { Array1::from(familiarity.clone()).into_pyarray(py) };
+        match (carry_over, guard) {
+            (true, true) => Ok((array, matrices(&carry_overs), phi()).into_pyobject(py)?.into_any().unbind()),
+            (true, false) => Ok((array, matrices(&carry_overs)).into_pyobject(py)?.into_any().unbind()),
+            (false, true) => Ok((array, phi()).into_pyobject(py)?.into_any().unbind()),
+            (false, false) => Ok(array.into_any().unbind()),
         }
     }
 

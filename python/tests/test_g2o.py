@@ -145,23 +145,23 @@ def whitened_factor(keys, noise, error):
     return gtsam.CustomFactor(noise, keys, evaluate)
 
 
-def test_gtsam_solves_the_written_carry_over_graph_to_dices_trajectory(tmp_path):
-    """`--g2o` writes constant+ar1's graph, whose whitened residuals r_i − A r_{i−1} couple three
-    poses, in dice's line format; GTSAM solves it with a custom factor per motion to dice's
-    loop-closed trajectory."""
-    graphs, poses = closed_simulated_loop(tmp_path, 120, "constant+ar1")
-    lines = [l.split() for l in (graphs / "constant+ar1.carry-over.txt").read_text().splitlines()]
+def solve_carry_over_graph(path):
+    """GTSAM's solution of a graph `--g2o` wrote in dice's carry-over line format: a custom
+    factor per motion on the whitened residual r_i − A_i r_{i−1} (three poses), x_0 fixed;
+    (the solved x, y of every pose, the file's starting x, y)."""
+    lines = [l.split() for l in path.read_text().splitlines()]
     vertices = [gtsam.Pose2(*map(float, l[2:5])) for l in lines if l[0] == "VERTEX"]
     motions = [l for l in lines if l[0] == "MOTION"]
     (closure,) = [l for l in lines if l[0] == "CLOSURE"]
-    assert len(vertices) == 121 and len(motions) == 120 and lines[-1] == ["FIX", "0"]
+    n = len(motions)
+    assert len(vertices) == n + 1 and lines[-1] == ["FIX", "0"]
     z = [gtsam.Pose2(*map(float, m[2:5])) for m in motions]
     r = [np.array(list(map(float, m[5:14]))).reshape(3, 3) for m in motions]
     a = [np.array(list(map(float, m[14:23]))).reshape(3, 3) for m in motions]
     assert np.allclose(a[0], 0) and not np.allclose(a[1], 0)
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gtsam.PriorFactorPose2(0, vertices[0], gtsam.noiseModel.Constrained.All(3)))
-    for i in range(120):
+    for i in range(n):
         noise = gtsam.noiseModel.Gaussian.Covariance(r[i])
         if i == 0:
             error = lambda p, z=z[0]: dice_residual(p[0], p[1], z)
@@ -171,14 +171,22 @@ def test_gtsam_solves_the_written_carry_over_graph_to_dices_trajectory(tmp_path)
             graph.add(whitened_factor([i - 1, i, i + 1], noise, error))
     s_star = gtsam.Pose2(*map(float, closure[3:6]))
     s = np.array(list(map(float, closure[6:15]))).reshape(3, 3)
-    graph.add(whitened_factor([0, 120], gtsam.noiseModel.Gaussian.Covariance(s), lambda p: dice_residual(p[0], p[1], s_star)))
+    graph.add(whitened_factor([0, n], gtsam.noiseModel.Gaussian.Covariance(s), lambda p: dice_residual(p[0], p[1], s_star)))
     initial = gtsam.Values()
     for k, v in enumerate(vertices):
         initial.insert(k, v)
     solved = gauss_newton(graph, initial)
-    xy = np.array([[solved.atPose2(k).x(), solved.atPose2(k).y()] for k in range(121)])
+    xy = np.array([[solved.atPose2(k).x(), solved.atPose2(k).y()] for k in range(n + 1)])
+    return xy, np.array([[v.x(), v.y()] for v in vertices])
+
+
+def test_gtsam_solves_the_written_carry_over_graph_to_dices_trajectory(tmp_path):
+    """`--g2o` writes constant+ar1's graph, whose whitened residuals r_i − A r_{i−1} couple three
+    poses, in dice's line format; GTSAM solves it with a custom factor per motion to dice's
+    loop-closed trajectory."""
+    graphs, poses = closed_simulated_loop(tmp_path, 120, "constant+ar1")
+    xy, start = solve_carry_over_graph(graphs / "constant+ar1.carry-over.txt")
     want = read_tum_xy(poses / "constant+ar1.txt")
     gap = np.hypot(*(xy - want).T).max()
     assert gap < 1e-4, f"GTSAM's optimum is {gap} m from dice's trajectory"
-    start = np.array([[v.x(), v.y()] for v in vertices])
     assert np.hypot(*(start - want).T).max() > 1e-3

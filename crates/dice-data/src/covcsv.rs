@@ -10,6 +10,7 @@ use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
 
+use dice_core::carry_over::carry_over_column_names;
 use dice_core::covariance::{cov_column_names, dim_from_n_params, from_upper_triangle, upper_triangle};
 use nalgebra::{DMatrix, DVector};
 
@@ -70,12 +71,18 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
                     return Err(format!("column {} is `{}`, expected `{name}`", k + 2, &headers[k + 1]));
                 }
             }
-            // After them only what `dice predict` writes beside R: the guard's familiarity.
-            if let Some((k, extra)) = headers.iter().enumerate().skip(q + 1).find(|(_, h)| *h != "familiarity") {
+            // After them only what `dice predict` writes beside R: a carry-over model's A
+            // (a_j_k, not read here), then the guard's familiarity.
+            let mut after: Vec<String> = headers.iter().skip(q + 1).map(str::to_string).collect();
+            let a = carry_over_column_names(p);
+            if after.starts_with(&a) {
+                after.drain(..a.len());
+            }
+            if let Some((k, extra)) = after.iter().enumerate().find(|(_, h)| *h != "familiarity") {
                 return Err(format!(
                     "column {} is `{extra}`, which dice does not know: after the covariance columns only \
-                     `familiarity` (dice predict --guard) may follow",
-                    k + 1
+                     a carry-over's a_j_k and `familiarity` (dice predict --guard) may follow",
+                    headers.len() - after.len() + k + 1
                 ));
             }
             Ok(p)

@@ -55,6 +55,27 @@ pub fn sequence_log_likelihoods(
         .collect()
 }
 
+/// Each error's marginal covariance under the autoregressive model with carry-overs
+/// `carry_over` (A_i) and innovation covariances `innovation` (Q_i):
+/// P_i = A_i P_j A_iᵀ + Q_i for sample i's predecessor j, P_i = Q_i where a run
+/// starts (its first error is w_i alone). What a consumer that takes the errors as
+/// independent should use of such a model.
+pub fn marginal_covariances(
+    carry_over: &[DMatrix<f64>],
+    innovation: &[DMatrix<f64>],
+    predecessors: &[Option<usize>],
+) -> Vec<DMatrix<f64>> {
+    let mut out: Vec<DMatrix<f64>> = Vec::with_capacity(innovation.len());
+    for (i, q) in innovation.iter().enumerate() {
+        let p = match predecessors[i] {
+            Some(j) => &carry_over[i] * &out[j] * carry_over[i].transpose() + q,
+            None => q.clone(),
+        };
+        out.push((&p + p.transpose()) * 0.5);
+    }
+    out
+}
+
 /// The constant covariance's counterpart in the autoregressive model: one carry-over
 /// A and one innovation covariance Q for every frame (stored as `constant-ar1.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -196,6 +217,12 @@ mod tests {
         }
         let m = (DMatrix::identity(n * p, n * p) - big_a).try_inverse().unwrap();
         let sigma = &m * d * m.transpose();
+        // Its diagonal blocks are the marginal covariances (the first error's is P_0).
+        let first_q: Vec<DMatrix<f64>> = (0..n).map(|i| if i == 0 { p0.clone() } else { q[i].clone() }).collect();
+        for (i, marginal) in marginal_covariances(&a, &first_q, &preds).iter().enumerate() {
+            let block = sigma.view((i * p, i * p), (p, p));
+            assert!((marginal - block).abs().max() < 1e-9 * block.abs().max(), "block {i}");
+        }
         let stacked = DVector::from_iterator(n * p, errors.iter().flat_map(|e| e.iter().copied()));
         let inv = sigma.clone().try_inverse().unwrap();
         let dense = -0.5

@@ -308,9 +308,10 @@ impl FastNet {
     /// α from penultimate features `x` (`n` rows): the output layer and the limits on d.
     fn head(&self, x: &[f32], n: usize) -> Vec<f32> {
         let mut alpha = self.dense(&self.output, x, n);
-        let q = self.output.d_out;
-        for row in alpha.chunks_mut(q) {
-            for d in &mut row[q - self.p..] {
+        // d follows l; a carry-over network's B follows d.
+        let d_end = dice_core::covariance::n_params(self.p);
+        for row in alpha.chunks_mut(self.output.d_out) {
+            for d in &mut row[d_end - self.p..d_end] {
                 *d = d.clamp(self.d_limits.0, self.d_limits.1);
             }
         }

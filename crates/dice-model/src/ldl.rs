@@ -8,6 +8,7 @@
 
 use burn::tensor::Tensor;
 
+use dice_core::carry_over::SMOOTHING;
 use dice_core::covariance::{lower_index, n_lower, n_params};
 
 /// ½(log|R| + eᵀR⁻¹e) per sample, shape `[batch]`, for α `[batch, q]` and e `[batch, p]`.
@@ -36,6 +37,23 @@ fn log_det_and_mahalanobis(alpha: Tensor<2>, e: Tensor<2>) -> (Tensor<1>, Tensor
     let quad = (u.clone() * u * d.clone().neg().exp()).sum_dim(1);
     let log_det = d.sum_dim(1);
     (log_det.reshape([batch]), quad.reshape([batch]))
+}
+
+/// The sequence model's innovation w = e − A e_prev per sample (issue 47), `[batch, p]`,
+/// with A = B·tanh(m)/m, m = √(‖B‖_∞² + ε²) ([`dice_core::carry_over`]), from the
+/// carry-over parameters `b` `[batch, p²]` (row-major) the network gives after α, the
+/// errors `e` and each sample's previous error `e_prev` (zero where a run starts, so
+/// that w = e there). Any loss below on (α, w) is then the conditional likelihood of
+/// e given e_prev: log N(e − A e_prev; 0, Q) with Q = R(α); with A = 0 it is the loss
+/// itself on e, Eq. 13 for the NLL.
+pub fn innovation(b: Tensor<2>, e: Tensor<2>, e_prev: Tensor<2>) -> Tensor<2> {
+    let [batch, p] = e.dims();
+    let b: Tensor<3> = b.reshape([batch, p, p]);
+    let row_sums = b.clone().abs().sum_dim(2).max_dim(1);
+    let m = (row_sums.square() + SMOOTHING * SMOOTHING).sqrt();
+    let a = b * (m.clone().tanh() / m);
+    let carried: Tensor<3> = (a * e_prev.reshape([batch, 1, p])).sum_dim(2);
+    e - carried.reshape([batch, p])
 }
 
 /// The loss of Eq. 13 as a mean over the batch (a scalar tensor of shape `[1]`).

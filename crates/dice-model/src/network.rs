@@ -54,6 +54,14 @@ pub struct NetworkConfig {
     /// Left out of model.json when 1.
     #[serde(skip_serializing_if = "is_one")]
     pub input_frames: usize,
+    /// The sequence model of the errors (issue 47): besides α, the output layer gives
+    /// p² more values B, the carry-over A_i = B·tanh(m)/m of
+    /// [`dice_core::carry_over`] (‖A_i‖_∞ < 1), and R is then Q_i, the covariance of
+    /// e_i − A_i e_{i−1}, trained by the conditional likelihood of each error given the
+    /// one before. `false` (the paper): errors independent. Left out of model.json
+    /// when false.
+    #[serde(skip_serializing_if = "is_false")]
+    pub carry_over: bool,
 }
 
 /// Most weights a network may have (1 GiB of f32): a larger one is refused before allocation.
@@ -65,6 +73,10 @@ fn is_zero(v: &f64) -> bool {
 
 fn is_one(v: &usize) -> bool {
     *v == 1
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 impl Default for NetworkConfig {
@@ -80,6 +92,7 @@ impl Default for NetworkConfig {
             log_variance_range: None,
             input_offset: 0.0,
             input_frames: 1,
+            carry_over: false,
         }
     }
 }
@@ -91,7 +104,8 @@ impl NetworkConfig {
     /// architecture a pass gets wrong fails its test. It spans the fields that change
     /// the computation: the paper's network (Sec. V-C), odd sizes (pooling floors), no
     /// hidden layer, a 3×3 kernel, limits on d, no convolution (Sec. IV-B), another
-    /// leaky slope, the centred input, and pairs of frames with and without convolutions.
+    /// leaky slope, the centred input, pairs of frames with and without convolutions,
+    /// and the carry-over's wider output.
     pub fn conformance_cases() -> Vec<NetworkConfig> {
         let small = |h, w, conv_channels: Vec<usize>, hidden| NetworkConfig {
             input_height: h,
@@ -108,6 +122,12 @@ impl NetworkConfig {
             NetworkConfig { input_offset: 0.5, ..small(48, 64, vec![8, 8], 16) },
             NetworkConfig { input_frames: 2, ..small(10, 12, vec![4, 3], 5) },
             NetworkConfig { input_frames: 2, ..small(6, 5, vec![], 0) },
+            NetworkConfig {
+                input_frames: 2,
+                carry_over: true,
+                log_variance_range: Some([-0.05, 0.05]),
+                ..small(10, 12, vec![4], 6)
+            },
         ]
     }
 
@@ -141,7 +161,7 @@ impl NetworkConfig {
         }
         let (fh, fw) = self.feature_map_size();
         let features = fh as u128 * fw as u128 * c_in;
-        weights += features * self.hidden.max(21) as u128;
+        weights += features * self.hidden.max(21 + 36) as u128;
         if weights > MAX_WEIGHTS {
             return Err(format!(
                 "the network would have {weights} weights ({:.1} GiB of f32, with as much again for the \
@@ -181,6 +201,12 @@ impl NetworkConfig {
     /// Values of one sample's input: `input_frames` frames of `input_height × input_width`.
     pub fn input_len(&self) -> usize {
         self.input_frames * self.input_height * self.input_width
+    }
+
+    /// Width of the output layer for p-dimensional errors: α's q = p(p+1)/2, and the
+    /// carry-over's p² where [`Self::carry_over`].
+    pub fn n_outputs(&self, p: usize) -> usize {
+        n_params(p) + if self.carry_over { p * p } else { 0 }
     }
 
     /// Length of the penultimate features ([`DiceNet::features`]).
@@ -253,7 +279,7 @@ impl DiceNet {
             activation: LeakyReluConfig::new().with_negative_slope(config.leaky_slope).init(),
             hidden,
             dropout: DropoutConfig::new(config.dropout).init(),
-            output: LinearConfig::new(out_in, n_params(p)).init(device),
+            output: LinearConfig::new(out_in, config.n_outputs(p)).init(device),
             p,
             d_min: config.log_variance_range.map_or(f64::NEG_INFINITY, |r| r[0]),
             d_max: config.log_variance_range.map_or(f64::INFINITY, |r| r[1]),
@@ -263,7 +289,8 @@ impl DiceNet {
 
     /// Sets the output layer to W = 0, b = `alpha`, so that the network predicts the
     /// covariance whose free parameters are `alpha` for every input (used to start
-    /// from the training set's constant covariance).
+    /// from the training set's constant covariance; for a carry-over network `alpha`
+    /// is followed by the constant carry-over's parameters B).
     pub fn with_constant_output(mut self, alpha: &[f32]) -> Self {
         let weight = self.output.weight.val();
         let device = weight.device();
@@ -275,7 +302,9 @@ impl DiceNet {
         self
     }
 
-    /// α = g_h(ξ) for images `[batch, input_frames, height, width]`, returns `[batch, q]`.
+    /// α = g_h(ξ) for images `[batch, input_frames, height, width]`, returns `[batch, q]`
+    /// (then the carry-over's p² parameters B for a carry-over network:
+    /// [`NetworkConfig::n_outputs`] columns).
     pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
         self.head(self.features(images))
     }
@@ -319,19 +348,21 @@ impl DiceNet {
         }
     }
 
-    /// α from penultimate features: dropout, the linear output, and the limits on d.
+    /// α (and B) from penultimate features: dropout, the linear output, and the limits on d.
     pub fn head(&self, features: Tensor<2>) -> Tensor<2> {
         let alpha = self.output.forward(self.dropout.forward(features));
         if self.d_min.is_finite() || self.d_max.is_finite() {
-            let [batch, q] = alpha.dims();
-            let nl = q - self.p;
+            let [_, width] = alpha.dims();
+            let nl = n_params(self.p) - self.p;
             let d = alpha.clone().narrow(1, nl, self.p).clamp(self.d_min.max(-1e30), self.d_max.min(1e30));
-            if nl == 0 {
-                return d;
+            let mut parts = vec![d];
+            if nl > 0 {
+                parts.insert(0, alpha.clone().narrow(1, 0, nl));
             }
-            let l = alpha.narrow(1, 0, nl);
-            debug_assert_eq!(l.dims()[0], batch);
-            return Tensor::cat(vec![l, d], 1);
+            if width > nl + self.p {
+                parts.push(alpha.narrow(1, nl + self.p, width - nl - self.p));
+            }
+            return Tensor::cat(parts, 1);
         }
         alpha
     }

@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::ModelError;
 use crate::inference::FastNet;
 use crate::network::{DiceNet, NetworkConfig};
+use dice_core::carry_over::{carry_over_matrix, unscale_carry_over};
 use dice_core::covariance::{alpha_below_ceiling, alpha_to_cov, cov_to_alpha, n_params, unscale_alpha};
 
 /// Version of the `model.json` format; a file with another version is refused.
@@ -247,6 +248,9 @@ pub struct Prediction {
     pub alpha: Vec<Vec<f64>>,
     /// The familiarity guard's features per image (empty unless asked for).
     pub features: Vec<Vec<f32>>,
+    /// The carry-over A_i per image in the data's units, for a carry-over network
+    /// ([`NetworkConfig::carry_over`]; the mean over an ensemble's members), else empty.
+    pub carry_over: Vec<DMatrix<f64>>,
 }
 
 /// A network (or an ensemble) and its metadata, ready to predict.
@@ -361,12 +365,18 @@ impl TrainedModel {
         self.run(images, batch, true)
     }
 
-    fn run(&self, images: &[f32], batch: usize, keep_features: bool) -> Result<Prediction, ModelError> {
+    /// α and the carry-over A_i (for a carry-over network) of each image, with the
+    /// familiarity features where `keep_features`.
+    pub fn run(&self, images: &[f32], batch: usize, keep_features: bool) -> Result<Prediction, ModelError> {
         let frame = self.meta.network.input_len();
         assert_eq!(images.len() % frame, 0, "images must be whole samples of {frame} values");
-        let q = n_params(self.meta.p);
-        let nl = q - self.meta.p;
-        let mut out = Prediction { alpha: Vec::with_capacity(images.len() / frame), features: Vec::new() };
+        let (p, q) = (self.meta.p, n_params(self.meta.p));
+        let (nl, width) = (q - p, self.meta.network.n_outputs(p));
+        let mut out = Prediction {
+            alpha: Vec::with_capacity(images.len() / frame),
+            features: Vec::new(),
+            carry_over: Vec::new(),
+        };
         for chunk in images.chunks(frame * batch.max(1)) {
             let n = chunk.len() / frame;
             let mc = (self.meta.mc_dropout_samples > 0)
@@ -387,8 +397,10 @@ impl TrainedModel {
             }
             for i in 0..n {
                 let mut members = Vec::with_capacity(alphas.len());
+                let mut carry_over = DMatrix::zeros(p, p);
                 for alpha in &alphas {
-                    let row: Vec<f64> = alpha[i * q..(i + 1) * q].iter().map(|&v| v as f64).collect();
+                    let row: Vec<f64> = alpha[i * width..(i + 1) * width].iter().map(|&v| v as f64).collect();
+                    let (row, b) = row.split_at(q);
                     if let Some(k) = row
                         .iter()
                         .position(|v| !v.is_finite())
@@ -401,7 +413,21 @@ impl TrainedModel {
                             row[k]
                         )));
                     }
-                    members.push(unscale_alpha(&row, &self.meta.error_scale));
+                    if let Some(k) = b.iter().position(|v| !v.is_finite()) {
+                        return Err(ModelError::Prediction(format!(
+                            "the network's carry-over output {k} for image {} is {}",
+                            out.alpha.len(),
+                            b[k]
+                        )));
+                    }
+                    members.push(unscale_alpha(row, &self.meta.error_scale));
+                    if !b.is_empty() {
+                        carry_over += unscale_carry_over(&carry_over_matrix(b, p), &self.meta.error_scale);
+                    }
+                }
+                if self.meta.network.carry_over {
+                    // The mean of contractions is one: ‖Σ A_m / M‖_∞ ≤ max ‖A_m‖_∞ < 1 (scaled units).
+                    out.carry_over.push(carry_over / alphas.len() as f64);
                 }
                 let alpha = mixture_alpha(members, self.meta.p);
                 out.alpha.push(match &self.meta.variance_ceiling {

@@ -300,3 +300,43 @@ fn an_ensemble_predicts_its_members_mean_covariance() {
         assert!(r.determinant() >= ra.determinant().min(rb.determinant()));
     }
 }
+
+#[test]
+fn the_sequence_loss_is_the_conditional_density_and_a_zero_carry_over_is_eq_13() {
+    // ½(log|Q| + wᵀQ⁻¹w) with w = e − A e_prev, A from dice-core's map of B, Q = R(α),
+    // dense; and with B = 0 the loss on e itself, bit for bit.
+    let device = Device::flex();
+    for p in [1, 3, 6] {
+        let (q, batch) = (n_params(p), 5);
+        let alpha = pseudo_random(batch * q, 7 + p as u64, 1.0);
+        let b = pseudo_random(batch * p * p, 17 + p as u64, 3.0);
+        let e = pseudo_random(batch * p, 27 + p as u64, 2.0);
+        let mut e_prev = pseudo_random(batch * p, 37 + p as u64, 2.0);
+        e_prev[..p].iter_mut().for_each(|v| *v = 0.0); // the first starts a run
+        let loss = |b: &[f64]| {
+            let w = dice_model::ldl::innovation(
+                to_tensor(b, batch, p * p, &device),
+                to_tensor(&e, batch, p, &device),
+                to_tensor(&e_prev, batch, p, &device),
+            );
+            dice_model::ldl::ldl_nll(to_tensor(&alpha, batch, q, &device), w).into_data().try_to_vec::<f32>().unwrap()
+        };
+        let got = loss(&b);
+        for s in 0..batch {
+            let a = dice_core::carry_over::carry_over_matrix(&b[s * p * p..(s + 1) * p * p], p);
+            let w = DVector::from_row_slice(&e[s * p..(s + 1) * p])
+                - a * DVector::from_row_slice(&e_prev[s * p..(s + 1) * p]);
+            let want = dense_half_nll(&alpha[s * q..(s + 1) * q], w.as_slice());
+            assert!(
+                (got[s] as f64 - want).abs() < 1e-3 * want.abs().max(1.0),
+                "p = {p}, sample {s}: {} vs {want}",
+                got[s]
+            );
+        }
+        let plain = dice_model::ldl::ldl_nll(to_tensor(&alpha, batch, q, &device), to_tensor(&e, batch, p, &device))
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert_eq!(loss(&vec![0.0; batch * p * p]), plain);
+    }
+}

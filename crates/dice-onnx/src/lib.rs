@@ -23,7 +23,12 @@
 //!   factor; with the shift (`dice+cramer-rao+shift`, and every method of a model
 //!   trained on e − δ), an input `robust_shift`, N × p, the odometry's shift
 //!   δ = z − z_robust per frame, and δδᵀ added to the above;
-//! - output `covariance`, N × p × p.
+//! - output `covariance`, N × p × p;
+//! - for a carry-over network (the sequence model, `NetworkConfig::carry_over`), a
+//!   second output `carry_over`, N × p × p: each member's A = B·tanh(m)/m with
+//!   m = √(‖B‖_∞² + ε²) from the p² values after α ([`dice_core::carry_over`]), in the
+//!   data's units S A S⁻¹, averaged over the ensemble; `covariance` is then the
+//!   covariance of e_i − A_i e_{i−1}.
 //!
 //! What stays in dice: the familiarity guard, Monte-Carlo dropout (a model
 //! that uses it is refused), and the refusal of a frame whose |d| passes
@@ -31,6 +36,7 @@
 
 pub mod proto;
 
+use dice_core::carry_over::SMOOTHING;
 use dice_core::covariance::{lower_index, n_lower, n_params};
 use dice_model::inference::{ExportedDense, ExportedNet};
 use dice_model::trained::LOG_VARIANCE_LIMIT;
@@ -50,6 +56,7 @@ pub const INPUT: &str = "image";
 pub const BOUND: &str = "cramer_rao";
 pub const SHIFT: &str = "robust_shift";
 pub const OUTPUT: &str = "covariance";
+pub const CARRY_OVER: &str = "carry_over";
 
 /// Why a model cannot be exported.
 #[derive(Debug, thiserror::Error)]
@@ -98,15 +105,20 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
     let net = &meta.network;
     let mut g = Graph::default();
     let members = model.export();
-    let covariances: Vec<String> =
-        members.iter().enumerate().map(|(m, member)| g.member_covariance(m + 1, member, &meta.error_scale)).collect();
-    let mut last = if covariances.len() == 1 {
-        covariances[0].clone()
-    } else {
-        let sum = g.node("Sum", &covariances.iter().map(String::as_str).collect::<Vec<_>>(), vec![]);
-        let inv = g.scalar("inverse_members", 1.0 / covariances.len() as f32);
-        g.node("Mul", &[&sum, &inv], vec![])
-    };
+    let (covariances, carry_overs): (Vec<String>, Vec<Option<String>>) =
+        members.iter().enumerate().map(|(m, member)| g.member_covariance(m + 1, member, &meta.error_scale)).unzip();
+    let mut last = g.mean("covariance", &covariances);
+    let carry_over = net.carry_over.then(|| {
+        let members: Vec<String> = carry_overs.into_iter().map(|a| a.expect("a carry-over member")).collect();
+        let mean = g.mean("carry_over", &members);
+        g.nodes.push(NodeProto {
+            input: vec![mean],
+            output: vec![CARRY_OVER.into()],
+            name: "carry_over".into(),
+            op_type: "Identity".into(),
+            attribute: vec![],
+        });
+    });
     if let Some(ceiling) = &meta.variance_ceiling {
         last = g.below_ceiling(&last, ceiling, meta.variance_ceiling_map);
     }
@@ -176,11 +188,20 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
             )
         }))
         .collect(),
-        output: vec![tensor(
+        output: std::iter::once(tensor(
             OUTPUT,
             vec![dim(None), dim(Some(p)), dim(Some(p))],
-            "each frame's error covariance, in the units of the training errors",
-        )],
+            "each frame's error covariance, in the units of the training errors (for a carry-over network, \
+             that of e_i − A_i e_{i−1})",
+        ))
+        .chain(carry_over.map(|_| {
+            tensor(
+                CARRY_OVER,
+                vec![dim(None), dim(Some(p)), dim(Some(p))],
+                "each frame's carry-over A_i of the previous frame's error, e_i = A_i e_{i−1} + w_i",
+            )
+        }))
+        .collect(),
     };
     let join = |v: &[f64]| v.iter().map(f64::to_string).collect::<Vec<_>>().join(",");
     let props = [
@@ -196,6 +217,7 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
         ("cramer_rao_factor", cramer_rao_factor.map_or_else(|| "none".into(), |c| c.to_string())),
         ("method", method.name().into()),
         ("robust_shift", robust_shift.to_string()),
+        ("carry_over", net.carry_over.to_string()),
     ];
     let model = ModelProto {
         ir_version: IR_VERSION,
@@ -301,8 +323,41 @@ impl Graph {
         self.node("Mul", &[&rows_scaled, &row], vec![])
     }
 
-    /// Member `m`'s covariance R_m in the data's units, `[N, p, p]`.
-    fn member_covariance(&mut self, m: usize, net: &ExportedNet, scale: &[f64]) -> String {
+    /// The mean of `members` (each `[N, p, p]`), itself for one.
+    fn mean(&mut self, what: &str, members: &[String]) -> String {
+        if members.len() == 1 {
+            return members[0].clone();
+        }
+        let sum = self.node("Sum", &members.iter().map(String::as_str).collect::<Vec<_>>(), vec![]);
+        let inv = self.scalar(&format!("{what}_inverse_members"), 1.0 / members.len() as f32);
+        self.node("Mul", &[&sum, &inv], vec![])
+    }
+
+    /// A = B·tanh(m)/m, m = √(‖B‖_∞² + ε²), in the data's units S A S⁻¹, `[N, p, p]`, from
+    /// the carry-over parameters `b` (`[N, p²]`) of member `m`.
+    fn carry_over(&mut self, m: usize, b: &str, scale: &[f64]) -> String {
+        let p = scale.len();
+        let square = self.int64s(format!("m{m}_carry_over_shape"), &[-1, p as i64, p as i64]);
+        let b = self.node("Reshape", &[b, &square], vec![]);
+        let abs = self.node("Abs", &[&b], vec![]);
+        let row_axis = self.int64s(format!("m{m}_carry_over_row_axis"), &[2]);
+        let row_sums = self.node("ReduceSum", &[&abs, &row_axis], vec![int("keepdims", 1)]);
+        let norm = self.node("ReduceMax", &[&row_sums], vec![ints("axes", &[1]), int("keepdims", 1)]);
+        let norm_sq = self.node("Mul", &[&norm, &norm], vec![]);
+        let eps_sq = self.scalar(&format!("m{m}_carry_over_eps_sq"), (SMOOTHING * SMOOTHING) as f32);
+        let smooth = self.node("Add", &[&norm_sq, &eps_sq], vec![]);
+        let smooth = self.node("Sqrt", &[&smooth], vec![]);
+        let tanh = self.node("Tanh", &[&smooth], vec![]);
+        let factor = self.node("Div", &[&tanh, &smooth], vec![]);
+        let a = self.node("Mul", &[&b, &factor], vec![]);
+        let ratio: Vec<f32> = (0..p * p).map(|k| (scale[k / p] / scale[k % p]) as f32).collect();
+        let ratio = self.floats(format!("m{m}_carry_over_units"), &[p, p], &ratio);
+        self.node("Mul", &[&a, &ratio], vec![])
+    }
+
+    /// Member `m`'s covariance R_m in the data's units, `[N, p, p]`, and its
+    /// carry-over A_m for a carry-over network.
+    fn member_covariance(&mut self, m: usize, net: &ExportedNet, scale: &[f64]) -> (String, Option<String>) {
         let p = scale.len();
         let (q, nl) = (n_params(p), n_lower(p));
         let leaky = vec![float("alpha", net.slope)];
@@ -339,6 +394,10 @@ impl Graph {
             let ends = g.int64s(format!("m{m}_{what}_end"), &[to as i64]);
             g.node("Slice", &[&alpha, &starts, &ends, &axis], vec![])
         };
+        let carry_over = (net.output.d_out > q).then(|| {
+            let b = slice(self, q, q + p * p, "b");
+            self.carry_over(m, &b, scale)
+        });
         // d, clamped as prediction clamps it, and exp(d/2) = √D.
         let d = slice(self, nl, q, "d");
         let limit = LOG_VARIANCE_LIMIT as f32;
@@ -376,6 +435,6 @@ impl Graph {
         // M = S L √D (√D scales the columns), R = M Mᵀ.
         let factor = self.node("Mul", &[&scaled_l, &sqrt_d], vec![]);
         let factor_t = self.node("Transpose", &[&factor], vec![ints("perm", &[0, 2, 1])]);
-        self.node("MatMul", &[&factor, &factor_t], vec![])
+        (self.node("MatMul", &[&factor, &factor_t], vec![]), carry_over)
     }
 }

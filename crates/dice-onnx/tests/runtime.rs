@@ -218,3 +218,29 @@ fn the_headline_exports_to_the_bound_mixture_plus_the_shifts_outer_product() {
     let worst = mixture_against_formula(true);
     assert!(worst < 1e-5, "relative gap {worst}");
 }
+
+#[test]
+fn a_carry_over_ensemble_exports_its_mean_carry_over() {
+    let config = NetworkConfig::conformance_cases().into_iter().find(|c| c.carry_over).expect("a carry-over case");
+    let (c, h, w) = (config.input_frames, config.input_height, config.input_width);
+    let m = model(config, vec![0.02, 0.015, 0.004], 2);
+    let images = frames(FRAMES, c, h, w, 9);
+    let expected = m.run(&images, 64, false).unwrap().carry_over;
+    assert_eq!(expected.len(), FRAMES);
+    let input = Tensor::from_shape(&[FRAMES, c, h, w], &images).unwrap();
+    let out = run_in_tract(&dice_onnx::export_onnx(&m, Default::default()).unwrap(), tvec!(input.into_tvalue()));
+    assert_eq!(out.len(), 2, "covariance and carry_over");
+    let a = out[1].to_plain_array_view::<f32>().unwrap();
+    let mut worst = 0.0f64;
+    for (n, want) in expected.iter().enumerate() {
+        for i in 0..3 {
+            for j in 0..3 {
+                worst = worst.max((a[[n, i, j]] as f64 - want[(i, j)]).abs() / want.abs().max().max(1e-6));
+            }
+        }
+    }
+    assert!(worst < 1e-5, "relative gap {worst}");
+    // The members' A differ, so the mean is not one member's.
+    let first = m.member(1).unwrap().run(&images, 64, false).unwrap().carry_over;
+    assert!((&first[0] - &expected[0]).abs().max() > 1e-4);
+}

@@ -1,6 +1,7 @@
-//! Batches for Burn: the prepared frames and scaled errors live as two tensors
-//! on the device for the whole run (decoded once, never copied per epoch), and
-//! a batch is a `select` of sample indices from them.
+//! Batches for Burn: the prepared frames and scaled errors (and, for the sequence
+//! model, each sample's previous error) live as tensors on the device for the whole
+//! run (decoded once, never copied per epoch), and a batch is a `select` of sample
+//! indices from them.
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
@@ -10,6 +11,9 @@ pub struct Batch {
     pub images: Tensor<4>,
     /// The (scaled) errors.
     pub errors: Tensor<2>,
+    /// Each sample's previous (scaled) error, zero where a run starts: for a
+    /// carry-over network only.
+    pub previous: Option<Tensor<2>>,
 }
 
 /// Holds a prepared set on a device and cuts batches from it.
@@ -17,25 +21,29 @@ pub struct Batch {
 pub struct TensorBatcher {
     images: Tensor<4>,
     errors: Tensor<2>,
+    previous: Option<Tensor<2>>,
     len: usize,
 }
 
 impl TensorBatcher {
     /// Moves `n` samples (`images`, `[n, channels, h, w]` row-major, as
-    /// [`dice_data::frames::load_frames`] decodes them) and their errors (`[n, p]`
-    /// row-major) onto `device`.
+    /// [`dice_data::frames::load_frames`] decodes them), their errors (`[n, p]`
+    /// row-major) and, for a carry-over network, their previous errors (`[n, p]`)
+    /// onto `device`.
     pub fn new(
         images: Vec<f32>,
         [channels, height, width]: [usize; 3],
-        errors: Vec<f32>,
+        (errors, previous): (Vec<f32>, Option<Vec<f32>>),
         p: usize,
         device: &Device,
     ) -> Self {
         let n = errors.len() / p;
         assert_eq!(images.len(), n * channels * height * width, "one sample per error row");
+        assert!(previous.as_ref().is_none_or(|v| v.len() == errors.len()), "one previous error per error");
         Self {
             images: Tensor::from_data(TensorData::new(images, [n, channels, height, width]), device),
             errors: Tensor::from_data(TensorData::new(errors, [n, p]), device),
+            previous: previous.map(|v| Tensor::from_data(TensorData::new(v, [n, p]), device)),
             len: n,
         }
     }
@@ -50,7 +58,11 @@ impl TensorBatcher {
         let device = self.errors.device();
         let idx: Vec<i64> = indices.iter().map(|&i| i as i64).collect();
         let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [indices.len()]), &device);
-        Batch { images: self.images.clone().select(0, idx.clone()), errors: self.errors.clone().select(0, idx) }
+        Batch {
+            images: self.images.clone().select(0, idx.clone()),
+            errors: self.errors.clone().select(0, idx.clone()),
+            previous: self.previous.clone().map(|v| v.select(0, idx)),
+        }
     }
 
     /// The samples' frames at `indices`, in that order, `[len, c, h, w]` row-major (a copy).
@@ -65,6 +77,7 @@ impl TensorBatcher {
             Batch {
                 images: self.images.clone().narrow(0, start, end - start),
                 errors: self.errors.clone().narrow(0, start, end - start),
+                previous: self.previous.clone().map(|v| v.narrow(0, start, end - start)),
             }
         })
     }
@@ -79,9 +92,12 @@ mod tests {
         let device = Device::flex();
         let images: Vec<f32> = (0..4 * 2 * 3).map(|v| v as f32).collect();
         let errors = vec![0.0, 1.0, 10.0, 11.0, 20.0, 21.0, 30.0, 31.0];
-        let b = TensorBatcher::new(images, [1, 2, 3], errors, 2, &device);
+        let previous: Vec<f32> = errors.iter().map(|e| -e).collect();
+        let b = TensorBatcher::new(images, [1, 2, 3], (errors, Some(previous)), 2, &device);
         let batch = b.batch(&[3, 1]);
         assert_eq!(batch.errors.into_data().try_to_vec::<f32>().unwrap(), vec![30.0, 31.0, 10.0, 11.0]);
+        let previous = batch.previous.unwrap().into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(previous, vec![-30.0, -31.0, -10.0, -11.0]);
         assert_eq!(batch.images.dims(), [2, 1, 2, 3]);
         assert_eq!(batch.images.into_data().try_to_vec::<f32>().unwrap()[0], 18.0);
         assert_eq!(b.frames(&[2]), (12..18).map(|v| v as f32).collect::<Vec<_>>());

@@ -553,6 +553,14 @@ impl TrainConfig {
         self.optimizer.validate()?;
         self.learning_rate_schedule.validate()?;
         self.method.check_target(self.target)?;
+        if self.network.carry_over && (self.method != Combination::Dice || self.target != Target::Error) {
+            return Err(format!(
+                "network.carry_over: the sequence model learns the errors themselves by the method dice \
+                 (target error, method dice), not target {} with method {}",
+                self.target.name(),
+                self.method.name()
+            ));
+        }
         Ok(())
     }
 }
@@ -720,5 +728,15 @@ mod tests {
         assert_eq!((vo.target, rest.target), (Target::Error, Target::ErrorLessShift));
         assert_eq!(rest.method, Combination::DiceCramerRaoShift, "the headline's method");
         assert_eq!(TrainConfig { target: Target::Error, method: Combination::Dice, ..rest }, vo);
+        // configs/vo-seq.json is configs/vo.json with the sequence model's carry-over head, and nothing else.
+        let seq = TrainConfig::load(&dir.join("vo-seq.json")).unwrap();
+        assert!(seq.network.carry_over && !vo.network.carry_over);
+        let mut network = seq.network.clone();
+        network.carry_over = false;
+        assert_eq!(TrainConfig { network, ..seq }, vo);
+        // It refuses the methods the sequence model does not have.
+        let refused =
+            TrainConfig { method: Combination::DiceCramerRao, ..TrainConfig::load(&dir.join("vo-seq.json")).unwrap() };
+        assert!(refused.validate().unwrap_err().contains("carry_over"), "{:?}", refused.validate());
     }
 }

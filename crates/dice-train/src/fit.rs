@@ -14,6 +14,11 @@
 //! training stops early once the validation NLL has not improved for
 //! `patience` epochs.
 //!
+//! For a carry-over network (the sequence model of issue 47) the loss is taken on
+//! the innovation w = e − A e_prev ([`dice_model::ldl::innovation`]): each sample
+//! carries its previous error, so the conditional likelihood of e_i given e_{i−1}
+//! is exact in any shuffled batch.
+//!
 //! With `mirror` in the config, each batch is shown mirrored by one of the
 //! allowed mirrors (or none), drawn from the run's seed, the epoch and the
 //! batch: a mirrored image with its error's signs changed is a sample of the
@@ -26,11 +31,11 @@ use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Device;
 use burn::tensor::{Tensor, TensorData};
-use dice_core::covariance::{alpha_to_cov, kl_divergence};
+use dice_core::covariance::{alpha_to_cov, kl_divergence, n_params};
 use dice_data::atomic::crash_point;
 use dice_data::split::epoch_order;
 use dice_model::DiceNet;
-use dice_model::ldl::{beta_nll_loss, ldl_nll, ldl_nll_loss, student_t_nll_loss};
+use dice_model::ldl::{beta_nll_loss, innovation, ldl_nll, ldl_nll_loss, student_t_nll_loss};
 use nalgebra::DMatrix;
 
 use crate::config::{Loss, MirrorSigns};
@@ -81,11 +86,11 @@ pub fn validate(
     let mut total = 0.0;
     let mut alphas: Vec<f32> = Vec::new();
     for b in set.batches_in_order(batch) {
-        let alpha = net.forward(b.images);
+        let (alpha, errors) = loss_inputs(net.forward(b.images), b.errors, b.previous);
         if true_cov.is_some() {
             alphas.extend(alpha.clone().into_data().try_to_vec::<f32>().expect("f32"));
         }
-        let nll = ldl_nll(alpha, b.errors).sum().into_scalar::<f32>() as f64;
+        let nll = ldl_nll(alpha, errors).sum().into_scalar::<f32>() as f64;
         total += nll;
     }
     let kld = true_cov.map(|t| {
@@ -104,6 +109,16 @@ pub fn validate(
     (total / set.len() as f64, kld)
 }
 
+/// The loss's inputs from the network's output `out`: α and the errors, or for a
+/// carry-over network (`previous` given) α and the innovation e − A e_prev.
+fn loss_inputs(out: Tensor<2>, errors: Tensor<2>, previous: Option<Tensor<2>>) -> (Tensor<2>, Tensor<2>) {
+    let Some(previous) = previous else { return (out, errors) };
+    let p = errors.dims()[1];
+    let q = n_params(p);
+    let (alpha, b) = (out.clone().narrow(1, 0, q), out.narrow(1, q, p * p));
+    (alpha, innovation(b, errors, previous))
+}
+
 /// A 64-bit hash of the seed, the epoch and the batch (SplitMix64's finaliser).
 fn mix(seed: u64, epoch: usize, batch: usize) -> u64 {
     let mut z =
@@ -114,8 +129,8 @@ fn mix(seed: u64, epoch: usize, batch: usize) -> u64 {
 }
 
 /// The batch under the `draw`-th of the mirrors `m` allows (none, left–right,
-/// top–bottom, both), its errors' signs changed to match.
-fn mirrored(batch: Batch, m: &MirrorSigns, draw: u64) -> (Tensor<4>, Tensor<2>) {
+/// top–bottom, both), its errors' (and previous errors') signs changed to match.
+fn mirrored(batch: Batch, m: &MirrorSigns, draw: u64) -> Batch {
     let mut choices: Vec<(bool, bool)> = vec![(false, false)];
     if m.horizontal.is_some() {
         choices.push((true, false));
@@ -127,7 +142,7 @@ fn mirrored(batch: Batch, m: &MirrorSigns, draw: u64) -> (Tensor<4>, Tensor<2>) 
         choices.push((true, true));
     }
     let (h, v) = choices[(draw % choices.len() as u64) as usize];
-    let (mut images, errors) = (batch.images, batch.errors);
+    let Batch { mut images, errors, previous } = batch;
     let p = errors.dims()[1];
     let mut signs = vec![1.0f32; p];
     for (on, axis, s) in [(h, 3, &m.horizontal), (v, 2, &m.vertical)] {
@@ -139,10 +154,10 @@ fn mirrored(batch: Batch, m: &MirrorSigns, draw: u64) -> (Tensor<4>, Tensor<2>) 
         }
     }
     if signs.iter().all(|&s| s == 1.0) {
-        return (images, errors);
+        return Batch { images, errors, previous };
     }
     let signs = Tensor::<2>::from_data(TensorData::new(signs, [1, p]), &errors.device());
-    (images, errors * signs)
+    Batch { images, errors: errors * signs.clone(), previous: previous.map(|v| v * signs) }
 }
 
 /// Batches whose losses are read back to the host at once. Each read waits for the
@@ -203,12 +218,11 @@ pub fn fit(
         let mut loss_sum = 0.0;
         let mut pending = Vec::with_capacity(LOSS_READBACK_BATCHES);
         for (b, idx) in order.chunks(bs).enumerate() {
-            let batch = data.train.batch(idx);
-            let (images, errors) = match &cfg.mirror {
-                Some(m) => mirrored(batch, m, mix(cfg.seed, epoch, b)),
-                None => (batch.images, batch.errors),
-            };
-            let alpha = net.forward(images);
+            let mut batch = data.train.batch(idx);
+            if let Some(m) = &cfg.mirror {
+                batch = mirrored(batch, m, mix(cfg.seed, epoch, b));
+            }
+            let (alpha, errors) = loss_inputs(net.forward(batch.images), batch.errors, batch.previous);
             let loss = match cfg.loss {
                 Loss::Nll => ldl_nll_loss(alpha, errors),
                 Loss::BetaNll { beta } => beta_nll_loss(alpha, errors, beta),
@@ -268,8 +282,11 @@ mod tests {
             from_mount: false,
         };
         let run = |draw| {
-            let (i, e) = mirrored(Batch { images: images.clone(), errors: errors.clone() }, &m, draw);
-            (i.into_data().try_to_vec::<f32>().unwrap(), e.into_data().try_to_vec::<f32>().unwrap())
+            let previous = Some(errors.clone() * 2.0);
+            let b = mirrored(Batch { images: images.clone(), errors: errors.clone(), previous }, &m, draw);
+            let (e, prev) = (b.errors.into_data().try_to_vec::<f32>().unwrap(), b.previous.unwrap());
+            assert_eq!(prev.into_data().try_to_vec::<f32>().unwrap(), e.iter().map(|v| v * 2.0).collect::<Vec<_>>());
+            (b.images.into_data().try_to_vec::<f32>().unwrap(), e)
         };
         assert_eq!(run(0), (vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0], vec![1.0, 2.0, 3.0]));
         assert_eq!(run(1), (vec![2.0, 1.0, 0.0, 5.0, 4.0, 3.0], vec![-1.0, 2.0, -3.0]));

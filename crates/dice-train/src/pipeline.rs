@@ -23,6 +23,7 @@ use std::path::{Path, PathBuf};
 
 use crate::batcher::TensorBatcher;
 use burn::tensor::Device;
+use dice_core::carry_over::carry_over_params;
 use dice_core::covariance::cov_to_alpha;
 use dice_data::Dataset;
 use dice_data::run::file_digest;
@@ -491,6 +492,9 @@ struct Prepared {
     constant: ConstantBaseline,
     /// That of the networks' targets, which each network starts from (`constant` for [`Target::Error`]).
     start: ConstantBaseline,
+    /// For a carry-over network, the training split's constant carry-over model,
+    /// which each network starts from instead (none where it could not be fitted: A = 0, R = `start`).
+    start_carry_over: Option<ConstantAr1>,
     /// The training split (CELLO's neighbours).
     train: Split,
     /// Its samples' indices in the data set.
@@ -557,9 +561,32 @@ fn prepare(
     let constant = constant_of(data)?;
     // The networks' targets are the errors themselves unless the run learns e − δ.
     let start = if meta.target == Target::Error { constant.clone() } else { constant_of(net)? };
+    let start_carry_over = if meta.network.carry_over {
+        let frames: Vec<_> = data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect();
+        if !predecessors(&frames).iter().any(Option::is_some) {
+            return Err(TrainError::Mismatch(format!(
+                "{}: network.carry_over learns how an error carries over to the next sample, and no sample's \
+                 motion starts at the frame the one before it ends at",
+                data.source.display()
+            )));
+        }
+        fit_constant_ar1(data, &train_idx)
+    } else {
+        None
+    };
     let (fit, train, valid, inputs) = decode_split((data, net), meta, &train_idx, &valid_idx, device, observe)?;
     let (holdout, holdout_name) = if fit.valid.is_some() { (valid, "validation") } else { (train.clone(), "training") };
-    Ok(Prepared { fit, constant, start, train, train_indices: train_idx, holdout, holdout_name, inputs })
+    Ok(Prepared {
+        fit,
+        constant,
+        start,
+        start_carry_over,
+        train,
+        train_indices: train_idx,
+        holdout,
+        holdout_name,
+        inputs,
+    })
 }
 
 /// The tensors of the split (`train_idx`, `valid_idx`) of `data` (its errors, the networks'
@@ -578,6 +605,12 @@ fn decode_split(
     let scale = &meta.error_scale;
     observe(Progress::Decoding { frames: data.len() });
     let (mut labels, mut frames) = (Sha256::new(), Sha256::new());
+    // The sequence model's inputs: each sample's predecessor in the data set's order (its
+    // error is known, like its frames, whichever split holds it).
+    let predecessors = meta.network.carry_over.then(|| {
+        let frames: Vec<_> = data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect();
+        predecessors(&frames)
+    });
     let mut split = |idx: &[usize]| -> Result<(Split, TensorBatcher), TrainError> {
         let images = dice_data::frames::load_frames(&data.subset(idx), c, h, w)?;
         digest_split(&mut labels, &mut frames, data, idx, &images);
@@ -587,8 +620,12 @@ fn decode_split(
             cello_features: frame_features(&images, c, h, w),
             truth: net.has_true_cov().then(|| idx.iter().map(|&i| net.samples[i].true_cov.clone().unwrap()).collect()),
         };
-        let errors = split.targets.iter().flat_map(|e| e.iter().zip(scale).map(|(e, s)| (e / s) as f32)).collect();
-        Ok((split, TensorBatcher::new(images, [c, h, w], errors, data.p, device)))
+        let scaled = |e: &[f64]| e.iter().zip(scale).map(|(e, s)| (e / s) as f32).collect::<Vec<_>>();
+        let errors = split.targets.iter().flat_map(|e| scaled(e)).collect();
+        let previous = predecessors.as_ref().map(|preds| {
+            idx.iter().flat_map(|&i| preds[i].map_or(vec![0.0; data.p], |j| scaled(&net.samples[j].error))).collect()
+        });
+        Ok((split, TensorBatcher::new(images, [c, h, w], (errors, previous), data.p, device)))
     };
     let (train, train_frames) = split(train_idx)?;
     let (valid, valid_frames) = split(valid_idx)?;
@@ -599,10 +636,11 @@ fn decode_split(
     let fit = FitData {
         train: train_frames,
         valid: has_valid.then_some(valid_frames),
+        // (A carry-over network's R is the covariance of e_i given e_{i−1}, not the truth's R*.)
         valid_true_cov: valid
             .truth
             .as_ref()
-            .filter(|_| has_valid)
+            .filter(|_| has_valid && !meta.network.carry_over)
             .map(|t| t.iter().map(|r| &s_inv * r * &s_inv).collect()),
         // The NLL in data units: ½p ln 2π + ln|S| added to the scaled loss.
         nll_offset: 0.5 * data.p as f64 * (2.0 * std::f64::consts::PI).ln() + scale.iter().map(|s| s.ln()).sum::<f64>(),
@@ -747,15 +785,21 @@ fn initial_net(
             load_weights(net, &if member.exists() { member } else { weights_path(old) })?
         }
         None => {
-            // Start at the training set's constant covariance of the targets, in scaled units: C_s = S⁻¹ C S⁻¹.
-            let c = prep.start.matrix();
-            let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (meta.error_scale[i] * meta.error_scale[j]));
-            let alpha: Vec<f32> = cov_to_alpha(&cs)
-                .expect("the constant covariance is positive definite")
-                .iter()
-                .map(|&v| v as f32)
-                .collect();
-            net.with_constant_output(&alpha)
+            // Start at the training set's constant covariance of the targets, in scaled units: C_s = S⁻¹ C S⁻¹;
+            // a carry-over network at the constant carry-over model, Q_s = S⁻¹ Q S⁻¹ and A_s = S⁻¹ A S.
+            let s = &meta.error_scale;
+            let (c, a) = match (&prep.start_carry_over, meta.network.carry_over) {
+                (Some(ar1), true) => (ar1.q(), Some(ar1.a())),
+                (None, true) => (prep.start.matrix(), Some(DMatrix::zeros(meta.p, meta.p))),
+                (_, false) => (prep.start.matrix(), None),
+            };
+            let cs = DMatrix::from_fn(meta.p, meta.p, |i, j| c[(i, j)] / (s[i] * s[j]));
+            let mut alpha = cov_to_alpha(&cs).expect("the constant covariance is positive definite");
+            if let Some(a) = a {
+                let a_scaled = DMatrix::from_fn(meta.p, meta.p, |i, j| a[(i, j)] * s[j] / s[i]);
+                alpha.extend(carry_over_params(&a_scaled));
+            }
+            net.with_constant_output(&alpha.iter().map(|&v| v as f32).collect::<Vec<_>>())
         }
     })
 }

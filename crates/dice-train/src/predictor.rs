@@ -89,6 +89,9 @@ pub struct Covariances {
     pub dice: Vec<DMatrix<f64>>,
     /// With the guard: (1 − w) R + w (R ⊔ C) of each frame, and its φ.
     pub guarded: Option<(Vec<DMatrix<f64>>, Vec<f64>)>,
+    /// For a carry-over model, A_i of each frame (its R is then the covariance of
+    /// e_i − A_i e_{i−1}); else empty.
+    pub carry_over: Vec<DMatrix<f64>>,
 }
 
 /// The per-frame inputs of a run's method for the samples of a data set
@@ -295,6 +298,12 @@ impl Predictor {
         })
     }
 
+    /// Whether the model is a carry-over network (the sequence model of issue 47): its
+    /// R_i is the covariance of e_i − A_i e_{i−1}, and it gives A_i too.
+    pub fn has_carry_over(&self) -> bool {
+        self.model.meta.network.carry_over
+    }
+
     /// The dimension p of the errors (R is p×p).
     pub fn p(&self) -> usize {
         self.model.meta.p
@@ -314,15 +323,14 @@ impl Predictor {
     /// The covariances of `images`, stored row-major as `[n, input_frames, height, width]`
     /// at [`Predictor::input_shape`] in [0, 1], `batch` samples at a time through the network.
     pub fn predict_input(&self, images: &[f32], batch: usize) -> Result<Covariances, TrainError> {
-        let Some(guard) = &self.guard else {
-            return Ok(Covariances { dice: self.model.predict_covariances(images, batch)?, guarded: None });
-        };
-        let prediction = self.model.predict_with_features(images, batch)?;
+        let prediction = self.model.run(images, batch, self.guard.is_some())?;
         let p = self.p();
         let dice: Vec<DMatrix<f64>> = prediction.alpha.iter().map(|a| alpha_to_cov(a, p)).collect();
-        let phi = guard.familiarity.familiarity(&prediction.features);
-        let guarded = dice.iter().zip(&phi).map(|(r, &f)| guarded_covariance(r, &guard.constant, f)).collect();
-        Ok(Covariances { dice, guarded: Some((guarded, phi)) })
+        let guarded = self.guard.as_ref().map(|guard| {
+            let phi = guard.familiarity.familiarity(&prediction.features);
+            (dice.iter().zip(&phi).map(|(r, &f)| guarded_covariance(r, &guard.constant, f)).collect(), phi)
+        });
+        Ok(Covariances { dice, guarded, carry_over: prediction.carry_over })
     }
 
     /// The covariance of one grey frame, `width × height` row-major values in [0, 1]
@@ -435,6 +443,18 @@ impl Predictor {
         methods: &[Method],
         batch: usize,
     ) -> Result<Vec<Labelled>, TrainError> {
+        Ok(self.method_covariances_and_carry_over(data, methods, batch)?.0)
+    }
+
+    /// [`Self::method_covariances`], and for a carry-over model the networks' A_i of
+    /// every sample (empty otherwise), which `dice` and `dice+guard` share: their R_i
+    /// is then the covariance of e_i − A_i e_{i−1}.
+    pub fn method_covariances_and_carry_over(
+        &self,
+        data: &Dataset,
+        methods: &[Method],
+        batch: usize,
+    ) -> Result<(Vec<Labelled>, Vec<DMatrix<f64>>), TrainError> {
         let own = match self.method {
             Combination::Dice => None,
             Combination::DiceCramerRao => Some(Method::DiceCramerRao),
@@ -450,8 +470,10 @@ impl Predictor {
         let (h, w) = self.input_shape();
         let cello = if methods.contains(&Method::Cello) { Some(self.cello()?) } else { None };
         let (mut dice, mut guarded, mut cello_covs) = (Vec::with_capacity(data.len()), Vec::new(), Vec::new());
+        let mut carry_over = Vec::new();
         self.for_each_chunk(data, batch, |_, images, covs| -> Result<(), TrainError> {
             dice.extend(covs.dice);
+            carry_over.extend(covs.carry_over);
             guarded.extend(covs.guarded.into_iter().flat_map(|(g, _)| g));
             if let Some(c) = &cello {
                 cello_covs.extend(frame_features(images, self.input_frames(), h, w).iter().map(|f| c.predict(f)));
@@ -502,7 +524,7 @@ impl Predictor {
             all.push(("dice+guard".into(), guarded));
         }
         all.extend(baselines);
-        Ok(all)
+        Ok((all, carry_over))
     }
 
     /// The run's constant carry-over model (constant-ar1.json), or an error where it has none.

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use dice_data::Dataset;
 use dice_eval::baseline::{Labelled, Method};
 use dice_eval::metrics::{MethodScores, score_methods};
-use dice_eval::sequence::{predecessors, sequence_log_likelihoods};
+use dice_eval::sequence::{marginal_covariances, predecessors, sequence_log_likelihoods};
 use dice_train::Predictor;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
@@ -43,21 +43,42 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
         }
     }
 
-    let mut all = predictor.method_covariances(&data, &methods, args.scoring.run.batch_size)?;
+    let batch = args.scoring.run.batch_size;
+    let (mut all, dice_carry_over) = predictor.method_covariances_and_carry_over(&data, &methods, batch)?;
+    // Label → A_i, for the methods whose R_i is the covariance of e_i − A_i e_{i−1}.
+    let mut carry_over: BTreeMap<String, Vec<DMatrix<f64>>> = BTreeMap::new();
+    if !dice_carry_over.is_empty() {
+        for (label, _) in all.iter().filter(|(label, _)| label == "dice" || label == "dice+guard") {
+            carry_over.insert(label.clone(), dice_carry_over.clone());
+        }
+    }
     if args.each_member {
         for m in 1..=predictor.model().meta.ensemble {
             let member = predictor.member(m).expect("m is a member");
-            let (_, covs) = member.method_covariances(&data, &[], args.scoring.run.batch_size)?.swap_remove(0);
-            all.push((format!("dice#{m}"), covs));
+            let (mut covs, a) = member.method_covariances_and_carry_over(&data, &[], batch)?;
+            let label = format!("dice#{m}");
+            if !a.is_empty() {
+                carry_over.insert(label.clone(), a);
+            }
+            all.push((label, covs.swap_remove(0).1));
         }
     }
+    let preds = predecessors(&data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect::<Vec<_>>());
+    // The per-frame scores of a carry-over model are those of its marginal covariances.
+    let per_frame: Vec<Labelled> = all
+        .iter()
+        .map(|(label, covs)| match carry_over.get(label) {
+            Some(a) => (label.clone(), marginal_covariances(a, covs, &preds)),
+            None => (label.clone(), covs.clone()),
+        })
+        .collect();
     let calibration = if args.fit_scale { Some(predictor.calibration()?) } else { None };
     let scales = calibration.as_ref().map(|c| &c.scales);
-    let mut rows = score_methods(&errors, truth.as_deref(), &all, scales, &classes)?;
-    add_sequence_ll(&mut rows, &all, &data, &predictor)?;
+    let mut rows = score_methods(&errors, truth.as_deref(), &per_frame, scales, &classes)?;
+    add_sequence_ll(&mut rows, &all, &carry_over, &data, &preds, &predictor)?;
     if let Some(dir) = &args.plots {
         let positions: Vec<Option<(f64, f64)>> = data.samples.iter().map(|s| s.position).collect();
-        dice_plot::evaluation_figures(dir, &errors, &positions, &all, truth.as_deref())?;
+        dice_plot::evaluation_figures(dir, &errors, &positions, &per_frame, truth.as_deref())?;
         eprintln!("figures written to {}", dir.display());
     }
     if args.scoring.json {
@@ -69,7 +90,8 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
         };
         crate::out::line(serde_json::to_string_pretty(&report)?)?;
     } else {
-        crate::out::line(table(&rows, args.fit_scale, methods.contains(&Method::ConstantAr1)).trim_end())?;
+        let with_sequence = methods.contains(&Method::ConstantAr1) || !carry_over.is_empty();
+        crate::out::line(table(&rows, args.fit_scale, with_sequence).trim_end())?;
         if let Some(column) = &args.group_by {
             crate::out::line(class_table(&rows, column).trim_end())?;
         }
@@ -84,12 +106,19 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
 }
 
 /// Each method's joint log-likelihood of the errors in their runs, per sample (issue 47):
-/// a run is samples whose motions follow on (`predecessors`); a per-frame method's R_i
+/// a run is samples whose motions follow on (`preds`); a per-frame method's R_i
 /// scores each error alone (A = 0: its LL again), `constant+ar1` the carry-over model's
-/// conditionals log N(e_i − A e_{i−1}; 0, Q), a run's first error under P.
-fn add_sequence_ll(rows: &mut [MethodScores], all: &[Labelled], data: &Dataset, predictor: &Predictor) -> Result<()> {
-    let frames: Vec<_> = data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect();
-    let preds = predecessors(&frames);
+/// conditionals log N(e_i − A e_{i−1}; 0, Q), a run's first error under P, and a
+/// carry-over network (`carry_over`'s labels) log N(e_i − A_i e_{i−1}; 0, R_i), a
+/// run's first error under R_i.
+fn add_sequence_ll(
+    rows: &mut [MethodScores],
+    all: &[Labelled],
+    carry_over: &BTreeMap<String, Vec<DMatrix<f64>>>,
+    data: &Dataset,
+    preds: &[Option<usize>],
+    predictor: &Predictor,
+) -> Result<()> {
     let errors: Vec<DVector<f64>> = data.samples.iter().map(|s| DVector::from_vec(s.error.clone())).collect();
     let ar1 = match all.iter().any(|(label, _)| *label == Method::ConstantAr1.label()) {
         true => Some(predictor.constant_ar1()?),
@@ -97,9 +126,12 @@ fn add_sequence_ll(rows: &mut [MethodScores], all: &[Labelled], data: &Dataset, 
     };
     let zero = DMatrix::zeros(data.p, data.p);
     for (row, (label, covs)) in rows.iter_mut().zip(all) {
-        let lls = match (&ar1, *label == Method::ConstantAr1.label()) {
-            (Some(m), true) => sequence_log_likelihoods(&errors, &preds, |_| (m.a(), m.q(), m.stationary())),
-            _ => sequence_log_likelihoods(&errors, &preds, |i| (zero.clone(), covs[i].clone(), covs[i].clone())),
+        let lls = match (&ar1, *label == Method::ConstantAr1.label(), carry_over.get(label)) {
+            (Some(m), true, _) => sequence_log_likelihoods(&errors, preds, |_| (m.a(), m.q(), m.stationary())),
+            (_, _, Some(a)) => {
+                sequence_log_likelihoods(&errors, preds, |i| (a[i].clone(), covs[i].clone(), covs[i].clone()))
+            }
+            _ => sequence_log_likelihoods(&errors, preds, |i| (zero.clone(), covs[i].clone(), covs[i].clone())),
         };
         let lls = lls.with_context(|| format!("{label}: a covariance that is not positive definite"))?;
         row.sequence_ll = Some(lls.iter().sum::<f64>() / lls.len().max(1) as f64);

@@ -5,6 +5,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use dice_core::carry_over::carry_over_column_names;
 use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::tum::ReadOptions;
@@ -110,8 +111,13 @@ pub fn predict(args: Predict, compute: &Compute) -> Result<()> {
     let inputs = sets.iter().map(|set| predictor.method_inputs_of(set)).collect::<Result<Vec<_>, _>>()?;
     let total: usize = sets.iter().map(Dataset::len).sum();
     let write_all = |out: &mut dyn Write| -> Result<()> {
-        let extra: &[&str] = if predictor.has_guard() { &["familiarity"] } else { &[] };
-        let mut csv = CovarianceWriter::with_extra(out, predictor.p(), extra)?;
+        // A carry-over model's A_i (a_j_k, row-major), then the guard's familiarity.
+        let mut extra = if predictor.has_carry_over() { carry_over_column_names(predictor.p()) } else { Vec::new() };
+        if predictor.has_guard() {
+            extra.push("familiarity".into());
+        }
+        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        let mut csv = CovarianceWriter::with_extra(out, predictor.p(), &extra)?;
         let pb = progress::bar(total as u64, "predicting");
         for (set, inputs) in sets.iter().zip(&inputs) {
             predict_into(&predictor, set, inputs, args.run.batch_size, &mut csv, &pb)?;
@@ -152,12 +158,16 @@ fn predict_into(
     pb: &indicatif::ProgressBar,
 ) -> Result<()> {
     predictor.for_each_chunk(set, batch, |start, _, covs| -> Result<()> {
-        // With the guard: its covariances, and each frame's φ as the extra column.
+        // With the guard: its covariances, and each frame's φ as the last column; before
+        // it, a carry-over model's A_i.
+        let carry_over = covs.carry_over;
         let (covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
         let n = covs.len();
         for (k, r) in covs.into_iter().enumerate() {
             let (bound, shift) = inputs.of(start + k);
-            csv.write(&set.frame_name(start + k), &predictor.combine(r, bound, shift)?, phi.get(k..=k).unwrap_or(&[]))?;
+            let mut extra: Vec<f64> = carry_over.get(k).map_or(Vec::new(), |a| a.transpose().as_slice().to_vec());
+            extra.extend(phi.get(k));
+            csv.write(&set.frame_name(start + k), &predictor.combine(r, bound, shift)?, &extra)?;
         }
         pb.inc(n as u64);
         Ok(())

@@ -134,14 +134,21 @@ fn close_and_report<P: GraphPose<D> + TumPose, const D: usize>(
     sigma: [f64; D],
 ) -> Result<()> {
     predictor.check_dimension(&track.data)?;
-    let covs = predictor.method_covariances(&track.data, methods, args.scoring.run.batch_size)?;
-    // constant+ar1 closes the loop with its carry-over (the whitened residuals), not with
-    // its stationary covariance alone, which would treat its errors as independent.
+    let (covs, mut carry_over) =
+        predictor.method_covariances_and_carry_over(&track.data, methods, args.scoring.run.batch_size)?;
+    // constant+ar1 and a carry-over network close the loop with their carry-over (the
+    // whitened residuals), not with per-frame covariances alone, which would treat
+    // their errors as independent. The chain's first motion starts it: A_1 = 0.
+    if let Some(first) = carry_over.first_mut() {
+        first.fill(0.0);
+    }
     let chain_noise = covs
         .into_iter()
         .map(|(label, rs)| {
             Ok(if label == Method::ConstantAr1.label() {
                 ChainNoise::constant_ar1(label, &predictor.constant_ar1()?, rs.len())
+            } else if !carry_over.is_empty() && (label == "dice" || label == "dice+guard") {
+                ChainNoise { method: label, covariances: rs, carry_over: carry_over.clone() }
             } else {
                 ChainNoise::independent((label, rs))
             })

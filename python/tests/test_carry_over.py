@@ -1,0 +1,107 @@
+"""The sequence model (`network.carry_over`) end to end on a simulated dynamic loop: what
+`dice predict` writes (R_i and A_i) is what the Python module and ONNX Runtime give; `dice
+eval`'s sequence LL and per-frame LL equal numpy's own conditional and marginal Gaussian
+densities of the labels' errors under those A_i and R_i; and the loop closed with them is
+GTSAM's optimum of the written carry-over graph."""
+
+import csv
+import json
+
+import numpy as np
+import onnxruntime
+import pytest
+from PIL import Image
+
+import dice
+from conftest import dice as dice_cli, read_predict_csv, tiny_config
+from test_g2o import read_tum_xy, solve_carry_over_graph
+from test_model import assert_close
+
+P = 3
+
+
+@pytest.fixture(scope="module")
+def carry_run(tmp_path_factory):
+    """(data, run): a simulated dynamic loop of 150 frames and a tiny carry-over run on it."""
+    tmp = tmp_path_factory.mktemp("carry")
+    data, run = tmp / "vo", tmp / "run"
+    dice_cli("simulate", "vo", "--out", data, "--scenario", "dynamic", "--n", "150", "--seed", "11")
+    dice_cli("train", "--config", tiny_config(tmp, epochs=2, carry_over=True), "--data", data, "--out", run)
+    return data, run
+
+
+def predicted(data, run):
+    """dice predict's CSV: frame names, R_i, A_i."""
+    text = dice_cli("predict", "--model", run, data)
+    names, r, _ = read_predict_csv(text, P)
+    rows = list(csv.DictReader(text.splitlines()))
+    a = np.array([[[float(row[f"a_{j}_{k}"]) for k in range(P)] for j in range(P)] for row in rows])
+    return names, r, a
+
+
+def log_density(x, s):
+    _, log_det = np.linalg.slogdet(s)
+    return -0.5 * (len(x) * np.log(2 * np.pi) + log_det + x @ np.linalg.solve(s, x))
+
+
+def test_predict_python_and_onnx_give_one_carry_over_stable_in_the_scaled_units(carry_run, light_run, tmp_path):
+    data, run = carry_run
+    names, r, a = predicted(data, run)
+    # ‖S⁻¹ A S‖_∞ < 1: every row's absolute sum in the units the network works in.
+    s = np.array(json.loads((run / "model.json").read_text())["error_scale"])
+    scaled = a * s[None, None, :] / s[None, :, None]
+    assert np.abs(scaled).sum(axis=2).max() < 1 and np.abs(a).max() > 1e-3
+    model = dice.Model(run)
+    assert model.carry_over and not dice.Model(light_run).carry_over
+    got_r, got_a = model.predict([str(data / n) for n in names], carry_over=True)
+    assert_close(got_r, r, rtol=1e-9)
+    assert np.abs(got_a - a).max() <= 1e-9 * np.abs(a).max()
+    with pytest.raises(dice.DiceError, match="sequence model"):
+        dice.Model(light_run).predict([str(data / names[0])], carry_over=True)
+    # ONNX Runtime on frames already at the network's input size (so that no resize differs).
+    images = np.stack(
+        [np.asarray(Image.open(data / n).convert("L").resize((64, 48), Image.BILINEAR)) for n in names[:40]]
+    ).astype(np.float32) / 255
+    want_r, want_a = model.predict(images, carry_over=True)
+    path = tmp_path / "model.onnx"
+    dice_cli("export", "--model", run, "--onnx", path)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    onnx_r, onnx_a = session.run(["covariance", "carry_over"], {"image": images[:, None]})
+    assert_close(onnx_r.astype(np.float64), want_r, rtol=1e-5)
+    assert np.abs(onnx_a - want_a).max() <= 1e-5 * np.abs(want_a).max()
+
+
+def test_eval_scores_the_conditional_and_marginal_densities_numpy_computes(carry_run):
+    data, run = carry_run
+    names, r, a = predicted(data, run)
+    rows = list(csv.DictReader(open(data / "labels.csv")))
+    assert [row["frame"] for row in rows] == names
+    e = np.array([[float(row[f"e{k}"]) for k in range(P)] for row in rows])
+    # A run follows on where a sample's motion starts at the frame the one before ends at.
+    follows = [i > 0 and rows[i]["previous"] == rows[i - 1]["frame"] for i in range(len(rows))]
+    assert sum(follows) > 100
+    sequence, marginal, m = [], [], None
+    for i in range(len(rows)):
+        if follows[i]:
+            sequence.append(log_density(e[i] - a[i] @ e[i - 1], r[i]))
+            m = a[i] @ m @ a[i].T + r[i]
+        else:
+            sequence.append(log_density(e[i], r[i]))
+            m = r[i]
+        marginal.append(log_density(e[i], m))
+    report = json.loads(dice_cli("eval", "--model", run, "--data", data, "--json"))
+    (row,) = [m for m in report["methods"] if m["method"] == "dice"]
+    assert abs(row["sequence_ll"] - np.mean(sequence)) < 1e-6 * abs(np.mean(sequence))
+    assert abs(row["ll"] - np.mean(marginal)) < 1e-6 * abs(np.mean(marginal))
+    assert abs(np.mean(sequence) - np.mean(marginal)) > 1e-3
+
+
+def test_gtsam_solves_the_carry_over_networks_graph_to_dices_trajectory(carry_run, tmp_path):
+    data, run = carry_run
+    graphs, poses = tmp_path / "g2o", tmp_path / "poses"
+    dice_cli("trajectory", "--model", run, "--data", data / "tum", "--g2o", graphs, "--out", poses)
+    xy, start = solve_carry_over_graph(graphs / "dice.carry-over.txt")
+    want = read_tum_xy(poses / "dice.txt")
+    gap = np.hypot(*(xy - want).T).max()
+    assert gap < 1e-4, f"GTSAM's optimum is {gap} m from dice's trajectory"
+    assert np.hypot(*(start - want).T).max() > 1e-3
