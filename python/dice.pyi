@@ -73,6 +73,16 @@ class Model:
         carry_over: Literal[True],
         batch_size: int = 256,
     ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+    @overload
+    def predict(
+        self,
+        images: Frames,
+        *,
+        previous: Optional[Frames] = None,
+        guard: Literal[True],
+        carry_over: Literal[True],
+        batch_size: int = 256,
+    ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
     def predict(
         self, images, *, previous=None, guard=False, cramer_rao=None, robust_shift=None, carry_over=False, batch_size=256
     ):
@@ -95,4 +105,6 @@ class Model:
 
         With carry_over=True (a carry-over model only), returns the covariances and each
         frame's carry-over A_i (N×p×p) of the previous frame's error, e_i = A_i e_{i−1} + w_i,
-        the covariances being those of w_i (then φ, with the guard)."""
+        the covariances being those of w_i (then φ, with the guard): the network's own per frame.
+        Where a run starts, take A = 0 and the stationary covariance P = A P Aᵀ + Q of that
+        frame's (A, Q), as `dice predict` does."""

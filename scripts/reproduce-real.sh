@@ -61,10 +61,16 @@ else
     done
 fi
 baselines=constant,cello
-# The odometry's own bound and shift are planar; scored where the folder has them.
+# The odometry's own bound and shift are planar; scored where the folder has them, and the
+# networks' mixtures with them unless the config is a sequence model's (method dice only).
+sequence_model=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1])).get("network", {}).get("carry_over", False))' "$config")
 if [[ ${#motion[@]} == 0 && -f $seq/cramer-rao.csv ]]; then
-    baselines+=,cramer-rao,dice+cramer-rao
-    [[ -f $seq/robust-shift.csv ]] && baselines+=,cramer-rao+shift,dice+cramer-rao+shift
+    baselines+=,cramer-rao
+    [[ $sequence_model == True ]] || baselines+=,dice+cramer-rao
+    if [[ -f $seq/robust-shift.csv ]]; then
+        baselines+=,cramer-rao+shift
+        [[ $sequence_model == True ]] || baselines+=,dice+cramer-rao+shift
+    fi
 fi
 baselines+=${extra:+,$extra}
 mkdir -p "$out"

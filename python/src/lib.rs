@@ -282,8 +282,6 @@ impl Model {
         self.plain.input_frames()
     }
 
-    /// What the networks give the covariance of: `"error"`, or `"error_less_shift"`, the
-    /// rest e − δ after the robust shift (`predict` then needs `robust_shift`).
     /// Whether the model is a carry-over network (the sequence model): its covariance of
     /// a frame is that of e_i − A_i e_{i−1}, and `predict(..., carry_over=True)` gives A_i.
     #[getter]
@@ -291,6 +289,8 @@ impl Model {
         self.plain.has_carry_over()
     }
 
+    /// What the networks give the covariance of: `"error"`, or `"error_less_shift"`, the
+    /// rest e − δ after the robust shift (`predict` then needs `robust_shift`).
     #[getter]
     fn target(&self) -> &'static str {
         self.plain.target().name()
@@ -322,7 +322,9 @@ impl Model {
     ///
     /// With `carry_over=True` (a carry-over model only), returns the covariances and each
     /// frame's carry-over A_i (N×p×p) of the previous frame's error, e_i = A_i e_{i−1} + w_i,
-    /// the covariances being those of w_i (then φ, with the guard).
+    /// the covariances being those of w_i (then φ, with the guard): the network's own per
+    /// frame. Where a run starts, the error has no predecessor: take A = 0 and the
+    /// stationary covariance P = A P Aᵀ + Q of that frame's (A, Q), as `dice predict` does.
     #[pyo3(signature = (images, *, previous=None, guard=false, cramer_rao=None, robust_shift=None, carry_over=false, batch_size=256))]
     #[allow(clippy::too_many_arguments)] // each is one of Python's keyword arguments
     fn predict<'py>(

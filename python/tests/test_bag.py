@@ -4,6 +4,8 @@ the new topic, whose twist covariances are dice predict's CSV of the same frames
 the step's Δt², in ROS's order, computed here with numpy. The input bag is the
 fixture the rosbags library wrote (data-fixtures/ros2-bag)."""
 
+import csv
+import io
 import subprocess
 
 import numpy as np
@@ -43,7 +45,31 @@ def tum_run(tmp_path_factory):
     return run
 
 
-def test_the_new_bag_holds_the_old_and_each_steps_covariance_in_the_twist(tum_run, tmp_path):
+@pytest.fixture(scope="module")
+def tum_sequence_run(tmp_path_factory):
+    """The same with the sequence model (network.carry_over)."""
+    tmp = tmp_path_factory.mktemp("tum-sequence")
+    run = tmp / "run"
+    dice_cli("train", "--config", tiny_config(tmp, carry_over=True), "--data", FIXTURES / "tum-fr1-xyz-37", "--out", run)
+    return run
+
+
+def marginals(text, r):
+    """A sequence model's marginal covariances along the frames, P_k = A_k P_{k−1} A_kᵀ + R_k
+    (P_0 = R_0), from predict's CSV `text` (its a_j_k columns) and covariances `r`."""
+    rows = list(csv.DictReader(io.StringIO(text)))
+    a = np.array([[[float(row[f"a_{j}_{k}"]) for k in range(3)] for j in range(3)] for row in rows])
+    out = [r[0]]
+    for k in range(1, len(r)):
+        out.append(a[k] @ out[-1] @ a[k].T + r[k])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("sequence_model", [False, True])
+def test_the_new_bag_holds_the_old_and_each_steps_covariance_in_the_twist(request, sequence_model, tmp_path):
+    """A sequence model's twist covariance is its marginal along the frames, which a consumer
+    that takes each step's error as independent needs."""
+    tum_run = request.getfixturevalue("tum_sequence_run" if sequence_model else "tum_run")
     out = tmp_path / "out.mcap"
     dice_cli("predict", "--model", tum_run, "--bag", BAG, *TOPICS, "-o", out)
     # Every message of the input, byte for byte, with its times and sequence number.
@@ -53,8 +79,11 @@ def test_the_new_bag_holds_the_old_and_each_steps_covariance_in_the_twist(tum_ru
     labelled = tmp_path / "labelled"
     truth = ["--groundtruth-topic", "/truth", "--estimate-topic", "/odom", "--image-topic", "/camera/image_raw"]
     dice_cli("labels", "--data", BAG, *truth, "-o", labelled / "labels.csv")
-    names, r, _ = read_predict_csv(dice_cli("predict", "--model", tum_run, labelled / "frames"), 3)
+    text = dice_cli("predict", "--model", tum_run, labelled / "frames")
+    names, r, _ = read_predict_csv(text, 3)
     assert names == [f"{k:06}.png" for k in range(len(names))]
+    if sequence_model:
+        r = marginals(text, r)
     # Each odometry message ends the step from the frame before its own (nearest stamps).
     frames = [stamp(m) for _, m in decoded(BAG / "bag.mcap", "/camera/image_raw")]
     odometry = decoded(BAG / "bag.mcap", "/odom")

@@ -6,6 +6,7 @@ GTSAM's optimum of the written carry-over graph."""
 
 import csv
 import json
+import subprocess
 
 import numpy as np
 import onnxruntime
@@ -13,7 +14,7 @@ import pytest
 from PIL import Image
 
 import dice
-from conftest import dice as dice_cli, read_predict_csv, tiny_config
+from conftest import dice as dice_cli, dice_binary, read_predict_csv, tiny_config
 from test_g2o import read_tum_xy, solve_carry_over_graph
 from test_model import assert_close
 
@@ -32,7 +33,12 @@ def carry_run(tmp_path_factory):
 
 def predicted(data, run):
     """dice predict's CSV: frame names, R_i, A_i."""
-    text = dice_cli("predict", "--model", run, data)
+    return predicted_frames(data, run, None)
+
+
+def predicted_frames(data, run, frames):
+    """dice predict's CSV of the samples `frames` (all for None): frame names, R_i, A_i."""
+    text = dice_cli("predict", "--model", run, *(["--frames", frames] if frames else []), data)
     names, r, _ = read_predict_csv(text, P)
     rows = list(csv.DictReader(text.splitlines()))
     a = np.array([[[float(row[f"a_{j}_{k}"]) for k in range(P)] for j in range(P)] for row in rows])
@@ -54,8 +60,20 @@ def test_predict_python_and_onnx_give_one_carry_over_stable_in_the_scaled_units(
     model = dice.Model(run)
     assert model.carry_over and not dice.Model(light_run).carry_over
     got_r, got_a = model.predict([str(data / n) for n in names], carry_over=True)
-    assert_close(got_r, r, rtol=1e-9)
-    assert np.abs(got_a - a).max() <= 1e-9 * np.abs(a).max()
+    assert_close(got_r[1:], r[1:], rtol=1e-9)
+    assert np.abs(got_a[1:] - a[1:]).max() <= 1e-9 * np.abs(a).max()
+    # The first row starts the run: A = 0, and R the stationary covariance P = A P Aᵀ + Q of the
+    # network's own (A, Q) for that frame, here summed to convergence.
+    assert np.all(a[0] == 0)
+    p_inf, term = got_r[0].copy(), got_r[0].copy()
+    for _ in range(2000):
+        term = got_a[0] @ term @ got_a[0].T
+        p_inf += term
+    assert_close(r[:1], p_inf[None], rtol=1e-9)
+    # So does the first row after a gap in the samples predicted.
+    gap, rg, ag = predicted_frames(data, run, "0..10,20..30")
+    assert gap[10] == names[20] and np.all(ag[10] == 0) and np.abs(ag[11]).max() > 0
+    assert_close(rg[11:], r[21:30], rtol=1e-9)
     with pytest.raises(dice.DiceError, match="sequence model"):
         dice.Model(light_run).predict([str(data / names[0])], carry_over=True)
     # ONNX Runtime on frames already at the network's input size (so that no resize differs).
@@ -105,3 +123,24 @@ def test_gtsam_solves_the_carry_over_networks_graph_to_dices_trajectory(carry_ru
     gap = np.hypot(*(xy - want).T).max()
     assert gap < 1e-4, f"GTSAM's optimum is {gap} m from dice's trajectory"
     assert np.hypot(*(start - want).T).max() > 1e-3
+
+
+def refused(*args):
+    """stderr of a dice command that must fail."""
+    out = subprocess.run([str(dice_binary()), *map(str, args)], capture_output=True, text=True)
+    assert out.returncode != 0, f"dice {' '.join(map(str, args))} succeeded"
+    return out.stderr
+
+
+def test_what_the_sequence_model_does_not_have_is_refused_by_name(carry_run, vo_run, tmp_path):
+    data, run = carry_run
+    # Methods that would mix its R, the covariance of e_i − A_i e_{i−1}, as a frame's own.
+    assert "sequence model" in refused("predict", "--model", run, "--method", "dice+cramer-rao", data)
+    assert "sequence model" in refused("eval", "--model", run, "--data", data, "--baseline", "dice+cramer-rao")
+    assert "sequence model" in refused("export", "--model", run, "--method", "dice+cramer-rao", "--onnx", tmp_path / "m.onnx")
+    assert not (tmp_path / "m.onnx").exists()
+    # Fine-tuning keeps the pre-trained network, so a config that switches carry_over is refused.
+    _, plain = vo_run
+    message = refused("fine-tune", "--model", plain, "--config", tiny_config(tmp_path, carry_over=True), "--data", data,
+                      "--out", tmp_path / "ft")
+    assert "carry_over" in message and not (tmp_path / "ft").exists()

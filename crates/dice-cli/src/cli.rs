@@ -64,7 +64,8 @@ pub struct Export {
     pub model: PathBuf,
     /// The ONNX file to write (atomically): input `image`, float32 N×C×H×W in [0, 1]
     /// at the network's input size; output `covariance`, float32 N×p×p in the data's
-    /// units; an ensemble's is the mean of its members'. The guard stays in dice.
+    /// units; an ensemble's is the mean of its members'; a sequence model's second output
+    /// `carry_over`, N×p×p, each frame's A_i. The guard stays in dice.
     #[arg(long)]
     pub onnx: PathBuf,
     /// Export this method instead of the run's own (model.json's `method`, as `predict

@@ -24,7 +24,7 @@ pub const SMOOTHING: f64 = 1e-3;
 pub const MAX_START_NORM: f64 = 0.95;
 
 /// ‖B‖_∞, the largest absolute row sum.
-fn row_sum_norm(b: &DMatrix<f64>) -> f64 {
+pub fn row_sum_norm(b: &DMatrix<f64>) -> f64 {
     b.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max)
 }
 
@@ -76,17 +76,15 @@ mod tests {
 
     #[test]
     fn the_map_is_a_contraction_in_every_row_and_inverts_at_the_start() {
-        // Large, mixed-sign parameters: every row's absolute sum stays below 1, as does
-        // the spectral radius of the product of several such A.
-        let mut product = DMatrix::identity(3, 3);
+        // Large, mixed-sign parameters: every row's absolute sum stays below 1, and A is B
+        // scaled (its direction kept), by tanh(m)/m.
         for seed in 0..6 {
             let b: Vec<f64> = (0..9).map(|k| ((k * 7 + seed * 13) % 11) as f64 - 5.0).collect();
             let a = carry_over_matrix(&b, 3);
             assert!(row_sum_norm(&a) < 1.0, "{a}");
-            product = a * product;
+            let m = (row_sum_norm(&DMatrix::from_row_slice(3, 3, &b)).powi(2) + SMOOTHING * SMOOTHING).sqrt();
+            assert!((a - DMatrix::from_row_slice(3, 3, &b) * (m.tanh() / m)).abs().max() < 1e-15);
         }
-        let radius = product.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max);
-        assert!(radius < 1.0);
         // B = 0 is A = 0; a small B is about A.
         assert_eq!(carry_over_matrix(&[0.0; 4], 2), DMatrix::zeros(2, 2));
         let small = carry_over_matrix(&[0.01, -0.02, 0.0, 0.005], 2);

@@ -55,11 +55,25 @@ pub fn sequence_log_likelihoods(
         .collect()
 }
 
+/// A carry-over network's terms (A_i, Q_i) per sample as every consumer takes them:
+/// where sample i continues a run (`predecessors[i]`) they stay; where a run starts,
+/// the error has no predecessor to carry over from, so A_i becomes 0 and Q_i the
+/// stationary covariance of (A_i, Q_i) ([`stationary_covariance`]), as
+/// [`ConstantAr1`] takes a run's first error under its P.
+pub fn run_terms(carry_over: &mut [DMatrix<f64>], covariances: &mut [DMatrix<f64>], predecessors: &[Option<usize>]) {
+    for ((a, q), pred) in carry_over.iter_mut().zip(covariances.iter_mut()).zip(predecessors) {
+        if pred.is_none() {
+            *q = stationary_covariance(a, q);
+            a.fill(0.0);
+        }
+    }
+}
+
 /// Each error's marginal covariance under the autoregressive model with carry-overs
 /// `carry_over` (A_i) and innovation covariances `innovation` (Q_i):
 /// P_i = A_i P_j A_iᵀ + Q_i for sample i's predecessor j, P_i = Q_i where a run
-/// starts (its first error is w_i alone). What a consumer that takes the errors as
-/// independent should use of such a model.
+/// starts (after [`run_terms`], the stationary covariance there). What a consumer that
+/// takes the errors as independent should use of such a model.
 pub fn marginal_covariances(
     carry_over: &[DMatrix<f64>],
     innovation: &[DMatrix<f64>],
@@ -123,16 +137,30 @@ impl ConstantAr1 {
         if radius > MAX_SPECTRAL_RADIUS {
             a *= MAX_SPECTRAL_RADIUS / radius;
         }
+        Self::with_carry_over(errors, predecessors, a)
+    }
+
+    /// The model with the carry-over `a` given, Q the mean of the residuals' outer
+    /// products for it and P its stationary covariance (a network's start, whose A is
+    /// bounded more tightly than [`Self::fit`]'s).
+    pub fn with_carry_over(
+        errors: &[DVector<f64>],
+        predecessors: &[Option<usize>],
+        a: DMatrix<f64>,
+    ) -> Result<Self, String> {
+        let p = a.nrows();
+        let pairs: Vec<(usize, usize)> =
+            predecessors.iter().enumerate().filter_map(|(i, j)| j.map(|j| (i, j))).collect();
         let mut q = DMatrix::zeros(p, p);
         for &(i, j) in &pairs {
             let w = &errors[i] - &a * &errors[j];
             q += &w * w.transpose();
         }
-        q /= pairs.len() as f64;
+        q /= pairs.len().max(1) as f64;
         if q.clone().cholesky().is_none() {
             return Err("the residuals' covariance Q is not positive definite".into());
         }
-        let stationary = stationary_covariance(&a, &q);
+        let stationary = row_major(&stationary_covariance(&a, &q));
         Ok(Self { p, pairs: pairs.len(), a: row_major(&a), q: row_major(&q), stationary })
     }
 
@@ -153,8 +181,9 @@ impl ConstantAr1 {
 }
 
 /// P = Σ_k A^k Q (Aᵀ)^k, the solution of P = A P Aᵀ + Q for a stable A, summed by
-/// doubling (P ← P + M P Mᵀ, M ← M²) until M vanishes; row-major.
-fn stationary_covariance(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Vec<f64> {
+/// doubling (P ← P + M P Mᵀ, M ← M²) until M vanishes: the marginal covariance of an
+/// error whose run began long before, under a carry-over A and innovation covariance Q.
+pub fn stationary_covariance(a: &DMatrix<f64>, q: &DMatrix<f64>) -> DMatrix<f64> {
     let (mut p, mut m) = (q.clone(), a.clone());
     for _ in 0..64 {
         p = &p + &m * &p * m.transpose();
@@ -163,7 +192,7 @@ fn stationary_covariance(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Vec<f64> {
             break;
         }
     }
-    row_major(&((&p + p.transpose()) * 0.5))
+    (&p + p.transpose()) * 0.5
 }
 
 /// A matrix's entries row by row.
@@ -243,6 +272,25 @@ mod tests {
             .sum();
         let zero = sequence_log_likelihoods(&errors, &preds, |_| (DMatrix::zeros(p, p), r.clone(), r.clone())).unwrap();
         assert!((zero.iter().sum::<f64>() - per_frame).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_run_starts_at_the_marginal_a_long_run_reaches() {
+        // Under one (A, Q), the marginal of an error k steps into a run that began at 0 tends to
+        // the stationary covariance; run_terms puts exactly that at a run's start, with A = 0.
+        let (p, n) = (3, 400);
+        let a = DMatrix::from_vec(p, p, pseudo_random(p * p, 3)) * 0.3;
+        let q = spd(p, 4);
+        let preds: Vec<Option<usize>> = (0..n).map(|i: usize| i.checked_sub(1)).collect();
+        let long = marginal_covariances(&vec![a.clone(); n], &vec![q.clone(); n], &preds);
+        let stationary = stationary_covariance(&a, &q);
+        assert!((&long[n - 1] - &stationary).abs().max() < 1e-9 * stationary.abs().max());
+        assert!((&long[0] - &stationary).abs().max() > 1e-3, "the first of a fresh run is only Q");
+        let (mut terms_a, mut terms_q) = (vec![a.clone(); 3], vec![q.clone(); 3]);
+        run_terms(&mut terms_a, &mut terms_q, &[None, Some(0), None]);
+        assert_eq!((terms_a[0].clone(), terms_q[0].clone()), (DMatrix::zeros(p, p), stationary.clone()));
+        assert_eq!((terms_a[1].clone(), terms_q[1].clone()), (a, q));
+        assert_eq!(terms_q[2], stationary);
     }
 
     #[test]

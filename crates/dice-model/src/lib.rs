@@ -1,7 +1,8 @@
 //! `dice-model` owns the learned part of DICE (Liu et al., ICRA 2018): the
 //! convolutional network g_h of Eq. 10, the LDL head and Gaussian negative
 //! log-likelihood of Eq. 11–13 on any Burn device (each convolution block one
-//! operation with its own backward pass on burn-flex), the covariance maths in
+//! operation with its own backward pass on burn-flex), the sequence model's
+//! carry-over head and its innovation e − A e_prev ([`ldl::innovation`]), the covariance maths in
 //! `f64` (LDL conversions both ways, the KL divergence of Eq. 5, error
 //! scaling), the familiarity guard (distance to the training set in the
 //! network's penultimate features, and the widened covariance where it is far),

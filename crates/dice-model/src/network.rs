@@ -152,7 +152,8 @@ impl NetworkConfig {
             ));
         }
         // Weights: k²·c_in·c_out per convolution, r·hidden for the dense layer (the output
-        // layer's q is at most 21). Counted in u128 so that no size overflows.
+        // layer's width is at most 21, or 57 with the carry-over, at p = 6). Counted in u128
+        // so that no size overflows.
         let mut weights: u128 = 0;
         let mut c_in = self.input_frames as u128;
         for &c in &self.conv_channels {
@@ -161,7 +162,7 @@ impl NetworkConfig {
         }
         let (fh, fw) = self.feature_map_size();
         let features = fh as u128 * fw as u128 * c_in;
-        weights += features * self.hidden.max(21 + 36) as u128;
+        weights += features * self.hidden.max(self.n_outputs(6)) as u128;
         if weights > MAX_WEIGHTS {
             return Err(format!(
                 "the network would have {weights} weights ({:.1} GiB of f32, with as much again for the \
@@ -372,6 +373,40 @@ impl DiceNet {
 mod tests {
     use super::*;
     use crate::test_support::pseudo_random;
+
+    #[test]
+    fn a_carry_over_network_whose_carry_over_is_zero_predicts_the_per_frame_networks_covariances() {
+        // The same weights, and zero rows for B: α bit for bit, and A = 0 for every frame.
+        let device = Device::flex();
+        let cfg = NetworkConfig {
+            input_height: 12,
+            input_width: 16,
+            conv_channels: vec![3],
+            hidden: 5,
+            ..Default::default()
+        };
+        let (p, n) = (3, 7);
+        let plain = DiceNet::new(&cfg, p, &device);
+        let seq_cfg = NetworkConfig { carry_over: true, ..cfg.clone() };
+        let mut seq = DiceNet::new(&seq_cfg, p, &device);
+        (seq.convs, seq.hidden) = (plain.convs.clone(), plain.hidden.clone());
+        let weight = plain.output.weight.val();
+        let d_in = weight.dims()[0];
+        seq.output.weight = Param::from_tensor(Tensor::cat(vec![weight, Tensor::zeros([d_in, p * p], &device)], 1));
+        let bias = plain.output.bias.as_ref().expect("a bias").val();
+        seq.output.bias = Some(Param::from_tensor(Tensor::cat(vec![bias, Tensor::zeros([p * p], &device)], 0)));
+        let scale = vec![0.5, 2.0, 0.01];
+        let run = |net: &DiceNet, cfg: &NetworkConfig| {
+            let meta = crate::ModelMeta::new(cfg.clone(), scale.clone()).unwrap();
+            crate::TrainedModel::new(std::slice::from_ref(net), meta)
+                .run(&pseudo_random(n * 12 * 16, 5), 4, false)
+                .unwrap()
+        };
+        let (per_frame, sequence) = (run(&plain, &cfg), run(&seq, &seq_cfg));
+        assert_eq!(per_frame.alpha, sequence.alpha);
+        assert!(per_frame.carry_over.is_empty() && sequence.carry_over.len() == n);
+        assert!(sequence.carry_over.iter().all(|a| a.iter().all(|&v| v == 0.0)));
+    }
 
     #[test]
     fn input_offset_shifts_the_pixels_before_the_first_convolution() {

@@ -93,6 +93,12 @@ pub fn export_onnx(model: &TrainedModel, additions: Additions) -> Result<Vec<u8>
         return Err(ExportError::MonteCarloDropout(meta.mc_dropout_samples));
     }
     method.check_target(meta.target).map_err(ExportError::Method)?;
+    if meta.network.carry_over && method != Combination::Dice {
+        return Err(ExportError::Method(format!(
+            "a sequence model (network.carry_over) gives the method dice only, not {}",
+            method.name()
+        )));
+    }
     if method.uses_bound() != cramer_rao_factor.is_some() {
         return Err(ExportError::Method(format!(
             "the method {} {} a bound, and a factor was{} given",

@@ -1,7 +1,8 @@
 //! `dice-train` owns what a user calls to train a model and to use it: the
 //! config (`configs/*.json`), the run directory (what a trained model keeps:
 //! weights, metadata, baselines, metrics, checkpoints), the loop that
-//! minimises the Eq. 13 loss with SGD (Nesterov) or Adam, with validation,
+//! minimises the Eq. 13 loss (or, for the sequence model, the conditional
+//! likelihood of each error given the one before) with SGD (Nesterov) or Adam, with validation,
 //! early stopping and resumption, the whole job of `dice train` as one call
 //! ([`train`], [`fine_tune`], [`resume`]), and the [`Predictor`] that opens a
 //! run and gives the covariance of a frame.

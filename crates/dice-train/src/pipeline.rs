@@ -23,15 +23,15 @@ use std::path::{Path, PathBuf};
 
 use crate::batcher::TensorBatcher;
 use burn::tensor::Device;
-use dice_core::carry_over::carry_over_params;
-use dice_core::covariance::cov_to_alpha;
+use dice_core::carry_over::{MAX_START_NORM, carry_over_matrix, carry_over_params, row_sum_norm, unscale_carry_over};
+use dice_core::covariance::{alpha_to_cov, cov_to_alpha};
 use dice_data::Dataset;
 use dice_data::run::file_digest;
 use dice_data::split::FrameSelection;
 use dice_data::tum::{CameraMount, MotionError, ReadOptions};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
-use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1, predecessors};
+use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1, predecessors, stationary_covariance};
 use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, Target, TrainedModel};
 use nalgebra::{DMatrix, DVector};
@@ -252,7 +252,18 @@ pub fn fine_tune(pretrained: &Path, job: Job, device: &Device, observe: Observer
             model.meta.target.name()
         )));
     }
+    if cfg.network.carry_over != model.meta.network.carry_over {
+        return Err(TrainError::Mismatch(format!(
+            "the config's network.carry_over is {} but the model in {} was trained with {}: fine-tuning keeps \
+             the pre-trained network, whose output layer is that model's",
+            cfg.network.carry_over,
+            old.path.display(),
+            model.meta.network.carry_over
+        )));
+    }
     let cfg = TrainConfig { network: model.meta.network.clone(), ..cfg.clone() };
+    cfg.validate()
+        .map_err(|m| TrainError::Mismatch(format!("the config with {}'s network: {m}", old.path.display())))?;
     let info = RunInfo::new(read, Some(old_real));
     let net = network_data(cfg.target, data)?;
     start_run(&cfg, data, &net, model.meta.clone(), out, info, Some(&old.path), device, observe)
@@ -482,6 +493,8 @@ struct Split {
     targets: Vec<Vec<f64>>,
     cello_features: Vec<[f64; N_FEATURES]>,
     truth: Option<Vec<DMatrix<f64>>>,
+    /// For a carry-over network, each sample's predecessor's target (none where a run starts).
+    previous: Option<Vec<Option<Vec<f64>>>>,
 }
 
 /// Everything a run needs from its data.
@@ -492,8 +505,9 @@ struct Prepared {
     constant: ConstantBaseline,
     /// That of the networks' targets, which each network starts from (`constant` for [`Target::Error`]).
     start: ConstantBaseline,
-    /// For a carry-over network, the training split's constant carry-over model,
-    /// which each network starts from instead (none where it could not be fitted: A = 0, R = `start`).
+    /// For a carry-over network, the training split's constant carry-over model within the
+    /// network's bound ([`carry_over_start`]), which each network starts from instead (none
+    /// where it could not be fitted: A = 0, R = `start`).
     start_carry_over: Option<ConstantAr1>,
     /// The training split (CELLO's neighbours).
     train: Split,
@@ -535,11 +549,32 @@ fn over_frames<T>(
 /// set's order, each paired with the one before where its motion starts at that one's
 /// frame; `None` where the split has too few such pairs to fit it.
 fn fit_constant_ar1(data: &Dataset, train: &[usize]) -> Option<ConstantAr1> {
+    let (errors, preds) = training_pairs(data, train);
+    ConstantAr1::fit(&errors, &preds).ok()
+}
+
+/// The training split's errors in the data set's order and each one's predecessor among them.
+fn training_pairs(data: &Dataset, train: &[usize]) -> (Vec<DVector<f64>>, Vec<Option<usize>>) {
     let mut idx = train.to_vec();
     idx.sort_unstable();
     let frames: Vec<_> = idx.iter().map(|&i| (&data.samples[i].frame, data.samples[i].previous.as_ref())).collect();
     let errors: Vec<DVector<f64>> = idx.iter().map(|&i| DVector::from_vec(data.samples[i].error.clone())).collect();
-    ConstantAr1::fit(&errors, &predecessors(&frames)).ok()
+    (errors, predecessors(&frames))
+}
+
+/// A carry-over network's start: the training split's constant+ar1 where its A is within
+/// the network's bound in the scaled units (‖S⁻¹ A S‖_∞ ≤ [`MAX_START_NORM`]); else A
+/// scaled down to that bound and Q refitted to the training pairs for it, so that the
+/// start is the best constant model the network can represent with that A.
+fn carry_over_start(data: &Dataset, train: &[usize], scale: &[f64]) -> Option<ConstantAr1> {
+    let ar1 = fit_constant_ar1(data, train)?;
+    let a_scaled = DMatrix::from_fn(ar1.p, ar1.p, |i, j| ar1.a()[(i, j)] * scale[j] / scale[i]);
+    if row_sum_norm(&a_scaled) <= MAX_START_NORM {
+        return Some(ar1);
+    }
+    let bounded = unscale_carry_over(&carry_over_matrix(&carry_over_params(&a_scaled), ar1.p), scale);
+    let (errors, preds) = training_pairs(data, train);
+    ConstantAr1::with_carry_over(&errors, &preds, bounded).ok()
 }
 
 /// The split, decoded frames and scaled errors of a run (the first member's split),
@@ -566,11 +601,12 @@ fn prepare(
         if !predecessors(&frames).iter().any(Option::is_some) {
             return Err(TrainError::Mismatch(format!(
                 "{}: network.carry_over learns how an error carries over to the next sample, and no sample's \
-                 motion starts at the frame the one before it ends at",
+                 motion starts at the frame the one before it ends at (labels.csv's `previous` column, its rows \
+                 in the order of the recording)",
                 data.source.display()
             )));
         }
-        fit_constant_ar1(data, &train_idx)
+        carry_over_start(data, &train_idx, &meta.error_scale)
     } else {
         None
     };
@@ -619,11 +655,14 @@ fn decode_split(
             targets: idx.iter().map(|&i| net.samples[i].error.clone()).collect(),
             cello_features: frame_features(&images, c, h, w),
             truth: net.has_true_cov().then(|| idx.iter().map(|&i| net.samples[i].true_cov.clone().unwrap()).collect()),
+            previous: predecessors
+                .as_ref()
+                .map(|preds| idx.iter().map(|&i| preds[i].map(|j| net.samples[j].error.clone())).collect()),
         };
         let scaled = |e: &[f64]| e.iter().zip(scale).map(|(e, s)| (e / s) as f32).collect::<Vec<_>>();
         let errors = split.targets.iter().flat_map(|e| scaled(e)).collect();
-        let previous = predecessors.as_ref().map(|preds| {
-            idx.iter().flat_map(|&i| preds[i].map_or(vec![0.0; data.p], |j| scaled(&net.samples[j].error))).collect()
+        let previous = split.previous.as_ref().map(|previous| {
+            previous.iter().flat_map(|prev| prev.as_deref().map_or(vec![0.0; data.p], scaled)).collect()
         });
         Ok((split, TensorBatcher::new(images, [c, h, w], (errors, previous), data.p, device)))
     };
@@ -688,19 +727,40 @@ fn fit_cello(prep: &Prepared) -> Result<Cello, TrainError> {
 fn calibrate(run: &RunDir, prep: &Prepared, model: &TrainedModel) -> Result<(), TrainError> {
     let errors = &prep.holdout.errors;
     let all: Vec<usize> = (0..errors.len()).collect();
-    let dice =
-        over_frames(prep.holdout_frames(), &all, |images| Ok(model.predict_covariances(images, DEFAULT_BATCH)?))?;
-    // dice's covariance of e: R + δδᵀ, δ = e − (the target), zero for a run trained on e.
-    let dice: Vec<DMatrix<f64>> = dice
-        .into_iter()
-        .zip(errors.iter().zip(&prep.holdout.targets))
-        .map(|(r, (e, target))| {
-            let d = nalgebra::DVector::from_iterator(e.len(), e.iter().zip(target).map(|(e, t)| e - t));
-            r + &d * d.transpose()
-        })
-        .collect();
     let mut scales = BTreeMap::new();
-    scales.insert("dice".to_string(), fit_scale(errors, &dice)?);
+    if let Some(previous) = &prep.holdout.previous {
+        // A sequence model's c scales its Q: fitted on each innovation e − A e_prev under Q (a run's
+        // first error under the stationary covariance), it scales the marginals eval scores by c too.
+        let terms = over_frames(prep.holdout_frames(), &all, |images| {
+            let p = model.run(images, DEFAULT_BATCH, false)?;
+            Ok(p.alpha.iter().map(|a| alpha_to_cov(a, model.meta.p)).zip(p.carry_over).collect())
+        })?;
+        let (innovations, covs): (Vec<Vec<f64>>, Vec<DMatrix<f64>>) = terms
+            .into_iter()
+            .zip(errors.iter().zip(previous))
+            .map(|((q, a), (e, prev))| match prev {
+                Some(prev) => {
+                    let w = DVector::from_column_slice(e) - &a * DVector::from_column_slice(prev);
+                    (w.as_slice().to_vec(), q)
+                }
+                None => (e.clone(), stationary_covariance(&a, &q)),
+            })
+            .unzip();
+        scales.insert("dice".to_string(), fit_scale(&innovations, &covs)?);
+    } else {
+        let dice =
+            over_frames(prep.holdout_frames(), &all, |images| Ok(model.predict_covariances(images, DEFAULT_BATCH)?))?;
+        // dice's covariance of e: R + δδᵀ, δ = e − (the target), zero for a run trained on e.
+        let dice: Vec<DMatrix<f64>> = dice
+            .into_iter()
+            .zip(errors.iter().zip(&prep.holdout.targets))
+            .map(|(r, (e, target))| {
+                let d = nalgebra::DVector::from_iterator(e.len(), e.iter().zip(target).map(|(e, t)| e - t));
+                r + &d * d.transpose()
+            })
+            .collect();
+        scales.insert("dice".to_string(), fit_scale(errors, &dice)?);
+    }
     scales.insert("constant".to_string(), fit_scale(errors, &vec![prep.constant.matrix(); errors.len()])?);
     let cello = load_cello(run)?;
     let covs: Vec<DMatrix<f64>> = prep.holdout.cello_features.iter().map(|f| cello.predict(f)).collect();

@@ -25,7 +25,7 @@ use dice_data::covcsv::{match_frames, read_covariances, read_shifts};
 use dice_data::{DataError, Dataset};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
-use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1};
+use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1, predecessors, run_terms};
 use dice_model::familiarity::guarded_covariance;
 use dice_model::{Combination, Familiarity, Target, TrainedModel};
 use nalgebra::{DMatrix, DVector};
@@ -142,6 +142,13 @@ impl Predictor {
         let refuse = |m: String| Err(TrainError::Mismatch(format!("{}: {m}", self.run.path.display())));
         if let Err(m) = method.check_target(self.target()) {
             return refuse(m);
+        }
+        if self.has_carry_over() && method != Combination::Dice {
+            return refuse(format!(
+                "a sequence model (network.carry_over) gives the method dice only: its R is the covariance of \
+                 e_i − A_i e_{{i−1}}, which {} would mix as if it were a frame's own",
+                method.name()
+            ));
         }
         self.bound_factor = if method.uses_bound() { Some(self.mixed_bound_factor()?) } else { None };
         self.method = method;
@@ -448,7 +455,9 @@ impl Predictor {
 
     /// [`Self::method_covariances`], and for a carry-over model the networks' A_i of
     /// every sample (empty otherwise), which `dice` and `dice+guard` share: their R_i
-    /// is then the covariance of e_i − A_i e_{i−1}.
+    /// is then the covariance of e_i − A_i e_{i−1}, and where a run starts (a sample
+    /// whose motion does not start where the one before ended) A_i is 0 and R_i the
+    /// stationary covariance of the network's (A_i, R_i) ([`run_terms`]).
     pub fn method_covariances_and_carry_over(
         &self,
         data: &Dataset,
@@ -480,8 +489,25 @@ impl Predictor {
             }
             Ok(())
         })?;
+        if !carry_over.is_empty() {
+            let preds = predecessors(&data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect::<Vec<_>>());
+            if !guarded.is_empty() {
+                run_terms(&mut carry_over.clone(), &mut guarded, &preds);
+            }
+            run_terms(&mut carry_over, &mut dice, &preds);
+        }
         let networks = dice;
         let rest = self.target() == Target::ErrorLessShift;
+        if self.has_carry_over()
+            && let Some(m) = methods.iter().find(|m| matches!(m, Method::DiceCramerRao | Method::DiceCramerRaoShift))
+        {
+            return Err(TrainError::Mismatch(format!(
+                "--baseline {}: the model in {} is a sequence model (network.carry_over), whose R is the covariance \
+                 of e_i − A_i e_{{i−1}}: it mixes with no bound",
+                m.label(),
+                self.run.path.display()
+            )));
+        }
         if methods.contains(&Method::DiceCramerRao)
             && let Err(m) = Combination::DiceCramerRao.check_target(self.target())
         {

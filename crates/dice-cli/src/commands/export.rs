@@ -28,8 +28,17 @@ pub fn export(args: Export, compute: &Compute) -> Result<()> {
     if shift {
         extra += &format!(", `{}` N×{p}", dice_onnx::SHIFT);
     }
+    let carry_over = if predictor.has_carry_over() {
+        format!(
+            " and `{}` N×{p}×{p} (each frame's A_i; `{}` is the covariance of e_i − A_i e_{{i−1}})",
+            dice_onnx::CARRY_OVER,
+            dice_onnx::OUTPUT
+        )
+    } else {
+        String::new()
+    };
     eprintln!(
-        "wrote {} (method {}; {} bytes, ONNX opset {}): inputs `{}` N×{}×{h}×{w}{extra}, output `{}` N×{p}×{p}",
+        "wrote {} (method {}; {} bytes, ONNX opset {}): inputs `{}` N×{}×{h}×{w}{extra}, output `{}` N×{p}×{p}{carry_over}",
         args.onnx.display(),
         predictor.method().name(),
         bytes.len(),

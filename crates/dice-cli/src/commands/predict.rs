@@ -10,6 +10,7 @@ use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::tum::ReadOptions;
 use dice_data::{Dataset, Sample};
+use dice_eval::sequence::{predecessors, run_terms};
 use dice_train::{MethodInputs, Predictor};
 
 use crate::cli::{Compute, Predict};
@@ -157,12 +158,19 @@ fn predict_into(
     csv: &mut CovarianceWriter<&mut dyn Write>,
     pb: &indicatif::ProgressBar,
 ) -> Result<()> {
+    // A carry-over model's rows: where a run starts (no sample before it in the set whose
+    // frame its motion starts from; a loose image file), A = 0 and R the stationary
+    // covariance of the network's (A, R), so that the file is the whole model.
+    let preds = predecessors(&set.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect::<Vec<_>>());
     predictor.for_each_chunk(set, batch, |start, _, covs| -> Result<()> {
         // With the guard: its covariances, and each frame's φ as the last column; before
         // it, a carry-over model's A_i.
-        let carry_over = covs.carry_over;
-        let (covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
+        let mut carry_over = covs.carry_over;
+        let (mut covs, phi) = covs.guarded.unwrap_or((covs.dice, Vec::new()));
         let n = covs.len();
+        if !carry_over.is_empty() {
+            run_terms(&mut carry_over, &mut covs, &preds[start..start + n]);
+        }
         for (k, r) in covs.into_iter().enumerate() {
             let (bound, shift) = inputs.of(start + k);
             let mut extra: Vec<f64> = carry_over.get(k).map_or(Vec::new(), |a| a.transpose().as_slice().to_vec());

@@ -13,6 +13,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use dice_data::bag_out::{copy_with_twist_covariances, scan_odometry};
+use dice_eval::sequence::stationary_covariance;
 use dice_train::{Combination, Predictor};
 use nalgebra::DMatrix;
 
@@ -96,8 +97,18 @@ pub fn predict_bag(args: &Predict, bag: &Path, predictor: &Predictor) -> Result<
             return Ok(());
         }
         let covs = predictor.predict_input(inputs, batch)?;
+        let carry_over = covs.carry_over;
         let covs = covs.guarded.map_or(covs.dice, |(g, _)| g);
-        for r in covs {
+        for (k, r) in covs.into_iter().enumerate() {
+            // A sequence model's R is the covariance of e_i − A_i e_{i−1}; a bag's consumer
+            // takes each step's error as independent, so it gets the marginal along the
+            // stream, P_i = A_i P_{i−1} A_iᵀ + R_i, from the stationary covariance of the
+            // first frame's (A, R).
+            let r = match (carry_over.get(k), covariances.last()) {
+                (Some(a), Some(last)) => a * last * a.transpose() + r,
+                (Some(a), None) => stationary_covariance(a, &r),
+                (None, _) => r,
+            };
             covariances.push(predictor.combine(r, None, None)?);
         }
         inputs.clear();

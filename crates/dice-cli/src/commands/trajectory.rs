@@ -134,14 +134,11 @@ fn close_and_report<P: GraphPose<D> + TumPose, const D: usize>(
     sigma: [f64; D],
 ) -> Result<()> {
     predictor.check_dimension(&track.data)?;
-    let (covs, mut carry_over) =
-        predictor.method_covariances_and_carry_over(&track.data, methods, args.scoring.run.batch_size)?;
     // constant+ar1 and a carry-over network close the loop with their carry-over (the
     // whitened residuals), not with per-frame covariances alone, which would treat
-    // their errors as independent. The chain's first motion starts it: A_1 = 0.
-    if let Some(first) = carry_over.first_mut() {
-        first.fill(0.0);
-    }
+    // their errors as independent. The chain's first motion starts its run: A_1 = 0.
+    let (covs, carry_over) =
+        predictor.method_covariances_and_carry_over(&track.data, methods, args.scoring.run.batch_size)?;
     let chain_noise = covs
         .into_iter()
         .map(|(label, rs)| {
