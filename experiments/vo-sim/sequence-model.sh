@@ -12,6 +12,8 @@
 # configs/vo.json trained here the same way. Each loop is scored by `dice eval` (per-frame
 # LL, sequence LL) and `dice trajectory` (Eq. 17, the sequence model with its whitened
 # residuals), beside the constant and constant+ar1.
+# A later candidate (experiments/vo-sim/sequence-model.md says which, and why) is CONFIG=FILE
+# NAME=NAME: its runs are run-NAME-SEED, its reports results/sequence-model-NAME-GROUP.md.
 # Usage: experiments/vo-sim/sequence-model.sh GROUP [SEED...]   (WORK=DIR, default runs/sequence-model;
 #        DICE=PATH uses that binary instead of building target/release/dice)
 set -euo pipefail
@@ -21,6 +23,9 @@ group=$1
 shift
 seeds=("${@:-0}")
 work=${WORK:-runs/sequence-model}
+config=${CONFIG:-configs/vo-seq.json} name=${NAME:-seq}
+report=experiments/vo-sim/results/sequence-model-$group.md
+[[ $name == seq ]] || report=experiments/vo-sim/results/sequence-model-$name-$group.md
 dice=${DICE:-target/release/dice}
 [[ -n "${DICE:-}" ]] || cargo build --release -q --workspace
 case $group in
@@ -29,8 +34,8 @@ case $group in
     final) loops=$(tail -n +2 experiments/vo-sim/results/final-draws/final-1.txt | tr '\n' ' ') ;;
     *) echo "GROUP is tuning, test or final, not $group" >&2; exit 2 ;;
 esac
-if [[ $group != tuning ]] && ! grep -q '^\*\*The verdict' experiments/vo-sim/sequence-model.md; then
-    echo "the tuning loops' verdict is not recorded in experiments/vo-sim/sequence-model.md yet" >&2
+if [[ $group != tuning ]] && ! grep -q '^\*\*Step 3 scores' experiments/vo-sim/sequence-model.md; then
+    echo "experiments/vo-sim/sequence-model.md does not yet say which candidate step 3 scores (every tuning verdict first)" >&2
     exit 1
 fi
 mkdir -p "$work/train"
@@ -43,8 +48,8 @@ if [[ ! -f "$work/train/labels.csv" ]]; then
     for name in static white-wall dynamic dynamic-2; do append_set "$work/train/$name" "$name" "$work/train"; done
 fi
 for seed in "${seeds[@]}"; do
-    trained "$work/run-seq-$seed" ||
-        "$dice" train --config configs/vo-seq.json --data "$work/train" --out "$work/run-seq-$seed" --seed "$seed"
+    trained "$work/run-$name-$seed" ||
+        "$dice" train --config "$config" --data "$work/train" --out "$work/run-$name-$seed" --seed "$seed"
     [[ $seed == 0 ]] || trained "$work/run-vo-$seed" ||
         "$dice" train --config configs/vo.json --data "$work/train" --out "$work/run-vo-$seed" --seed "$seed"
 done
@@ -54,7 +59,7 @@ for loop in $loops; do
     [[ -d "$data/frames" ]] ||
         "$dice" simulate vo --out "$data" --scenario "$scenario" --n "$loop_frames" --seed "$seed" --floor-seed "$floor" > /dev/null
     for s in "${seeds[@]}"; do
-        for kind in seq vo; do
+        for kind in "$name" vo; do
             [[ $kind == vo && $s == 0 ]] && continue
             out=$work/loops/$group/$scenario-$seed-$floor/$kind-$s
             [[ -f "$out/trajectory.json" ]] && continue
@@ -68,4 +73,4 @@ for loop in $loops; do
     echo "scored $group $scenario loop $seed (floor $floor)"
 done
 "$(numpy_python)" experiments/vo-sim/sequence_table.py "$work/loops/$group" experiments/vo-sim/results/loops.md \
-    "experiments/vo-sim/results/sequence-model-$group.md"
+    "$report" "$name"

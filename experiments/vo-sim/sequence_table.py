@@ -1,8 +1,9 @@
 """The sequence model against per-frame dice on one group of loops, and on the tuning loops the
 verdict of the rule in experiments/vo-sim/sequence-model.md.
 
-Usage: sequence_table.py LOOPS LOOPS_MD OUT.md. LOOPS is experiments/vo-sim/sequence-model.sh's folder
-of one group's loops (LOOPS/SCENARIO-SEED-FLOOR/{seq,vo}-S/{eval,trajectory}.json); LOOPS_MD the full
+Usage: sequence_table.py LOOPS LOOPS_MD OUT.md NAME. LOOPS is experiments/vo-sim/sequence-model.sh's folder
+of one group's loops (LOOPS/SCENARIO-SEED-FLOOR/{NAME,vo}-S/{eval,trajectory}.json, NAME the candidate's
+runs: seq for configs/vo-seq.json); LOOPS_MD the full
 study's per-loop listing (experiments/vo-sim/results/loops.md): per-frame dice with training seed 0 is
 read from it, and each loop's constant LL must match its record (to two decimals).
 """
@@ -12,7 +13,7 @@ import statistics
 import sys
 from pathlib import Path
 
-loops, loops_md, out = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3])
+loops, loops_md, out, name_of_runs = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3]), sys.argv[4]
 SCENARIOS = {"dynamic": "Dynamic", "white-wall": "White-wall", "unseen-dynamic": "Unseen-Dynamic"}
 
 recorded, header = {}, None
@@ -34,8 +35,8 @@ for loop in sorted(p for p in loops.iterdir() if p.is_dir()):
     scenario, seed, floor = loop.name.rsplit("-", 2)
     name = SCENARIOS[scenario]
     full = recorded.get((name, int(seed), int(floor)))
-    for run in sorted(loop.glob("seq-*")):
-        s = int(run.name.split("-")[1])
+    for run in sorted(loop.glob(f"{name_of_runs}-[0-9]*")):
+        s = int(run.name.rsplit("-", 1)[1])
         ev, tr = (json.loads((run / f"{f}.json").read_text()) for f in ("eval", "trajectory"))
         ll_constant, ape_constant = method(ev, "constant", "ll"), method(tr, "constant", "ape_mean")
         if s == 0:
@@ -80,7 +81,8 @@ for (s, name), xs in sorted(rows.items(), key=lambda kv: (kv[0][0], list(SCENARI
         gaps[name] = ape_model - ape_dice
 
 text = ("# The sequence model against per-frame dice\n\n"
-        f"The loops of `{loops.name}` (experiments/vo-sim/sequence-model.sh), per training seed and scenario: the mean\n"
+        f"The loops of `{loops.name}` (experiments/vo-sim/sequence-model.sh, runs `{name_of_runs}`), per training seed and\n"
+        "scenario: the mean\n"
         "sequence LL per sample (the joint log-likelihood of a loop's errors; a per-frame method's is its LL), on how\n"
         "many loops the sequence model's is above per-frame dice's, the sequence model's per-frame LL (its marginal\n"
         "covariances), and the mean APE ratio of Eq. 17 to the constant's (the sequence model and constant+ar1 with\n"
