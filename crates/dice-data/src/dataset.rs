@@ -107,6 +107,14 @@ impl Dataset {
         self.root.join(self.samples[i].previous.as_ref().unwrap_or(&self.samples[i].frame))
     }
 
+    /// Each sample's predecessor: i − 1 where sample i's motion starts at the frame
+    /// sample i − 1's ends at (its `previous` is that one's frame), else none: a run of
+    /// errors starts there (the sequence model's and `constant+ar1`'s runs).
+    pub fn predecessors(&self) -> Vec<Option<usize>> {
+        let s = &self.samples;
+        (0..s.len()).map(|i| i.checked_sub(1).filter(|&j| s[i].previous.as_ref() == Some(&s[j].frame))).collect()
+    }
+
     /// The samples at `indices`, as a dataset of their own.
     pub fn subset(&self, indices: &[usize]) -> Dataset {
         Dataset {

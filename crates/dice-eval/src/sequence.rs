@@ -21,12 +21,6 @@ use serde::{Deserialize, Serialize};
 /// The file a run keeps its [`ConstantAr1`] in.
 pub const CONSTANT_AR1_FILE: &str = "constant-ar1.json";
 
-/// Each sample's predecessor: i − 1 where sample i's motion starts at the frame sample
-/// i − 1's ends at (`previous[i] == frame[i − 1]`), else none (a run starts there).
-pub fn predecessors<P: PartialEq>(frames: &[(P, Option<P>)]) -> Vec<Option<usize>> {
-    (0..frames.len()).map(|i| i.checked_sub(1).filter(|&j| frames[i].1.as_ref() == Some(&frames[j].0))).collect()
-}
-
 /// log N(x; 0, S) for a positive definite S, by its Cholesky factor.
 pub fn gaussian_log_density(x: &DVector<f64>, s: &DMatrix<f64>) -> Option<f64> {
     let chol = s.clone().cholesky()?;

@@ -31,7 +31,7 @@ use dice_data::split::FrameSelection;
 use dice_data::tum::{CameraMount, MotionError, ReadOptions};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, fit_scale};
 use dice_eval::cello::{Cello, N_FEATURES};
-use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1, predecessors, stationary_covariance};
+use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1, stationary_covariance};
 use dice_model::trained::{load_weights, member_dir, weights_path};
 use dice_model::{DiceNet, Familiarity, ModelMeta, Target, TrainedModel};
 use nalgebra::{DMatrix, DVector};
@@ -557,9 +557,8 @@ fn fit_constant_ar1(data: &Dataset, train: &[usize]) -> Option<ConstantAr1> {
 fn training_pairs(data: &Dataset, train: &[usize]) -> (Vec<DVector<f64>>, Vec<Option<usize>>) {
     let mut idx = train.to_vec();
     idx.sort_unstable();
-    let frames: Vec<_> = idx.iter().map(|&i| (&data.samples[i].frame, data.samples[i].previous.as_ref())).collect();
     let errors: Vec<DVector<f64>> = idx.iter().map(|&i| DVector::from_vec(data.samples[i].error.clone())).collect();
-    (errors, predecessors(&frames))
+    (errors, data.subset(&idx).predecessors())
 }
 
 /// A carry-over network's start: the training split's constant+ar1 where its A is within
@@ -597,8 +596,7 @@ fn prepare(
     // The networks' targets are the errors themselves unless the run learns e − δ.
     let start = if meta.target == Target::Error { constant.clone() } else { constant_of(net)? };
     let start_carry_over = if meta.network.carry_over {
-        let frames: Vec<_> = data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect();
-        if !predecessors(&frames).iter().any(Option::is_some) {
+        if !data.predecessors().iter().any(Option::is_some) {
             return Err(TrainError::Mismatch(format!(
                 "{}: network.carry_over learns how an error carries over to the next sample, and no sample's \
                  motion starts at the frame the one before it ends at (labels.csv's `previous` column, its rows \
@@ -643,10 +641,7 @@ fn decode_split(
     let (mut labels, mut frames) = (Sha256::new(), Sha256::new());
     // The sequence model's inputs: each sample's predecessor in the data set's order (its
     // error is known, like its frames, whichever split holds it).
-    let predecessors = meta.network.carry_over.then(|| {
-        let frames: Vec<_> = data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect();
-        predecessors(&frames)
-    });
+    let predecessors = meta.network.carry_over.then(|| data.predecessors());
     let mut split = |idx: &[usize]| -> Result<(Split, TensorBatcher), TrainError> {
         let images = dice_data::frames::load_frames(&data.subset(idx), c, h, w)?;
         digest_split(&mut labels, &mut frames, data, idx, &images);

@@ -25,7 +25,7 @@ use dice_data::covcsv::{match_frames, read_covariances, read_shifts};
 use dice_data::{DataError, Dataset};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
-use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1, predecessors, run_terms};
+use dice_eval::sequence::{CONSTANT_AR1_FILE, ConstantAr1, run_terms};
 use dice_model::familiarity::guarded_covariance;
 use dice_model::{Combination, Familiarity, Target, TrainedModel};
 use nalgebra::{DMatrix, DVector};
@@ -490,7 +490,7 @@ impl Predictor {
             Ok(())
         })?;
         if !carry_over.is_empty() {
-            let preds = predecessors(&data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect::<Vec<_>>());
+            let preds = data.predecessors();
             if !guarded.is_empty() {
                 run_terms(&mut carry_over.clone(), &mut guarded, &preds);
             }

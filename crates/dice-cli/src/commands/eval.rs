@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use dice_data::Dataset;
 use dice_eval::baseline::{Labelled, Method};
 use dice_eval::metrics::{MethodScores, score_methods};
-use dice_eval::sequence::{marginal_covariances, predecessors, sequence_log_likelihoods};
+use dice_eval::sequence::{marginal_covariances, sequence_log_likelihoods};
 use dice_train::Predictor;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
@@ -63,7 +63,7 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
             all.push((label, covs.swap_remove(0).1));
         }
     }
-    let preds = predecessors(&data.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect::<Vec<_>>());
+    let preds = data.predecessors();
     // The per-frame scores of a carry-over model are those of its marginal covariances.
     let per_frame: Vec<Labelled> = all
         .iter()

@@ -10,7 +10,7 @@ use dice_data::covcsv::CovarianceWriter;
 use dice_data::dataset::image_folder;
 use dice_data::tum::ReadOptions;
 use dice_data::{Dataset, Sample};
-use dice_eval::sequence::{predecessors, run_terms};
+use dice_eval::sequence::run_terms;
 use dice_train::{MethodInputs, Predictor};
 
 use crate::cli::{Compute, Predict};
@@ -161,7 +161,7 @@ fn predict_into(
     // A carry-over model's rows: where a run starts (no sample before it in the set whose
     // frame its motion starts from; a loose image file), A = 0 and R the stationary
     // covariance of the network's (A, R), so that the file is the whole model.
-    let preds = predecessors(&set.samples.iter().map(|s| (&s.frame, s.previous.as_ref())).collect::<Vec<_>>());
+    let preds = set.predecessors();
     predictor.for_each_chunk(set, batch, |start, _, covs| -> Result<()> {
         // With the guard: its covariances, and each frame's φ as the last column; before
         // it, a carry-over model's A_i.
