@@ -81,9 +81,8 @@ for (s, name), xs in sorted(rows.items(), key=lambda kv: (kv[0][0], list(SCENARI
         gaps[name] = ape_model - ape_dice
 
 text = ("# The sequence model against per-frame dice\n\n"
-        f"The loops of `{loops.name}` (experiments/vo-sim/sequence-model.sh, runs `{name_of_runs}`), per training seed and\n"
-        "scenario: the mean\n"
-        "sequence LL per sample (the joint log-likelihood of a loop's errors; a per-frame method's is its LL), on how\n"
+        f"The loops of `{loops.name}` (experiments/vo-sim/sequence-model.sh, runs `{name_of_runs}`), per training seed\n"
+        "and scenario: the mean sequence LL per sample (the joint log-likelihood of a loop's errors; a per-frame method's is its LL), on how\n"
         "many loops the sequence model's is above per-frame dice's, the sequence model's per-frame LL (its marginal\n"
         "covariances), and the mean APE ratio of Eq. 17 to the constant's (the sequence model and constant+ar1 with\n"
         "their whitened residuals). Per-frame dice with seed 0 is results/loops.md's record.\n\n" + "\n".join(lines) + "\n")
