@@ -9,23 +9,18 @@ c·B + δδᵀ written as a file (bound_plus_shift.py) must score as dice's cram
 checks the formula c_rest·B + δδᵀ is written with.
 """
 import json
-import re
 import statistics
 import sys
 from pathlib import Path
+
+from tuning_table import recorded_loops
 
 loops, loops_md, out, carry_out = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3]), Path(sys.argv[4])
 SCENARIOS = {"dynamic": "Dynamic", "white-wall": "White-wall", "unseen-dynamic": "Unseen-Dynamic"}
 HEADLINE = "rest+cramer-rao+shift"
 
 # The full study's per-loop rows: | Scenario | seed S, floor F | LL constant | … |, columns by header.
-recorded, header = {}, None
-for line in open(loops_md):
-    cells = [c.strip() for c in line.strip().strip("|").split("|")]
-    if cells[:2] == ["scenario", "loop"]:
-        header = cells
-    elif header and len(cells) == len(header) and (m := re.fullmatch(r"seed (\d+), floor (\d+)", cells[1])):
-        recorded[(cells[0], int(m[1]), int(m[2]))] = dict(zip(header, cells))
+recorded = recorded_loops(loops_md)
 
 
 def method(report, name, key):

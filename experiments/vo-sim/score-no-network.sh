@@ -23,16 +23,7 @@ source experiments/vo-sim/training-sets.sh
 work=${1:-runs/no-network}
 dice=${DICE:-target/release/dice}
 [[ -n "${DICE:-}" ]] || cargo build --release -q --workspace
-mkdir -p "$work/train"
-# The training set of experiments/vo-sim/reproduce-paper.sh (seeds 101–104, floor 7).
-if [[ ! -f "$work/train/labels.csv" ]]; then
-    for t in static:static:101 white-wall:white-wall:102 dynamic:dynamic:103 dynamic-2:dynamic:104; do
-        IFS=: read -r name scenario seed <<< "$t"
-        "$dice" simulate vo --out "$work/train/$name" --scenario "$scenario" --n 1500 --seed "$seed" \
-            --floor-seed 7 --crossing-gap 100..220 > /dev/null
-    done
-    for name in static white-wall dynamic dynamic-2; do append_set "$work/train/$name" "$name" "$work/train"; done
-fi
+paper_training_set "$dice" "$work/train"
 for cfg in vo vo-rest; do
     trained "$work/run-$cfg" ||
         "$dice" train --config "configs/$cfg.json" --data "$work/train" --out "$work/run-$cfg" --epochs 1 > /dev/null

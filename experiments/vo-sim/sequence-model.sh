@@ -38,15 +38,7 @@ if [[ $group != tuning ]] && ! grep -q '^\*\*Step 3 scores' experiments/vo-sim/s
     echo "experiments/vo-sim/sequence-model.md does not yet say which candidate step 3 scores (every tuning verdict first)" >&2
     exit 1
 fi
-mkdir -p "$work/train"
-if [[ ! -f "$work/train/labels.csv" ]]; then
-    for t in static:static:101 white-wall:white-wall:102 dynamic:dynamic:103 dynamic-2:dynamic:104; do
-        IFS=: read -r name scenario seed <<< "$t"
-        "$dice" simulate vo --out "$work/train/$name" --scenario "$scenario" --n 1500 --seed "$seed" \
-            --floor-seed 7 --crossing-gap 100..220 > /dev/null
-    done
-    for name in static white-wall dynamic dynamic-2; do append_set "$work/train/$name" "$name" "$work/train"; done
-fi
+paper_training_set "$dice" "$work/train"
 for seed in "${seeds[@]}"; do
     trained "$work/run-$name-$seed" ||
         "$dice" train --config "$config" --data "$work/train" --out "$work/run-$name-$seed" --seed "$seed"

@@ -8,21 +8,16 @@ study's per-loop listing (experiments/vo-sim/results/loops.md): per-frame dice w
 read from it, and each loop's constant LL must match its record (to two decimals).
 """
 import json
-import re
 import statistics
 import sys
 from pathlib import Path
 
+from tuning_table import recorded_loops
+
 loops, loops_md, out, name_of_runs = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3]), sys.argv[4]
 SCENARIOS = {"dynamic": "Dynamic", "white-wall": "White-wall", "unseen-dynamic": "Unseen-Dynamic"}
 
-recorded, header = {}, None
-for line in open(loops_md):
-    cells = [c.strip() for c in line.strip().strip("|").split("|")]
-    if cells[:2] == ["scenario", "loop"]:
-        header = cells
-    elif header and len(cells) == len(header) and (m := re.fullmatch(r"seed (\d+), floor (\d+)", cells[1])):
-        recorded[(cells[0], int(m[1]), int(m[2]))] = dict(zip(header, cells))
+recorded = recorded_loops(loops_md)
 
 
 def method(report, name, key):

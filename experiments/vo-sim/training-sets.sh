@@ -19,6 +19,20 @@ append_set() {
         tail -n +2 "$set/$f" | sed "s|frames/|$prefix/frames/|g" >> "$dest/$f"
     done
 }
+# paper_training_set DICE DIR makes DIR the training set of experiments/vo-sim/reproduce-paper.sh
+# at its full size (static, white-wall and two dynamic sets of 1500 frames, seeds 101–104,
+# floor 7), with the binary DICE, unless DIR holds it already.
+paper_training_set() {
+    local dice=$1 dir=$2 t name scenario seed
+    [[ -f "$dir/labels.csv" ]] && return 0
+    mkdir -p "$dir"
+    for t in static:static:101 white-wall:white-wall:102 dynamic:dynamic:103 dynamic-2:dynamic:104; do
+        IFS=: read -r name scenario seed <<< "$t"
+        "$dice" simulate vo --out "$dir/$name" --scenario "$scenario" --n 1500 --seed "$seed" \
+            --floor-seed 7 --crossing-gap 100..220 > /dev/null
+    done
+    for name in static white-wall dynamic dynamic-2; do append_set "$dir/$name" "$name" "$dir"; done
+}
 # loop_specs DIR prints SCENARIO:SEED:FLOOR for each loop folder (SCENARIO-SEED-FLOOR) in
 # DIR, as experiments/vo-sim/score-loops.sh takes them.
 loop_specs() {

@@ -15,6 +15,7 @@ variant names a METHOD (e.g. `dice+cramer-rao`), that method of the loops' repor
 read in dice's place.
 """
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -26,6 +27,19 @@ SCENARIOS = ["dynamic", "white-wall", "unseen-dynamic"]
 # experiments/vo-sim/tune-headline.sh's had chosen over dice alone. The tables list all four.
 HEADLINE = "rest+cramer-rao+shift"
 HEADLINE_HISTORY = ["dice", "dice+cramer-rao", "dice+cramer-rao+shift", HEADLINE]
+
+
+def recorded_loops(loops_md):
+    """The full study's per-loop rows of LOOPS_MD (experiments/vo-sim/results/loops.md): (Scenario,
+    seed, floor) → {column header: cell}, from every table whose first columns are scenario and loop."""
+    recorded, header = {}, None
+    for line in open(loops_md):
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells[:2] == ["scenario", "loop"]:
+            header = cells
+        elif header and len(cells) == len(header) and (m := re.fullmatch(r"seed (\d+), floor (\d+)", cells[1])):
+            recorded[(cells[0], int(m[1]), int(m[2]))] = dict(zip(header, cells))
+    return recorded
 
 
 def loops(d, named=False):

@@ -112,8 +112,7 @@ impl ConstantAr1 {
     /// P the solution of P = A P Aᵀ + Q.
     pub fn fit(errors: &[DVector<f64>], predecessors: &[Option<usize>]) -> Result<Self, String> {
         let p = errors.first().map_or(0, |e| e.len());
-        let pairs: Vec<(usize, usize)> =
-            predecessors.iter().enumerate().filter_map(|(i, j)| j.map(|j| (i, j))).collect();
+        let pairs = consecutive_pairs(predecessors);
         if pairs.len() <= p {
             return Err(format!(
                 "{} pairs of consecutive errors: fitting a {p}x{p} carry-over needs more than {p}",
@@ -131,7 +130,7 @@ impl ConstantAr1 {
         if radius > MAX_SPECTRAL_RADIUS {
             a *= MAX_SPECTRAL_RADIUS / radius;
         }
-        Self::with_carry_over(errors, predecessors, a)
+        Self::for_pairs(errors, &pairs, a)
     }
 
     /// The model with the carry-over `a` given, Q the mean of the residuals' outer
@@ -142,11 +141,14 @@ impl ConstantAr1 {
         predecessors: &[Option<usize>],
         a: DMatrix<f64>,
     ) -> Result<Self, String> {
+        Self::for_pairs(errors, &consecutive_pairs(predecessors), a)
+    }
+
+    /// The model with carry-over `a` on the pairs (i, j) of consecutive errors.
+    fn for_pairs(errors: &[DVector<f64>], pairs: &[(usize, usize)], a: DMatrix<f64>) -> Result<Self, String> {
         let p = a.nrows();
-        let pairs: Vec<(usize, usize)> =
-            predecessors.iter().enumerate().filter_map(|(i, j)| j.map(|j| (i, j))).collect();
         let mut q = DMatrix::zeros(p, p);
-        for &(i, j) in &pairs {
+        for &(i, j) in pairs {
             let w = &errors[i] - &a * &errors[j];
             q += &w * w.transpose();
         }
@@ -172,6 +174,11 @@ impl ConstantAr1 {
     pub fn stationary(&self) -> DMatrix<f64> {
         DMatrix::from_row_slice(self.p, self.p, &self.stationary)
     }
+}
+
+/// The pairs (i, j) of samples i with a predecessor j.
+fn consecutive_pairs(predecessors: &[Option<usize>]) -> Vec<(usize, usize)> {
+    predecessors.iter().enumerate().filter_map(|(i, j)| j.map(|j| (i, j))).collect()
 }
 
 /// P = Σ_k A^k Q (Aᵀ)^k, the solution of P = A P Aᵀ + Q for a stable A, summed by
