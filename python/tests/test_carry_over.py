@@ -114,6 +114,23 @@ def test_eval_scores_the_conditional_and_marginal_densities_numpy_computes(carry
     assert abs(np.mean(sequence) - np.mean(marginal)) > 1e-3
 
 
+def test_predicts_csv_read_back_as_a_baseline_scores_as_the_model(carry_run, tmp_path):
+    # The a_j_k columns are read with R: the file is the same sequence model, not independent errors.
+    data, run = carry_run
+    path = tmp_path / "pred.csv"
+    path.write_text(dice_cli("predict", "--model", run, data))
+    report = json.loads(dice_cli("eval", "--model", run, "--data", data, "--baseline", f"file:{path}", "--json"))
+    scores = {m["method"]: m for m in report["methods"]}
+    for key in ("ll", "sequence_ll"):
+        want = scores["dice"][key]
+        assert abs(scores[f"file:{path}"][key] - want) < 1e-9 * abs(want), key
+    # And Eq. 17 closes the loop with its whitened residuals, as with the model's own.
+    path.write_text(dice_cli("predict", "--model", run, data / "tum"))
+    report = json.loads(dice_cli("trajectory", "--model", run, "--data", data / "tum", "--baseline", f"file:{path}", "--json"))
+    ape = {m["method"]: m["ape_mean"] for m in report["methods"]}
+    assert abs(ape[f"file:{path}"] - ape["dice"]) < 1e-9 * ape["dice"] and ape["dice"] != ape["odometry"]
+
+
 def test_gtsam_solves_the_carry_over_networks_graph_to_dices_trajectory(carry_run, tmp_path):
     data, run = carry_run
     graphs, poses = tmp_path / "g2o", tmp_path / "poses"

@@ -1,7 +1,9 @@
 //! The covariance CSV (docs/guide.md, "Covariance CSV"): `frame,cov_0_0,cov_0_1,…,cov_{p-1}_{p-1}`
 //! (the upper triangle, row-major), one row per frame. Columns after the
-//! covariance (such as `dice predict --guard`'s `familiarity`) are written by
-//! [`CovarianceWriter::with_extra`] and ignored by the reader.
+//! covariance are written by [`CovarianceWriter::with_extra`]: a sequence model's
+//! carry-over A (`a_0_0,…,a_{p-1}_{p-1}`, row-major), which
+//! [`read_covariances_with_carry_over`] reads, and `dice predict --guard`'s
+//! `familiarity`, which the reader ignores.
 //!
 //! Also the shift CSV, `frame,d0,…,d{p-1}`: one vector per frame, in the units of
 //! the errors, such as `dice simulate vo`'s robust-shift.csv ([`read_shifts`]).
@@ -56,10 +58,24 @@ impl<W: Write> CovarianceWriter<W> {
     }
 }
 
+/// One row of a covariance CSV: R, and a sequence model's carry-over A where the file
+/// has its columns.
+pub type CovarianceRow = (DMatrix<f64>, Option<DMatrix<f64>>);
+
 /// Reads a covariance CSV into frame → covariance, checking every matrix is
-/// positive definite. p is taken from the header.
+/// positive definite. p is taken from the header; a carry-over is not read.
 pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f64>>), FileError> {
-    read_rows(
+    let (p, rows) = read_covariances_with_carry_over(path)?;
+    Ok((p, rows.into_iter().map(|(frame, (r, _))| (frame, r)).collect()))
+}
+
+/// Reads a covariance CSV into frame → (R, A): A where the file has a sequence model's
+/// a_j_k columns (R is then the covariance of e_i − A e_{i−1}), each with its
+/// spectral radius below 1 (a stable carry-over, whose run has a stationary
+/// covariance); None where it has none. Every R is checked positive definite.
+pub fn read_covariances_with_carry_over(path: &Path) -> Result<(usize, HashMap<String, CovarianceRow>), FileError> {
+    let has_carry_over = std::cell::Cell::new(false);
+    let (p, rows) = read_rows(
         path,
         |headers| {
             let q = headers.iter().skip(1).take_while(|h| h.starts_with("cov_")).count();
@@ -72,11 +88,12 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
                 }
             }
             // After them only what `dice predict` writes beside R: a carry-over model's A
-            // (a_j_k, not read here), then the guard's familiarity.
+            // (a_j_k), then the guard's familiarity.
             let mut after: Vec<String> = headers.iter().skip(q + 1).map(str::to_string).collect();
             let a = carry_over_column_names(p);
             if after.starts_with(&a) {
                 after.drain(..a.len());
+                has_carry_over.set(true);
             }
             if let Some((k, extra)) = after.iter().enumerate().find(|(_, h)| *h != "familiarity") {
                 return Err(format!(
@@ -97,9 +114,26 @@ pub fn read_covariances(path: &Path) -> Result<(usize, HashMap<String, DMatrix<f
             if r.clone().cholesky().is_none() {
                 return Err("the covariance is not positive definite".into());
             }
-            Ok(r)
+            if !has_carry_over.get() {
+                return Ok((r, None));
+            }
+            let q = upper.len();
+            let a = carry_over_column_names(p)
+                .iter()
+                .enumerate()
+                .map(|(k, name)| crate::dataset::parse_in_range(&record[q + 1 + k], &format!("column `{name}`")))
+                .collect::<Result<Vec<_>, _>>()?;
+            let a = DMatrix::from_row_slice(p, p, &a);
+            let radius = a.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max);
+            if radius >= 1.0 {
+                return Err(format!(
+                    "the carry-over A (the a_j_k columns) has spectral radius {radius:.4}: a stable one is below 1"
+                ));
+            }
+            Ok((r, Some(a)))
         },
-    )
+    )?;
+    Ok((p, rows))
 }
 
 /// Reads a shift CSV, `frame,d0,…,d{p-1}`, into frame → vector. p is taken from the
@@ -227,6 +261,48 @@ mod tests {
         assert!(msg.contains("column 3 is `extra`, which dice does not know"), "{msg}");
         std::fs::write(&path, "frame,cov_0_0,familiarity\na,1,0.5\n").unwrap();
         assert_eq!(read_covariances(&path).unwrap().1["a"][(0, 0)], 1.0);
+    }
+
+    #[test]
+    fn a_carry_over_reads_back_and_an_unstable_one_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.csv");
+        let r = DMatrix::from_row_slice(2, 2, &[2.0, 0.5, 0.5, 1.0]);
+        // Spectral radius of [[0.5, 0.3], [-0.2, 0.9]]: the roots of λ² − 1.4λ + 0.51, 0.7 ± 0.1i, |λ| ≈ 0.707.
+        let a = DMatrix::from_row_slice(2, 2, &[0.5, 0.3, -0.2, 0.9]);
+        let mut buf = Vec::new();
+        let names = carry_over_column_names(2);
+        let extra: Vec<&str> = names.iter().map(String::as_str).chain(["familiarity"]).collect();
+        let mut w = CovarianceWriter::with_extra(&mut buf, 2, &extra).unwrap();
+        w.write("x.png", &r, &[0.5, 0.3, -0.2, 0.9, 0.25]).unwrap();
+        w.write("y.png", &r, &[0.0; 5]).unwrap();
+        w.finish().unwrap();
+        std::fs::write(&path, &buf).unwrap();
+        let (p, rows) = read_covariances_with_carry_over(&path).unwrap();
+        assert_eq!(p, 2);
+        assert_eq!(rows["x.png"], (r.clone(), Some(a)));
+        assert_eq!(rows["y.png"].1, Some(DMatrix::zeros(2, 2)));
+        assert_eq!(read_covariances(&path).unwrap().1["x.png"], r);
+        // [[1.2, 0], [0, 0.1]] has eigenvalue 1.2 although its second row is small.
+        std::fs::write(
+            &path,
+            "frame,cov_0_0,cov_0_1,cov_1_1,a_0_0,a_0_1,a_1_0,a_1_1
+x,1,0,1,0,0,0,0
+y,1,0,1,1.2,0,0,0.1
+",
+        )
+        .unwrap();
+        let msg = read_covariances_with_carry_over(&path).unwrap_err().to_string();
+        assert!(msg.contains("line 3") && msg.contains("spectral radius 1.2000"), "{msg}");
+        // Without the columns there is no carry-over.
+        std::fs::write(
+            &path,
+            "frame,cov_0_0
+x,1
+",
+        )
+        .unwrap();
+        assert_eq!(read_covariances_with_carry_over(&path).unwrap().1["x"].1, None);
     }
 
     proptest::proptest! {

@@ -62,7 +62,7 @@ pub use predictor::Predictor;
 pub use dice_model::{Combination, Target};
 pub use fit::Event;
 pub use pipeline::{Job, MemberOutcome, Progress, ResumeOverrides, TrainOutcome};
-pub use predictor::{Calibration, Covariances, MethodInputs};
+pub use predictor::{Calibration, CarryOvers, Covariances, MethodInputs};
 
 /// What can go wrong training.
 #[derive(Debug, thiserror::Error)]

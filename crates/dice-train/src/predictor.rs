@@ -21,7 +21,7 @@ use std::path::Path;
 
 use burn::tensor::Device;
 use dice_core::covariance::alpha_to_cov;
-use dice_data::covcsv::{match_frames, read_covariances, read_shifts};
+use dice_data::covcsv::{match_frames, read_covariances, read_covariances_with_carry_over, read_shifts};
 use dice_data::{DataError, Dataset};
 use dice_eval::baseline::{ConstantBaseline, CramerRaoScale, Labelled, Method};
 use dice_eval::cello::{Cello, N_FEATURES, features};
@@ -81,6 +81,10 @@ pub struct Calibration {
     /// Method name → the scalar c maximising that split's LL under c·R.
     pub scales: BTreeMap<String, f64>,
 }
+
+/// Method label → A_i of every sample, for the methods whose R_i is the covariance of
+/// e_i − A_i e_{i−1} ([`Predictor::method_covariances_and_carry_over`]).
+pub type CarryOvers = BTreeMap<String, Vec<DMatrix<f64>>>;
 
 /// dice's covariances of a chunk of frames and, with the guard, the guarded
 /// covariances and each frame's familiarity φ.
@@ -453,17 +457,18 @@ impl Predictor {
         Ok(self.method_covariances_and_carry_over(data, methods, batch)?.0)
     }
 
-    /// [`Self::method_covariances`], and for a carry-over model the networks' A_i of
-    /// every sample (empty otherwise), which `dice` and `dice+guard` share: their R_i
-    /// is then the covariance of e_i − A_i e_{i−1}, and where a run starts (a sample
-    /// whose motion does not start where the one before ended) A_i is 0 and R_i the
-    /// stationary covariance of the network's (A_i, R_i) ([`run_terms`]).
+    /// [`Self::method_covariances`], and the A_i of every sample of each method whose R_i
+    /// is the covariance of e_i − A_i e_{i−1}: `dice` and `dice+guard` of a carry-over
+    /// model (the networks' A_i, which they share), and a `file:` baseline with a_j_k
+    /// columns (`dice predict`'s of such a model). Where a run starts (a sample whose
+    /// motion does not start where the one before ended) A_i is 0 and R_i the
+    /// stationary covariance of (A_i, R_i) ([`run_terms`]).
     pub fn method_covariances_and_carry_over(
         &self,
         data: &Dataset,
         methods: &[Method],
         batch: usize,
-    ) -> Result<(Vec<Labelled>, Vec<DMatrix<f64>>), TrainError> {
+    ) -> Result<(Vec<Labelled>, CarryOvers), TrainError> {
         let own = match self.method {
             Combination::Dice => None,
             Combination::DiceCramerRao => Some(Method::DiceCramerRao),
@@ -489,13 +494,14 @@ impl Predictor {
             }
             Ok(())
         })?;
+        let preds = data.predecessors();
         if !carry_over.is_empty() {
-            let preds = data.predecessors();
             if !guarded.is_empty() {
                 run_terms(&mut carry_over.clone(), &mut guarded, &preds);
             }
             run_terms(&mut carry_over, &mut dice, &preds);
         }
+        let mut carry_overs = CarryOvers::new();
         let networks = dice;
         let rest = self.target() == Target::ErrorLessShift;
         if self.has_carry_over()
@@ -534,7 +540,17 @@ impl Predictor {
                     }
                     data.samples.iter().map(|s| s.true_cov.clone().expect("checked")).collect()
                 }
-                Method::File(path) => file_covariances(path, data)?,
+                Method::File(path) => {
+                    let rows = read_covariances_with_carry_over(path)?;
+                    let rows = rows_for_samples(path, data, rows, |p| format!("{p}x{p} covariances"))?;
+                    let (mut covs, a): (Vec<_>, Vec<_>) = rows.into_iter().unzip();
+                    // The header decides: every row has an A or none has.
+                    if let Some(mut a) = a.into_iter().collect::<Option<Vec<_>>>() {
+                        run_terms(&mut a, &mut covs, &preds);
+                        carry_overs.insert(m.label(), a);
+                    }
+                    covs
+                }
                 Method::CramerRao => self.scaled_bounds(data)?,
                 Method::DiceCramerRao => mix_with_bounds(&networks, &self.mixed_bounds(data)?),
                 Method::CramerRaoShift => add_shift_terms(self.scaled_bounds(data)?, &terms),
@@ -549,8 +565,13 @@ impl Predictor {
         if self.guard.is_some() {
             all.push(("dice+guard".into(), guarded));
         }
+        if !carry_over.is_empty() {
+            for (label, _) in &all {
+                carry_overs.insert(label.clone(), carry_over.clone());
+            }
+        }
         all.extend(baselines);
-        Ok((all, carry_over))
+        Ok((all, carry_overs))
     }
 
     /// The run's constant carry-over model (constant-ar1.json), or an error where it has none.

@@ -44,20 +44,14 @@ pub fn eval(args: Eval, compute: &Compute) -> Result<()> {
     }
 
     let batch = args.scoring.run.batch_size;
-    let (mut all, dice_carry_over) = predictor.method_covariances_and_carry_over(&data, &methods, batch)?;
-    // Label → A_i, for the methods whose R_i is the covariance of e_i − A_i e_{i−1}.
-    let mut carry_over: BTreeMap<String, Vec<DMatrix<f64>>> = BTreeMap::new();
-    if !dice_carry_over.is_empty() {
-        for (label, _) in all.iter().filter(|(label, _)| label == "dice" || label == "dice+guard") {
-            carry_over.insert(label.clone(), dice_carry_over.clone());
-        }
-    }
+    // carry_over: label → A_i, for the methods whose R_i is the covariance of e_i − A_i e_{i−1}.
+    let (mut all, mut carry_over) = predictor.method_covariances_and_carry_over(&data, &methods, batch)?;
     if args.each_member {
         for m in 1..=predictor.model().meta.ensemble {
             let member = predictor.member(m).expect("m is a member");
-            let (mut covs, a) = member.method_covariances_and_carry_over(&data, &[], batch)?;
+            let (mut covs, mut a) = member.method_covariances_and_carry_over(&data, &[], batch)?;
             let label = format!("dice#{m}");
-            if !a.is_empty() {
+            if let Some(a) = a.remove("dice") {
                 carry_over.insert(label.clone(), a);
             }
             all.push((label, covs.swap_remove(0).1));

@@ -134,18 +134,19 @@ fn close_and_report<P: GraphPose<D> + TumPose, const D: usize>(
     sigma: [f64; D],
 ) -> Result<()> {
     predictor.check_dimension(&track.data)?;
-    // constant+ar1 and a carry-over network close the loop with their carry-over (the
-    // whitened residuals), not with per-frame covariances alone, which would treat
-    // their errors as independent. The chain's first motion starts its run: A_1 = 0.
-    let (covs, carry_over) =
+    // constant+ar1, a carry-over network and a file with a carry-over close the loop
+    // with it (the whitened residuals), not with per-frame covariances alone, which
+    // would treat their errors as independent. The chain's first motion starts its
+    // run: A_1 = 0.
+    let (covs, mut carry_over) =
         predictor.method_covariances_and_carry_over(&track.data, methods, args.scoring.run.batch_size)?;
     let chain_noise = covs
         .into_iter()
         .map(|(label, rs)| {
             Ok(if label == Method::ConstantAr1.label() {
                 ChainNoise::constant_ar1(label, &predictor.constant_ar1()?, rs.len())
-            } else if !carry_over.is_empty() && (label == "dice" || label == "dice+guard") {
-                ChainNoise { method: label, covariances: rs, carry_over: carry_over.clone() }
+            } else if let Some(a) = carry_over.remove(&label) {
+                ChainNoise { method: label, covariances: rs, carry_over: a }
             } else {
                 ChainNoise::independent((label, rs))
             })
