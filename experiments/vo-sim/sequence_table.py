@@ -75,12 +75,38 @@ for (s, name), xs in sorted(rows.items(), key=lambda kv: (kv[0][0], list(SCENARI
         preferred[name] = 3 * above >= 2 * len(xs) and ape_model <= ape_dice
         gaps[name] = ape_model - ape_dice
 
+# Over the training seeds: each seed's mean over the scenario's loops, then their mean ± s.d.
+seeds = sorted({s for s, _ in rows})
+spread = []
+if len(seeds) > 1:
+    def over_seeds(name, f):
+        xs = [f(rows[(s, name)]) for s in seeds if (s, name) in rows]
+        return f"{mean(xs):.2f} ± {statistics.stdev(xs):.2f}" if len(xs) > 1 else f"{xs[0]:.2f}"
+
+    spread = ["", f"Over the training seeds {', '.join(map(str, seeds))}: each seed's mean over the loops, then the mean ± "
+              "s.d. of those means.", "",
+              "| scenario | seq LL dice (per frame) | seq LL sequence model | sequence minus per-frame "
+              "| sequence above per-frame on (all seeds) | APE dice / constant | APE sequence model / constant |",
+              "|---|---|---|---|---|---|---|"]
+    for name in SCENARIOS.values():
+        xs = [x for s in seeds for x in rows.get((s, name), [])]
+        if not xs:
+            continue
+        above = sum(x["seq_model"] > x["seq_dice"] for x in xs)
+        spread.append(
+            f"| {name} | {over_seeds(name, lambda r: mean(x['seq_dice'] for x in r))} "
+            f"| {over_seeds(name, lambda r: mean(x['seq_model'] for x in r))} "
+            f"| {over_seeds(name, lambda r: mean(x['seq_model'] - x['seq_dice'] for x in r))} | {above} of {len(xs)} "
+            f"| {over_seeds(name, lambda r: mean(x['ape_dice'] for x in r))} "
+            f"| {over_seeds(name, lambda r: mean(x['ape_model'] for x in r))} |")
+
 text = ("# The sequence model against per-frame dice\n\n"
         f"The loops of `{loops.name}` (experiments/vo-sim/sequence-model.sh, runs `{name_of_runs}`), per training seed\n"
         "and scenario: the mean sequence LL per sample (the joint log-likelihood of a loop's errors; a per-frame method's is its LL), on how\n"
         "many loops the sequence model's is above per-frame dice's, the sequence model's per-frame LL (its marginal\n"
         "covariances), and the mean APE ratio of Eq. 17 to the constant's (the sequence model and constant+ar1 with\n"
-        "their whitened residuals). Per-frame dice with seed 0 is results/loops.md's record.\n\n" + "\n".join(lines) + "\n")
+        "their whitened residuals). Per-frame dice with seed 0 is results/loops.md's record.\n\n"
+        + "\n".join(lines + spread) + "\n")
 if loops.name == "tuning":
     kept = sum(preferred.values()) >= 2 and all(g <= 0.05 for g in gaps.values())
     text += ("\nThe rule (experiments/vo-sim/sequence-model.md), training seed 0: preferred in "

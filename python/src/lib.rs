@@ -218,7 +218,15 @@ impl Model {
                 paths.into_iter().zip(previous).map(|(path, before)| Sample::unlabelled(path, before)).collect();
             let source = PathBuf::from("the paths given to predict");
             return Ok((
-                Frames::Files(Dataset { root: PathBuf::new(), source, p: 0, samples, mount: None, association: None }),
+                Frames::Files(Dataset {
+                    root: PathBuf::new(),
+                    source,
+                    p: 0,
+                    samples,
+                    mount: None,
+                    association: None,
+                    previous_by_row_order: false,
+                }),
                 n,
             ));
         }

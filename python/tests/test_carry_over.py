@@ -14,7 +14,7 @@ import pytest
 from PIL import Image
 
 import dice
-from conftest import dice as dice_cli, dice_binary, read_predict_csv, tiny_config
+from conftest import FIXTURES, dice as dice_cli, dice_binary, read_predict_csv, tiny_config
 from test_g2o import read_tum_xy, solve_carry_over_graph
 from test_model import assert_close
 
@@ -161,3 +161,16 @@ def test_what_the_sequence_model_does_not_have_is_refused_by_name(carry_run, vo_
     message = refused("fine-tune", "--model", plain, "--config", tiny_config(tmp_path, carry_over=True), "--data", data,
                       "--out", tmp_path / "ft")
     assert "carry_over" in message and not (tmp_path / "ft").exists()
+
+
+def test_training_on_rows_taken_to_follow_on_by_their_order_warns(carry_run, tmp_path):
+    # The light fixture's labels.csv has no `previous` column: its independent scenes would make runs.
+    config = tiny_config(tmp_path, carry_over=True)
+    def train_stderr(data, out):
+        done = subprocess.run([str(dice_binary()), "train", "--config", str(config), "--data", str(data), "--out", str(out)],
+                              capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        return done.stderr
+    assert "has no `previous` column" in train_stderr(FIXTURES / "light-test", tmp_path / "light")
+    data, _ = carry_run
+    assert "previous" not in train_stderr(data, tmp_path / "vo")

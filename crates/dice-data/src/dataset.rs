@@ -64,6 +64,10 @@ pub struct Dataset {
     /// associated with a ground-truth and an estimated pose (each associated frame but
     /// the first ends a sample); `None` for a labels.csv or an image folder.
     pub association: Option<(usize, usize)>,
+    /// A labels.csv without a `previous` column: each row is taken to follow the one
+    /// above it (its motion to start at that row's frame), an assumption about the
+    /// file's order that nothing in it confirms.
+    pub previous_by_row_order: bool,
 }
 
 impl Dataset {
@@ -124,6 +128,7 @@ impl Dataset {
             samples: indices.iter().map(|&i| self.samples[i].clone()).collect(),
             mount: self.mount,
             association: self.association,
+            previous_by_row_order: self.previous_by_row_order,
         }
     }
 }
@@ -175,7 +180,15 @@ pub fn image_folder(dir: &Path) -> Result<Dataset, DataError> {
     let previous = std::iter::once(None).chain(frames.iter().cloned().map(Some));
     let samples =
         frames.iter().zip(previous).map(|(frame, previous)| Sample::unlabelled(frame.clone(), previous)).collect();
-    Ok(Dataset { root: dir.to_path_buf(), source: dir.to_path_buf(), p: 0, samples, mount: None, association: None })
+    Ok(Dataset {
+        root: dir.to_path_buf(),
+        source: dir.to_path_buf(),
+        p: 0,
+        samples,
+        mount: None,
+        association: None,
+        previous_by_row_order: false,
+    })
 }
 
 /// Checks that `frame` stays inside the dataset directory: relative, without `..`.
@@ -375,7 +388,8 @@ pub fn read_labelled(path: &Path) -> Result<Dataset, DataError> {
     if samples.is_empty() {
         return Err(file_err("no data rows after the header".into()));
     }
-    Ok(Dataset { root, source: labels, p, samples, mount: None, association: None })
+    let previous_by_row_order = previous_col.is_none();
+    Ok(Dataset { root, source: labels, p, samples, mount: None, association: None, previous_by_row_order })
 }
 
 /// The values of column `name` of a labelled data set's file, one per sample in

@@ -637,6 +637,7 @@ fn sequence_dataset(dir: &Path, a: &Associated, motion: MotionError) -> Result<D
         samples,
         mount: Some(a.mount),
         association: Some((a.frames.len(), a.matched.len())),
+        previous_by_row_order: false,
     })
 }
 

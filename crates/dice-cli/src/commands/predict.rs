@@ -42,6 +42,7 @@ fn frames_of(path: &Path, options: &ReadOptions, frames: usize) -> Result<Datase
             samples: vec![sample],
             mount: None,
             association: None,
+            previous_by_row_order: false,
         })
     } else {
         anyhow::bail!("{}: no such file or directory", path.display())

@@ -36,6 +36,7 @@ pub fn train(args: Train, compute: &Compute) -> Result<()> {
         let config = args.config.as_deref().expect("clap requires --config without --resume");
         let cfg = load_config(config, &args.flags)?;
         let data = super::read_dataset(cfg.data.as_deref().expect("load_config sets it"), &args.flags.data_options)?;
+        warn_if_runs_assumed(&cfg, &data);
         let read = super::read_options(&args.flags.data_options);
         let job = Job { config: &cfg, data: &data, read: &read, out: &args.out };
         dice_train::train(job, &device, &mut |p| observer.on(p))?
@@ -48,12 +49,24 @@ pub fn fine_tune(args: FineTune, compute: &Compute) -> Result<()> {
     let device = backend::device(compute.backend, compute.threads)?;
     let cfg = load_config(&args.config, &args.flags)?;
     let data = super::read_dataset(cfg.data.as_deref().expect("load_config sets it"), &args.flags.data_options)?;
+    warn_if_runs_assumed(&cfg, &data);
     let read = super::read_options(&args.flags.data_options);
     let mut observer = TrainingProgress::default();
     let job = Job { config: &cfg, data: &data, read: &read, out: &args.out };
     let outcome = dice_train::fine_tune(&args.model, job, &device, &mut |p| observer.on(p))?;
     report(&outcome);
     Ok(())
+}
+
+/// Warns where a sequence model (network.carry_over) would learn from rows taken to
+/// follow on only because of their order in the file.
+fn warn_if_runs_assumed(cfg: &TrainConfig, data: &dice_data::Dataset) {
+    if cfg.network.carry_over && data.previous_by_row_order {
+        eprintln!(
+            "warning: {} has no `previous` column, so each row is taken to follow the one above it:              network.carry_over then learns how each row's error carries over to the next row's. Unless the rows              are one recording in order, add `previous` (the frame each motion starts at; empty where a run starts)",
+            data.source.display()
+        );
+    }
 }
 
 /// Reads the config and applies the command-line overrides.
