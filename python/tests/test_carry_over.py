@@ -126,9 +126,13 @@ def test_predicts_csv_read_back_as_a_baseline_scores_as_the_model(carry_run, tmp
         assert abs(scores[f"file:{path}"][key] - want) < 1e-9 * abs(want), key
     # And Eq. 17 closes the loop with its whitened residuals, as with the model's own.
     path.write_text(dice_cli("predict", "--model", run, data / "tum"))
-    report = json.loads(dice_cli("trajectory", "--model", run, "--data", data / "tum", "--baseline", f"file:{path}", "--json"))
+    # (Asked for twice, both copies.)
+    report = json.loads(dice_cli("trajectory", "--model", run, "--data", data / "tum", "--baseline",
+                                 f"file:{path},file:{path}", "--json"))
     ape = {m["method"]: m["ape_mean"] for m in report["methods"]}
-    assert abs(ape[f"file:{path}"] - ape["dice"]) < 1e-9 * ape["dice"] and ape["dice"] != ape["odometry"]
+    copies = [m["ape_mean"] for m in report["methods"] if m["method"] == f"file:{path}"]
+    assert len(copies) == 2 and ape["dice"] != ape["odometry"]
+    assert all(abs(c - ape["dice"]) < 1e-9 * ape["dice"] for c in copies), (copies, ape["dice"])
 
 
 def test_gtsam_solves_the_carry_over_networks_graph_to_dices_trajectory(carry_run, tmp_path):

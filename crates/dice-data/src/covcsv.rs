@@ -124,8 +124,9 @@ pub fn read_covariances_with_carry_over(path: &Path) -> Result<(usize, HashMap<S
                 .map(|(k, name)| crate::dataset::parse_in_range(&record[q + 1 + k], &format!("column `{name}`")))
                 .collect::<Result<Vec<_>, _>>()?;
             let a = DMatrix::from_row_slice(p, p, &a);
-            let radius = a.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max);
-            if radius >= 1.0 {
+            let moduli: Vec<f64> = a.complex_eigenvalues().iter().map(|l| l.norm()).collect();
+            let radius = moduli.iter().copied().fold(0.0, f64::max);
+            if radius >= 1.0 || moduli.iter().any(|m| m.is_nan()) {
                 return Err(format!(
                     "the carry-over A (the a_j_k columns) has spectral radius {radius:.4}: a stable one is below 1"
                 ));
@@ -268,7 +269,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("c.csv");
         let r = DMatrix::from_row_slice(2, 2, &[2.0, 0.5, 0.5, 1.0]);
-        // Spectral radius of [[0.5, 0.3], [-0.2, 0.9]]: the roots of λ² − 1.4λ + 0.51, 0.7 ± 0.1i, |λ| ≈ 0.707.
+        // Spectral radius of [[0.5, 0.3], [-0.2, 0.9]]: the roots of λ² − 1.4λ + 0.51, 0.7 ± 0.141i, |λ| = √0.51 ≈ 0.714.
         let a = DMatrix::from_row_slice(2, 2, &[0.5, 0.3, -0.2, 0.9]);
         let mut buf = Vec::new();
         let names = carry_over_column_names(2);

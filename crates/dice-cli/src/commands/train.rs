@@ -63,7 +63,9 @@ pub fn fine_tune(args: FineTune, compute: &Compute) -> Result<()> {
 fn warn_if_runs_assumed(cfg: &TrainConfig, data: &dice_data::Dataset) {
     if cfg.network.carry_over && data.previous_by_row_order {
         eprintln!(
-            "warning: {} has no `previous` column, so each row is taken to follow the one above it:              network.carry_over then learns how each row's error carries over to the next row's. Unless the rows              are one recording in order, add `previous` (the frame each motion starts at; empty where a run starts)",
+            "warning: {} has no `previous` column, so each row is taken to follow the one above it: \
+             network.carry_over then learns how each row's error carries over to the next row's. Unless the rows \
+             are one recording in order, add `previous` (the frame each motion starts at; empty where a run starts)",
             data.source.display()
         );
     }

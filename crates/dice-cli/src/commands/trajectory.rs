@@ -138,15 +138,15 @@ fn close_and_report<P: GraphPose<D> + TumPose, const D: usize>(
     // with it (the whitened residuals), not with per-frame covariances alone, which
     // would treat their errors as independent. The chain's first motion starts its
     // run: A_1 = 0.
-    let (covs, mut carry_over) =
+    let (covs, carry_over) =
         predictor.method_covariances_and_carry_over(&track.data, methods, args.scoring.run.batch_size)?;
     let chain_noise = covs
         .into_iter()
         .map(|(label, rs)| {
             Ok(if label == Method::ConstantAr1.label() {
                 ChainNoise::constant_ar1(label, &predictor.constant_ar1()?, rs.len())
-            } else if let Some(a) = carry_over.remove(&label) {
-                ChainNoise { method: label, covariances: rs, carry_over: a }
+            } else if let Some(a) = carry_over.get(&label) {
+                ChainNoise { method: label, covariances: rs, carry_over: a.clone() }
             } else {
                 ChainNoise::independent((label, rs))
             })
